@@ -1,0 +1,1 @@
+//! epipolar_ssd (in progress)

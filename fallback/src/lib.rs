@@ -1,0 +1,43 @@
+//! CPU kernels of aerograsp and the `#[repr(C)]` structs they share with the WGSL shaders.
+//!
+//! Every kernel here has a twin in `shaders/NAME.wgsl` with the same name, the same inputs in the
+//! same order and the same loops. The ports are deliberately written to stay comparable with the
+//! shaders, and every value that decides a discrete outcome (which corner, which disparity, which
+//! pixel) is computed in integer arithmetic so that both backends agree bit for bit.
+#![deny(missing_docs)]
+
+pub mod epipolar_ssd;
+pub mod image;
+pub mod rectify;
+pub mod shi_tomasi;
+
+pub use image::GrayImage;
+
+/// Why a CPU kernel refused its input.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum KernelError {
+    /// A buffer's length does not match the dimensions it is described with.
+    #[error("{what}: expected {expected} elements, got {got}")]
+    BadLength {
+        /// Which buffer.
+        what: &'static str,
+        /// Length implied by the dimensions.
+        expected: usize,
+        /// Actual length.
+        got: usize,
+    },
+    /// A parameter is outside the range the kernel's integer arithmetic is proven for.
+    #[error("{name} = {value} is outside {range}")]
+    OutOfRange {
+        /// The parameter.
+        name: &'static str,
+        /// Its value.
+        value: i64,
+        /// The valid range, in words.
+        range: &'static str,
+    },
+    /// Two images that must have equal sizes do not.
+    #[error("image sizes differ: {0}x{1} and {2}x{3}")]
+    SizeMismatch(u32, u32, u32, u32),
+}

@@ -1,0 +1,479 @@
+//! Shi–Tomasi corners with the semantics of OpenCV's `goodFeaturesToTrack` (minimum-eigenvalue
+//! detector, `useHarrisDetector = false`), in exact integer arithmetic.
+//!
+//! Twin of `shaders/shi_tomasi.wgsl`; the passes below are its entry points, in order:
+//! 1. [`gradients`]: 3x3 Sobel (`BORDER_REFLECT_101`) and the products `Ix², Ix·Iy, Iy²`;
+//! 2. [`box_vertical`]: un-normalised vertical box sum of `block_size` rows (reflect-101);
+//! 3. [`box_horizontal_score`]: horizontal box sum, then the score `A + C - isqrt((A - C)² + 4B²)`,
+//!    twice the minimum eigenvalue of the structure tensor `[[A, B], [B, C]]` rounded up to an
+//!    integer, and the maximum score over the region of interest and the mask;
+//! 4. [`select`]: candidates whose score exceeds `quality · max` and is not smaller than any of
+//!    its 8 neighbours (OpenCV's threshold + 3x3 dilation test), away from the image border.
+//!
+//! The host then orders the candidates strongest first and applies the greedy `min_distance`
+//! rule ([`order_and_space`]); both backends share that step.
+//!
+//! Why integers: OpenCV computes the eigenvalue in `f32` with a `sqrt`, which a GPU may round
+//! differently. Here the gradients and window sums are exact integers, `isqrt` is the exact floor
+//! of the square root, and the quality threshold is a 64-bit integer comparison, so the corner
+//! list does not depend on the device. The score differs from OpenCV's eigenvalue only by the
+//! constant factor `2 / scale²` (scale = `1 / (4 · block_size · 255)`) and the rounding of the
+//! square root, which only reorders near-ties.
+#![allow(
+    clippy::needless_range_loop,
+    reason = "keeps the code easily comparable to shaders/shi_tomasi.wgsl"
+)]
+
+use crate::image::reflect101;
+use crate::KernelError;
+
+/// Fixed-point scale of [`ShiTomasiParams::quality_fp`]: quality level · 2^24.
+pub const QUALITY_SHIFT: u32 = 24;
+/// Largest supported `block_size`: keeps `A + C < 2^31` for every window.
+pub const MAX_BLOCK_SIZE: u32 = 31;
+
+/// Per-dispatch parameters. Kept in sync with `ShiTomasiParams` in `shaders/shi_tomasi.wgsl`
+/// (the naga layout test checks size and offsets).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ShiTomasiParams {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Side of the square window summing the gradient products (OpenCV's `blockSize`), 1..=31.
+    pub block_size: u32,
+    /// Quality level in fixed point, `round(quality · 2^24)`.
+    pub quality_fp: u32,
+    /// Region of interest, inclusive left column.
+    pub roi_x0: u32,
+    /// Region of interest, inclusive top row.
+    pub roi_y0: u32,
+    /// Region of interest, exclusive right column.
+    pub roi_x1: u32,
+    /// Region of interest, exclusive bottom row.
+    pub roi_y1: u32,
+    /// 1 when the mask buffer is used (non-zero bytes are allowed), 0 to ignore it.
+    pub use_mask: u32,
+    /// Capacity of the candidate buffer.
+    pub max_candidates: u32,
+    /// Padding to a 16-byte multiple.
+    pub _pad: [u32; 2],
+}
+
+impl ShiTomasiParams {
+    /// Checks the ranges the integer arithmetic is proven for.
+    pub fn validate(&self) -> Result<(), KernelError> {
+        for (name, v) in [("width", self.width), ("height", self.height)] {
+            if v == 0 || v > 16384 {
+                return Err(KernelError::OutOfRange { name, value: i64::from(v), range: "1..=16384" });
+            }
+        }
+        if self.block_size == 0 || self.block_size > MAX_BLOCK_SIZE {
+            return Err(KernelError::OutOfRange {
+                name: "block_size",
+                value: i64::from(self.block_size),
+                range: "1..=31",
+            });
+        }
+        if self.quality_fp == 0 || self.quality_fp > (1 << QUALITY_SHIFT) {
+            return Err(KernelError::OutOfRange {
+                name: "quality_fp",
+                value: i64::from(self.quality_fp),
+                range: "1..=2^24 (quality level in (0, 1])",
+            });
+        }
+        Ok(())
+    }
+
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// True for an empty image (never valid).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// A candidate corner: its score and its pixel index `y * width + x`. Same layout as the
+/// shader's `vec2<u32>`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Candidate {
+    /// Integer score, see the module docs.
+    pub score: u32,
+    /// Pixel index `y * width + x`.
+    pub index: u32,
+}
+
+/// Exact `floor(sqrt(d))` for `d < 2^62`, written as the shader computes it: the root is built
+/// bit by bit, keeping a bit when its square still fits. Reference for [`isqrt`].
+pub fn isqrt_bitwise(d: u64) -> u32 {
+    let mut r: u32 = 0;
+    let mut i: i32 = 31;
+    while i >= 0 {
+        let c = r | (1u32 << i as u32);
+        if (c as u64) * (c as u64) <= d {
+            r = c;
+        }
+        i -= 1;
+    }
+    r
+}
+
+/// Exact `floor(sqrt(d))`: an `f64` estimate corrected to the exact integer root. Equal to
+/// [`isqrt_bitwise`] for every `u64` (property-tested), and much faster on a CPU.
+#[inline]
+pub fn isqrt(d: u64) -> u32 {
+    let mut r = (d as f64).sqrt() as u64;
+    while r * r > d {
+        r -= 1;
+    }
+    while (r + 1) * (r + 1) <= d {
+        r += 1;
+    }
+    r as u32
+}
+
+/// The integer score of the structure tensor `[[a, b], [b, c]]`: `a + c - isqrt((a - c)² + 4b²)`.
+/// `a, c >= 0` and `a + c < 2^31`; `b² <= a·c` holds for window sums, so the result is `>= 0`.
+#[inline]
+pub fn score(a: i32, b: i32, c: i32) -> u32 {
+    let amc = (a as i64 - c as i64).unsigned_abs();
+    let b2 = (2 * b as i64).unsigned_abs();
+    let d = amc * amc + b2 * b2;
+    let s = (a as i64 + c as i64) - isqrt(d) as i64;
+    s.max(0) as u32
+}
+
+/// True when `score` passes the quality threshold: `score > quality · max`, in 64-bit integers.
+#[inline]
+pub fn above_threshold(score: u32, max: u32, quality_fp: u32) -> bool {
+    ((score as u64) << QUALITY_SHIFT) > (max as u64) * (quality_fp as u64)
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), KernelError> {
+    if expected != got {
+        return Err(KernelError::BadLength { what, expected, got });
+    }
+    Ok(())
+}
+
+/// Pass 1: Sobel gradients (`BORDER_REFLECT_101`) and their products per pixel,
+/// `cov[i] = [Ix², Ix·Iy, Iy², 0]`.
+pub fn gradients(p: &ShiTomasiParams, img: &[u8], cov: &mut [[i32; 4]]) -> Result<(), KernelError> {
+    p.validate()?;
+    check_len("image", p.len(), img.len())?;
+    check_len("cov", p.len(), cov.len())?;
+    let (w, h) = (p.width as i32, p.height as i32);
+    let px = |x: i32, y: i32| img[(y * w + x) as usize] as i32;
+    for y in 0..h {
+        let ym = reflect101(y - 1, h);
+        let yp = reflect101(y + 1, h);
+        for x in 0..w {
+            let xm = reflect101(x - 1, w);
+            let xp = reflect101(x + 1, w);
+            let dx = (px(xp, ym) - px(xm, ym))
+                + 2 * (px(xp, y) - px(xm, y))
+                + (px(xp, yp) - px(xm, yp));
+            let dy = (px(xm, yp) - px(xm, ym))
+                + 2 * (px(x, yp) - px(x, ym))
+                + (px(xp, yp) - px(xp, ym));
+            cov[(y * w + x) as usize] = [dx * dx, dx * dy, dy * dy, 0];
+        }
+    }
+    Ok(())
+}
+
+/// Pass 2: vertical box sum over rows `y - block_size/2 .. y - block_size/2 + block_size`
+/// (OpenCV's anchor), reflect-101 at the border.
+pub fn box_vertical(
+    p: &ShiTomasiParams,
+    cov: &[[i32; 4]],
+    vsum: &mut [[i32; 4]],
+) -> Result<(), KernelError> {
+    p.validate()?;
+    check_len("cov", p.len(), cov.len())?;
+    check_len("vsum", p.len(), vsum.len())?;
+    let (w, h, bs) = (p.width as i32, p.height as i32, p.block_size as i32);
+    let anchor = bs / 2;
+    for y in 0..h {
+        for x in 0..w {
+            let mut s = [0i32; 4];
+            for k in 0..bs {
+                let yy = reflect101(y - anchor + k, h);
+                let c = cov[(yy * w + x) as usize];
+                s[0] += c[0];
+                s[1] += c[1];
+                s[2] += c[2];
+            }
+            vsum[(y * w + x) as usize] = s;
+        }
+    }
+    Ok(())
+}
+
+/// True when pixel (x, y) may hold a corner: inside the region of interest and the mask.
+#[inline]
+pub fn allowed(p: &ShiTomasiParams, mask: &[u8], x: u32, y: u32) -> bool {
+    let in_roi = x >= p.roi_x0 && x < p.roi_x1 && y >= p.roi_y0 && y < p.roi_y1;
+    in_roi && (p.use_mask == 0 || mask[(y * p.width + x) as usize] != 0)
+}
+
+/// Pass 3: horizontal box sum of `vsum`, the score per pixel, and the maximum score over the
+/// allowed pixels (returned; the shader keeps it in an atomic).
+pub fn box_horizontal_score(
+    p: &ShiTomasiParams,
+    vsum: &[[i32; 4]],
+    mask: &[u8],
+    scores: &mut [u32],
+) -> Result<u32, KernelError> {
+    p.validate()?;
+    check_len("vsum", p.len(), vsum.len())?;
+    check_len("scores", p.len(), scores.len())?;
+    if p.use_mask != 0 {
+        check_len("mask", p.len(), mask.len())?;
+    }
+    let (w, h, bs) = (p.width as i32, p.height as i32, p.block_size as i32);
+    let anchor = bs / 2;
+    let mut max = 0u32;
+    for y in 0..h {
+        for x in 0..w {
+            let mut s = [0i32; 3];
+            for k in 0..bs {
+                let xx = reflect101(x - anchor + k, w);
+                let c = vsum[(y * w + xx) as usize];
+                s[0] += c[0];
+                s[1] += c[1];
+                s[2] += c[2];
+            }
+            let v = score(s[0], s[1], s[2]);
+            scores[(y * w + x) as usize] = v;
+            if allowed(p, mask, x as u32, y as u32) {
+                max = max.max(v);
+            }
+        }
+    }
+    Ok(max)
+}
+
+/// Pass 4: appends every allowed pixel at least one pixel away from the image border whose score
+/// passes the quality threshold and is not below any of its 8 neighbours. The CPU visits pixels
+/// in index order; the shader appends in any order, which [`order_and_space`] makes irrelevant.
+pub fn select(
+    p: &ShiTomasiParams,
+    scores: &[u32],
+    mask: &[u8],
+    max: u32,
+    out: &mut Vec<Candidate>,
+) -> Result<(), KernelError> {
+    p.validate()?;
+    check_len("scores", p.len(), scores.len())?;
+    if p.use_mask != 0 {
+        check_len("mask", p.len(), mask.len())?;
+    }
+    out.clear();
+    let w = p.width as usize;
+    for y in 1..p.height.saturating_sub(1) {
+        for x in 1..p.width.saturating_sub(1) {
+            let i = y as usize * w + x as usize;
+            let v = scores[i];
+            if !allowed(p, mask, x, y) || !above_threshold(v, max, p.quality_fp) {
+                continue;
+            }
+            let mut is_max = true;
+            for dy in 0..3usize {
+                for dx in 0..3usize {
+                    let j = (y as usize + dy - 1) * w + (x as usize + dx - 1);
+                    if scores[j] > v {
+                        is_max = false;
+                    }
+                }
+            }
+            if is_max && out.len() < p.max_candidates as usize {
+                out.push(Candidate { score: v, index: i as u32 });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A detected corner, in pixels of the image it was detected in.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Corner {
+    /// Column.
+    pub x: u32,
+    /// Row.
+    pub y: u32,
+    /// Integer score (see the module docs); equal on every backend.
+    pub score: u32,
+}
+
+/// Orders candidates strongest first (ties: higher pixel index first, as OpenCV's comparator on
+/// addresses), then keeps each one that is at least `min_distance` (Euclidean, pixels) from every
+/// corner kept before it, until `max_corners` are kept (`0` = no limit). A `min_distance < 1`
+/// keeps every candidate. Same rule and grid as OpenCV's `goodFeaturesToTrack`.
+pub fn order_and_space(
+    width: u32,
+    height: u32,
+    candidates: &mut [Candidate],
+    min_distance: f64,
+    max_corners: usize,
+) -> Vec<Corner> {
+    candidates.sort_unstable_by(|a, b| b.score.cmp(&a.score).then(b.index.cmp(&a.index)));
+    let limit = if max_corners == 0 { usize::MAX } else { max_corners };
+    let mut corners = Vec::with_capacity(candidates.len().min(limit));
+    let at = |c: &Candidate| Corner { x: c.index % width, y: c.index / width, score: c.score };
+    if !(min_distance >= 1.0) {
+        corners.extend(candidates.iter().take(limit).map(at));
+        return corners;
+    }
+    // Grid of cells of side round(min_distance): a kept corner closer than min_distance lies in
+    // the same or a neighbouring cell.
+    let cell = (min_distance.round() as u32).max(1);
+    let gw = width.div_ceil(cell) as usize;
+    let gh = height.div_ceil(cell) as usize;
+    let mut grid: Vec<Vec<(i64, i64)>> = vec![Vec::new(); gw * gh];
+    let md2 = min_distance * min_distance;
+    for c in candidates.iter() {
+        if corners.len() >= limit {
+            break;
+        }
+        let k = at(c);
+        let (cx, cy) = ((k.x / cell) as usize, (k.y / cell) as usize);
+        let mut good = true;
+        'search: for yy in cy.saturating_sub(1)..(cy + 2).min(gh) {
+            for xx in cx.saturating_sub(1)..(cx + 2).min(gw) {
+                for &(mx, my) in &grid[yy * gw + xx] {
+                    let (dx, dy) = (k.x as i64 - mx, k.y as i64 - my);
+                    if ((dx * dx + dy * dy) as f64) < md2 {
+                        good = false;
+                        break 'search;
+                    }
+                }
+            }
+        }
+        if good {
+            grid[cy * gw + cx].push((k.x as i64, k.y as i64));
+            corners.push(k);
+        }
+    }
+    corners
+}
+
+/// Reusable buffers of the CPU detector, so that a stream of frames allocates once.
+#[derive(Default, Debug)]
+pub struct ShiTomasiScratch {
+    cov: Vec<[i32; 4]>,
+    vsum: Vec<[i32; 4]>,
+    scores: Vec<u32>,
+    candidates: Vec<Candidate>,
+}
+
+impl ShiTomasiScratch {
+    /// The score map of the last run, row-major.
+    pub fn scores(&self) -> &[u32] {
+        &self.scores
+    }
+
+    /// The candidates of the last run, in the order they were found.
+    pub fn candidates(&self) -> &[Candidate] {
+        &self.candidates
+    }
+}
+
+/// Runs the four passes and returns the candidates (unordered) and the maximum score.
+/// `mask` may be empty when `p.use_mask == 0`.
+pub fn candidates(
+    p: &ShiTomasiParams,
+    img: &[u8],
+    mask: &[u8],
+    scratch: &mut ShiTomasiScratch,
+) -> Result<u32, KernelError> {
+    p.validate()?;
+    let n = p.len();
+    scratch.cov.resize(n, [0; 4]);
+    scratch.vsum.resize(n, [0; 4]);
+    scratch.scores.resize(n, 0);
+    gradients(p, img, &mut scratch.cov)?;
+    box_vertical(p, &scratch.cov, &mut scratch.vsum)?;
+    let max = box_horizontal_score(p, &scratch.vsum, mask, &mut scratch.scores)?;
+    select(p, &scratch.scores, mask, max, &mut scratch.candidates)?;
+    Ok(max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn isqrt_exact_at_edges() {
+        for d in [0u64, 1, 2, 3, 4, 15, 16, 17, (1 << 62) - 1, (1 << 61) + 12345] {
+            let r = isqrt(d) as u64;
+            assert!(r * r <= d && (r + 1) * (r + 1) > d, "{d}");
+            assert_eq!(isqrt(d), isqrt_bitwise(d), "{d}");
+        }
+    }
+
+    #[test]
+    fn flat_image_has_no_corners() {
+        let p = params(16, 12, 3);
+        let img = vec![77u8; 16 * 12];
+        let mut s = ShiTomasiScratch::default();
+        let max = candidates(&p, &img, &[], &mut s).unwrap();
+        assert_eq!(max, 0);
+        assert!(s.candidates.is_empty());
+    }
+
+    #[test]
+    fn square_has_four_corners() {
+        let (w, h) = (40u32, 40u32);
+        let mut img = vec![0u8; (w * h) as usize];
+        for y in 10..30 {
+            for x in 10..30 {
+                img[(y * w + x) as usize] = 200;
+            }
+        }
+        let p = params(w, h, 3);
+        let mut s = ShiTomasiScratch::default();
+        candidates(&p, &img, &[], &mut s).unwrap();
+        let corners = order_and_space(w, h, &mut s.candidates, 5.0, 4);
+        assert_eq!(corners.len(), 4);
+        for c in corners {
+            let near = |v: u32| v.abs_diff(10) <= 1 || v.abs_diff(29) <= 1;
+            assert!(near(c.x) && near(c.y), "{c:?}");
+        }
+    }
+
+    #[test]
+    fn min_distance_is_respected() {
+        let mut cands: Vec<Candidate> =
+            (0..100).map(|i| Candidate { score: 1000 - i, index: i * 7 }).collect();
+        let corners = order_and_space(50, 50, &mut cands, 6.5, 0);
+        for (i, a) in corners.iter().enumerate() {
+            for b in &corners[..i] {
+                let d2 = (a.x as f64 - b.x as f64).powi(2) + (a.y as f64 - b.y as f64).powi(2);
+                assert!(d2 >= 6.5 * 6.5);
+            }
+        }
+        assert!(corners.len() > 5);
+    }
+
+    fn params(w: u32, h: u32, bs: u32) -> ShiTomasiParams {
+        ShiTomasiParams {
+            width: w,
+            height: h,
+            block_size: bs,
+            quality_fp: (0.01 * (1u32 << QUALITY_SHIFT) as f64).round() as u32,
+            roi_x0: 0,
+            roi_y0: 0,
+            roi_x1: w,
+            roi_y1: h,
+            use_mask: 0,
+            max_candidates: w * h,
+            _pad: [0; 2],
+        }
+    }
+}

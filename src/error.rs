@@ -1,0 +1,85 @@
+//! The library's one error type.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in aerograsp. Each variant carries what is needed to understand
+/// the failure without a debugger: the file, the line, the sizes that disagree.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// An image file could not be decoded or encoded.
+    #[error("{path}: {message}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// What the decoder said.
+        message: String,
+    },
+    /// A calibration file is malformed or inconsistent.
+    #[error("{path}:{line}: {message}")]
+    Calibration {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number, 0 when the problem is not tied to one line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// Two images that must have equal sizes do not.
+    #[error("image sizes differ: {left_width}x{left_height} and {right_width}x{right_height}")]
+    SizeMismatch {
+        /// Width of the first image.
+        left_width: u32,
+        /// Height of the first image.
+        left_height: u32,
+        /// Width of the second image.
+        right_width: u32,
+        /// Height of the second image.
+        right_height: u32,
+    },
+    /// A parameter is outside its valid range.
+    #[error("invalid parameter {name}: {message}")]
+    InvalidParameter {
+        /// The parameter's name as the CLI and config spell it.
+        name: &'static str,
+        /// Why the value is refused.
+        message: String,
+    },
+    /// A CPU kernel refused its input.
+    #[error(transparent)]
+    Kernel(#[from] aerograsp_fallback::KernelError),
+    /// The GPU backend was requested but no adapter could be found or opened.
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+    /// The GPU reported an error: validation, out of memory, or device loss.
+    #[error("GPU error: {0}")]
+    Gpu(String),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// An [`Error::Io`] for `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+
+    /// An [`Error::Calibration`] for `path` at `line`.
+    pub fn calib(path: impl Into<PathBuf>, line: usize, message: impl Into<String>) -> Self {
+        Error::Calibration { path: path.into(), line, message: message.into() }
+    }
+
+    /// An [`Error::InvalidParameter`].
+    pub fn param(name: &'static str, message: impl Into<String>) -> Self {
+        Error::InvalidParameter { name, message: message.into() }
+    }
+}

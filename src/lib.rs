@@ -1,0 +1,16 @@
+//! aerograsp: object extraction for aerial manipulation with low-cost, unsynchronised stereo
+//! cameras, after Ramon Soria, Bevec, Arrue, Ude and Ollero, *Extracting Objects for Aerial
+//! Manipulation on UAVs Using Low Cost Stereo Sensors*, Sensors 2016.
+//!
+//! Every compute kernel exists twice with identical semantics: a CPU port in
+//! [`aerograsp_fallback`] and a WGSL shader driven by [`gpu`] (feature `gpu`). Which one runs is
+//! chosen explicitly with a [`Backend`].
+#![deny(missing_docs)]
+
+pub mod calib;
+pub mod error;
+
+pub use aerograsp_fallback as fallback;
+pub use error::{Error, Result};
+pub mod corners;
+pub mod io;

@@ -1,0 +1,82 @@
+//! Our Shi–Tomasi corners against OpenCV's `goodFeaturesToTrack` on real 640x480 images.
+//! The OpenCV lists were made by `tests/data/corners/make_opencv_corners.py` (see its README).
+
+mod common;
+
+use aerograsp::corners::{CornerParams, CpuShiTomasi};
+use aerograsp::fallback::GrayImage;
+
+const IMAGES: [&str; 6] = ["motorcycle_left", "motorcycle_right", "gravel", "brick", "grass", "rocket"];
+
+fn sets() -> Vec<(&'static str, CornerParams)> {
+    vec![
+        ("default", CornerParams::default()),
+        ("b3", CornerParams { max_corners: 500, quality: 0.05, min_distance: 10.0, block_size: 3, roi: None }),
+        ("b7", CornerParams { max_corners: 1000, quality: 0.02, min_distance: 3.0, block_size: 7, roi: None }),
+    ]
+}
+
+/// Fraction of `a` that has a point of `b` within 1 px (Chebyshev and Euclidean agree at 1 px
+/// for integer points only up to diagonals, so Euclidean distance <= 1 is used).
+fn covered(a: &[(i64, i64)], b: &[(i64, i64)]) -> f64 {
+    let hit = a
+        .iter()
+        .filter(|p| b.iter().any(|q| (p.0 - q.0).pow(2) + (p.1 - q.1).pow(2) <= 1))
+        .count();
+    hit as f64 / a.len().max(1) as f64
+}
+
+fn ours(img: &GrayImage, mask: Option<&GrayImage>, p: &CornerParams) -> Vec<(i64, i64)> {
+    CpuShiTomasi::default()
+        .detect(img, mask, p)
+        .unwrap()
+        .iter()
+        .map(|c| (i64::from(c.x), i64::from(c.y)))
+        .collect()
+}
+
+#[test]
+fn overlap_with_opencv_is_at_least_95_percent_both_ways() {
+    let mut worst = 1.0f64;
+    for name in IMAGES {
+        let img = common::gray(&format!("corners/{name}.png"));
+        assert_eq!((img.width(), img.height()), (640, 480));
+        for (set, p) in sets() {
+            let cv = common::read_xy(&format!("corners/{name}__{set}.csv"));
+            let us = ours(&img, None, &p);
+            let (a, b) = (covered(&cv, &us), covered(&us, &cv));
+            println!("{name:>17} {set:>7}: opencv {:>5} ours {:>5}  opencv found {:.4}  ours found {:.4}", cv.len(), us.len(), a, b);
+            worst = worst.min(a).min(b);
+            assert!(a >= 0.95 && b >= 0.95, "{name} {set}: {a:.4} {b:.4}");
+            let diff = cv.len().abs_diff(us.len()) as f64 / cv.len() as f64;
+            assert!(diff <= 0.05, "{name} {set}: counts {} vs {}", cv.len(), us.len());
+        }
+    }
+    println!("worst overlap {worst:.4}");
+}
+
+#[test]
+fn overlap_with_opencv_under_a_mask() {
+    let img = common::gray("corners/motorcycle_left.png");
+    let mut m = GrayImage::zeros(640, 480);
+    for y in 50..400 {
+        for x in 100..500 {
+            m.data_mut()[y * 640 + x] = 255;
+        }
+    }
+    let cv = common::read_xy("corners/motorcycle_left__default_mask.csv");
+    let us = ours(&img, Some(&m), &CornerParams::default());
+    let (a, b) = (covered(&cv, &us), covered(&us, &cv));
+    println!("masked: opencv {} ours {} -> {a:.4} {b:.4}", cv.len(), us.len());
+    assert!(a >= 0.95 && b >= 0.95);
+    assert!(us.iter().all(|&(x, y)| (100..500).contains(&x) && (50..400).contains(&y)));
+}
+
+#[test]
+fn gray_conversion_matches_opencv_bit_for_bit() {
+    let ours = common::gray("motorcycle/im0.png");
+    let cv = common::gray("corners/motorcycle_left_gray_oracle.png");
+    assert_eq!((ours.width(), ours.height()), (cv.width(), cv.height()));
+    let diff = ours.data().iter().zip(cv.data()).filter(|(a, b)| a != b).count();
+    assert_eq!(diff, 0, "{diff} pixels differ");
+}
