@@ -14,3 +14,11 @@ pub use aerograsp_fallback as fallback;
 pub use error::{Error, Result};
 pub mod corners;
 pub mod io;
+pub mod stereo;
+pub mod backend;
+pub mod engine;
+#[cfg(feature = "gpu")]
+pub mod gpu;
+
+pub use backend::Backend;
+pub use engine::Engine;

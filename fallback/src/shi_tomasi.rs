@@ -7,7 +7,7 @@
 //! 3. [`box_horizontal_score`]: horizontal box sum, then the score `A + C - isqrt((A - C)² + 4B²)`,
 //!    twice the minimum eigenvalue of the structure tensor `[[A, B], [B, C]]` rounded up to an
 //!    integer, and the maximum score over the region of interest and the mask;
-//! 4. [`select`]: candidates whose score exceeds `quality · max` and is not smaller than any of
+//! 4. [`select_candidates`]: candidates whose score exceeds `quality · max` and is not smaller than any of
 //!    its 8 neighbours (OpenCV's threshold + 3x3 dilation test), away from the image border.
 //!
 //! The host then orders the candidates strongest first and applies the greedy `min_distance`
@@ -262,7 +262,7 @@ pub fn box_horizontal_score(
 /// Pass 4: appends every allowed pixel at least one pixel away from the image border whose score
 /// passes the quality threshold and is not below any of its 8 neighbours. The CPU visits pixels
 /// in index order; the shader appends in any order, which [`order_and_space`] makes irrelevant.
-pub fn select(
+pub fn select_candidates(
     p: &ShiTomasiParams,
     scores: &[u32],
     mask: &[u8],
@@ -292,10 +292,18 @@ pub fn select(
                     }
                 }
             }
-            if is_max && out.len() < p.max_candidates as usize {
+            if is_max {
                 out.push(Candidate { score: v, index: i as u32 });
             }
         }
+    }
+    // The shader drops candidates past the capacity in arrival order; both refuse instead.
+    if out.len() > p.max_candidates as usize {
+        return Err(KernelError::OutOfRange {
+            name: "candidates",
+            value: out.len() as i64,
+            range: "0..=max_candidates",
+        });
     }
     Ok(())
 }
@@ -400,7 +408,7 @@ pub fn candidates(
     gradients(p, img, &mut scratch.cov)?;
     box_vertical(p, &scratch.cov, &mut scratch.vsum)?;
     let max = box_horizontal_score(p, &scratch.vsum, mask, &mut scratch.scores)?;
-    select(p, &scratch.scores, mask, max, &mut scratch.candidates)?;
+    select_candidates(p, &scratch.scores, mask, max, &mut scratch.candidates)?;
     Ok(max)
 }
 

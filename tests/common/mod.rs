@@ -27,3 +27,22 @@ pub fn read_xy(rel: &str) -> Vec<(i64, i64)> {
         })
         .collect()
 }
+
+pub mod gen;
+
+/// The GPU context for parity tests. With `AEROGRASP_REQUIRE_GPU=1` (set by `.ci/run`) a missing
+/// adapter fails the test; otherwise the test says so on stderr and returns `None`.
+#[cfg(feature = "gpu")]
+pub fn gpu() -> Option<aerograsp::gpu::GpuContext> {
+    static CTX: std::sync::OnceLock<Result<aerograsp::gpu::GpuContext, String>> = std::sync::OnceLock::new();
+    let ctx = CTX.get_or_init(|| aerograsp::gpu::GpuContext::new(false).map_err(|e| e.to_string()));
+    match ctx.clone() {
+        Ok(ctx) => Some(ctx),
+        Err(e) => {
+            let required = std::env::var("AEROGRASP_REQUIRE_GPU").is_ok_and(|v| v == "1");
+            assert!(!required, "AEROGRASP_REQUIRE_GPU=1 but no GPU adapter: {e}");
+            eprintln!("no GPU adapter ({e}); GPU parity not checked (set AEROGRASP_REQUIRE_GPU=1 to fail)");
+            None
+        }
+    }
+}

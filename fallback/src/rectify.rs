@@ -1,0 +1,263 @@
+//! Image remapping through a fixed-point table: the CPU twin of `shaders/rectify.wgsl`.
+//!
+//! The table holds, for every destination pixel, the source position to sample, in pixels of the
+//! source image with [`REMAP_FRAC_BITS`] fractional bits (`value / 32` is the position, pixel
+//! centres at integer coordinates, as OpenCV's `remap`). Sampling is bilinear in integer
+//! arithmetic; a neighbour outside the source image counts as 0 (OpenCV's `BORDER_CONSTANT` with
+//! value 0), so any position at or beyond one pixel outside the image gives 0.
+
+use crate::KernelError;
+
+/// Fractional bits of the remap table's fixed-point coordinates: 5, i.e. 1/32 px, as OpenCV's
+/// `INTER_BITS`.
+pub const REMAP_FRAC_BITS: u32 = 5;
+
+/// A table coordinate that samples nothing: `-(1 << 20)`, i.e. -32768 px, far enough outside any
+/// image that every bilinear neighbour is outside and the result is 0. Rectification tables store
+/// it (in both components) for positions that fall outside the source image.
+pub const REMAP_OUTSIDE: i32 = -(1 << 20);
+
+/// Sizes of a remap, in pixels.
+// Kept in sync with shaders/rectify.wgsl (struct RemapParams, binding 0).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct RemapParams {
+    /// Width of the source image, pixels.
+    pub src_width: u32,
+    /// Height of the source image, pixels.
+    pub src_height: u32,
+    /// Width of the destination image (and of the table), pixels.
+    pub dst_width: u32,
+    /// Height of the destination image (and of the table), pixels.
+    pub dst_height: u32,
+}
+
+/// Source pixel `(x, y)`, or 0 outside the image (`BORDER_CONSTANT`, value 0).
+#[inline]
+fn fetch(params: &RemapParams, src: &[u8], x: i32, y: i32) -> u32 {
+    if x < 0 || y < 0 || x >= params.src_width as i32 || y >= params.src_height as i32 {
+        return 0;
+    }
+    let idx = y as usize * params.src_width as usize + x as usize;
+    src.get(idx).copied().unwrap_or(0) as u32
+}
+
+/// One destination pixel from its fixed-point source position `(sx, sy)` (1/32 px).
+#[inline]
+pub fn sample(params: &RemapParams, src: &[u8], sx: i32, sy: i32) -> u8 {
+    let one = 1i32 << REMAP_FRAC_BITS;
+    let mask = one - 1;
+    // Arithmetic shifts: floor for negative positions too.
+    let x0 = sx >> REMAP_FRAC_BITS;
+    let y0 = sy >> REMAP_FRAC_BITS;
+    let fx = (sx & mask) as u32;
+    let fy = (sy & mask) as u32;
+    let one = one as u32;
+    let p00 = fetch(params, src, x0, y0);
+    let p10 = fetch(params, src, x0 + 1, y0);
+    let p01 = fetch(params, src, x0, y0 + 1);
+    let p11 = fetch(params, src, x0 + 1, y0 + 1);
+    let acc = (one - fx) * (one - fy) * p00
+        + fx * (one - fy) * p10
+        + (one - fx) * fy * p01
+        + fx * fy * p11;
+    // Weights sum to 32 * 32 = 1 << 10; add half and shift to round to nearest.
+    let shift = 2 * REMAP_FRAC_BITS;
+    ((acc + (1 << (shift - 1))) >> shift) as u8
+}
+
+/// Remaps `src` (`src_width * src_height` bytes, row-major) into `dst`
+/// (`dst_width * dst_height` bytes) through `map`, which holds two `i32` per destination pixel,
+/// row-major: the source x then the source y, in pixels with [`REMAP_FRAC_BITS`] fractional bits.
+///
+/// Every destination pixel is the bilinear interpolation of its four source neighbours with
+/// 5-bit weights, `((32-fx)(32-fy) p00 + fx(32-fy) p10 + (32-fx)fy p01 + fx fy p11 + 512) >> 10`,
+/// neighbours outside the source counting as 0.
+pub fn rectify(
+    params: &RemapParams,
+    src: &[u8],
+    map: &[i32],
+    dst: &mut [u8],
+) -> Result<(), KernelError> {
+    let src_len = params.src_width as usize * params.src_height as usize;
+    let dst_len = params.dst_width as usize * params.dst_height as usize;
+    if src.len() != src_len {
+        return Err(KernelError::BadLength {
+            what: "remap source",
+            expected: src_len,
+            got: src.len(),
+        });
+    }
+    if dst.len() != dst_len {
+        return Err(KernelError::BadLength {
+            what: "remap destination",
+            expected: dst_len,
+            got: dst.len(),
+        });
+    }
+    if map.len() != 2 * dst_len {
+        return Err(KernelError::BadLength {
+            what: "remap table",
+            expected: 2 * dst_len,
+            got: map.len(),
+        });
+    }
+    // Same order as the shader: one destination pixel after the other, row-major.
+    for (i, out) in dst.iter_mut().enumerate() {
+        let sx = map[2 * i];
+        let sy = map[2 * i + 1];
+        *out = sample(params, src, sx, sy);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(w: u32, h: u32) -> RemapParams {
+        RemapParams {
+            src_width: w,
+            src_height: h,
+            dst_width: w,
+            dst_height: h,
+        }
+    }
+
+    fn identity_map(w: u32, h: u32) -> Vec<i32> {
+        let mut map = Vec::new();
+        for y in 0..h as i32 {
+            for x in 0..w as i32 {
+                map.push(x << REMAP_FRAC_BITS);
+                map.push(y << REMAP_FRAC_BITS);
+            }
+        }
+        map
+    }
+
+    fn test_image(w: u32, h: u32) -> Vec<u8> {
+        (0..w * h)
+            .map(|i| (i.wrapping_mul(2654435761) >> 24) as u8)
+            .collect()
+    }
+
+    #[test]
+    fn rectify_identity_map_gives_image_back() {
+        let (w, h) = (13, 7);
+        let src = test_image(w, h);
+        let mut dst = vec![0; (w * h) as usize];
+        rectify(&params(w, h), &src, &identity_map(w, h), &mut dst).unwrap();
+        assert_eq!(dst, src);
+    }
+
+    #[test]
+    fn rectify_half_pixel_shift_gives_rounded_average() {
+        let (w, h) = (9, 5);
+        let src = test_image(w, h);
+        let half = 1 << (REMAP_FRAC_BITS - 1);
+        // Shift by half a pixel in x: average of horizontal neighbours, rounded half up.
+        let map: Vec<i32> = identity_map(w, h)
+            .chunks(2)
+            .flat_map(|c| [c[0] + half, c[1]])
+            .collect();
+        let mut dst = vec![0; (w * h) as usize];
+        rectify(&params(w, h), &src, &map, &mut dst).unwrap();
+        for y in 0..h as usize {
+            for x in 0..w as usize - 1 {
+                let a = src[y * w as usize + x] as u32;
+                let b = src[y * w as usize + x + 1] as u32;
+                assert_eq!(
+                    dst[y * w as usize + x] as u32,
+                    (a + b + 1) / 2,
+                    "at ({x}, {y})"
+                );
+            }
+            // Last column: the right neighbour is outside and counts as 0.
+            let a = src[y * w as usize + w as usize - 1] as u32;
+            assert_eq!(dst[y * w as usize + w as usize - 1] as u32, (a + 1) / 2);
+        }
+        // Half a pixel in both directions: the average of four, rounded.
+        let map: Vec<i32> = identity_map(w, h)
+            .chunks(2)
+            .flat_map(|c| [c[0] + half, c[1] + half])
+            .collect();
+        rectify(&params(w, h), &src, &map, &mut dst).unwrap();
+        let p = |x: usize, y: usize| src[y * w as usize + x] as u32;
+        for y in 0..h as usize - 1 {
+            for x in 0..w as usize - 1 {
+                let sum = p(x, y) + p(x + 1, y) + p(x, y + 1) + p(x + 1, y + 1);
+                assert_eq!(dst[y * w as usize + x] as u32, (sum + 2) / 4);
+            }
+        }
+    }
+
+    #[test]
+    fn rectify_out_of_range_gives_zero() {
+        let (w, h) = (6, 4);
+        let src = vec![255u8; (w * h) as usize];
+        let one = 1 << REMAP_FRAC_BITS;
+        let far = -1 << 20;
+        let positions = [
+            (-one, 0),
+            (0, -one),
+            (w as i32 * one, 0),
+            (0, h as i32 * one),
+            (far, far),
+            (-3 * one / 2, 2 * one),
+            (i32::MIN, i32::MAX),
+            (i32::MAX, i32::MIN),
+        ];
+        let map: Vec<i32> = positions.iter().flat_map(|&(x, y)| [x, y]).collect();
+        let p = RemapParams {
+            src_width: w,
+            src_height: h,
+            dst_width: positions.len() as u32,
+            dst_height: 1,
+        };
+        let mut dst = vec![1u8; positions.len()];
+        rectify(&p, &src, &map, &mut dst).unwrap();
+        assert_eq!(dst, vec![0; positions.len()]);
+        // Half a pixel outside the left edge: half of the edge pixel.
+        let map = [-one / 2, 0];
+        let p = RemapParams {
+            src_width: w,
+            src_height: h,
+            dst_width: 1,
+            dst_height: 1,
+        };
+        let mut dst = [0u8];
+        rectify(&p, &src, &map, &mut dst).unwrap();
+        assert_eq!(dst[0], 128);
+    }
+
+    #[test]
+    fn rectify_checks_lengths() {
+        let p = params(4, 3);
+        let mut dst = vec![0; 12];
+        let map = identity_map(4, 3);
+        assert!(matches!(
+            rectify(&p, &[0; 11], &map, &mut dst),
+            Err(KernelError::BadLength {
+                expected: 12,
+                got: 11,
+                ..
+            })
+        ));
+        assert!(matches!(
+            rectify(&p, &[0; 12], &map[..23], &mut dst),
+            Err(KernelError::BadLength {
+                expected: 24,
+                got: 23,
+                ..
+            })
+        ));
+        assert!(matches!(
+            rectify(&p, &[0; 12], &map, &mut dst[..10]),
+            Err(KernelError::BadLength {
+                expected: 12,
+                got: 10,
+                ..
+            })
+        ));
+    }
+}

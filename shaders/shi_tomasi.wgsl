@@ -1,0 +1,214 @@
+// Shi–Tomasi corners (OpenCV goodFeaturesToTrack semantics) in exact integer arithmetic.
+// Twin of fallback/src/shi_tomasi.rs: the entry points are its passes, in order, with the same
+// loops, bounds and tie-breaks. Nothing here uses floating point, so every GPU computes the same
+// bits as the CPU port.
+
+// Kept in sync with aerograsp_fallback::shi_tomasi::ShiTomasiParams.
+struct ShiTomasiParams {
+    width: u32,
+    height: u32,
+    block_size: u32,
+    quality_fp: u32,
+    roi_x0: u32,
+    roi_y0: u32,
+    roi_x1: u32,
+    roi_y1: u32,
+    use_mask: u32,
+    max_candidates: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+struct State {
+    max_score: atomic<u32>,
+    count: atomic<u32>,
+}
+
+const QUALITY_SHIFT: u32 = 24u;
+
+@group(0) @binding(0) var<uniform> params: ShiTomasiParams;
+// Grey image, 4 pixels per word, little-endian.
+@group(0) @binding(1) var<storage, read> img: array<u32>;
+// Per pixel: Ix², Ix·Iy, Iy², 0.
+@group(0) @binding(2) var<storage, read_write> cov: array<vec4<i32>>;
+// Per pixel: vertical window sums of cov.
+@group(0) @binding(3) var<storage, read_write> vsum: array<vec4<i32>>;
+// Mask, packed as img; non-zero allows a corner.
+@group(0) @binding(4) var<storage, read> mask: array<u32>;
+@group(0) @binding(5) var<storage, read_write> scores: array<u32>;
+@group(0) @binding(6) var<storage, read_write> state: State;
+// (score, pixel index) in arrival order; the host sorts.
+@group(0) @binding(7) var<storage, read_write> candidates: array<vec2<u32>>;
+
+// OpenCV BORDER_REFLECT_101.
+fn reflect101(i0: i32, n: i32) -> i32 {
+    if (n == 1) {
+        return 0;
+    }
+    var i = i0;
+    while (i < 0 || i >= n) {
+        if (i < 0) {
+            i = -i;
+        } else {
+            i = 2 * n - 2 - i;
+        }
+    }
+    return i;
+}
+
+fn px(x: i32, y: i32) -> i32 {
+    let i = u32(y) * params.width + u32(x);
+    return i32((img[i >> 2u] >> ((i & 3u) * 8u)) & 0xffu);
+}
+
+// 32 x 32 -> 64-bit product as (low, high) words.
+fn mul_wide(a: u32, b: u32) -> vec2<u32> {
+    let a0 = a & 0xffffu;
+    let a1 = a >> 16u;
+    let b0 = b & 0xffffu;
+    let b1 = b >> 16u;
+    let p00 = a0 * b0;
+    let p01 = a0 * b1;
+    let p10 = a1 * b0;
+    let p11 = a1 * b1;
+    let mid = (p00 >> 16u) + (p01 & 0xffffu) + (p10 & 0xffffu);
+    let lo = (p00 & 0xffffu) | (mid << 16u);
+    let hi = p11 + (p01 >> 16u) + (p10 >> 16u) + (mid >> 16u);
+    return vec2<u32>(lo, hi);
+}
+
+fn add64(a: vec2<u32>, b: vec2<u32>) -> vec2<u32> {
+    let lo = a.x + b.x;
+    let carry = select(0u, 1u, lo < a.x);
+    return vec2<u32>(lo, a.y + b.y + carry);
+}
+
+fn le64(a: vec2<u32>, b: vec2<u32>) -> bool {
+    return a.y < b.y || (a.y == b.y && a.x <= b.x);
+}
+
+// floor(sqrt(d)), built bit by bit: keep a bit when its square still fits.
+fn isqrt64(d: vec2<u32>) -> u32 {
+    var r = 0u;
+    for (var i = 31i; i >= 0i; i--) {
+        let c = r | (1u << u32(i));
+        if (le64(mul_wide(c, c), d)) {
+            r = c;
+        }
+    }
+    return r;
+}
+
+// a + c - isqrt((a - c)² + 4b²): twice the minimum eigenvalue, rounded up.
+fn score(a: i32, b: i32, c: i32) -> u32 {
+    let amc = u32(abs(a - c));
+    let b2 = u32(abs(2i * b));
+    let d = add64(mul_wide(amc, amc), mul_wide(b2, b2));
+    let s = a + c - i32(isqrt64(d));
+    return u32(max(s, 0i));
+}
+
+// score > quality · max, in 64-bit integers.
+fn above_threshold(v: u32, mx: u32, quality_fp: u32) -> bool {
+    let lhs = vec2<u32>(v << QUALITY_SHIFT, v >> (32u - QUALITY_SHIFT));
+    return !le64(lhs, mul_wide(mx, quality_fp));
+}
+
+fn allowed(x: u32, y: u32) -> bool {
+    let in_roi = x >= params.roi_x0 && x < params.roi_x1 && y >= params.roi_y0 && y < params.roi_y1;
+    if (!in_roi) {
+        return false;
+    }
+    if (params.use_mask == 0u) {
+        return true;
+    }
+    let i = y * params.width + x;
+    return ((mask[i >> 2u] >> ((i & 3u) * 8u)) & 0xffu) != 0u;
+}
+
+@compute @workgroup_size(16, 16)
+fn gradients(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.width || gid.y >= params.height) {
+        return;
+    }
+    let w = i32(params.width);
+    let h = i32(params.height);
+    let x = i32(gid.x);
+    let y = i32(gid.y);
+    let ym = reflect101(y - 1, h);
+    let yp = reflect101(y + 1, h);
+    let xm = reflect101(x - 1, w);
+    let xp = reflect101(x + 1, w);
+    let dx = (px(xp, ym) - px(xm, ym)) + 2 * (px(xp, y) - px(xm, y)) + (px(xp, yp) - px(xm, yp));
+    let dy = (px(xm, yp) - px(xm, ym)) + 2 * (px(x, yp) - px(x, ym)) + (px(xp, yp) - px(xp, ym));
+    cov[y * w + x] = vec4<i32>(dx * dx, dx * dy, dy * dy, 0);
+}
+
+@compute @workgroup_size(16, 16)
+fn box_vertical(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.width || gid.y >= params.height) {
+        return;
+    }
+    let w = i32(params.width);
+    let h = i32(params.height);
+    let bs = i32(params.block_size);
+    let anchor = bs / 2;
+    let x = i32(gid.x);
+    let y = i32(gid.y);
+    var s = vec4<i32>(0);
+    for (var k = 0; k < bs; k++) {
+        let yy = reflect101(y - anchor + k, h);
+        let c = cov[yy * w + x];
+        s = vec4<i32>(s.x + c.x, s.y + c.y, s.z + c.z, 0);
+    }
+    vsum[y * w + x] = s;
+}
+
+@compute @workgroup_size(16, 16)
+fn box_horizontal_score(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= params.width || gid.y >= params.height) {
+        return;
+    }
+    let w = i32(params.width);
+    let bs = i32(params.block_size);
+    let anchor = bs / 2;
+    let x = i32(gid.x);
+    let y = i32(gid.y);
+    var s = vec3<i32>(0);
+    for (var k = 0; k < bs; k++) {
+        let xx = reflect101(x - anchor + k, w);
+        let c = vsum[y * w + xx];
+        s = vec3<i32>(s.x + c.x, s.y + c.y, s.z + c.z);
+    }
+    let v = score(s.x, s.y, s.z);
+    scores[y * w + x] = v;
+    if (allowed(gid.x, gid.y)) {
+        atomicMax(&state.max_score, v);
+    }
+}
+
+@compute @workgroup_size(16, 16)
+fn select_candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let x = gid.x;
+    let y = gid.y;
+    if (x < 1u || y < 1u || x + 1u >= params.width || y + 1u >= params.height) {
+        return;
+    }
+    let w = params.width;
+    let i = y * w + x;
+    let v = scores[i];
+    if (!allowed(x, y) || !above_threshold(v, atomicLoad(&state.max_score), params.quality_fp)) {
+        return;
+    }
+    for (var dy = 0u; dy < 3u; dy++) {
+        for (var dx = 0u; dx < 3u; dx++) {
+            if (scores[(y + dy - 1u) * w + (x + dx - 1u)] > v) {
+                return;
+            }
+        }
+    }
+    let slot = atomicAdd(&state.count, 1u);
+    if (slot < params.max_candidates) {
+        candidates[slot] = vec2<u32>(v, i);
+    }
+}

@@ -1,0 +1,195 @@
+//! [`Engine`]: the stereo front end on the backend chosen once, with every buffer reused across
+//! frames.
+
+use crate::backend::Backend;
+use crate::calib::{Rectification, RectifiedStereo};
+use crate::corners::{Corner, CornerParams, CpuShiTomasi};
+use crate::fallback::epipolar_ssd::{SsdMatch, SsdParams, SsdPoint};
+use crate::fallback::rectify::{self as remap, RemapParams};
+use crate::fallback::GrayImage;
+use crate::stereo::{self, CpuMatcher, MatchParams, StereoMatch};
+use crate::{Error, Result};
+
+#[cfg(feature = "gpu")]
+use crate::gpu::{epipolar_ssd::GpuEpipolarSsd, rectify::GpuRectify, shi_tomasi::GpuShiTomasi, GpuContext};
+
+#[cfg(feature = "gpu")]
+struct GpuStages {
+    ctx: GpuContext,
+    corners: GpuShiTomasi,
+    matcher: GpuEpipolarSsd,
+}
+
+/// The kernels of the stereo front end on one backend. Build it once and feed it frames.
+pub struct Engine {
+    cpu_corners: CpuShiTomasi,
+    cpu_matcher: CpuMatcher,
+    #[cfg(feature = "gpu")]
+    gpu: Option<GpuStages>,
+}
+
+impl std::fmt::Debug for Engine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.description())
+    }
+}
+
+impl Engine {
+    /// Resolves `backend`: `Cpu` always works; `Gpu` opens any adapter (software ones included)
+    /// or fails with [`Error::NoAdapter`]; `Auto` takes a hardware adapter when there is one and
+    /// the CPU otherwise.
+    pub fn new(backend: Backend) -> Result<Self> {
+        let mut engine = Self {
+            cpu_corners: CpuShiTomasi::default(),
+            cpu_matcher: CpuMatcher::default(),
+            #[cfg(feature = "gpu")]
+            gpu: None,
+        };
+        match backend {
+            Backend::Cpu => {}
+            #[cfg(feature = "gpu")]
+            Backend::Gpu => engine.gpu = Some(Self::open_gpu(false)?),
+            #[cfg(feature = "gpu")]
+            Backend::Auto => engine.gpu = Self::open_gpu(true).ok(),
+            #[cfg(not(feature = "gpu"))]
+            Backend::Gpu => {
+                return Err(Error::NoAdapter("aerograsp was built without the `gpu` feature".into()))
+            }
+            #[cfg(not(feature = "gpu"))]
+            Backend::Auto => {}
+        }
+        Ok(engine)
+    }
+
+    #[cfg(feature = "gpu")]
+    fn open_gpu(hardware_only: bool) -> Result<GpuStages> {
+        let ctx = GpuContext::new(hardware_only)?;
+        let corners = GpuShiTomasi::new(&ctx)?;
+        let matcher = GpuEpipolarSsd::new(&ctx)?;
+        Ok(GpuStages { ctx, corners, matcher })
+    }
+
+    /// True when the kernels run on a GPU adapter.
+    pub fn is_gpu(&self) -> bool {
+        #[cfg(feature = "gpu")]
+        {
+            self.gpu.is_some()
+        }
+        #[cfg(not(feature = "gpu"))]
+        {
+            false
+        }
+    }
+
+    /// `cpu`, or `gpu: ADAPTER (BACKEND)`.
+    pub fn description(&self) -> String {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            return format!("gpu: {}", g.ctx.adapter_name());
+        }
+        "cpu".to_string()
+    }
+
+    /// Shi–Tomasi corners of `img`, strongest first. `mask`: non-zero pixels may hold corners.
+    pub fn corners(&mut self, img: &GrayImage, mask: Option<&GrayImage>, params: &CornerParams) -> Result<Vec<Corner>> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.corners.detect(img, mask, params);
+        }
+        self.cpu_corners.detect(img, mask, params)
+    }
+
+    /// The kernel's integer results for `points` on a rectified pair.
+    pub fn match_raw(&mut self, left: &GrayImage, right: &GrayImage, points: &[SsdPoint], kp: &SsdParams) -> Result<Vec<SsdMatch>> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.matcher.match_raw(left, right, points, kp).map(<[SsdMatch]>::to_vec);
+        }
+        self.cpu_matcher.match_raw(left, right, points, kp).map(<[SsdMatch]>::to_vec)
+    }
+
+    /// Matches `corners` of the rectified left image in the rectified right image and
+    /// triangulates them with `calib`.
+    pub fn match_corners(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+        corners: &[Corner],
+        params: &MatchParams,
+        calib: &RectifiedStereo,
+    ) -> Result<Vec<StereoMatch>> {
+        stereo::check_pair(left, right)?;
+        if (left.width(), left.height()) != (calib.width, calib.height) {
+            return Err(Error::SizeMismatch {
+                left_width: left.width(),
+                left_height: left.height(),
+                right_width: calib.width,
+                right_height: calib.height,
+            });
+        }
+        let points = stereo::points_of(corners);
+        let kp = params.kernel_params(left.width(), left.height(), points.len())?;
+        let raw = self.match_raw(left, right, &points, &kp)?;
+        Ok(stereo::finish(&points, &raw, &kp, params, calib))
+    }
+
+    /// A rectifier for a raw pair, on this engine's backend, holding both tables.
+    pub fn rectifier(&self, rect: &Rectification) -> Result<Rectifier> {
+        let params = rect.remap_params();
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            let left = GpuRectify::new(&g.ctx, &params, &rect.left_map)?;
+            let right = GpuRectify::new(&g.ctx, &params, &rect.right_map)?;
+            return Ok(Rectifier { params, inner: RectifierInner::Gpu(Box::new((left, right))) });
+        }
+        Ok(Rectifier {
+            params,
+            inner: RectifierInner::Cpu(rect.left_map.clone(), rect.right_map.clone()),
+        })
+    }
+}
+
+enum RectifierInner {
+    Cpu(Vec<i32>, Vec<i32>),
+    #[cfg(feature = "gpu")]
+    Gpu(Box<(GpuRectify, GpuRectify)>),
+}
+
+/// Remaps raw stereo pairs into rectified ones (see [`Engine::rectifier`]).
+pub struct Rectifier {
+    params: RemapParams,
+    inner: RectifierInner,
+}
+
+impl std::fmt::Debug for Rectifier {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Rectifier").field("params", &self.params).finish()
+    }
+}
+
+impl Rectifier {
+    /// The rectified left and right images.
+    pub fn rectify_pair(&self, left: &GrayImage, right: &GrayImage) -> Result<(GrayImage, GrayImage)> {
+        stereo::check_pair(left, right)?;
+        match &self.inner {
+            RectifierInner::Cpu(lm, rm) => {
+                let p = &self.params;
+                if (left.width(), left.height()) != (p.src_width, p.src_height) {
+                    return Err(Error::SizeMismatch {
+                        left_width: p.src_width,
+                        left_height: p.src_height,
+                        right_width: left.width(),
+                        right_height: left.height(),
+                    });
+                }
+                let mut out_l = GrayImage::zeros(p.dst_width, p.dst_height);
+                let mut out_r = GrayImage::zeros(p.dst_width, p.dst_height);
+                remap::rectify(p, left.data(), lm, out_l.data_mut())?;
+                remap::rectify(p, right.data(), rm, out_r.data_mut())?;
+                Ok((out_l, out_r))
+            }
+            #[cfg(feature = "gpu")]
+            RectifierInner::Gpu(g) => Ok((g.0.rectify(left)?, g.1.rectify(right)?)),
+        }
+    }
+}

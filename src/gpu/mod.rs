@@ -1,0 +1,264 @@
+//! GPU host code: one [`GpuContext`] holding the device and queue, and one pipeline object per
+//! kernel (`shaders/NAME.wgsl` is driven by `src/gpu/NAME.rs`) with persistent buffers.
+//!
+//! Transfers are explicit: each pipeline uploads its inputs and reads back its outputs in its
+//! `run`-style methods and nowhere else.
+
+pub mod epipolar_ssd;
+pub mod rectify;
+pub mod shi_tomasi;
+
+use std::sync::{Arc, Mutex};
+
+use wgpu::util::DeviceExt;
+
+use crate::{Error, Result};
+
+/// WGSL sources, embedded at build time.
+pub mod shaders {
+    /// `shaders/shi_tomasi.wgsl`.
+    pub const SHI_TOMASI: &str = include_str!("../../shaders/shi_tomasi.wgsl");
+    /// `shaders/epipolar_ssd.wgsl`.
+    pub const EPIPOLAR_SSD: &str = include_str!("../../shaders/epipolar_ssd.wgsl");
+    /// `shaders/rectify.wgsl`.
+    pub const RECTIFY: &str = include_str!("../../shaders/rectify.wgsl");
+}
+
+/// Device, queue and the adapter they came from. Cheap to clone (wgpu handles are shared).
+#[derive(Clone, Debug)]
+pub struct GpuContext {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    lost: Arc<Mutex<Option<String>>>,
+}
+
+impl GpuContext {
+    /// Opens the best adapter: Vulkan, or GL when Vulkan has none. With
+    /// `hardware_only`, software adapters (lavapipe, llvmpipe) are refused. The device asks for
+    /// WebGPU's downlevel limits only, so a software Vulkan driver suffices.
+    pub fn new(hardware_only: bool) -> Result<Self> {
+        // Vulkan first; GL only when Vulkan has no adapter (its EGL probing is noisy and slow).
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = wgpu::Backends::VULKAN;
+        let mut instance = wgpu::Instance::new(desc);
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::VULKAN));
+        if adapters.is_empty() {
+            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+            desc.backends = wgpu::Backends::GL;
+            instance = wgpu::Instance::new(desc);
+            adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::GL));
+        }
+        let rank = |a: &wgpu::Adapter| {
+            let i = a.get_info();
+            let kind = match i.device_type {
+                wgpu::DeviceType::DiscreteGpu => 0,
+                wgpu::DeviceType::IntegratedGpu => 1,
+                wgpu::DeviceType::VirtualGpu => 2,
+                wgpu::DeviceType::Other => 3,
+                wgpu::DeviceType::Cpu => 4,
+            };
+            // Prefer Vulkan over GL for the same kind of device.
+            (kind, i.backend != wgpu::Backend::Vulkan)
+        };
+        let mut candidates: Vec<wgpu::Adapter> = adapters
+            .into_iter()
+            .filter(|a| a.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS))
+            .filter(|a| !hardware_only || a.get_info().device_type != wgpu::DeviceType::Cpu)
+            .collect();
+        candidates.sort_by_key(rank);
+        let adapter = candidates.into_iter().next().ok_or_else(|| {
+            Error::NoAdapter(if hardware_only {
+                "no hardware adapter with compute shaders".into()
+            } else {
+                "no adapter with compute shaders (install mesa-vulkan-drivers for lavapipe)".into()
+            })
+        })?;
+        let info = adapter.get_info();
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("aerograsp"),
+            required_features: wgpu::Features::empty(),
+            required_limits: wgpu::Limits::downlevel_defaults(),
+            ..Default::default()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+            .map_err(|e| Error::NoAdapter(format!("{}: {e}", info.name)))?;
+        let lost = Arc::new(Mutex::new(None));
+        let flag = lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut g) = flag.lock() {
+                *g = Some(format!("device lost ({reason:?}): {message}"));
+            }
+        });
+        Ok(Self { device, queue, info, lost })
+    }
+
+    /// Adapter name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)`.
+    pub fn adapter_name(&self) -> String {
+        format!("{} ({:?})", self.info.name, self.info.backend)
+    }
+
+    /// True for a software adapter such as lavapipe.
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// The wgpu device.
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    /// The wgpu queue.
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    fn check_lost(&self) -> Result<()> {
+        match self.lost.lock() {
+            Ok(g) => match g.as_ref() {
+                Some(m) => Err(Error::Gpu(m.clone())),
+                None => Ok(()),
+            },
+            Err(_) => Err(Error::Gpu("device-lost flag poisoned".into())),
+        }
+    }
+
+    /// Runs `f` inside validation and out-of-memory error scopes and turns a captured error or a
+    /// lost device into [`Error::Gpu`].
+    pub(crate) fn scoped<T>(&self, what: &str, f: impl FnOnce() -> T) -> Result<T> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let v = pollster::block_on(val.pop());
+        let o = pollster::block_on(oom.pop());
+        if let Some(e) = v.or(o) {
+            return Err(Error::Gpu(format!("{what}: {e}")));
+        }
+        self.check_lost()?;
+        Ok(out)
+    }
+
+    /// Compiles `entry` of a WGSL `source` into a compute pipeline with an automatic layout.
+    pub(crate) fn pipeline(&self, label: &str, source: &str, entries: &[&str]) -> Result<Vec<wgpu::ComputePipeline>> {
+        self.scoped(label, || {
+            let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
+            entries
+                .iter()
+                .map(|entry| {
+                    self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                        label: Some(entry),
+                        layout: None,
+                        module: &module,
+                        entry_point: Some(entry),
+                        compilation_options: Default::default(),
+                        cache: None,
+                    })
+                })
+                .collect()
+        })
+    }
+
+    /// A storage buffer of `size` bytes (at least 4) that can be copied from and written to.
+    pub(crate) fn storage(&self, label: &str, size: u64) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: size.max(4).next_multiple_of(4),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// A uniform buffer holding `value`.
+    pub(crate) fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        })
+    }
+
+    /// A readback buffer of `size` bytes.
+    pub(crate) fn staging(&self, label: &str, size: u64) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: size.max(4).next_multiple_of(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// Copies `size` bytes of `src` into `staging`, waits, and returns them: the one readback
+    /// ritual (copy, map, poll, read, unmap).
+    pub(crate) fn read(&self, src: &wgpu::Buffer, staging: &wgpu::Buffer, size: u64) -> Result<Vec<u8>> {
+        let size4 = size.next_multiple_of(4);
+        if size4 == 0 {
+            return Ok(Vec::new());
+        }
+        self.scoped("readback", || {
+            let mut enc = self.device.create_command_encoder(&Default::default());
+            enc.copy_buffer_to_buffer(src, 0, staging, 0, size4);
+            self.queue.submit([enc.finish()]);
+        })?;
+        let slice = staging.slice(..size4);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(format!("poll: {e}")))?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("map callback dropped".into()))?
+            .map_err(|e| Error::Gpu(format!("map: {e}")))?;
+        let out = {
+            let view = slice.get_mapped_range().map_err(|e| Error::Gpu(format!("map range: {e}")))?;
+            view[..size as usize].to_vec()
+        };
+        staging.unmap();
+        self.check_lost()?;
+        Ok(out)
+    }
+
+    /// Encodes one compute pass per `(pipeline, bind group, workgroups)` and submits them.
+    pub(crate) fn dispatch(&self, label: &str, passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])]) -> Result<()> {
+        self.scoped(label, || {
+            let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+            for (pipeline, group, [x, y, z]) in passes {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+                pass.set_pipeline(pipeline);
+                pass.set_bind_group(0, *group, &[]);
+                pass.dispatch_workgroups(*x, *y, *z);
+            }
+            self.queue.submit([enc.finish()]);
+        })
+    }
+
+    /// A bind group for group 0 of `pipeline` from `(binding, buffer)` pairs.
+    pub(crate) fn bind(&self, label: &str, pipeline: &wgpu::ComputePipeline, entries: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = entries
+            .iter()
+            .map(|(binding, buffer)| wgpu::BindGroupEntry { binding: *binding, resource: buffer.as_entire_binding() })
+            .collect();
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(label),
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &entries,
+        })
+    }
+}
+
+/// Packs bytes four to a little-endian word, as the shaders read images.
+pub fn pack_bytes(bytes: &[u8]) -> Vec<u32> {
+    bytes
+        .chunks(4)
+        .map(|c| c.iter().enumerate().fold(0u32, |w, (i, &b)| w | (u32::from(b) << (8 * i))))
+        .collect()
+}
+
+/// Workgroup counts covering `n` items with groups of `size`.
+pub(crate) fn groups(n: u32, size: u32) -> u32 {
+    n.div_ceil(size).max(1)
+}

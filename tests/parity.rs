@@ -1,0 +1,156 @@
+//! CPU ≡ GPU: every kernel's whole output, bit for bit, on random inputs and real images.
+//!
+//! Tolerance for float fields: none. Every value that the kernels produce is an integer; the
+//! floats reported to users (sub-pixel disparity, normalised score, eigenvalue, X/Y/Z) are computed
+//! on the host from those integers by the same code for both backends, so they are bit-identical
+//! too, and the tests assert exact equality.
+#![cfg(feature = "gpu")]
+
+mod common;
+
+use aerograsp::corners::{CornerParams, CpuShiTomasi, Roi};
+use aerograsp::fallback::epipolar_ssd::{self as ssd, SsdParams, SsdPoint};
+use aerograsp::fallback::rectify::{self as remap, RemapParams};
+use aerograsp::fallback::shi_tomasi::{self as st, ShiTomasiScratch};
+use aerograsp::gpu::epipolar_ssd::GpuEpipolarSsd;
+use aerograsp::gpu::rectify::GpuRectify;
+use aerograsp::gpu::shi_tomasi::GpuShiTomasi;
+use aerograsp::{Backend, Engine};
+use common::gen::{self, Rng};
+use proptest::prelude::*;
+
+fn sorted(mut v: Vec<st::Candidate>) -> Vec<st::Candidate> {
+    v.sort_by_key(|c| (c.index, c.score));
+    v
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 40, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn shi_tomasi_cpu_equals_gpu(
+        w in 3u32..72, h in 3u32..56, seed in any::<u64>(), kind in 0u8..4,
+        block in prop_oneof![1u32..8, Just(31u32)], quality in 0.001f64..0.6,
+        min_distance in 0.0f64..9.0, max_corners in 0usize..60,
+        use_mask in any::<bool>(), use_roi in any::<bool>(),
+    ) {
+        let Some(ctx) = common::gpu() else { return Ok(()); };
+        let img = gen::image(w, h, seed, kind);
+        let mask = use_mask.then(|| gen::mask(w, h, seed, 60));
+        let mut rng = Rng(seed);
+        let roi = use_roi.then(|| {
+            let (x, y) = (rng.range(0, w as i64) as u32, rng.range(0, h as i64) as u32);
+            Roi { x, y, width: rng.range(1, (w - x) as i64 + 1) as u32, height: rng.range(1, (h - y) as i64 + 1) as u32 }
+        });
+        let params = CornerParams { max_corners, quality, min_distance, block_size: block, roi };
+        let kp = params.kernel_params(w, h, use_mask).unwrap();
+
+        let mut scratch = ShiTomasiScratch::default();
+        let mask_bytes = mask.as_ref().map(|m| m.data()).unwrap_or(&[]);
+        let cpu_max = st::candidates(&kp, img.data(), mask_bytes, &mut scratch).unwrap();
+
+        let mut g = GpuShiTomasi::new(&ctx).unwrap();
+        let (gpu_max, gpu_cands) = g.candidates(&kp, img.data(), mask.as_ref().map(|m| m.data())).unwrap();
+
+        // Intermediate buffers, whole.
+        let mut cov = vec![[0i32; 4]; kp.len()];
+        st::gradients(&kp, img.data(), &mut cov).unwrap();
+        prop_assert_eq!(&g.read_gradients().unwrap(), &cov);
+        let mut vsum = vec![[0i32; 4]; kp.len()];
+        st::box_vertical(&kp, &cov, &mut vsum).unwrap();
+        prop_assert_eq!(&g.read_window_sums().unwrap(), &vsum);
+        prop_assert_eq!(&g.read_scores().unwrap(), &scratch.scores().to_vec());
+        prop_assert_eq!(gpu_max, cpu_max);
+        prop_assert_eq!(sorted(gpu_cands), sorted(scratch.candidates().to_vec()));
+
+        // The final list, through the public detectors.
+        let cpu = CpuShiTomasi::default().detect(&img, mask.as_ref(), &params).unwrap();
+        let gpu = g.detect(&img, mask.as_ref(), &params).unwrap();
+        prop_assert_eq!(gpu, cpu);
+    }
+
+    #[test]
+    fn epipolar_ssd_cpu_equals_gpu(
+        w in 8u32..96, h in 3u32..40, seed in any::<u64>(), half in 0u32..=7,
+        min_d in -6i32..20, span in 0i32..40, max_ssd in prop_oneof![Just(u32::MAX - 1), 0u32..200_000],
+        uniqueness in 0u32..=100, lr in any::<bool>(), lr_tolerance in 0u32..3, npts in 0usize..120,
+        noise in 0i64..20,
+    ) {
+        let Some(ctx) = common::gpu() else { return Ok(()); };
+        let (left, right) = gen::pair(w, h, seed, 24, noise);
+        let mut rng = Rng(seed ^ 0xabc);
+        // Points anywhere, including where the template leaves the image.
+        let points: Vec<SsdPoint> = (0..npts)
+            .map(|_| SsdPoint { x: rng.range(0, w as i64) as u32, y: rng.range(0, h as i64) as u32 })
+            .collect();
+        let kp = SsdParams {
+            width: w, height: h, half, num_points: npts as u32, min_disparity: min_d,
+            max_disparity: min_d + span, max_ssd, uniqueness, lr_check: u32::from(lr), lr_tolerance, _pad: [0; 2],
+        };
+        let mut cpu = Vec::new();
+        ssd::epipolar_ssd(&kp, left.data(), right.data(), &points, &mut cpu).unwrap();
+        let mut g = GpuEpipolarSsd::new(&ctx).unwrap();
+        let gpu = g.match_raw(&left, &right, &points, &kp).unwrap().to_vec();
+        prop_assert_eq!(gpu, cpu);
+    }
+
+    #[test]
+    fn rectify_cpu_equals_gpu(
+        sw in 1u32..60, sh in 1u32..40, dw in 1u32..60, dh in 1u32..40, seed in any::<u64>(), kind in 0u8..4,
+    ) {
+        let Some(ctx) = common::gpu() else { return Ok(()); };
+        let src = gen::image(sw, sh, seed, kind);
+        let p = RemapParams { src_width: sw, src_height: sh, dst_width: dw, dst_height: dh };
+        let mut rng = Rng(seed);
+        // Positions from 2 px outside to 2 px beyond the source, plus the "outside" sentinel.
+        let map: Vec<i32> = (0..dw * dh)
+            .flat_map(|_| {
+                if rng.next() % 50 == 0 {
+                    [remap::REMAP_OUTSIDE, remap::REMAP_OUTSIDE]
+                } else {
+                    [rng.range(-64, (sw as i64 + 2) * 32) as i32, rng.range(-64, (sh as i64 + 2) * 32) as i32]
+                }
+            })
+            .collect();
+        let mut cpu = vec![0u8; (dw * dh) as usize];
+        remap::rectify(&p, src.data(), &map, &mut cpu).unwrap();
+        let gpu = GpuRectify::new(&ctx, &p, &map).unwrap().rectify(&src).unwrap();
+        prop_assert_eq!(gpu.data(), &cpu[..]);
+    }
+}
+
+#[test]
+fn isqrt_fast_equals_bitwise_reference() {
+    let mut rng = Rng(7);
+    for _ in 0..200_000 {
+        let d = rng.next() >> (2 + rng.next() % 40);
+        assert_eq!(st::isqrt(d), st::isqrt_bitwise(d), "{d}");
+    }
+}
+
+/// Real 640x480 images and the full front end (corners, matching, triangulation) through the
+/// public [`Engine`] on both backends: identical corner lists and identical match lists.
+#[test]
+fn real_images_engine_cpu_equals_gpu() {
+    let Some(_) = common::gpu() else { return };
+    let mut cpu = Engine::new(Backend::Cpu).unwrap();
+    let mut gpu = Engine::new(Backend::Gpu).unwrap();
+    assert!(gpu.is_gpu());
+    for name in ["motorcycle_left", "gravel", "brick", "rocket"] {
+        let img = common::gray(&format!("corners/{name}.png"));
+        for p in [CornerParams::default(), CornerParams { block_size: 3, quality: 0.05, min_distance: 10.0, ..Default::default() }] {
+            let a = cpu.corners(&img, None, &p).unwrap();
+            let b = gpu.corners(&img, None, &p).unwrap();
+            assert_eq!(a, b, "{name}");
+        }
+    }
+    let left = common::gray("motorcycle/im0.png");
+    let right = common::gray("motorcycle/im1.png");
+    let calib = aerograsp::calib::read_middlebury(&common::data("motorcycle/calib.txt")).unwrap();
+    let corners = cpu.corners(&left, None, &CornerParams::default()).unwrap();
+    let mp = aerograsp::stereo::MatchParams { min_disparity: 0, max_disparity: 70, ..Default::default() };
+    let a = cpu.match_corners(&left, &right, &corners, &mp, &calib).unwrap();
+    let b = gpu.match_corners(&left, &right, &corners, &mp, &calib).unwrap();
+    assert!(a.len() > 500);
+    assert_eq!(a, b);
+}
