@@ -1186,6 +1186,8 @@ impl StereoCalibration {
 // ---------------------------------------------------------------------------------------------
 
 /// A stereo calibration as the pipeline receives it.
+// Loaded once per run; boxing the large variant would only complicate matching on it.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Calibration {
     /// The images are already rectified (Middlebury `calib.txt`).

@@ -168,13 +168,13 @@ mod tests {
                 let b = src[y * w as usize + x + 1] as u32;
                 assert_eq!(
                     dst[y * w as usize + x] as u32,
-                    (a + b + 1) / 2,
+                    (a + b).div_ceil(2),
                     "at ({x}, {y})"
                 );
             }
             // Last column: the right neighbour is outside and counts as 0.
             let a = src[y * w as usize + w as usize - 1] as u32;
-            assert_eq!(dst[y * w as usize + w as usize - 1] as u32, (a + 1) / 2);
+            assert_eq!(dst[y * w as usize + w as usize - 1] as u32, a.div_ceil(2));
         }
         // Half a pixel in both directions: the average of four, rounded.
         let map: Vec<i32> = identity_map(w, h)

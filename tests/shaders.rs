@@ -1,0 +1,138 @@
+//! CPU-only checks of every WGSL kernel: naga parses and validates it, and each struct shared
+//! with Rust has the Rust struct's size and field offsets.
+
+use std::mem::{offset_of, size_of};
+
+use aerograsp::fallback::epipolar_ssd::{SsdMatch, SsdParams};
+use aerograsp::fallback::rectify::RemapParams;
+use aerograsp::fallback::shi_tomasi::ShiTomasiParams;
+
+fn module(name: &str) -> naga::Module {
+    let path = format!("{}/shaders/{name}.wgsl", env!("CARGO_MANIFEST_DIR"));
+    let source = std::fs::read_to_string(&path).unwrap();
+    let module = naga::front::wgsl::parse_str(&source).unwrap_or_else(|e| panic!("{path}: {}", e.emit_to_string(&source)));
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{path}: {e:?}"));
+    module
+}
+
+/// Asserts that WGSL struct `name` has size `size` and exactly the members `fields` at the
+/// given offsets, in order.
+fn assert_layout(m: &naga::Module, name: &str, size: usize, fields: &[(&str, usize)]) {
+    let ty = m
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no struct {name}"))
+        .1;
+    let naga::TypeInner::Struct { members, span } = &ty.inner else { panic!("{name} is not a struct") };
+    assert_eq!(*span as usize, size, "{name}: size");
+    let got: Vec<(String, usize)> =
+        members.iter().map(|mb| (mb.name.clone().unwrap_or_default(), mb.offset as usize)).collect();
+    let want: Vec<(String, usize)> = fields.iter().map(|(n, o)| (n.to_string(), *o)).collect();
+    assert_eq!(got, want, "{name}: members and offsets");
+}
+
+fn entry_points(m: &naga::Module) -> Vec<String> {
+    m.entry_points.iter().map(|e| e.name.clone()).collect()
+}
+
+#[test]
+fn shi_tomasi_shader_matches_rust() {
+    let m = module("shi_tomasi");
+    type P = ShiTomasiParams;
+    assert_layout(
+        &m,
+        "ShiTomasiParams",
+        size_of::<P>(),
+        &[
+            ("width", offset_of!(P, width)),
+            ("height", offset_of!(P, height)),
+            ("block_size", offset_of!(P, block_size)),
+            ("quality_fp", offset_of!(P, quality_fp)),
+            ("roi_x0", offset_of!(P, roi_x0)),
+            ("roi_y0", offset_of!(P, roi_y0)),
+            ("roi_x1", offset_of!(P, roi_x1)),
+            ("roi_y1", offset_of!(P, roi_y1)),
+            ("use_mask", offset_of!(P, use_mask)),
+            ("max_candidates", offset_of!(P, max_candidates)),
+            ("_pad0", offset_of!(P, _pad)),
+            ("_pad1", offset_of!(P, _pad) + 4),
+        ],
+    );
+    assert_eq!(entry_points(&m), ["gradients", "box_vertical", "box_horizontal_score", "select_candidates"]);
+    // The candidate record is a vec2<u32> on the GPU.
+    assert_eq!(size_of::<aerograsp::fallback::shi_tomasi::Candidate>(), 8);
+}
+
+#[test]
+fn epipolar_ssd_shader_matches_rust() {
+    let m = module("epipolar_ssd");
+    type P = SsdParams;
+    assert_layout(
+        &m,
+        "SsdParams",
+        size_of::<P>(),
+        &[
+            ("width", offset_of!(P, width)),
+            ("height", offset_of!(P, height)),
+            ("half", offset_of!(P, half)),
+            ("num_points", offset_of!(P, num_points)),
+            ("min_disparity", offset_of!(P, min_disparity)),
+            ("max_disparity", offset_of!(P, max_disparity)),
+            ("max_ssd", offset_of!(P, max_ssd)),
+            ("uniqueness", offset_of!(P, uniqueness)),
+            ("lr_check", offset_of!(P, lr_check)),
+            ("lr_tolerance", offset_of!(P, lr_tolerance)),
+            ("_pad0", offset_of!(P, _pad)),
+            ("_pad1", offset_of!(P, _pad) + 4),
+        ],
+    );
+    type M = SsdMatch;
+    assert_layout(
+        &m,
+        "SsdMatch",
+        size_of::<M>(),
+        &[
+            ("disparity", offset_of!(M, disparity)),
+            ("status", offset_of!(M, status)),
+            ("cost", offset_of!(M, cost)),
+            ("cost_prev", offset_of!(M, cost_prev)),
+            ("cost_next", offset_of!(M, cost_next)),
+            ("second", offset_of!(M, second)),
+            ("lr_disparity", offset_of!(M, lr_disparity)),
+            ("_pad", offset_of!(M, _pad)),
+        ],
+    );
+    assert_eq!(entry_points(&m), ["main"]);
+    assert_eq!(size_of::<aerograsp::fallback::epipolar_ssd::SsdPoint>(), 8);
+}
+
+#[test]
+fn rectify_shader_matches_rust() {
+    let m = module("rectify");
+    type P = RemapParams;
+    assert_layout(
+        &m,
+        "RemapParams",
+        size_of::<P>(),
+        &[
+            ("src_width", offset_of!(P, src_width)),
+            ("src_height", offset_of!(P, src_height)),
+            ("dst_width", offset_of!(P, dst_width)),
+            ("dst_height", offset_of!(P, dst_height)),
+        ],
+    );
+}
+
+#[test]
+fn every_shader_file_is_checked() {
+    let dir = format!("{}/shaders", env!("CARGO_MANIFEST_DIR"));
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl"]);
+}
