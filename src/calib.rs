@@ -229,7 +229,8 @@ fn middlebury_camera(
     Ok((fx, m[0][2], m[1][2]))
 }
 
-fn parse_middlebury(path: &Path, text: &str) -> Result<RectifiedStereo> {
+/// Parses the text of a Middlebury 2014 `calib.txt`, like [`read_middlebury`]; `path` names it in errors.
+pub fn parse_middlebury(path: &Path, text: &str) -> Result<RectifiedStereo> {
     let mut entries: HashMap<&str, (&str, usize)> = HashMap::new();
     for (i, raw) in text.lines().enumerate() {
         let line = i + 1;

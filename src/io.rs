@@ -8,10 +8,13 @@ use crate::{Error, Result};
 /// Loads an image file as 8-bit grey. Colour images are converted with OpenCV's ITU-R 601
 /// fixed-point weights (alpha is ignored); 16-bit images are scaled to 8 bits.
 pub fn load_gray(path: &Path) -> Result<GrayImage> {
-    let img = image::open(path).map_err(|e| match e {
-        image::ImageError::IoError(io) => Error::io(path, io),
-        other => Error::Image { path: path.into(), message: other.to_string() },
-    })?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_gray(&bytes, path)
+}
+
+/// Decodes an image held in memory as 8-bit grey, like [`load_gray`]; `path` names it in errors.
+pub fn decode_gray(bytes: &[u8], path: &Path) -> Result<GrayImage> {
+    let img = image::load_from_memory(bytes).map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
     let (w, h) = (img.width(), img.height());
     let gray = match img {
         image::DynamicImage::ImageLuma8(g) => GrayImage::new(w, h, g.into_raw()),
@@ -45,6 +48,11 @@ pub struct FloatImage {
 /// bottom first, returned top first), as Middlebury's ground-truth disparities.
 pub fn read_pfm(path: &Path) -> Result<FloatImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_pfm(&bytes, path)
+}
+
+/// Parses PFM bytes, like [`read_pfm`]; `path` names the data in errors.
+pub fn parse_pfm(bytes: &[u8], path: &Path) -> Result<FloatImage> {
     let bad = |m: &str| Error::Image { path: path.into(), message: format!("bad PFM: {m}") };
     // Header: three whitespace-separated tokens lines: "Pf", "W H", "scale", then one byte.
     let mut pos = 0;

@@ -13,6 +13,7 @@ pub mod error;
 pub use aerograsp_fallback as fallback;
 pub use error::{Error, Result};
 pub mod corners;
+pub mod demo_data;
 pub mod io;
 pub mod stereo;
 pub mod backend;

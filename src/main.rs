@@ -1,1 +1,298 @@
-fn main(){}
+//! The `aerograsp` command-line tool.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use aerograsp::calib::{Calibration, RectifiedStereo};
+use aerograsp::corners::{CornerParams, Roi};
+use aerograsp::fallback::GrayImage;
+use aerograsp::stereo::MatchParams;
+use aerograsp::{Backend, Engine, Error, Result};
+use clap::{Args, Parser, Subcommand};
+
+/// Object extraction for aerial manipulation with low-cost stereo cameras (Ramon Soria et al.,
+/// Sensors 2016). Every kernel runs on the CPU or, through wgpu, on a GPU with identical results.
+#[derive(Parser, Debug)]
+#[command(name = "aerograsp", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Shi–Tomasi corners of an image as CSV `x,y,score`, strongest first (score: OpenCV's
+    /// minimum eigenvalue for 8-bit input).
+    Corners {
+        /// Image file (PNG, JPEG, PGM, …); colour is converted to grey as OpenCV does.
+        image: PathBuf,
+        #[command(flatten)]
+        corners: CornerArgs,
+        #[command(flatten)]
+        backend: BackendArg,
+    },
+    /// Corners of the left image matched along the epipolar line in the right image and
+    /// triangulated, as CSV `x,y,disparity,score,X,Y,Z` (rectified left pixels; metres in the
+    /// rectified left camera frame: x right, y down, z forward).
+    Match {
+        /// Left image.
+        left: PathBuf,
+        /// Right image.
+        right: PathBuf,
+        /// Middlebury 2014 `calib.txt` (rectified pair), or with --right-calib the left camera's
+        /// Kalibr/EuRoC `sensor.yaml` (the pair is then rectified first).
+        #[arg(long)]
+        calib: PathBuf,
+        /// The right camera's Kalibr/EuRoC `sensor.yaml`.
+        #[arg(long)]
+        right_calib: Option<PathBuf>,
+        #[command(flatten)]
+        matching: MatchArgs,
+        #[command(flatten)]
+        corners: CornerArgs,
+        #[command(flatten)]
+        backend: BackendArg,
+    },
+    /// Runs corners, matching and triangulation on the built-in Middlebury "Motorcycle" pair and
+    /// prints a summary with the accuracy against its ground truth.
+    Demo {
+        #[command(flatten)]
+        backend: BackendArg,
+    },
+}
+
+#[derive(Args, Debug)]
+struct BackendArg {
+    /// Compute backend: auto (a hardware GPU if present, else CPU), cpu, or gpu (any adapter,
+    /// software ones included). Default: $AEROGRASP_BACKEND, else auto.
+    #[arg(long)]
+    backend: Option<String>,
+}
+
+#[derive(Args, Debug)]
+struct CornerArgs {
+    /// Keep at most this many corners (0: all).
+    #[arg(long, default_value_t = 2000)]
+    max_corners: usize,
+    /// Minimal score as a fraction of the best one, in (0, 1].
+    #[arg(long, default_value_t = 0.01)]
+    quality: f64,
+    /// Minimal distance between corners, pixels.
+    #[arg(long, default_value_t = 5.0)]
+    min_distance: f64,
+    /// Window of the gradient sums, pixels (1..=31).
+    #[arg(long, default_value_t = 5)]
+    block_size: u32,
+    /// Region of interest `x,y,width,height`: corners only inside it.
+    #[arg(long, value_parser = parse_roi)]
+    roi: Option<Roi>,
+    /// Mask image of the same size: corners only where it is non-zero.
+    #[arg(long)]
+    mask: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct MatchArgs {
+    /// Smallest disparity searched, pixels.
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
+    min_disparity: i32,
+    /// Largest disparity searched, pixels.
+    #[arg(long, default_value_t = 300, allow_negative_numbers = true)]
+    max_disparity: i32,
+    /// Template side, odd, 1..=15 pixels.
+    #[arg(long, default_value_t = 11)]
+    template: u32,
+    /// Largest normalised SSD score SSD / (N² · 255²) accepted.
+    #[arg(long, default_value_t = 0.01)]
+    max_score: f64,
+    /// Uniqueness margin in percent (second best must be this much worse), 0..=100.
+    #[arg(long, default_value_t = 10)]
+    uniqueness: u32,
+    /// Skip the left–right consistency check.
+    #[arg(long)]
+    no_lr_check: bool,
+    /// Largest disparity difference of the left–right check, pixels.
+    #[arg(long, default_value_t = 1)]
+    lr_tolerance: u32,
+    /// Nearest depth kept, metres.
+    #[arg(long, default_value_t = 0.0)]
+    min_depth: f64,
+    /// Farthest depth kept, metres.
+    #[arg(long, default_value_t = f64::INFINITY)]
+    max_depth: f64,
+}
+
+fn parse_roi(s: &str) -> std::result::Result<Roi, String> {
+    let v: Vec<u32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<u32>().map_err(|_| format!("'{p}' is not a pixel count")))
+        .collect::<std::result::Result<_, _>>()?;
+    match v[..] {
+        [x, y, width, height] if width > 0 && height > 0 => Ok(Roi { x, y, width, height }),
+        _ => Err("expected x,y,width,height with width, height > 0".into()),
+    }
+}
+
+impl CornerArgs {
+    fn params(&self) -> CornerParams {
+        CornerParams {
+            max_corners: self.max_corners,
+            quality: self.quality,
+            min_distance: self.min_distance,
+            block_size: self.block_size,
+            roi: self.roi,
+        }
+    }
+
+    fn mask(&self) -> Result<Option<GrayImage>> {
+        self.mask.as_deref().map(aerograsp::io::load_gray).transpose()
+    }
+}
+
+impl MatchArgs {
+    fn params(&self) -> MatchParams {
+        MatchParams {
+            template: self.template,
+            min_disparity: self.min_disparity,
+            max_disparity: self.max_disparity,
+            max_score: self.max_score,
+            uniqueness: self.uniqueness,
+            lr_check: !self.no_lr_check,
+            lr_tolerance: self.lr_tolerance,
+            min_depth: self.min_depth,
+            max_depth: self.max_depth,
+        }
+    }
+}
+
+fn engine(arg: &BackendArg) -> Result<Engine> {
+    let backend = match &arg.backend {
+        Some(b) => b.parse()?,
+        None => Backend::from_env()?.unwrap_or_default(),
+    };
+    let engine = Engine::new(backend)?;
+    eprintln!("aerograsp: backend {backend} -> {}", engine.description());
+    Ok(engine)
+}
+
+/// Writes CSV rows to stdout; a closed pipe ends the output quietly.
+fn emit(lines: impl Iterator<Item = String>) -> Result<()> {
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let res = lines.map(|l| writeln!(out, "{l}")).collect::<std::io::Result<()>>().and_then(|_| out.flush());
+    match res {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(Error::io("<stdout>", e)),
+        _ => Ok(()),
+    }
+}
+
+fn load_pair(left: &Path, right: &Path) -> Result<(GrayImage, GrayImage)> {
+    Ok((aerograsp::io::load_gray(left)?, aerograsp::io::load_gray(right)?))
+}
+
+/// Rectifies the pair when the calibration asks for it and returns the rectified pair and the
+/// geometry to triangulate with.
+fn prepare(engine: &Engine, calib: &Calibration, left: GrayImage, right: GrayImage) -> Result<(GrayImage, GrayImage, RectifiedStereo)> {
+    match calib {
+        Calibration::Rectified(r) => Ok((left, right, r.clone())),
+        Calibration::Stereo(s) => {
+            let rect = s.rectify()?;
+            let (l, r) = engine.rectifier(&rect)?.rectify_pair(&left, &right)?;
+            Ok((l, r, rect.rectified))
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Corners { image, corners, backend } => {
+            let img = aerograsp::io::load_gray(&image)?;
+            let mask = corners.mask()?;
+            let params = corners.params();
+            let mut engine = engine(&backend)?;
+            let list = engine.corners(&img, mask.as_ref(), &params)?;
+            let header = std::iter::once("x,y,score".to_string());
+            emit(header.chain(list.iter().map(|c| format!("{},{},{:.9e}", c.x, c.y, params.eigenvalue(c.score)))))
+        }
+        Command::Match { left, right, calib, right_calib, matching, corners, backend } => {
+            let calib = Calibration::load(&calib, right_calib.as_deref())?;
+            let (l, r) = load_pair(&left, &right)?;
+            let mask = corners.mask()?;
+            let mut engine = engine(&backend)?;
+            let (l, r, geometry) = prepare(&engine, &calib, l, r)?;
+            let found = engine.corners(&l, mask.as_ref(), &corners.params())?;
+            let matches = engine.match_corners(&l, &r, &found, &matching.params(), &geometry)?;
+            eprintln!("aerograsp: {} corners, {} matches", found.len(), matches.len());
+            let header = std::iter::once("x,y,disparity,score,X,Y,Z".to_string());
+            emit(header.chain(matches.iter().map(|m| {
+                format!(
+                    "{},{},{:.4},{:.6},{:.6},{:.6},{:.6}",
+                    m.x, m.y, m.disparity, m.score, m.point[0], m.point[1], m.point[2]
+                )
+            })))
+        }
+        Command::Demo { backend } => demo(&backend),
+    }
+}
+
+fn demo(backend: &BackendArg) -> Result<()> {
+    use aerograsp::demo_data as d;
+    let left = d::image(d::LEFT_PNG, "built-in im0.png")?;
+    let right = d::image(d::RIGHT_PNG, "built-in im1.png")?;
+    let calib = d::calibration()?;
+    let gt = d::ground_truth()?;
+    let mut engine = engine(backend)?;
+    let cp = CornerParams::default();
+    let mp = d::match_params();
+    // One warm-up frame (pipelines, buffers), then timed frames.
+    let corners = engine.corners(&left, None, &cp)?;
+    engine.match_corners(&left, &right, &corners, &mp, &calib)?;
+    let frames = 10;
+    let (mut t_corners, mut t_match) = (0.0, 0.0);
+    let mut matches = Vec::new();
+    for _ in 0..frames {
+        let t0 = Instant::now();
+        let c = engine.corners(&left, None, &cp)?;
+        let t1 = Instant::now();
+        matches = engine.match_corners(&left, &right, &c, &mp, &calib)?;
+        let t2 = Instant::now();
+        t_corners += (t1 - t0).as_secs_f64();
+        t_match += (t2 - t1).as_secs_f64();
+    }
+    let s = aerograsp::demo_data::score_against(&matches, &gt);
+    println!("Middlebury 2014 Motorcycle (quarter size, {}x{}), backend {}", left.width(), left.height(), engine.description());
+    println!("corners: {} (max {}, quality {}, min distance {} px, block {})", corners.len(), cp.max_corners, cp.quality, cp.min_distance, cp.block_size);
+    println!(
+        "matches: {} (template {}, disparities {}..={}, max score {}, left-right check ±{})",
+        matches.len(), mp.template, mp.min_disparity, mp.max_disparity, mp.max_score, mp.lr_tolerance
+    );
+    println!(
+        "ground truth known at {} matches; within 1 px: {} ({:.1} %); median |error| {:.3} px",
+        s.known, s.within_1px, 100.0 * s.fraction(), s.median_error
+    );
+    if let (Some(near), Some(far)) = (
+        matches.iter().map(|m| m.point[2]).reduce(f64::min),
+        matches.iter().map(|m| m.point[2]).reduce(f64::max),
+    ) {
+        println!("depth range of the points: {near:.3} m .. {far:.3} m");
+    }
+    println!(
+        "time per frame (mean of {frames}): corners {:.2} ms, matching + triangulation {:.2} ms",
+        1e3 * t_corners / frames as f64,
+        1e3 * t_match / frames as f64
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("aerograsp: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
