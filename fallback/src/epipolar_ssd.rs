@@ -133,16 +133,25 @@ fn px(img: &[u8], width: u32, x: i32, y: i32) -> i32 {
 }
 
 /// SSD between the template of `a` centred at (xa, y) and the template of `b` at (xb, y).
-/// Both must lie inside their images.
+/// Both must lie inside their images. Same sum as the shader's double loop, row by row.
 #[inline]
 pub fn ssd(p: &SsdParams, a: &[u8], b: &[u8], xa: i32, xb: i32, y: i32) -> u32 {
     let h = p.half as i32;
+    let w = p.width as usize;
+    let n = 2 * h as usize + 1;
     let mut sum = 0u32;
     for dy in -h..=h {
-        for dx in -h..=h {
-            let diff = px(a, p.width, xa + dx, y + dy) - px(b, p.width, xb + dx, y + dy);
-            sum += (diff * diff) as u32;
-        }
+        let row = (y + dy) as usize * w;
+        let ra = &a[row + (xa - h) as usize..][..n];
+        let rb = &b[row + (xb - h) as usize..][..n];
+        sum += ra
+            .iter()
+            .zip(rb)
+            .map(|(&u, &v)| {
+                let d = u as i32 - v as i32;
+                (d * d) as u32
+            })
+            .sum::<u32>();
     }
     sum
 }
@@ -163,44 +172,44 @@ pub fn valid_range(p: &SsdParams, x: i32, sign: i32) -> (i32, i32) {
 
 /// Best and second-best search of the template of `a` at (x, y) against `b` at `x − sign·d`:
 /// returns (best d, best cost, cost at d − 1, cost at d + 1, second best), or `None` when no
-/// disparity fits.
-pub fn search(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32) -> Option<[u32; 5]> {
+/// disparity fits. `costs` is scratch space.
+///
+/// The shader runs two passes over the range (best, then neighbours and second best) to avoid a
+/// per-disparity array; the CPU keeps the costs of the first pass instead. The results are the
+/// same: the second pass recomputes the identical integer costs.
+pub fn search(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32, costs: &mut Vec<u32>) -> Option<[u32; 5]> {
     let (lo, hi) = valid_range(p, x, sign);
     if lo > hi {
         return None;
     }
+    costs.clear();
+    costs.extend((lo..=hi).map(|d| ssd(p, a, b, x, x - sign * d, y)));
     let mut best_d = lo;
     let mut best = NO_COST;
-    let mut d = lo;
-    while d <= hi {
-        let c = ssd(p, a, b, x, x - sign * d, y);
+    for (i, &c) in costs.iter().enumerate() {
         if c < best {
             best = c;
-            best_d = d;
+            best_d = lo + i as i32;
         }
-        d += 1;
     }
-    // Second pass for the neighbours and the second best: recomputing keeps the shader free of a
-    // per-disparity array and is cheap next to the first pass.
     let mut prev = NO_COST;
     let mut next = NO_COST;
     let mut second = NO_COST;
-    d = lo;
-    while d <= hi {
+    for (i, &c) in costs.iter().enumerate() {
+        let d = lo + i as i32;
         if d == best_d - 1 {
-            prev = ssd(p, a, b, x, x - sign * d, y);
+            prev = c;
         } else if d == best_d + 1 {
-            next = ssd(p, a, b, x, x - sign * d, y);
+            next = c;
         } else if d != best_d {
-            second = second.min(ssd(p, a, b, x, x - sign * d, y));
+            second = second.min(c);
         }
-        d += 1;
     }
     Some([best_d as u32, best, prev, next, second])
 }
 
 /// Matches one point; the body of the shader's `main`.
-pub fn match_point(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint) -> SsdMatch {
+pub fn match_point(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint, costs: &mut Vec<u32>) -> SsdMatch {
     let mut m = SsdMatch {
         disparity: 0,
         status: STATUS_OUT_OF_IMAGE,
@@ -216,7 +225,7 @@ pub fn match_point(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint) -> Ss
         return m;
     }
     let (x, y) = (pt.x as i32, pt.y as i32);
-    let Some(r) = search(p, left, right, x, y, 1) else {
+    let Some(r) = search(p, left, right, x, y, 1, costs) else {
         return m;
     };
     m.disparity = r[0] as i32;
@@ -236,7 +245,7 @@ pub fn match_point(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint) -> Ss
     if p.lr_check != 0 {
         // The right template at xr = x - d, searched in the left image at xr + d'.
         let xr = x - m.disparity;
-        match search(p, right, left, xr, y, -1) {
+        match search(p, right, left, xr, y, -1, costs) {
             Some(back) => {
                 m.lr_disparity = back[0] as i32;
                 if m.lr_disparity.abs_diff(m.disparity) > p.lr_tolerance {
@@ -277,7 +286,8 @@ pub fn epipolar_ssd(
         });
     }
     out.clear();
-    out.extend(points.iter().map(|&pt| match_point(p, left, right, pt)));
+    let mut costs = Vec::new();
+    out.extend(points.iter().map(|&pt| match_point(p, left, right, pt, &mut costs)));
     Ok(())
 }
 
@@ -347,7 +357,7 @@ mod tests {
     fn finds_a_known_shift() {
         let (l, r) = pair(64, 16, 9);
         let p = params(64, 16);
-        let m = match_point(&p, &l, &r, SsdPoint { x: 40, y: 8 });
+        let m = match_point(&p, &l, &r, SsdPoint { x: 40, y: 8 }, &mut Vec::new());
         assert_eq!(m.status, STATUS_OK, "{m:?}");
         assert_eq!(m.disparity, 9);
         assert_eq!(m.cost, 0);
@@ -358,15 +368,15 @@ mod tests {
     fn border_points_are_out_of_image() {
         let (l, r) = pair(64, 16, 3);
         let p = params(64, 16);
-        assert_eq!(match_point(&p, &l, &r, SsdPoint { x: 1, y: 8 }).status, STATUS_OUT_OF_IMAGE);
-        assert_eq!(match_point(&p, &l, &r, SsdPoint { x: 30, y: 15 }).status, STATUS_OUT_OF_IMAGE);
+        assert_eq!(match_point(&p, &l, &r, SsdPoint { x: 1, y: 8 }, &mut Vec::new()).status, STATUS_OUT_OF_IMAGE);
+        assert_eq!(match_point(&p, &l, &r, SsdPoint { x: 30, y: 15 }, &mut Vec::new()).status, STATUS_OUT_OF_IMAGE);
     }
 
     #[test]
     fn flat_images_are_ambiguous() {
         let l = vec![100u8; 64 * 16];
         let p = params(64, 16);
-        assert_eq!(match_point(&p, &l, &l, SsdPoint { x: 40, y: 8 }).status, STATUS_AMBIGUOUS);
+        assert_eq!(match_point(&p, &l, &l, SsdPoint { x: 40, y: 8 }, &mut Vec::new()).status, STATUS_AMBIGUOUS);
     }
 
     #[test]

@@ -127,7 +127,8 @@ pub fn isqrt_bitwise(d: u64) -> u32 {
 /// [`isqrt_bitwise`] for every `u64` (property-tested), and much faster on a CPU.
 #[inline]
 pub fn isqrt(d: u64) -> u32 {
-    let mut r = (d as f64).sqrt() as u64;
+    // d < 2^62 converts exactly enough through i64, which is cheaper than u64 -> f64 on x86.
+    let mut r = ((d as i64) as f64).sqrt() as u64;
     while r * r > d {
         r -= 1;
     }
@@ -167,21 +168,29 @@ pub fn gradients(p: &ShiTomasiParams, img: &[u8], cov: &mut [[i32; 4]]) -> Resul
     p.validate()?;
     check_len("image", p.len(), img.len())?;
     check_len("cov", p.len(), cov.len())?;
-    let (w, h) = (p.width as i32, p.height as i32);
-    let px = |x: i32, y: i32| img[(y * w + x) as usize] as i32;
+    let (w, h) = (p.width as usize, p.height as usize);
     for y in 0..h {
-        let ym = reflect101(y - 1, h);
-        let yp = reflect101(y + 1, h);
-        for x in 0..w {
-            let xm = reflect101(x - 1, w);
-            let xp = reflect101(x + 1, w);
-            let dx = (px(xp, ym) - px(xm, ym))
-                + 2 * (px(xp, y) - px(xm, y))
-                + (px(xp, yp) - px(xm, yp));
-            let dy = (px(xm, yp) - px(xm, ym))
-                + 2 * (px(x, yp) - px(x, ym))
-                + (px(xp, yp) - px(xp, ym));
-            cov[(y * w + x) as usize] = [dx * dx, dx * dy, dy * dy, 0];
+        // The shader's per-pixel reflect101, hoisted: rows once per row, columns only at x = 0 and
+        // x = w - 1 (the interior needs none).
+        let ym = reflect101(y as i32 - 1, h as i32) as usize;
+        let yp = reflect101(y as i32 + 1, h as i32) as usize;
+        let r0 = &img[ym * w..ym * w + w];
+        let r1 = &img[y * w..y * w + w];
+        let r2 = &img[yp * w..yp * w + w];
+        let out = &mut cov[y * w..y * w + w];
+        let at = |x: usize, xm: usize, xp: usize| {
+            let g = |r: &[u8], i: usize| r[i] as i32;
+            let dx = (g(r0, xp) - g(r0, xm)) + 2 * (g(r1, xp) - g(r1, xm)) + (g(r2, xp) - g(r2, xm));
+            let dy = (g(r2, xm) - g(r0, xm)) + 2 * (g(r2, x) - g(r0, x)) + (g(r2, xp) - g(r0, xp));
+            [dx * dx, dx * dy, dy * dy, 0]
+        };
+        for x in 1..w.saturating_sub(1) {
+            out[x] = at(x, x - 1, x + 1);
+        }
+        for x in [0, w - 1] {
+            let xm = reflect101(x as i32 - 1, w as i32) as usize;
+            let xp = reflect101(x as i32 + 1, w as i32) as usize;
+            out[x] = at(x, xm, xp);
         }
     }
     Ok(())
@@ -197,22 +206,35 @@ pub fn box_vertical(
     p.validate()?;
     check_len("cov", p.len(), cov.len())?;
     check_len("vsum", p.len(), vsum.len())?;
-    let (w, h, bs) = (p.width as i32, p.height as i32, p.block_size as i32);
+    let (w, h, bs) = (p.width as usize, p.height as i32, p.block_size as i32);
     let anchor = bs / 2;
-    for y in 0..h {
-        for x in 0..w {
-            let mut s = [0i32; 4];
-            for k in 0..bs {
-                let yy = reflect101(y - anchor + k, h);
-                let c = cov[(yy * w + x) as usize];
-                s[0] += c[0];
-                s[1] += c[1];
-                s[2] += c[2];
-            }
-            vsum[(y * w + x) as usize] = s;
-        }
+    // The shader sums `block_size` rows per pixel; integer sums are exact in any order, so the CPU
+    // slides the window instead: add the row entering it, subtract the row leaving it.
+    let mut acc = vec![[0i32; 4]; w];
+    for k in 0..bs {
+        let yy = reflect101(k - anchor, h) as usize;
+        add_row(&mut acc, &cov[yy * w..yy * w + w], 1);
+    }
+    vsum[..w].copy_from_slice(&acc);
+    for y in 1..h {
+        let enter = reflect101(y - anchor + bs - 1, h) as usize;
+        let leave = reflect101(y - 1 - anchor, h) as usize;
+        add_row(&mut acc, &cov[enter * w..enter * w + w], 1);
+        add_row(&mut acc, &cov[leave * w..leave * w + w], -1);
+        vsum[y as usize * w..(y as usize + 1) * w].copy_from_slice(&acc);
     }
     Ok(())
+}
+
+/// `acc += sign · row`, element-wise (the fourth lane is 0 and stays 0; adding it keeps the loop
+/// one SIMD operation per element).
+#[inline]
+fn add_row(acc: &mut [[i32; 4]], row: &[[i32; 4]], sign: i32) {
+    for (a, r) in acc.iter_mut().zip(row) {
+        for k in 0..4 {
+            a[k] += sign * r[k];
+        }
+    }
 }
 
 /// True when pixel (x, y) may hold a corner: inside the region of interest and the mask.
@@ -236,23 +258,34 @@ pub fn box_horizontal_score(
     if p.use_mask != 0 {
         check_len("mask", p.len(), mask.len())?;
     }
-    let (w, h, bs) = (p.width as i32, p.height as i32, p.block_size as i32);
+    let (w, h, bs) = (p.width as i32, p.height as usize, p.block_size as i32);
     let anchor = bs / 2;
     let mut max = 0u32;
     for y in 0..h {
+        let row = &vsum[y * w as usize..(y + 1) * w as usize];
+        let out = &mut scores[y * w as usize..(y + 1) * w as usize];
+        // Sliding window along the row, as in box_vertical.
+        let mut s = [0i32; 3];
+        for k in 0..bs {
+            let c = row[reflect101(k - anchor, w) as usize];
+            s = [s[0] + c[0], s[1] + c[1], s[2] + c[2]];
+        }
         for x in 0..w {
-            let mut s = [0i32; 3];
-            for k in 0..bs {
-                let xx = reflect101(x - anchor + k, w);
-                let c = vsum[(y * w + xx) as usize];
-                s[0] += c[0];
-                s[1] += c[1];
-                s[2] += c[2];
+            if x > 0 {
+                let (enter, leave) = (x - anchor + bs - 1, x - 1 - anchor);
+                // Reflection only where the window crosses the row's ends.
+                let (enter, leave) = if leave >= 0 && enter < w {
+                    (enter as usize, leave as usize)
+                } else {
+                    (reflect101(enter, w) as usize, reflect101(leave, w) as usize)
+                };
+                let (e, l) = (row[enter], row[leave]);
+                s = [s[0] + e[0] - l[0], s[1] + e[1] - l[1], s[2] + e[2] - l[2]];
             }
             let v = score(s[0], s[1], s[2]);
-            scores[(y * w + x) as usize] = v;
-            if allowed(p, mask, x as u32, y as u32) {
-                max = max.max(v);
+            out[x as usize] = v;
+            if v > max && allowed(p, mask, x as u32, y as u32) {
+                max = v;
             }
         }
     }
@@ -276,22 +309,22 @@ pub fn select_candidates(
     }
     out.clear();
     let w = p.width as usize;
+    // `score << 24 > max · quality_fp` holds exactly when `score > (max · quality_fp) >> 24`
+    // (score is an integer), so the CPU compares with a precomputed threshold; the shader does
+    // the 64-bit comparison itself.
+    let threshold = ((max as u64 * p.quality_fp as u64) >> QUALITY_SHIFT) as u32;
     for y in 1..p.height.saturating_sub(1) {
+        let row = y as usize * w;
         for x in 1..p.width.saturating_sub(1) {
-            let i = y as usize * w + x as usize;
+            let i = row + x as usize;
             let v = scores[i];
-            if !allowed(p, mask, x, y) || !above_threshold(v, max, p.quality_fp) {
+            if v <= threshold || !allowed(p, mask, x, y) {
                 continue;
             }
-            let mut is_max = true;
-            for dy in 0..3usize {
-                for dx in 0..3usize {
-                    let j = (y as usize + dy - 1) * w + (x as usize + dx - 1);
-                    if scores[j] > v {
-                        is_max = false;
-                    }
-                }
-            }
+            let up = &scores[i - w - 1..i - w + 2];
+            let mid = &scores[i - 1..i + 2];
+            let down = &scores[i + w - 1..i + w + 2];
+            let is_max = up.iter().chain(mid).chain(down).all(|&n| n <= v);
             if is_max {
                 out.push(Candidate { score: v, index: i as u32 });
             }
@@ -415,6 +448,68 @@ pub fn candidates(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The shader's per-pixel formulation, written as plainly as possible.
+    fn naive(p: &ShiTomasiParams, img: &[u8]) -> (Vec<[i32; 4]>, Vec<[i32; 4]>, Vec<u32>) {
+        let (w, h, bs) = (p.width as i32, p.height as i32, p.block_size as i32);
+        let px = |x: i32, y: i32| img[(reflect101(y, h) * w + reflect101(x, w)) as usize] as i32;
+        let mut cov = vec![[0; 4]; p.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let dx = px(x + 1, y - 1) - px(x - 1, y - 1) + 2 * (px(x + 1, y) - px(x - 1, y))
+                    + px(x + 1, y + 1)
+                    - px(x - 1, y + 1);
+                let dy = px(x - 1, y + 1) - px(x - 1, y - 1) + 2 * (px(x, y + 1) - px(x, y - 1))
+                    + px(x + 1, y + 1)
+                    - px(x + 1, y - 1);
+                cov[(y * w + x) as usize] = [dx * dx, dx * dy, dy * dy, 0];
+            }
+        }
+        let mut vs = vec![[0; 4]; p.len()];
+        let mut sc = vec![0; p.len()];
+        for y in 0..h {
+            for x in 0..w {
+                let mut v = [0; 4];
+                for k in 0..bs {
+                    let c = cov[(reflect101(y - bs / 2 + k, h) * w + x) as usize];
+                    v = [v[0] + c[0], v[1] + c[1], v[2] + c[2], 0];
+                }
+                vs[(y * w + x) as usize] = v;
+            }
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let mut t = [0; 3];
+                for k in 0..bs {
+                    let c = vs[(y * w + reflect101(x - bs / 2 + k, w)) as usize];
+                    t = [t[0] + c[0], t[1] + c[1], t[2] + c[2]];
+                }
+                sc[(y * w + x) as usize] = score(t[0], t[1], t[2]);
+            }
+        }
+        (cov, vs, sc)
+    }
+
+    #[test]
+    fn sliding_sums_equal_the_per_pixel_formulation() {
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 33) as u32
+        };
+        for case in 0..200 {
+            let (w, h) = (1 + next() % 40, 1 + next() % 30);
+            let bs = if case % 10 == 0 { 31 } else { 1 + next() % 9 };
+            let img: Vec<u8> = (0..w * h).map(|_| if case % 3 == 0 { (next() % 2 * 255) as u8 } else { next() as u8 }).collect();
+            let p = ShiTomasiParams { block_size: bs, ..params(w, h, bs) };
+            let (cov, vs, sc) = naive(&p, &img);
+            let mut s = ShiTomasiScratch::default();
+            candidates(&p, &img, &[], &mut s).unwrap();
+            assert_eq!(s.cov, cov, "{w}x{h} bs {bs}");
+            assert_eq!(s.vsum, vs, "{w}x{h} bs {bs}");
+            assert_eq!(s.scores, sc, "{w}x{h} bs {bs}");
+        }
+    }
 
     #[test]
     fn isqrt_exact_at_edges() {
