@@ -30,7 +30,10 @@ impl FromStr for Backend {
             "auto" => Ok(Backend::Auto),
             "cpu" => Ok(Backend::Cpu),
             "gpu" => Ok(Backend::Gpu),
-            other => Err(Error::param("backend", format!("'{other}' is not one of auto, cpu, gpu"))),
+            other => Err(Error::param(
+                "backend",
+                format!("'{other}' is not one of auto, cpu, gpu"),
+            )),
         }
     }
 }

@@ -39,27 +39,55 @@ pub struct CornerParams {
 
 impl Default for CornerParams {
     fn default() -> Self {
-        Self { max_corners: 2000, quality: 0.01, min_distance: 5.0, block_size: 5, roi: None }
+        Self {
+            max_corners: 2000,
+            quality: 0.01,
+            min_distance: 5.0,
+            block_size: 5,
+            roi: None,
+        }
     }
 }
 
 impl CornerParams {
     /// The kernel parameters for an image of `width` x `height`, validated.
-    pub fn kernel_params(&self, width: u32, height: u32, use_mask: bool) -> Result<ShiTomasiParams> {
-        if !(self.quality > 0.0 && self.quality <= 1.0) {
-            return Err(Error::param("quality", format!("{} is not in (0, 1]", self.quality)));
+    pub fn kernel_params(
+        &self,
+        width: u32,
+        height: u32,
+        use_mask: bool,
+    ) -> Result<ShiTomasiParams> {
+        if self.quality.is_nan() || self.quality <= 0.0 || self.quality > 1.0 {
+            return Err(Error::param(
+                "quality",
+                format!("{} is not in (0, 1]", self.quality),
+            ));
         }
         if !self.min_distance.is_finite() || self.min_distance > 1e6 {
-            return Err(Error::param("min_distance", format!("{} is not a finite distance", self.min_distance)));
+            return Err(Error::param(
+                "min_distance",
+                format!("{} is not a finite distance", self.min_distance),
+            ));
         }
         if self.block_size == 0 || self.block_size > st::MAX_BLOCK_SIZE {
-            return Err(Error::param("block_size", format!("{} is not in 1..=31", self.block_size)));
+            return Err(Error::param(
+                "block_size",
+                format!("{} is not in 1..=31", self.block_size),
+            ));
         }
-        let roi = self.roi.unwrap_or(Roi { x: 0, y: 0, width, height });
+        let roi = self.roi.unwrap_or(Roi {
+            x: 0,
+            y: 0,
+            width,
+            height,
+        });
         let x1 = roi.x.saturating_add(roi.width).min(width);
         let y1 = roi.y.saturating_add(roi.height).min(height);
         if roi.x >= x1 || roi.y >= y1 {
-            return Err(Error::param("roi", format!("{roi:?} does not overlap the {width}x{height} image")));
+            return Err(Error::param(
+                "roi",
+                format!("{roi:?} does not overlap the {width}x{height} image"),
+            ));
         }
         let quality_fp = ((self.quality * f64::from(1u32 << QUALITY_SHIFT)).round() as u32).max(1);
         let p = ShiTomasiParams {
@@ -120,7 +148,13 @@ impl CpuShiTomasi {
         let mask = mask.map(|m| m.data()).unwrap_or(&[]);
         st::candidates(&p, img.data(), mask, &mut self.scratch)?;
         let mut cands = self.scratch.candidates().to_vec();
-        Ok(st::order_and_space(img.width(), img.height(), &mut cands, params.min_distance, params.max_corners))
+        Ok(st::order_and_space(
+            img.width(),
+            img.height(),
+            &mut cands,
+            params.min_distance,
+            params.max_corners,
+        ))
     }
 
     /// The score map of the last [`detect`](Self::detect), row-major.
@@ -128,4 +162,3 @@ impl CpuShiTomasi {
         self.scratch.scores()
     }
 }
-

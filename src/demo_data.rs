@@ -77,5 +77,9 @@ pub fn score_against(matches: &[StereoMatch], gt: &FloatImage) -> Accuracy {
     errors.sort_by(f64::total_cmp);
     let within = errors.iter().filter(|&&e| e <= 1.0).count();
     let median = errors.get(errors.len() / 2).copied().unwrap_or(f64::NAN);
-    Accuracy { known: errors.len(), within_1px: within, median_error: median }
+    Accuracy {
+        known: errors.len(),
+        within_1px: within,
+        median_error: median,
+    }
 }

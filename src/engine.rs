@@ -11,7 +11,9 @@ use crate::stereo::{self, CpuMatcher, MatchParams, StereoMatch};
 use crate::{Error, Result};
 
 #[cfg(feature = "gpu")]
-use crate::gpu::{epipolar_ssd::GpuEpipolarSsd, rectify::GpuRectify, shi_tomasi::GpuShiTomasi, GpuContext};
+use crate::gpu::{
+    epipolar_ssd::GpuEpipolarSsd, rectify::GpuRectify, shi_tomasi::GpuShiTomasi, GpuContext,
+};
 
 #[cfg(feature = "gpu")]
 struct GpuStages {
@@ -39,26 +41,24 @@ impl Engine {
     /// or fails with [`Error::NoAdapter`]; `Auto` takes a hardware adapter when there is one and
     /// the CPU otherwise.
     pub fn new(backend: Backend) -> Result<Self> {
-        let mut engine = Self {
+        #[cfg(feature = "gpu")]
+        let gpu = match backend {
+            Backend::Cpu => None,
+            Backend::Gpu => Some(Self::open_gpu(false)?),
+            Backend::Auto => Self::open_gpu(true).ok(),
+        };
+        #[cfg(not(feature = "gpu"))]
+        if backend == Backend::Gpu {
+            return Err(Error::NoAdapter(
+                "aerograsp was built without the `gpu` feature".into(),
+            ));
+        }
+        Ok(Self {
             cpu_corners: CpuShiTomasi::default(),
             cpu_matcher: CpuMatcher::default(),
             #[cfg(feature = "gpu")]
-            gpu: None,
-        };
-        match backend {
-            Backend::Cpu => {}
-            #[cfg(feature = "gpu")]
-            Backend::Gpu => engine.gpu = Some(Self::open_gpu(false)?),
-            #[cfg(feature = "gpu")]
-            Backend::Auto => engine.gpu = Self::open_gpu(true).ok(),
-            #[cfg(not(feature = "gpu"))]
-            Backend::Gpu => {
-                return Err(Error::NoAdapter("aerograsp was built without the `gpu` feature".into()))
-            }
-            #[cfg(not(feature = "gpu"))]
-            Backend::Auto => {}
-        }
-        Ok(engine)
+            gpu,
+        })
     }
 
     #[cfg(feature = "gpu")]
@@ -66,7 +66,11 @@ impl Engine {
         let ctx = GpuContext::new(hardware_only)?;
         let corners = GpuShiTomasi::new(&ctx)?;
         let matcher = GpuEpipolarSsd::new(&ctx)?;
-        Ok(GpuStages { ctx, corners, matcher })
+        Ok(GpuStages {
+            ctx,
+            corners,
+            matcher,
+        })
     }
 
     /// True when the kernels run on a GPU adapter.
@@ -91,7 +95,12 @@ impl Engine {
     }
 
     /// Shi–Tomasi corners of `img`, strongest first. `mask`: non-zero pixels may hold corners.
-    pub fn corners(&mut self, img: &GrayImage, mask: Option<&GrayImage>, params: &CornerParams) -> Result<Vec<Corner>> {
+    pub fn corners(
+        &mut self,
+        img: &GrayImage,
+        mask: Option<&GrayImage>,
+        params: &CornerParams,
+    ) -> Result<Vec<Corner>> {
         #[cfg(feature = "gpu")]
         if let Some(g) = &mut self.gpu {
             return g.corners.detect(img, mask, params);
@@ -100,12 +109,23 @@ impl Engine {
     }
 
     /// The kernel's integer results for `points` on a rectified pair.
-    pub fn match_raw(&mut self, left: &GrayImage, right: &GrayImage, points: &[SsdPoint], kp: &SsdParams) -> Result<Vec<SsdMatch>> {
+    pub fn match_raw(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+        points: &[SsdPoint],
+        kp: &SsdParams,
+    ) -> Result<Vec<SsdMatch>> {
         #[cfg(feature = "gpu")]
         if let Some(g) = &mut self.gpu {
-            return g.matcher.match_raw(left, right, points, kp).map(<[SsdMatch]>::to_vec);
+            return g
+                .matcher
+                .match_raw(left, right, points, kp)
+                .map(<[SsdMatch]>::to_vec);
         }
-        self.cpu_matcher.match_raw(left, right, points, kp).map(<[SsdMatch]>::to_vec)
+        self.cpu_matcher
+            .match_raw(left, right, points, kp)
+            .map(<[SsdMatch]>::to_vec)
     }
 
     /// Matches `corners` of the rectified left image in the rectified right image and
@@ -140,7 +160,10 @@ impl Engine {
         if let Some(g) = &self.gpu {
             let left = GpuRectify::new(&g.ctx, &params, &rect.left_map)?;
             let right = GpuRectify::new(&g.ctx, &params, &rect.right_map)?;
-            return Ok(Rectifier { params, inner: RectifierInner::Gpu(Box::new((left, right))) });
+            return Ok(Rectifier {
+                params,
+                inner: RectifierInner::Gpu(Box::new((left, right))),
+            });
         }
         Ok(Rectifier {
             params,
@@ -163,13 +186,19 @@ pub struct Rectifier {
 
 impl std::fmt::Debug for Rectifier {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Rectifier").field("params", &self.params).finish()
+        f.debug_struct("Rectifier")
+            .field("params", &self.params)
+            .finish()
     }
 }
 
 impl Rectifier {
     /// The rectified left and right images.
-    pub fn rectify_pair(&self, left: &GrayImage, right: &GrayImage) -> Result<(GrayImage, GrayImage)> {
+    pub fn rectify_pair(
+        &self,
+        left: &GrayImage,
+        right: &GrayImage,
+    ) -> Result<(GrayImage, GrayImage)> {
         stereo::check_pair(left, right)?;
         match &self.inner {
             RectifierInner::Cpu(lm, rm) => {

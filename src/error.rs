@@ -70,16 +70,26 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 impl Error {
     /// An [`Error::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io {
+            path: path.into(),
+            source,
+        }
     }
 
     /// An [`Error::Calibration`] for `path` at `line`.
     pub fn calib(path: impl Into<PathBuf>, line: usize, message: impl Into<String>) -> Self {
-        Error::Calibration { path: path.into(), line, message: message.into() }
+        Error::Calibration {
+            path: path.into(),
+            line,
+            message: message.into(),
+        }
     }
 
     /// An [`Error::InvalidParameter`].
     pub fn param(name: &'static str, message: impl Into<String>) -> Self {
-        Error::InvalidParameter { name, message: message.into() }
+        Error::InvalidParameter {
+            name,
+            message: message.into(),
+        }
     }
 }

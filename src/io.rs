@@ -14,7 +14,10 @@ pub fn load_gray(path: &Path) -> Result<GrayImage> {
 
 /// Decodes an image held in memory as 8-bit grey, like [`load_gray`]; `path` names it in errors.
 pub fn decode_gray(bytes: &[u8], path: &Path) -> Result<GrayImage> {
-    let img = image::load_from_memory(bytes).map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
+    let img = image::load_from_memory(bytes).map_err(|e| Error::Image {
+        path: path.into(),
+        message: e.to_string(),
+    })?;
     let (w, h) = (img.width(), img.height());
     let gray = match img {
         image::DynamicImage::ImageLuma8(g) => GrayImage::new(w, h, g.into_raw()),
@@ -29,8 +32,14 @@ pub fn decode_gray(bytes: &[u8], path: &Path) -> Result<GrayImage> {
 /// Writes an 8-bit grey image; the format follows the extension (PNG, PGM, …).
 pub fn save_gray(img: &GrayImage, path: &Path) -> Result<()> {
     let buf = image::GrayImage::from_raw(img.width(), img.height(), img.data().to_vec())
-        .ok_or_else(|| Error::Image { path: path.into(), message: "buffer size mismatch".into() })?;
-    buf.save(path).map_err(|e| Error::Image { path: path.into(), message: e.to_string() })
+        .ok_or_else(|| Error::Image {
+            path: path.into(),
+            message: "buffer size mismatch".into(),
+        })?;
+    buf.save(path).map_err(|e| Error::Image {
+        path: path.into(),
+        message: e.to_string(),
+    })
 }
 
 /// A float image, row-major from the top row: e.g. a ground-truth disparity map.
@@ -53,7 +62,10 @@ pub fn read_pfm(path: &Path) -> Result<FloatImage> {
 
 /// Parses PFM bytes, like [`read_pfm`]; `path` names the data in errors.
 pub fn parse_pfm(bytes: &[u8], path: &Path) -> Result<FloatImage> {
-    let bad = |m: &str| Error::Image { path: path.into(), message: format!("bad PFM: {m}") };
+    let bad = |m: &str| Error::Image {
+        path: path.into(),
+        message: format!("bad PFM: {m}"),
+    };
     // Header: three whitespace-separated tokens lines: "Pf", "W H", "scale", then one byte.
     let mut pos = 0;
     let mut tokens = Vec::new();
@@ -72,20 +84,33 @@ pub fn parse_pfm(bytes: &[u8], path: &Path) -> Result<FloatImage> {
     }
     pos += 1; // the single whitespace byte after the scale
     if tokens[0] != "Pf" {
-        return Err(bad(&format!("expected 'Pf' (one channel), found '{}'", tokens[0])));
+        return Err(bad(&format!(
+            "expected 'Pf' (one channel), found '{}'",
+            tokens[0]
+        )));
     }
     let width: u32 = tokens[1].parse().map_err(|_| bad("width"))?;
     let height: u32 = tokens[2].parse().map_err(|_| bad("height"))?;
     let scale: f32 = tokens[3].parse().map_err(|_| bad("scale"))?;
     let n = width as usize * height as usize;
-    let body = bytes.get(pos..pos + 4 * n).ok_or_else(|| bad("truncated data"))?;
+    let body = bytes
+        .get(pos..pos + 4 * n)
+        .ok_or_else(|| bad("truncated data"))?;
     let mut data = vec![0f32; n];
     for (row, chunk) in body.chunks_exact(4 * width as usize).enumerate() {
         let dst = (height as usize - 1 - row) * width as usize;
         for (i, b) in chunk.chunks_exact(4).enumerate() {
             let raw = [b[0], b[1], b[2], b[3]];
-            data[dst + i] = if scale < 0.0 { f32::from_le_bytes(raw) } else { f32::from_be_bytes(raw) };
+            data[dst + i] = if scale < 0.0 {
+                f32::from_le_bytes(raw)
+            } else {
+                f32::from_be_bytes(raw)
+            };
         }
     }
-    Ok(FloatImage { width, height, data })
+    Ok(FloatImage {
+        width,
+        height,
+        data,
+    })
 }

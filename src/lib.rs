@@ -12,14 +12,14 @@ pub mod error;
 
 pub use aerograsp_fallback as fallback;
 pub use error::{Error, Result};
+pub mod backend;
 pub mod corners;
 pub mod demo_data;
-pub mod io;
-pub mod stereo;
-pub mod backend;
 pub mod engine;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod io;
+pub mod stereo;
 
 pub use backend::Backend;
 pub use engine::Engine;

@@ -127,10 +127,19 @@ struct MatchArgs {
 fn parse_roi(s: &str) -> std::result::Result<Roi, String> {
     let v: Vec<u32> = s
         .split(',')
-        .map(|p| p.trim().parse::<u32>().map_err(|_| format!("'{p}' is not a pixel count")))
+        .map(|p| {
+            p.trim()
+                .parse::<u32>()
+                .map_err(|_| format!("'{p}' is not a pixel count"))
+        })
         .collect::<std::result::Result<_, _>>()?;
     match v[..] {
-        [x, y, width, height] if width > 0 && height > 0 => Ok(Roi { x, y, width, height }),
+        [x, y, width, height] if width > 0 && height > 0 => Ok(Roi {
+            x,
+            y,
+            width,
+            height,
+        }),
         _ => Err("expected x,y,width,height with width, height > 0".into()),
     }
 }
@@ -147,7 +156,10 @@ impl CornerArgs {
     }
 
     fn mask(&self) -> Result<Option<GrayImage>> {
-        self.mask.as_deref().map(aerograsp::io::load_gray).transpose()
+        self.mask
+            .as_deref()
+            .map(aerograsp::io::load_gray)
+            .transpose()
     }
 }
 
@@ -178,10 +190,12 @@ fn engine(arg: &BackendArg) -> Result<Engine> {
 }
 
 /// Writes CSV rows to stdout; a closed pipe ends the output quietly.
-fn emit(lines: impl Iterator<Item = String>) -> Result<()> {
+fn emit(mut lines: impl Iterator<Item = String>) -> Result<()> {
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    let res = lines.map(|l| writeln!(out, "{l}")).collect::<std::io::Result<()>>().and_then(|_| out.flush());
+    let res = lines
+        .try_for_each(|l| writeln!(out, "{l}"))
+        .and_then(|_| out.flush());
     match res {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(Error::io("<stdout>", e)),
         _ => Ok(()),
@@ -189,14 +203,22 @@ fn emit(lines: impl Iterator<Item = String>) -> Result<()> {
 }
 
 fn load_pair(left: &Path, right: &Path) -> Result<(GrayImage, GrayImage)> {
-    Ok((aerograsp::io::load_gray(left)?, aerograsp::io::load_gray(right)?))
+    Ok((
+        aerograsp::io::load_gray(left)?,
+        aerograsp::io::load_gray(right)?,
+    ))
 }
 
 /// Rectifies the pair when the calibration asks for it and returns the rectified pair and the
 /// geometry to triangulate with.
-fn prepare(engine: &Engine, calib: &Calibration, left: GrayImage, right: GrayImage) -> Result<(GrayImage, GrayImage, RectifiedStereo)> {
+fn prepare(
+    engine: &Engine,
+    calib: &Calibration,
+    left: GrayImage,
+    right: GrayImage,
+) -> Result<(GrayImage, GrayImage, RectifiedStereo)> {
     match calib {
-        Calibration::Rectified(r) => Ok((left, right, r.clone())),
+        Calibration::Rectified(r) => Ok((left, right, *r)),
         Calibration::Stereo(s) => {
             let rect = s.rectify()?;
             let (l, r) = engine.rectifier(&rect)?.rectify_pair(&left, &right)?;
@@ -207,16 +229,33 @@ fn prepare(engine: &Engine, calib: &Calibration, left: GrayImage, right: GrayIma
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Corners { image, corners, backend } => {
+        Command::Corners {
+            image,
+            corners,
+            backend,
+        } => {
             let img = aerograsp::io::load_gray(&image)?;
             let mask = corners.mask()?;
             let params = corners.params();
             let mut engine = engine(&backend)?;
             let list = engine.corners(&img, mask.as_ref(), &params)?;
             let header = std::iter::once("x,y,score".to_string());
-            emit(header.chain(list.iter().map(|c| format!("{},{},{:.9e}", c.x, c.y, params.eigenvalue(c.score)))))
+            emit(
+                header.chain(
+                    list.iter()
+                        .map(|c| format!("{},{},{:.9e}", c.x, c.y, params.eigenvalue(c.score))),
+                ),
+            )
         }
-        Command::Match { left, right, calib, right_calib, matching, corners, backend } => {
+        Command::Match {
+            left,
+            right,
+            calib,
+            right_calib,
+            matching,
+            corners,
+            backend,
+        } => {
             let calib = Calibration::load(&calib, right_calib.as_deref())?;
             let (l, r) = load_pair(&left, &right)?;
             let mask = corners.mask()?;
@@ -224,7 +263,11 @@ fn run(cli: Cli) -> Result<()> {
             let (l, r, geometry) = prepare(&engine, &calib, l, r)?;
             let found = engine.corners(&l, mask.as_ref(), &corners.params())?;
             let matches = engine.match_corners(&l, &r, &found, &matching.params(), &geometry)?;
-            eprintln!("aerograsp: {} corners, {} matches", found.len(), matches.len());
+            eprintln!(
+                "aerograsp: {} corners, {} matches",
+                found.len(),
+                matches.len()
+            );
             let header = std::iter::once("x,y,disparity,score,X,Y,Z".to_string());
             emit(header.chain(matches.iter().map(|m| {
                 format!(
@@ -262,15 +305,35 @@ fn demo(backend: &BackendArg) -> Result<()> {
         t_match += (t2 - t1).as_secs_f64();
     }
     let s = aerograsp::demo_data::score_against(&matches, &gt);
-    println!("Middlebury 2014 Motorcycle (quarter size, {}x{}), backend {}", left.width(), left.height(), engine.description());
-    println!("corners: {} (max {}, quality {}, min distance {} px, block {})", corners.len(), cp.max_corners, cp.quality, cp.min_distance, cp.block_size);
+    println!(
+        "Middlebury 2014 Motorcycle (quarter size, {}x{}), backend {}",
+        left.width(),
+        left.height(),
+        engine.description()
+    );
+    println!(
+        "corners: {} (max {}, quality {}, min distance {} px, block {})",
+        corners.len(),
+        cp.max_corners,
+        cp.quality,
+        cp.min_distance,
+        cp.block_size
+    );
     println!(
         "matches: {} (template {}, disparities {}..={}, max score {}, left-right check ±{})",
-        matches.len(), mp.template, mp.min_disparity, mp.max_disparity, mp.max_score, mp.lr_tolerance
+        matches.len(),
+        mp.template,
+        mp.min_disparity,
+        mp.max_disparity,
+        mp.max_score,
+        mp.lr_tolerance
     );
     println!(
         "ground truth known at {} matches; within 1 px: {} ({:.1} %); median |error| {:.3} px",
-        s.known, s.within_1px, 100.0 * s.fraction(), s.median_error
+        s.known,
+        s.within_1px,
+        100.0 * s.fraction(),
+        s.median_error
     );
     if let (Some(near), Some(far)) = (
         matches.iter().map(|m| m.point[2]).reduce(f64::min),

@@ -51,14 +51,23 @@ impl Default for MatchParams {
 impl MatchParams {
     /// The kernel parameters for `num_points` points on a `width` x `height` pair, validated.
     pub fn kernel_params(&self, width: u32, height: u32, num_points: usize) -> Result<SsdParams> {
-        if self.template % 2 == 0 || self.template > 2 * ssd::MAX_HALF + 1 {
-            return Err(Error::param("template", format!("{} is not an odd size in 1..=15", self.template)));
+        if self.template.is_multiple_of(2) || self.template > 2 * ssd::MAX_HALF + 1 {
+            return Err(Error::param(
+                "template",
+                format!("{} is not an odd size in 1..=15", self.template),
+            ));
         }
-        if !(self.max_score >= 0.0) {
-            return Err(Error::param("max_score", format!("{} is not >= 0", self.max_score)));
+        if self.max_score.is_nan() || self.max_score < 0.0 {
+            return Err(Error::param(
+                "max_score",
+                format!("{} is not >= 0", self.max_score),
+            ));
         }
         if self.min_depth.is_nan() || self.max_depth.is_nan() || self.min_depth > self.max_depth {
-            return Err(Error::param("depth range", format!("[{}, {}] is empty", self.min_depth, self.max_depth)));
+            return Err(Error::param(
+                "depth range",
+                format!("[{}, {}] is empty", self.min_depth, self.max_depth),
+            ));
         }
         let num_points = u32::try_from(num_points)
             .map_err(|_| Error::param("points", format!("{num_points} points are too many")))?;
@@ -98,7 +107,10 @@ pub struct StereoMatch {
 
 /// The kernels' corner list as kernel points.
 pub fn points_of(corners: &[Corner]) -> Vec<SsdPoint> {
-    corners.iter().map(|c| SsdPoint { x: c.x, y: c.y }).collect()
+    corners
+        .iter()
+        .map(|c| SsdPoint { x: c.x, y: c.y })
+        .collect()
 }
 
 /// Host-side end of matching, shared by both backends: keeps accepted matches, adds the sub-pixel

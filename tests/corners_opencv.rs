@@ -6,13 +6,38 @@ mod common;
 use aerograsp::corners::{CornerParams, CpuShiTomasi};
 use aerograsp::fallback::GrayImage;
 
-const IMAGES: [&str; 6] = ["motorcycle_left", "motorcycle_right", "gravel", "brick", "grass", "rocket"];
+const IMAGES: [&str; 6] = [
+    "motorcycle_left",
+    "motorcycle_right",
+    "gravel",
+    "brick",
+    "grass",
+    "rocket",
+];
 
 fn sets() -> Vec<(&'static str, CornerParams)> {
     vec![
         ("default", CornerParams::default()),
-        ("b3", CornerParams { max_corners: 500, quality: 0.05, min_distance: 10.0, block_size: 3, roi: None }),
-        ("b7", CornerParams { max_corners: 1000, quality: 0.02, min_distance: 3.0, block_size: 7, roi: None }),
+        (
+            "b3",
+            CornerParams {
+                max_corners: 500,
+                quality: 0.05,
+                min_distance: 10.0,
+                block_size: 3,
+                roi: None,
+            },
+        ),
+        (
+            "b7",
+            CornerParams {
+                max_corners: 1000,
+                quality: 0.02,
+                min_distance: 3.0,
+                block_size: 7,
+                roi: None,
+            },
+        ),
     ]
 }
 
@@ -21,7 +46,10 @@ fn sets() -> Vec<(&'static str, CornerParams)> {
 fn covered(a: &[(i64, i64)], b: &[(i64, i64)]) -> f64 {
     let hit = a
         .iter()
-        .filter(|p| b.iter().any(|q| (p.0 - q.0).pow(2) + (p.1 - q.1).pow(2) <= 1))
+        .filter(|p| {
+            b.iter()
+                .any(|q| (p.0 - q.0).pow(2) + (p.1 - q.1).pow(2) <= 1)
+        })
         .count();
     hit as f64 / a.len().max(1) as f64
 }
@@ -49,7 +77,12 @@ fn overlap_with_opencv_is_at_least_95_percent_both_ways() {
             worst = worst.min(a).min(b);
             assert!(a >= 0.95 && b >= 0.95, "{name} {set}: {a:.4} {b:.4}");
             let diff = cv.len().abs_diff(us.len()) as f64 / cv.len() as f64;
-            assert!(diff <= 0.05, "{name} {set}: counts {} vs {}", cv.len(), us.len());
+            assert!(
+                diff <= 0.05,
+                "{name} {set}: counts {} vs {}",
+                cv.len(),
+                us.len()
+            );
         }
     }
     println!("worst overlap {worst:.4}");
@@ -67,9 +100,15 @@ fn overlap_with_opencv_under_a_mask() {
     let cv = common::read_xy("corners/motorcycle_left__default_mask.csv");
     let us = ours(&img, Some(&m), &CornerParams::default());
     let (a, b) = (covered(&cv, &us), covered(&us, &cv));
-    println!("masked: opencv {} ours {} -> {a:.4} {b:.4}", cv.len(), us.len());
+    println!(
+        "masked: opencv {} ours {} -> {a:.4} {b:.4}",
+        cv.len(),
+        us.len()
+    );
     assert!(a >= 0.95 && b >= 0.95);
-    assert!(us.iter().all(|&(x, y)| (100..500).contains(&x) && (50..400).contains(&y)));
+    assert!(us
+        .iter()
+        .all(|&(x, y)| (100..500).contains(&x) && (50..400).contains(&y)));
 }
 
 #[test]
@@ -77,6 +116,11 @@ fn gray_conversion_matches_opencv_bit_for_bit() {
     let ours = common::gray("motorcycle/im0.png");
     let cv = common::gray("corners/motorcycle_left_gray_oracle.png");
     assert_eq!((ours.width(), ours.height()), (cv.width(), cv.height()));
-    let diff = ours.data().iter().zip(cv.data()).filter(|(a, b)| a != b).count();
+    let diff = ours
+        .data()
+        .iter()
+        .zip(cv.data())
+        .filter(|(a, b)| a != b)
+        .count();
     assert_eq!(diff, 0, "{diff} pixels differ");
 }

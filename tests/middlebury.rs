@@ -5,8 +5,8 @@ mod common;
 
 use aerograsp::calib::read_middlebury;
 use aerograsp::corners::CornerParams;
-use aerograsp::io::read_pfm;
 use aerograsp::demo_data::{match_params, score_against};
+use aerograsp::io::read_pfm;
 use aerograsp::{Backend, Engine};
 
 #[test]
@@ -17,9 +17,13 @@ fn motorcycle_matches_are_within_one_pixel_of_ground_truth() {
     let gt = read_pfm(&common::data("motorcycle/disp0.pfm")).unwrap();
     assert_eq!((gt.width, gt.height), (left.width(), left.height()));
     let mut engine = Engine::new(Backend::Cpu).unwrap();
-    let corners = engine.corners(&left, None, &CornerParams::default()).unwrap();
+    let corners = engine
+        .corners(&left, None, &CornerParams::default())
+        .unwrap();
     assert!(corners.len() > 1500 && corners.len() <= 2000);
-    let matches = engine.match_corners(&left, &right, &corners, &match_params(), &calib).unwrap();
+    let matches = engine
+        .match_corners(&left, &right, &corners, &match_params(), &calib)
+        .unwrap();
     for m in &matches {
         // Depth from the calibration: Z = f · B / (d + doffs).
         let z = calib.focal * calib.baseline / (m.disparity + calib.doffs());
@@ -28,7 +32,14 @@ fn motorcycle_matches_are_within_one_pixel_of_ground_truth() {
     let s = score_against(&matches, &gt);
     let (known, good) = (s.known, s.within_1px);
     let frac = good as f64 / known as f64;
-    println!("corners {} matches {} with ground truth {} within 1 px {} ({:.2} %)", corners.len(), matches.len(), known, good, 100.0 * frac);
+    println!(
+        "corners {} matches {} with ground truth {} within 1 px {} ({:.2} %)",
+        corners.len(),
+        matches.len(),
+        known,
+        good,
+        100.0 * frac
+    );
     assert!(matches.len() >= 600, "{} matches", matches.len());
     assert!(frac >= 0.95, "{:.4}", frac);
 }

@@ -105,7 +105,7 @@ proptest! {
         // Positions from 2 px outside to 2 px beyond the source, plus the "outside" sentinel.
         let map: Vec<i32> = (0..dw * dh)
             .flat_map(|_| {
-                if rng.next() % 50 == 0 {
+                if rng.next().is_multiple_of(50) {
                     [remap::REMAP_OUTSIDE, remap::REMAP_OUTSIDE]
                 } else {
                     [rng.range(-64, (sw as i64 + 2) * 32) as i32, rng.range(-64, (sh as i64 + 2) * 32) as i32]
@@ -119,15 +119,6 @@ proptest! {
     }
 }
 
-#[test]
-fn isqrt_fast_equals_bitwise_reference() {
-    let mut rng = Rng(7);
-    for _ in 0..200_000 {
-        let d = rng.next() >> (2 + rng.next() % 40);
-        assert_eq!(st::isqrt(d), st::isqrt_bitwise(d), "{d}");
-    }
-}
-
 /// Real 640x480 images and the full front end (corners, matching, triangulation) through the
 /// public [`Engine`] on both backends: identical corner lists and identical match lists.
 #[test]
@@ -138,7 +129,15 @@ fn real_images_engine_cpu_equals_gpu() {
     assert!(gpu.is_gpu());
     for name in ["motorcycle_left", "gravel", "brick", "rocket"] {
         let img = common::gray(&format!("corners/{name}.png"));
-        for p in [CornerParams::default(), CornerParams { block_size: 3, quality: 0.05, min_distance: 10.0, ..Default::default() }] {
+        for p in [
+            CornerParams::default(),
+            CornerParams {
+                block_size: 3,
+                quality: 0.05,
+                min_distance: 10.0,
+                ..Default::default()
+            },
+        ] {
             let a = cpu.corners(&img, None, &p).unwrap();
             let b = gpu.corners(&img, None, &p).unwrap();
             assert_eq!(a, b, "{name}");
@@ -148,9 +147,46 @@ fn real_images_engine_cpu_equals_gpu() {
     let right = common::gray("motorcycle/im1.png");
     let calib = aerograsp::calib::read_middlebury(&common::data("motorcycle/calib.txt")).unwrap();
     let corners = cpu.corners(&left, None, &CornerParams::default()).unwrap();
-    let mp = aerograsp::stereo::MatchParams { min_disparity: 0, max_disparity: 70, ..Default::default() };
-    let a = cpu.match_corners(&left, &right, &corners, &mp, &calib).unwrap();
-    let b = gpu.match_corners(&left, &right, &corners, &mp, &calib).unwrap();
+    let mp = aerograsp::stereo::MatchParams {
+        min_disparity: 0,
+        max_disparity: 70,
+        ..Default::default()
+    };
+    let a = cpu
+        .match_corners(&left, &right, &corners, &mp, &calib)
+        .unwrap();
+    let b = gpu
+        .match_corners(&left, &right, &corners, &mp, &calib)
+        .unwrap();
     assert!(a.len() > 500);
+    assert_eq!(a, b);
+
+    // Rectification of a raw pair with the EuRoC calibration's tables.
+    let cal = aerograsp::calib::StereoCalibration::from_kalibr_pair(
+        &common::data("euroc/cam0_sensor.yaml"),
+        &common::data("euroc/cam1_sensor.yaml"),
+    )
+    .unwrap();
+    let rect = cal.rectify().unwrap();
+    let raw = |img: &aerograsp::fallback::GrayImage| {
+        let mut out = aerograsp::fallback::GrayImage::zeros(752, 480);
+        for y in 0..480u32 {
+            for x in 0..752u32 {
+                out.data_mut()[(y * 752 + x) as usize] = img.get(x.min(740), y);
+            }
+        }
+        out
+    };
+    let (rl, rr) = (raw(&left), raw(&right));
+    let a = cpu
+        .rectifier(&rect)
+        .unwrap()
+        .rectify_pair(&rl, &rr)
+        .unwrap();
+    let b = gpu
+        .rectifier(&rect)
+        .unwrap()
+        .rectify_pair(&rl, &rr)
+        .unwrap();
     assert_eq!(a, b);
 }

@@ -10,10 +10,14 @@ use aerograsp::fallback::shi_tomasi::ShiTomasiParams;
 fn module(name: &str) -> naga::Module {
     let path = format!("{}/shaders/{name}.wgsl", env!("CARGO_MANIFEST_DIR"));
     let source = std::fs::read_to_string(&path).unwrap();
-    let module = naga::front::wgsl::parse_str(&source).unwrap_or_else(|e| panic!("{path}: {}", e.emit_to_string(&source)));
-    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-        .validate(&module)
-        .unwrap_or_else(|e| panic!("{path}: {e:?}"));
+    let module = naga::front::wgsl::parse_str(&source)
+        .unwrap_or_else(|e| panic!("{path}: {}", e.emit_to_string(&source)));
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .unwrap_or_else(|e| panic!("{path}: {e:?}"));
     module
 }
 
@@ -26,10 +30,14 @@ fn assert_layout(m: &naga::Module, name: &str, size: usize, fields: &[(&str, usi
         .find(|(_, t)| t.name.as_deref() == Some(name))
         .unwrap_or_else(|| panic!("no struct {name}"))
         .1;
-    let naga::TypeInner::Struct { members, span } = &ty.inner else { panic!("{name} is not a struct") };
+    let naga::TypeInner::Struct { members, span } = &ty.inner else {
+        panic!("{name} is not a struct")
+    };
     assert_eq!(*span as usize, size, "{name}: size");
-    let got: Vec<(String, usize)> =
-        members.iter().map(|mb| (mb.name.clone().unwrap_or_default(), mb.offset as usize)).collect();
+    let got: Vec<(String, usize)> = members
+        .iter()
+        .map(|mb| (mb.name.clone().unwrap_or_default(), mb.offset as usize))
+        .collect();
     let want: Vec<(String, usize)> = fields.iter().map(|(n, o)| (n.to_string(), *o)).collect();
     assert_eq!(got, want, "{name}: members and offsets");
 }
@@ -61,7 +69,15 @@ fn shi_tomasi_shader_matches_rust() {
             ("_pad1", offset_of!(P, _pad) + 4),
         ],
     );
-    assert_eq!(entry_points(&m), ["gradients", "box_vertical", "box_horizontal_score", "select_candidates"]);
+    assert_eq!(
+        entry_points(&m),
+        [
+            "gradients",
+            "box_vertical",
+            "box_horizontal_score",
+            "select_candidates"
+        ]
+    );
     // The candidate record is a vec2<u32> on the GPU.
     assert_eq!(size_of::<aerograsp::fallback::shi_tomasi::Candidate>(), 8);
 }
@@ -134,5 +150,8 @@ fn every_shader_file_is_checked() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     names.sort();
-    assert_eq!(names, ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl"]);
+    assert_eq!(
+        names,
+        ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl"]
+    );
 }

@@ -79,9 +79,24 @@ impl SsdParams {
                 Err(KernelError::OutOfRange { name, value, range })
             }
         };
-        range("width", self.width.into(), (1..=16384).contains(&self.width), "1..=16384")?;
-        range("height", self.height.into(), (1..=16384).contains(&self.height), "1..=16384")?;
-        range("half", self.half.into(), self.half <= MAX_HALF, "0..=7 (template side <= 15)")?;
+        range(
+            "width",
+            self.width.into(),
+            (1..=16384).contains(&self.width),
+            "1..=16384",
+        )?;
+        range(
+            "height",
+            self.height.into(),
+            (1..=16384).contains(&self.height),
+            "1..=16384",
+        )?;
+        range(
+            "half",
+            self.half.into(),
+            self.half <= MAX_HALF,
+            "0..=7 (template side <= 15)",
+        )?;
         range(
             "max_disparity",
             self.max_disparity.into(),
@@ -90,7 +105,12 @@ impl SsdParams {
                 && self.max_disparity < 16384,
             "min_disparity..16384",
         )?;
-        range("uniqueness", self.uniqueness.into(), self.uniqueness <= MAX_UNIQUENESS, "0..=100")
+        range(
+            "uniqueness",
+            self.uniqueness.into(),
+            self.uniqueness <= MAX_UNIQUENESS,
+            "0..=100",
+        )
     }
 }
 
@@ -126,12 +146,6 @@ pub struct SsdMatch {
     pub _pad: u32,
 }
 
-/// Pixel (x, y) of a row-major image.
-#[inline]
-fn px(img: &[u8], width: u32, x: i32, y: i32) -> i32 {
-    img[(y as u32 * width + x as u32) as usize] as i32
-}
-
 /// SSD between the template of `a` centred at (xa, y) and the template of `b` at (xb, y).
 /// Both must lie inside their images. Same sum as the shader's double loop, row by row.
 #[inline]
@@ -164,9 +178,15 @@ pub fn valid_range(p: &SsdParams, x: i32, sign: i32) -> (i32, i32) {
     let w = p.width as i32;
     // Template column range [x - sign*d - h, x - sign*d + h] inside [0, w - 1].
     if sign > 0 {
-        (p.min_disparity.max(x + h - (w - 1)), p.max_disparity.min(x - h))
+        (
+            p.min_disparity.max(x + h - (w - 1)),
+            p.max_disparity.min(x - h),
+        )
     } else {
-        (p.min_disparity.max(h - x), p.max_disparity.min(w - 1 - h - x))
+        (
+            p.min_disparity.max(h - x),
+            p.max_disparity.min(w - 1 - h - x),
+        )
     }
 }
 
@@ -177,7 +197,15 @@ pub fn valid_range(p: &SsdParams, x: i32, sign: i32) -> (i32, i32) {
 /// The shader runs two passes over the range (best, then neighbours and second best) to avoid a
 /// per-disparity array; the CPU keeps the costs of the first pass instead. The results are the
 /// same: the second pass recomputes the identical integer costs.
-pub fn search(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32, costs: &mut Vec<u32>) -> Option<[u32; 5]> {
+pub fn search(
+    p: &SsdParams,
+    a: &[u8],
+    b: &[u8],
+    x: i32,
+    y: i32,
+    sign: i32,
+    costs: &mut Vec<u32>,
+) -> Option<[u32; 5]> {
     let (lo, hi) = valid_range(p, x, sign);
     if lo > hi {
         return None;
@@ -209,7 +237,13 @@ pub fn search(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32, cost
 }
 
 /// Matches one point; the body of the shader's `main`.
-pub fn match_point(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint, costs: &mut Vec<u32>) -> SsdMatch {
+pub fn match_point(
+    p: &SsdParams,
+    left: &[u8],
+    right: &[u8],
+    pt: SsdPoint,
+    costs: &mut Vec<u32>,
+) -> SsdMatch {
     let mut m = SsdMatch {
         disparity: 0,
         status: STATUS_OUT_OF_IMAGE,
@@ -275,7 +309,11 @@ pub fn epipolar_ssd(
     let n = p.width as usize * p.height as usize;
     for (what, got) in [("left image", left.len()), ("right image", right.len())] {
         if got != n {
-            return Err(KernelError::BadLength { what, expected: n, got });
+            return Err(KernelError::BadLength {
+                what,
+                expected: n,
+                got,
+            });
         }
     }
     if points.len() != p.num_points as usize {
@@ -287,7 +325,11 @@ pub fn epipolar_ssd(
     }
     out.clear();
     let mut costs = Vec::new();
-    out.extend(points.iter().map(|&pt| match_point(p, left, right, pt, &mut costs)));
+    out.extend(
+        points
+            .iter()
+            .map(|&pt| match_point(p, left, right, pt, &mut costs)),
+    );
     Ok(())
 }
 
@@ -297,7 +339,11 @@ pub fn subpixel_offset(m: &SsdMatch) -> f64 {
     if m.cost_prev == NO_COST || m.cost_next == NO_COST {
         return 0.0;
     }
-    let (a, b, c) = (i64::from(m.cost_prev), i64::from(m.cost), i64::from(m.cost_next));
+    let (a, b, c) = (
+        i64::from(m.cost_prev),
+        i64::from(m.cost),
+        i64::from(m.cost_next),
+    );
     let denom = a - 2 * b + c;
     if denom <= 0 {
         return 0.0;
@@ -368,15 +414,24 @@ mod tests {
     fn border_points_are_out_of_image() {
         let (l, r) = pair(64, 16, 3);
         let p = params(64, 16);
-        assert_eq!(match_point(&p, &l, &r, SsdPoint { x: 1, y: 8 }, &mut Vec::new()).status, STATUS_OUT_OF_IMAGE);
-        assert_eq!(match_point(&p, &l, &r, SsdPoint { x: 30, y: 15 }, &mut Vec::new()).status, STATUS_OUT_OF_IMAGE);
+        assert_eq!(
+            match_point(&p, &l, &r, SsdPoint { x: 1, y: 8 }, &mut Vec::new()).status,
+            STATUS_OUT_OF_IMAGE
+        );
+        assert_eq!(
+            match_point(&p, &l, &r, SsdPoint { x: 30, y: 15 }, &mut Vec::new()).status,
+            STATUS_OUT_OF_IMAGE
+        );
     }
 
     #[test]
     fn flat_images_are_ambiguous() {
         let l = vec![100u8; 64 * 16];
         let p = params(64, 16);
-        assert_eq!(match_point(&p, &l, &l, SsdPoint { x: 40, y: 8 }, &mut Vec::new()).status, STATUS_AMBIGUOUS);
+        assert_eq!(
+            match_point(&p, &l, &l, SsdPoint { x: 40, y: 8 }, &mut Vec::new()).status,
+            STATUS_AMBIGUOUS
+        );
     }
 
     #[test]

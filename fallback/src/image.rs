@@ -21,14 +21,26 @@ impl GrayImage {
     pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self, KernelError> {
         let expected = width as usize * height as usize;
         if data.len() != expected {
-            return Err(KernelError::BadLength { what: "image", expected, got: data.len() });
+            return Err(KernelError::BadLength {
+                what: "image",
+                expected,
+                got: data.len(),
+            });
         }
-        Ok(Self { width, height, data })
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
     }
 
     /// A black image.
     pub fn zeros(width: u32, height: u32) -> Self {
-        Self { width, height, data: vec![0; width as usize * height as usize] }
+        Self {
+            width,
+            height,
+            data: vec![0; width as usize * height as usize],
+        }
     }
 
     /// Width in pixels.
@@ -62,13 +74,21 @@ impl GrayImage {
     pub fn from_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Self, KernelError> {
         let expected = width as usize * height as usize * 3;
         if rgb.len() != expected {
-            return Err(KernelError::BadLength { what: "rgb image", expected, got: rgb.len() });
+            return Err(KernelError::BadLength {
+                what: "rgb image",
+                expected,
+                got: rgb.len(),
+            });
         }
         let data = rgb
             .chunks_exact(3)
             .map(|p| rgb_to_gray(p[0], p[1], p[2]))
             .collect();
-        Ok(Self { width, height, data })
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
     }
 }
 

@@ -66,7 +66,11 @@ impl ShiTomasiParams {
     pub fn validate(&self) -> Result<(), KernelError> {
         for (name, v) in [("width", self.width), ("height", self.height)] {
             if v == 0 || v > 16384 {
-                return Err(KernelError::OutOfRange { name, value: i64::from(v), range: "1..=16384" });
+                return Err(KernelError::OutOfRange {
+                    name,
+                    value: i64::from(v),
+                    range: "1..=16384",
+                });
             }
         }
         if self.block_size == 0 || self.block_size > MAX_BLOCK_SIZE {
@@ -157,7 +161,11 @@ pub fn above_threshold(score: u32, max: u32, quality_fp: u32) -> bool {
 
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), KernelError> {
     if expected != got {
-        return Err(KernelError::BadLength { what, expected, got });
+        return Err(KernelError::BadLength {
+            what,
+            expected,
+            got,
+        });
     }
     Ok(())
 }
@@ -180,7 +188,8 @@ pub fn gradients(p: &ShiTomasiParams, img: &[u8], cov: &mut [[i32; 4]]) -> Resul
         let out = &mut cov[y * w..y * w + w];
         let at = |x: usize, xm: usize, xp: usize| {
             let g = |r: &[u8], i: usize| r[i] as i32;
-            let dx = (g(r0, xp) - g(r0, xm)) + 2 * (g(r1, xp) - g(r1, xm)) + (g(r2, xp) - g(r2, xm));
+            let dx =
+                (g(r0, xp) - g(r0, xm)) + 2 * (g(r1, xp) - g(r1, xm)) + (g(r2, xp) - g(r2, xm));
             let dy = (g(r2, xm) - g(r0, xm)) + 2 * (g(r2, x) - g(r0, x)) + (g(r2, xp) - g(r0, xp));
             [dx * dx, dx * dy, dy * dy, 0]
         };
@@ -326,7 +335,10 @@ pub fn select_candidates(
             let down = &scores[i + w - 1..i + w + 2];
             let is_max = up.iter().chain(mid).chain(down).all(|&n| n <= v);
             if is_max {
-                out.push(Candidate { score: v, index: i as u32 });
+                out.push(Candidate {
+                    score: v,
+                    index: i as u32,
+                });
             }
         }
     }
@@ -364,10 +376,19 @@ pub fn order_and_space(
     max_corners: usize,
 ) -> Vec<Corner> {
     candidates.sort_unstable_by(|a, b| b.score.cmp(&a.score).then(b.index.cmp(&a.index)));
-    let limit = if max_corners == 0 { usize::MAX } else { max_corners };
+    let limit = if max_corners == 0 {
+        usize::MAX
+    } else {
+        max_corners
+    };
     let mut corners = Vec::with_capacity(candidates.len().min(limit));
-    let at = |c: &Candidate| Corner { x: c.index % width, y: c.index / width, score: c.score };
-    if !(min_distance >= 1.0) {
+    let at = |c: &Candidate| Corner {
+        x: c.index % width,
+        y: c.index / width,
+        score: c.score,
+    };
+    // NaN counts as "below 1", like OpenCV's `minDistance >= 1` test failing.
+    if min_distance.is_nan() || min_distance < 1.0 {
         corners.extend(candidates.iter().take(limit).map(at));
         return corners;
     }
@@ -456,10 +477,12 @@ mod tests {
         let mut cov = vec![[0; 4]; p.len()];
         for y in 0..h {
             for x in 0..w {
-                let dx = px(x + 1, y - 1) - px(x - 1, y - 1) + 2 * (px(x + 1, y) - px(x - 1, y))
+                let dx = px(x + 1, y - 1) - px(x - 1, y - 1)
+                    + 2 * (px(x + 1, y) - px(x - 1, y))
                     + px(x + 1, y + 1)
                     - px(x - 1, y + 1);
-                let dy = px(x - 1, y + 1) - px(x - 1, y - 1) + 2 * (px(x, y + 1) - px(x, y - 1))
+                let dy = px(x - 1, y + 1) - px(x - 1, y - 1)
+                    + 2 * (px(x, y + 1) - px(x, y - 1))
                     + px(x + 1, y + 1)
                     - px(x + 1, y - 1);
                 cov[(y * w + x) as usize] = [dx * dx, dx * dy, dy * dy, 0];
@@ -494,14 +517,27 @@ mod tests {
     fn sliding_sums_equal_the_per_pixel_formulation() {
         let mut seed = 12345u64;
         let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 33) as u32
         };
         for case in 0..200 {
             let (w, h) = (1 + next() % 40, 1 + next() % 30);
             let bs = if case % 10 == 0 { 31 } else { 1 + next() % 9 };
-            let img: Vec<u8> = (0..w * h).map(|_| if case % 3 == 0 { (next() % 2 * 255) as u8 } else { next() as u8 }).collect();
-            let p = ShiTomasiParams { block_size: bs, ..params(w, h, bs) };
+            let img: Vec<u8> = (0..w * h)
+                .map(|_| {
+                    if case % 3 == 0 {
+                        (next() % 2 * 255) as u8
+                    } else {
+                        next() as u8
+                    }
+                })
+                .collect();
+            let p = ShiTomasiParams {
+                block_size: bs,
+                ..params(w, h, bs)
+            };
             let (cov, vs, sc) = naive(&p, &img);
             let mut s = ShiTomasiScratch::default();
             candidates(&p, &img, &[], &mut s).unwrap();
@@ -513,9 +549,32 @@ mod tests {
 
     #[test]
     fn isqrt_exact_at_edges() {
-        for d in [0u64, 1, 2, 3, 4, 15, 16, 17, (1 << 62) - 1, (1 << 61) + 12345] {
+        for d in [
+            0u64,
+            1,
+            2,
+            3,
+            4,
+            15,
+            16,
+            17,
+            (1 << 62) - 1,
+            (1 << 61) + 12345,
+        ] {
             let r = isqrt(d) as u64;
             assert!(r * r <= d && (r + 1) * (r + 1) > d, "{d}");
+            assert_eq!(isqrt(d), isqrt_bitwise(d), "{d}");
+        }
+    }
+
+    #[test]
+    fn isqrt_fast_equals_bitwise_reference_on_random_values() {
+        let mut x = 7u64;
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let d = x >> (2 + x % 40);
             assert_eq!(isqrt(d), isqrt_bitwise(d), "{d}");
         }
     }
@@ -552,8 +611,12 @@ mod tests {
 
     #[test]
     fn min_distance_is_respected() {
-        let mut cands: Vec<Candidate> =
-            (0..100).map(|i| Candidate { score: 1000 - i, index: i * 7 }).collect();
+        let mut cands: Vec<Candidate> = (0..100)
+            .map(|i| Candidate {
+                score: 1000 - i,
+                index: i * 7,
+            })
+            .collect();
         let corners = order_and_space(50, 50, &mut cands, 6.5, 0);
         for (i, a) in corners.iter().enumerate() {
             for b in &corners[..i] {

@@ -29,7 +29,9 @@ pub struct GpuEpipolarSsd {
 
 impl std::fmt::Debug for GpuEpipolarSsd {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuEpipolarSsd").field("adapter", &self.ctx.adapter_name()).finish()
+        f.debug_struct("GpuEpipolarSsd")
+            .field("adapter", &self.ctx.adapter_name())
+            .finish()
     }
 }
 
@@ -37,8 +39,15 @@ impl GpuEpipolarSsd {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         let mut p = ctx.pipeline("epipolar_ssd", shaders::EPIPOLAR_SSD, &["main"])?;
-        let pipeline = p.pop().ok_or_else(|| Error::Gpu("epipolar_ssd pipeline missing".into()))?;
-        Ok(Self { ctx: ctx.clone(), pipeline, buffers: None, raw: Vec::new() })
+        let pipeline = p
+            .pop()
+            .ok_or_else(|| Error::Gpu("epipolar_ssd pipeline missing".into()))?;
+        Ok(Self {
+            ctx: ctx.clone(),
+            pipeline,
+            buffers: None,
+            raw: Vec::new(),
+        })
     }
 
     fn alloc(&self, pixels: usize, points: usize) -> Buffers {
@@ -53,9 +62,25 @@ impl GpuEpipolarSsd {
         let group = ctx.bind(
             "epipolar_ssd",
             &self.pipeline,
-            &[(0, &params), (1, &left), (2, &right), (3, &pts), (4, &matches)],
+            &[
+                (0, &params),
+                (1, &left),
+                (2, &right),
+                (3, &pts),
+                (4, &matches),
+            ],
         );
-        Buffers { pixels, points, params, left, right, pts, matches, staging, group }
+        Buffers {
+            pixels,
+            points,
+            params,
+            left,
+            right,
+            pts,
+            matches,
+            staging,
+            group,
+        }
     }
 
     /// Raw integer results of `points` on a rectified pair, one per point, bit-identical to the
@@ -70,28 +95,41 @@ impl GpuEpipolarSsd {
         check_pair(left, right)?;
         kp.validate()?;
         let pixels = left.data().len();
-        if kp.num_points as usize != points.len() || (kp.width as usize * kp.height as usize) != pixels {
-            return Err(Error::param("points", "parameters do not match the inputs".to_string()));
+        if kp.num_points as usize != points.len()
+            || (kp.width as usize * kp.height as usize) != pixels
+        {
+            return Err(Error::param(
+                "points",
+                "parameters do not match the inputs".to_string(),
+            ));
         }
         self.raw.clear();
         if points.is_empty() {
             return Ok(&self.raw);
         }
-        let fits = matches!(&self.buffers, Some(b) if b.pixels == pixels && b.points >= points.len());
+        let fits =
+            matches!(&self.buffers, Some(b) if b.pixels == pixels && b.points >= points.len());
         if !fits {
             // Grow the point capacity in powers of two so that a varying corner count reuses buffers.
             let cap = points.len().next_power_of_two();
             let ctx = self.ctx.clone();
             self.buffers = Some(ctx.scoped("epipolar_ssd buffers", || self.alloc(pixels, cap))?);
         }
-        let b = self.buffers.as_ref().ok_or_else(|| Error::Gpu("buffers missing".into()))?;
+        let b = self
+            .buffers
+            .as_ref()
+            .ok_or_else(|| Error::Gpu("buffers missing".into()))?;
         let q = self.ctx.queue();
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(kp));
         q.write_buffer(&b.left, 0, bytemuck::cast_slice(&pack_bytes(left.data())));
         q.write_buffer(&b.right, 0, bytemuck::cast_slice(&pack_bytes(right.data())));
         q.write_buffer(&b.pts, 0, bytemuck::cast_slice(points));
-        let n = u32::try_from(points.len()).map_err(|_| Error::param("points", "too many".to_string()))?;
-        self.ctx.dispatch("epipolar_ssd", &[(&self.pipeline, &b.group, [groups(n, 64), 1, 1])])?;
+        let n = u32::try_from(points.len())
+            .map_err(|_| Error::param("points", "too many".to_string()))?;
+        self.ctx.dispatch(
+            "epipolar_ssd",
+            &[(&self.pipeline, &b.group, [groups(n, 64), 1, 1])],
+        )?;
         let size = points.len() as u64 * std::mem::size_of::<SsdMatch>() as u64;
         let bytes = self.ctx.read(&b.matches, &b.staging, size)?;
         self.raw = bytemuck::pod_collect_to_vec(&bytes);

@@ -63,7 +63,11 @@ impl GpuContext {
         };
         let mut candidates: Vec<wgpu::Adapter> = adapters
             .into_iter()
-            .filter(|a| a.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS))
+            .filter(|a| {
+                a.get_downlevel_capabilities()
+                    .flags
+                    .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
+            })
             .filter(|a| !hardware_only || a.get_info().device_type != wgpu::DeviceType::Cpu)
             .collect();
         candidates.sort_by_key(rank);
@@ -90,7 +94,12 @@ impl GpuContext {
                 *g = Some(format!("device lost ({reason:?}): {message}"));
             }
         });
-        Ok(Self { device, queue, info, lost })
+        Ok(Self {
+            device,
+            queue,
+            info,
+            lost,
+        })
     }
 
     /// Adapter name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)`.
@@ -139,23 +148,31 @@ impl GpuContext {
     }
 
     /// Compiles `entry` of a WGSL `source` into a compute pipeline with an automatic layout.
-    pub(crate) fn pipeline(&self, label: &str, source: &str, entries: &[&str]) -> Result<Vec<wgpu::ComputePipeline>> {
+    pub(crate) fn pipeline(
+        &self,
+        label: &str,
+        source: &str,
+        entries: &[&str],
+    ) -> Result<Vec<wgpu::ComputePipeline>> {
         self.scoped(label, || {
-            let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(label),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            });
+            let module = self
+                .device
+                .create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(label),
+                    source: wgpu::ShaderSource::Wgsl(source.into()),
+                });
             entries
                 .iter()
                 .map(|entry| {
-                    self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                        label: Some(entry),
-                        layout: None,
-                        module: &module,
-                        entry_point: Some(entry),
-                        compilation_options: Default::default(),
-                        cache: None,
-                    })
+                    self.device
+                        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                            label: Some(entry),
+                            layout: None,
+                            module: &module,
+                            entry_point: Some(entry),
+                            compilation_options: Default::default(),
+                            cache: None,
+                        })
                 })
                 .collect()
         })
@@ -166,18 +183,21 @@ impl GpuContext {
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: size.max(4).next_multiple_of(4),
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         })
     }
 
     /// A uniform buffer holding `value`.
     pub(crate) fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
-        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytemuck::bytes_of(value),
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-        })
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::bytes_of(value),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
     }
 
     /// A readback buffer of `size` bytes.
@@ -192,7 +212,12 @@ impl GpuContext {
 
     /// Copies `size` bytes of `src` into `staging`, waits, and returns them: the one readback
     /// ritual (copy, map, poll, read, unmap).
-    pub(crate) fn read(&self, src: &wgpu::Buffer, staging: &wgpu::Buffer, size: u64) -> Result<Vec<u8>> {
+    pub(crate) fn read(
+        &self,
+        src: &wgpu::Buffer,
+        staging: &wgpu::Buffer,
+        size: u64,
+    ) -> Result<Vec<u8>> {
         let size4 = size.next_multiple_of(4);
         if size4 == 0 {
             return Ok(Vec::new());
@@ -214,7 +239,9 @@ impl GpuContext {
             .map_err(|_| Error::Gpu("map callback dropped".into()))?
             .map_err(|e| Error::Gpu(format!("map: {e}")))?;
         let out = {
-            let view = slice.get_mapped_range().map_err(|e| Error::Gpu(format!("map range: {e}")))?;
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("map range: {e}")))?;
             view[..size as usize].to_vec()
         };
         staging.unmap();
@@ -223,11 +250,20 @@ impl GpuContext {
     }
 
     /// Encodes one compute pass per `(pipeline, bind group, workgroups)` and submits them.
-    pub(crate) fn dispatch(&self, label: &str, passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])]) -> Result<()> {
+    pub(crate) fn dispatch(
+        &self,
+        label: &str,
+        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+    ) -> Result<()> {
         self.scoped(label, || {
-            let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+            let mut enc = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
             for (pipeline, group, [x, y, z]) in passes {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some(label),
+                    timestamp_writes: None,
+                });
                 pass.set_pipeline(pipeline);
                 pass.set_bind_group(0, *group, &[]);
                 pass.dispatch_workgroups(*x, *y, *z);
@@ -237,10 +273,18 @@ impl GpuContext {
     }
 
     /// A bind group for group 0 of `pipeline` from `(binding, buffer)` pairs.
-    pub(crate) fn bind(&self, label: &str, pipeline: &wgpu::ComputePipeline, entries: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
+    pub(crate) fn bind(
+        &self,
+        label: &str,
+        pipeline: &wgpu::ComputePipeline,
+        entries: &[(u32, &wgpu::Buffer)],
+    ) -> wgpu::BindGroup {
         let entries: Vec<wgpu::BindGroupEntry> = entries
             .iter()
-            .map(|(binding, buffer)| wgpu::BindGroupEntry { binding: *binding, resource: buffer.as_entire_binding() })
+            .map(|(binding, buffer)| wgpu::BindGroupEntry {
+                binding: *binding,
+                resource: buffer.as_entire_binding(),
+            })
             .collect();
         self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(label),
@@ -254,7 +298,11 @@ impl GpuContext {
 pub fn pack_bytes(bytes: &[u8]) -> Vec<u32> {
     bytes
         .chunks(4)
-        .map(|c| c.iter().enumerate().fold(0u32, |w, (i, &b)| w | (u32::from(b) << (8 * i))))
+        .map(|c| {
+            c.iter()
+                .enumerate()
+                .fold(0u32, |w, (i, &b)| w | (u32::from(b) << (8 * i)))
+        })
         .collect()
 }
 

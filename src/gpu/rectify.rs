@@ -20,7 +20,9 @@ pub struct GpuRectify {
 
 impl std::fmt::Debug for GpuRectify {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuRectify").field("params", &self.params).finish()
+        f.debug_struct("GpuRectify")
+            .field("params", &self.params)
+            .finish()
     }
 }
 
@@ -29,23 +31,43 @@ impl GpuRectify {
     pub fn new(ctx: &GpuContext, params: &RemapParams, map: &[i32]) -> Result<Self> {
         let dst_len = params.dst_width as usize * params.dst_height as usize;
         if map.len() != 2 * dst_len {
-            return Err(KernelError::BadLength { what: "remap table", expected: 2 * dst_len, got: map.len() }.into());
+            return Err(KernelError::BadLength {
+                what: "remap table",
+                expected: 2 * dst_len,
+                got: map.len(),
+            }
+            .into());
         }
         let mut p = ctx.pipeline("rectify", shaders::RECTIFY, &["main"])?;
-        let pipeline = p.pop().ok_or_else(|| Error::Gpu("rectify pipeline missing".into()))?;
+        let pipeline = p
+            .pop()
+            .ok_or_else(|| Error::Gpu("rectify pipeline missing".into()))?;
         let src_bytes = (params.src_width as u64 * params.src_height as u64).div_ceil(4) * 4;
         let dst_bytes = (dst_len as u64).div_ceil(4) * 4;
         let (src, dst, staging, group) = ctx.scoped("rectify buffers", || {
             let uniform = ctx.uniform("remap params", params);
             let src = ctx.storage("remap src", src_bytes);
             let table = ctx.storage("remap table", map.len() as u64 * 4);
-            ctx.queue().write_buffer(&table, 0, bytemuck::cast_slice(map));
+            ctx.queue()
+                .write_buffer(&table, 0, bytemuck::cast_slice(map));
             let dst = ctx.storage("remap dst", dst_bytes);
             let staging = ctx.staging("remap staging", dst_bytes);
-            let group = ctx.bind("rectify", &pipeline, &[(0, &uniform), (1, &src), (2, &table), (3, &dst)]);
+            let group = ctx.bind(
+                "rectify",
+                &pipeline,
+                &[(0, &uniform), (1, &src), (2, &table), (3, &dst)],
+            );
             (src, dst, staging, group)
         })?;
-        Ok(Self { ctx: ctx.clone(), pipeline, params: *params, src, dst, staging, group })
+        Ok(Self {
+            ctx: ctx.clone(),
+            pipeline,
+            params: *params,
+            src,
+            dst,
+            staging,
+            group,
+        })
     }
 
     /// Remaps `src` through the table.
@@ -60,9 +82,15 @@ impl GpuRectify {
             });
         }
         let dst_len = p.dst_width as usize * p.dst_height as usize;
-        let words = u32::try_from(dst_len.div_ceil(4)).map_err(|_| Error::param("image", "too large".to_string()))?;
-        self.ctx.queue().write_buffer(&self.src, 0, bytemuck::cast_slice(&pack_bytes(src.data())));
-        self.ctx.dispatch("rectify", &[(&self.pipeline, &self.group, [groups(words, 64), 1, 1])])?;
+        let words = u32::try_from(dst_len.div_ceil(4))
+            .map_err(|_| Error::param("image", "too large".to_string()))?;
+        self.ctx
+            .queue()
+            .write_buffer(&self.src, 0, bytemuck::cast_slice(&pack_bytes(src.data())));
+        self.ctx.dispatch(
+            "rectify",
+            &[(&self.pipeline, &self.group, [groups(words, 64), 1, 1])],
+        )?;
         let mut bytes = self.ctx.read(&self.dst, &self.staging, dst_len as u64)?;
         bytes.truncate(dst_len);
         Ok(GrayImage::new(p.dst_width, p.dst_height, bytes)?)

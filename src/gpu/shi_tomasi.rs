@@ -7,7 +7,12 @@ use crate::fallback::GrayImage;
 use crate::gpu::{groups, pack_bytes, shaders, GpuContext};
 use crate::{Error, Result};
 
-const ENTRIES: [&str; 4] = ["gradients", "box_vertical", "box_horizontal_score", "select_candidates"];
+const ENTRIES: [&str; 4] = [
+    "gradients",
+    "box_vertical",
+    "box_horizontal_score",
+    "select_candidates",
+];
 
 struct Buffers {
     width: u32,
@@ -33,7 +38,9 @@ pub struct GpuShiTomasi {
 
 impl std::fmt::Debug for GpuShiTomasi {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuShiTomasi").field("adapter", &self.ctx.adapter_name()).finish()
+        f.debug_struct("GpuShiTomasi")
+            .field("adapter", &self.ctx.adapter_name())
+            .finish()
     }
 }
 
@@ -41,12 +48,20 @@ impl GpuShiTomasi {
     /// Compiles the kernel's pipelines.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         let pipelines = ctx.pipeline("shi_tomasi", shaders::SHI_TOMASI, &ENTRIES)?;
-        Ok(Self { ctx: ctx.clone(), pipelines, buffers: None })
+        Ok(Self {
+            ctx: ctx.clone(),
+            pipelines,
+            buffers: None,
+        })
     }
 
     fn alloc(ctx: &GpuContext, p: &[wgpu::ComputePipeline], width: u32, height: u32) -> Buffers {
         let n = u64::from(width) * u64::from(height);
-        let zero = ShiTomasiParams { width, height, ..bytemuck::Zeroable::zeroed() };
+        let zero = ShiTomasiParams {
+            width,
+            height,
+            ..bytemuck::Zeroable::zeroed()
+        };
         let params = ctx.uniform("shi_tomasi params", &zero);
         let img = ctx.storage("image", n.div_ceil(4) * 4);
         let cov = ctx.storage("cov", n * 16);
@@ -58,62 +73,140 @@ impl GpuShiTomasi {
         let staging = ctx.staging("staging", n * 16);
         let groups = [
             ctx.bind("gradients", &p[0], &[(0, &params), (1, &img), (2, &cov)]),
-            ctx.bind("box_vertical", &p[1], &[(0, &params), (2, &cov), (3, &vsum)]),
+            ctx.bind(
+                "box_vertical",
+                &p[1],
+                &[(0, &params), (2, &cov), (3, &vsum)],
+            ),
             ctx.bind(
                 "box_horizontal_score",
                 &p[2],
-                &[(0, &params), (3, &vsum), (4, &mask), (5, &scores), (6, &state)],
+                &[
+                    (0, &params),
+                    (3, &vsum),
+                    (4, &mask),
+                    (5, &scores),
+                    (6, &state),
+                ],
             ),
             ctx.bind(
                 "select_candidates",
                 &p[3],
-                &[(0, &params), (4, &mask), (5, &scores), (6, &state), (7, &candidates)],
+                &[
+                    (0, &params),
+                    (4, &mask),
+                    (5, &scores),
+                    (6, &state),
+                    (7, &candidates),
+                ],
             ),
         ];
-        Buffers { width, height, params, img, cov, vsum, mask, scores, state, candidates, staging, groups }
+        Buffers {
+            width,
+            height,
+            params,
+            img,
+            cov,
+            vsum,
+            mask,
+            scores,
+            state,
+            candidates,
+            staging,
+            groups,
+        }
     }
 
     /// Runs the four passes on `img` and returns the maximum score and the candidates in the
     /// order the GPU appended them. `mask` must be `Some` exactly when `p.use_mask == 1`.
-    pub fn candidates(&mut self, p: &ShiTomasiParams, img: &[u8], mask: Option<&[u8]>) -> Result<(u32, Vec<Candidate>)> {
+    pub fn candidates(
+        &mut self,
+        p: &ShiTomasiParams,
+        img: &[u8],
+        mask: Option<&[u8]>,
+    ) -> Result<(u32, Vec<Candidate>)> {
         p.validate()?;
         let n = p.len();
-        if img.len() != n || mask.is_some_and(|m| m.len() != n) || mask.is_some() != (p.use_mask != 0) {
-            return Err(Error::param("image", format!("buffers do not match {}x{} (mask: {})", p.width, p.height, p.use_mask)));
+        if img.len() != n
+            || mask.is_some_and(|m| m.len() != n)
+            || mask.is_some() != (p.use_mask != 0)
+        {
+            return Err(Error::param(
+                "image",
+                format!(
+                    "buffers do not match {}x{} (mask: {})",
+                    p.width, p.height, p.use_mask
+                ),
+            ));
         }
         let ctx = self.ctx.clone();
         if !matches!(&self.buffers, Some(b) if b.width == p.width && b.height == p.height) {
-            self.buffers = Some(ctx.scoped("shi_tomasi buffers", || Self::alloc(&ctx, &self.pipelines, p.width, p.height))?);
+            self.buffers = Some(ctx.scoped("shi_tomasi buffers", || {
+                Self::alloc(&ctx, &self.pipelines, p.width, p.height)
+            })?);
         }
-        let b = self.buffers.as_ref().ok_or_else(|| Error::Gpu("buffers missing".into()))?;
-        ctx.queue().write_buffer(&b.params, 0, bytemuck::bytes_of(p));
-        ctx.queue().write_buffer(&b.img, 0, bytemuck::cast_slice(&pack_bytes(img)));
+        let b = self
+            .buffers
+            .as_ref()
+            .ok_or_else(|| Error::Gpu("buffers missing".into()))?;
+        ctx.queue()
+            .write_buffer(&b.params, 0, bytemuck::bytes_of(p));
+        ctx.queue()
+            .write_buffer(&b.img, 0, bytemuck::cast_slice(&pack_bytes(img)));
         if let Some(m) = mask {
-            ctx.queue().write_buffer(&b.mask, 0, bytemuck::cast_slice(&pack_bytes(m)));
+            ctx.queue()
+                .write_buffer(&b.mask, 0, bytemuck::cast_slice(&pack_bytes(m)));
         }
-        ctx.queue().write_buffer(&b.state, 0, bytemuck::cast_slice(&[0u32, 0u32]));
+        ctx.queue()
+            .write_buffer(&b.state, 0, bytemuck::cast_slice(&[0u32, 0u32]));
         let wg = [groups(p.width, 16), groups(p.height, 16), 1];
-        let passes: Vec<_> = self.pipelines.iter().zip(&b.groups).map(|(pl, g)| (pl, g, wg)).collect();
+        let passes: Vec<_> = self
+            .pipelines
+            .iter()
+            .zip(&b.groups)
+            .map(|(pl, g)| (pl, g, wg))
+            .collect();
         ctx.dispatch("shi_tomasi", &passes)?;
         let state: Vec<u32> = bytemuck::pod_collect_to_vec(&ctx.read(&b.state, &b.staging, 8)?);
         let (max, count) = (state[0], state[1]);
         if count > p.max_candidates {
-            return Err(Error::Gpu(format!("{count} candidates overflow the buffer of {}", p.max_candidates)));
+            return Err(Error::Gpu(format!(
+                "{count} candidates overflow the buffer of {}",
+                p.max_candidates
+            )));
         }
         let bytes = ctx.read(&b.candidates, &b.staging, u64::from(count) * 8)?;
         Ok((max, bytemuck::pod_collect_to_vec(&bytes)))
     }
 
     /// Corners of `img`, strongest first; the same list as the CPU detector returns.
-    pub fn detect(&mut self, img: &GrayImage, mask: Option<&GrayImage>, params: &CornerParams) -> Result<Vec<Corner>> {
+    pub fn detect(
+        &mut self,
+        img: &GrayImage,
+        mask: Option<&GrayImage>,
+        params: &CornerParams,
+    ) -> Result<Vec<Corner>> {
         check_mask(img, mask)?;
         let p = params.kernel_params(img.width(), img.height(), mask.is_some())?;
         let (_, mut cands) = self.candidates(&p, img.data(), mask.map(|m| m.data()))?;
-        Ok(st::order_and_space(img.width(), img.height(), &mut cands, params.min_distance, params.max_corners))
+        Ok(st::order_and_space(
+            img.width(),
+            img.height(),
+            &mut cands,
+            params.min_distance,
+            params.max_corners,
+        ))
     }
 
-    fn read_back<T: bytemuck::Pod>(&self, pick: impl Fn(&Buffers) -> &wgpu::Buffer, elem: u64) -> Result<Vec<T>> {
-        let b = self.buffers.as_ref().ok_or_else(|| Error::Gpu("no detection has run yet".into()))?;
+    fn read_back<T: bytemuck::Pod>(
+        &self,
+        pick: impl Fn(&Buffers) -> &wgpu::Buffer,
+        elem: u64,
+    ) -> Result<Vec<T>> {
+        let b = self
+            .buffers
+            .as_ref()
+            .ok_or_else(|| Error::Gpu("no detection has run yet".into()))?;
         let n = u64::from(b.width) * u64::from(b.height);
         let bytes = self.ctx.read(pick(b), &b.staging, n * elem)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))

@@ -47,7 +47,7 @@ pub fn image(w: u32, h: u32, seed: u64, kind: u8) -> GrayImage {
             for y in 0..h {
                 for x in 0..w {
                     let mut v = (x * 3 + y * 2) as i64;
-                    if rng.next() % 16 == 0 {
+                    if rng.next().is_multiple_of(16) {
                         v += rng.range(-60, 60);
                     }
                     d[(y * w + x) as usize] = v.clamp(0, 255) as u8;
@@ -58,7 +58,11 @@ pub fn image(w: u32, h: u32, seed: u64, kind: u8) -> GrayImage {
             let s = rng.range(1, 6) as u32;
             for y in 0..h {
                 for x in 0..w {
-                    d[(y * w + x) as usize] = if ((x / s) + (y / s)) % 2 == 0 { 255 } else { 0 };
+                    d[(y * w + x) as usize] = if ((x / s) + (y / s)).is_multiple_of(2) {
+                        255
+                    } else {
+                        0
+                    };
                 }
             }
         }
@@ -70,7 +74,9 @@ pub fn image(w: u32, h: u32, seed: u64, kind: u8) -> GrayImage {
 pub fn mask(w: u32, h: u32, seed: u64, percent: u64) -> GrayImage {
     let mut rng = Rng(seed ^ 0x5555);
     let mut m = GrayImage::zeros(w, h);
-    m.data_mut().iter_mut().for_each(|p| *p = if rng.next() % 100 < percent { 255 } else { 0 });
+    m.data_mut()
+        .iter_mut()
+        .for_each(|p| *p = if rng.next() % 100 < percent { 255 } else { 0 });
     m
 }
 
@@ -83,7 +89,12 @@ pub fn pair(w: u32, h: u32, seed: u64, max_shift: i64, noise: i64) -> (GrayImage
         let shift = rng.range(0, max_shift.max(1));
         for x in 0..w {
             let sx = (x as i64 + shift).min(w as i64 - 1);
-            let v = left.get(sx as u32, y) as i64 + if noise > 0 { rng.range(-noise, noise + 1) } else { 0 };
+            let v = left.get(sx as u32, y) as i64
+                + if noise > 0 {
+                    rng.range(-noise, noise + 1)
+                } else {
+                    0
+                };
             right.data_mut()[(y * w + x) as usize] = v.clamp(0, 255) as u8;
         }
     }

@@ -7,7 +7,9 @@ use aerograsp::fallback::GrayImage;
 
 /// Path of a file under tests/data.
 pub fn data(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(rel)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(rel)
 }
 
 /// Loads a grey test image.
@@ -23,7 +25,10 @@ pub fn read_xy(rel: &str) -> Vec<(i64, i64)> {
         .filter(|l| !l.trim().is_empty())
         .map(|l| {
             let mut it = l.split(',').map(|v| v.trim().parse::<f64>().unwrap());
-            (it.next().unwrap().round() as i64, it.next().unwrap().round() as i64)
+            (
+                it.next().unwrap().round() as i64,
+                it.next().unwrap().round() as i64,
+            )
         })
         .collect()
 }
@@ -34,7 +39,8 @@ pub mod gen;
 /// adapter fails the test; otherwise the test says so on stderr and returns `None`.
 #[cfg(feature = "gpu")]
 pub fn gpu() -> Option<aerograsp::gpu::GpuContext> {
-    static CTX: std::sync::OnceLock<Result<aerograsp::gpu::GpuContext, String>> = std::sync::OnceLock::new();
+    static CTX: std::sync::OnceLock<Result<aerograsp::gpu::GpuContext, String>> =
+        std::sync::OnceLock::new();
     let ctx = CTX.get_or_init(|| aerograsp::gpu::GpuContext::new(false).map_err(|e| e.to_string()));
     match ctx.clone() {
         Ok(ctx) => Some(ctx),

@@ -1,0 +1,260 @@
+//! The `aerograsp` binary: outputs, and one clear error line with a non-zero exit on bad input.
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_aerograsp"));
+    c.env_remove("AEROGRASP_BACKEND");
+    c
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().unwrap()
+}
+
+fn data(rel: &str) -> String {
+    common::data(rel).to_string_lossy().into_owned()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("aerograsp-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+/// Asserts a failure with one stderr line that contains every `needle`, and no panic.
+fn assert_error(out: &Output, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
+    assert!(!out.status.success(), "succeeded: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(lines.len(), 1, "{err}");
+    for n in needles {
+        assert!(lines[0].contains(n), "'{n}' not in '{}'", lines[0]);
+    }
+}
+
+#[test]
+fn corners_prints_csv_strongest_first_and_matches_the_library() {
+    let out = run(&[
+        "corners",
+        &data("corners/gravel.png"),
+        "--backend",
+        "cpu",
+        "--max-corners",
+        "300",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("x,y,score"));
+    let rows: Vec<(u32, u32, f64)> = lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (
+                v[0].parse().unwrap(),
+                v[1].parse().unwrap(),
+                v[2].parse().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(rows.len(), 300);
+    assert!(rows.windows(2).all(|w| w[0].2 >= w[1].2));
+    let img = common::gray("corners/gravel.png");
+    let p = aerograsp::corners::CornerParams {
+        max_corners: 300,
+        ..Default::default()
+    };
+    let lib = aerograsp::corners::CpuShiTomasi::default()
+        .detect(&img, None, &p)
+        .unwrap();
+    let xy: Vec<(u32, u32)> = rows.iter().map(|r| (r.0, r.1)).collect();
+    assert_eq!(xy, lib.iter().map(|c| (c.x, c.y)).collect::<Vec<_>>());
+    // OpenCV's eigenvalue units for 8-bit input: positive and below 1.
+    assert!(rows[0].2 > 0.0 && rows[0].2 < 1.0);
+}
+
+#[test]
+fn match_prints_triangulated_csv_on_middlebury() {
+    let out = run(&[
+        "match",
+        &data("motorcycle/im0.png"),
+        &data("motorcycle/im1.png"),
+        "--calib",
+        &data("motorcycle/calib.txt"),
+        "--min-disparity",
+        "0",
+        "--max-disparity",
+        "70",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("x,y,disparity,score,X,Y,Z"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert!(rows.len() > 600);
+    for r in &rows {
+        let z = 994.978 * 0.193001 / (r[2] + 31.086);
+        assert!((r[6] - z).abs() < 1e-5, "{r:?}");
+        assert!(r[3] <= 0.01);
+    }
+}
+
+#[test]
+fn match_rectifies_a_kalibr_pair() {
+    // Raw 752x480 images: crops of the real motorcycle pair, run through the EuRoC calibration.
+    let crop = |src: &str, name: &str| {
+        let img = common::gray(src);
+        // 752 columns (EuRoC's width): the last real column repeats.
+        let mut wide = aerograsp::fallback::GrayImage::zeros(752, 480);
+        for y in 0..480u32 {
+            for x in 0..752u32 {
+                wide.data_mut()[(y * 752 + x) as usize] = img.get(x.min(740), y);
+            }
+        }
+        let p = tmp(name);
+        aerograsp::io::save_gray(&wide, &p).unwrap();
+        p.to_string_lossy().into_owned()
+    };
+    let l = crop("motorcycle/im0.png", "raw_l.png");
+    let r = crop("motorcycle/im1.png", "raw_r.png");
+    let out = run(&[
+        "match",
+        &l,
+        &r,
+        "--calib",
+        &data("euroc/cam0_sensor.yaml"),
+        "--right-calib",
+        &data("euroc/cam1_sensor.yaml"),
+        "--min-disparity",
+        "0",
+        "--max-disparity",
+        "80",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("x,y,disparity,score,X,Y,Z\n"));
+}
+
+#[test]
+fn unreadable_image_names_the_file() {
+    let out = run(&["corners", "/nonexistent/frame.png"]);
+    assert_error(&out, &["/nonexistent/frame.png"]);
+    let bad = tmp("garbage.png");
+    std::fs::write(&bad, b"not a png at all").unwrap();
+    let out = run(&["corners", bad.to_str().unwrap(), "--backend", "cpu"]);
+    assert_error(&out, &["garbage.png"]);
+}
+
+#[test]
+fn differing_sizes_are_an_error() {
+    let out = run(&[
+        "match",
+        &data("motorcycle/im0.png"),
+        &data("corners/gravel.png"),
+        "--calib",
+        &data("motorcycle/calib.txt"),
+        "--backend",
+        "cpu",
+    ]);
+    assert_error(&out, &["741x500", "640x480"]);
+}
+
+#[test]
+fn bad_calibration_names_file_and_line() {
+    let bad = tmp("calib.txt");
+    std::fs::write(
+        &bad,
+        "cam0=[994.978 0 311.193; 0 994.978 254.877; 0 0 1]\ncam1=[oops]\n",
+    )
+    .unwrap();
+    let out = run(&[
+        "match",
+        &data("motorcycle/im0.png"),
+        &data("motorcycle/im1.png"),
+        "--calib",
+        bad.to_str().unwrap(),
+    ]);
+    assert_error(&out, &["calib.txt:2"]);
+}
+
+#[test]
+fn bad_parameters_are_errors_not_panics() {
+    for args in [
+        vec!["corners", "IMG", "--block-size", "0", "--backend", "cpu"],
+        vec!["corners", "IMG", "--quality", "1.5", "--backend", "cpu"],
+        vec!["corners", "IMG", "--roi", "700,0,10,10", "--backend", "cpu"],
+        vec!["corners", "IMG", "--backend", "quantum"],
+    ] {
+        let img = data("corners/brick.png");
+        let args: Vec<&str> = args
+            .iter()
+            .map(|a| if *a == "IMG" { img.as_str() } else { a })
+            .collect();
+        let out = run(&args);
+        assert_error(&out, &[]);
+    }
+    let img = data("motorcycle/im0.png");
+    let calib = data("motorcycle/calib.txt");
+    let out = run(&[
+        "match",
+        &img,
+        &img,
+        "--calib",
+        &calib,
+        "--template",
+        "8",
+        "--backend",
+        "cpu",
+    ]);
+    assert_error(&out, &["template"]);
+}
+
+#[test]
+fn backend_env_var_is_read() {
+    let out = bin()
+        .env("AEROGRASP_BACKEND", "cpu")
+        .args(["corners", &data("corners/brick.png"), "--max-corners", "5"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("backend cpu -> cpu"));
+    let out = bin()
+        .env("AEROGRASP_BACKEND", "nope")
+        .args(["corners", &data("corners/brick.png")])
+        .output()
+        .unwrap();
+    assert_error(&out, &["nope"]);
+}
+
+#[test]
+fn demo_runs_on_built_in_data() {
+    let out = run(&["demo", "--backend", "cpu"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("within 1 px"), "{text}");
+}
