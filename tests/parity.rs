@@ -119,6 +119,34 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn voxelize_cpu_equals_gpu(n in 0usize..4000, seed in any::<u64>(), leaf in 0.004f64..0.05, spread in 0.01f64..12.0, dup in 0u64..4) {
+        let Some(ctx) = common::gpu() else { return Ok(()); };
+        let mut rng = Rng(seed);
+        let mut u = || (rng.next() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut pts: Vec<[f32; 3]> = Vec::with_capacity(n);
+        for i in 0..n {
+            if dup > 0 && i > 0 && i as u64 % (dup + 1) == 0 {
+                // Repeated points and points exactly on voxel boundaries.
+                let prev = pts[i - 1];
+                pts.push(if i % 2 == 0 { prev } else { [(leaf * (i % 7) as f64) as f32, prev[1], -(leaf as f32)] });
+            } else {
+                pts.push([((u() - 0.5) * spread) as f32, ((u() - 0.3) * spread) as f32, ((u() - 0.5) * spread * 0.4) as f32]);
+            }
+        }
+        let cpu = aerograsp::fallback::voxelize::voxelize(&pts, leaf).unwrap();
+        let mut g = aerograsp::gpu::voxelize::GpuVoxelize::new(&ctx).unwrap();
+        let gpu = g.voxelize(&pts, leaf);
+        match cpu {
+            Ok(v) => prop_assert_eq!(gpu.unwrap(), v),
+            Err(_) => prop_assert!(gpu.is_err()),
+        }
+    }
+}
+
 /// Real 640x480 images and the full front end (corners, matching, triangulation) through the
 /// public [`Engine`] on both backends: identical corner lists and identical match lists.
 #[test]

@@ -143,6 +143,51 @@ fn rectify_shader_matches_rust() {
 }
 
 #[test]
+fn voxelize_shader_matches_rust() {
+    use aerograsp::fallback::voxelize::{VoxelParams, VoxelSlot, VoxelState};
+    let m = module("voxelize");
+    type P = VoxelParams;
+    assert_layout(
+        &m,
+        "VoxelParams",
+        size_of::<P>(),
+        &[
+            ("num_points", offset_of!(P, num_points)),
+            ("inv_quantum", offset_of!(P, inv_quantum)),
+            ("table_mask", offset_of!(P, table_mask)),
+            ("_pad", offset_of!(P, _pad)),
+        ],
+    );
+    type S = VoxelState;
+    assert_layout(
+        &m,
+        "VoxelState",
+        size_of::<S>(),
+        &[
+            ("min_x", offset_of!(S, min_key)),
+            ("min_y", offset_of!(S, min_key) + 4),
+            ("min_z", offset_of!(S, min_key) + 8),
+            ("error", offset_of!(S, error)),
+            ("max_x", offset_of!(S, max_key)),
+            ("max_y", offset_of!(S, max_key) + 4),
+            ("max_z", offset_of!(S, max_key) + 8),
+            ("voxels", offset_of!(S, voxels)),
+        ],
+    );
+    type V = VoxelSlot;
+    let slot = [
+        ("key", offset_of!(V, key)),
+        ("count", offset_of!(V, count)),
+        ("sum_x", offset_of!(V, sum)),
+        ("sum_y", offset_of!(V, sum) + 4),
+        ("sum_z", offset_of!(V, sum) + 8),
+    ];
+    assert_layout(&m, "VoxelSlot", size_of::<V>(), &slot);
+    assert_layout(&m, "VoxelRecord", size_of::<V>(), &slot);
+    assert_eq!(entry_points(&m), ["clear", "quantize", "insert", "compact"]);
+}
+
+#[test]
 fn every_shader_file_is_checked() {
     let dir = format!("{}/shaders", env!("CARGO_MANIFEST_DIR"));
     let mut names: Vec<String> = std::fs::read_dir(dir)
@@ -152,6 +197,6 @@ fn every_shader_file_is_checked() {
     names.sort();
     assert_eq!(
         names,
-        ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl"]
+        ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl", "voxelize.wgsl"]
     );
 }

@@ -7,6 +7,7 @@
 pub mod epipolar_ssd;
 pub mod rectify;
 pub mod shi_tomasi;
+pub mod voxelize;
 
 use std::sync::{Arc, Mutex};
 
@@ -22,6 +23,8 @@ pub mod shaders {
     pub const EPIPOLAR_SSD: &str = include_str!("../../shaders/epipolar_ssd.wgsl");
     /// `shaders/rectify.wgsl`.
     pub const RECTIFY: &str = include_str!("../../shaders/rectify.wgsl");
+    /// `shaders/voxelize.wgsl`.
+    pub const VOXELIZE: &str = include_str!("../../shaders/voxelize.wgsl");
 }
 
 /// Device, queue and the adapter they came from. Cheap to clone (wgpu handles are shared).
@@ -309,4 +312,15 @@ pub fn pack_bytes(bytes: &[u8]) -> Vec<u32> {
 /// Workgroup counts covering `n` items with groups of `size`.
 pub(crate) fn groups(n: u32, size: u32) -> u32 {
     n.div_ceil(size).max(1)
+}
+
+/// Workgroup counts for `n` items in 1-D groups of 64, folded into a second dimension past
+/// 65535 groups; shaders rebuild the index as `gid.x + gid.y · num_workgroups.x · 64`.
+pub(crate) fn groups_1d(n: u32) -> [u32; 3] {
+    let g = groups(n, 64);
+    if g <= 65535 {
+        [g, 1, 1]
+    } else {
+        [65535, g.div_ceil(65535), 1]
+    }
 }
