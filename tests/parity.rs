@@ -147,6 +147,38 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn tcvf_cpu_equals_gpu(k in 1usize..5, n in 0usize..600, seed in any::<u64>(), extent in 2i32..40) {
+        let Some(ctx) = common::gpu() else { return Ok(()); };
+        let mut rng = Rng(seed);
+        // Clouds drawn from one region so that many voxels are shared.
+        let clouds: Vec<Vec<[i32; 3]>> = (0..k)
+            .map(|j| {
+                let m = n / (j + 1) + (rng.next() % 8) as usize;
+                let mut c: Vec<[i32; 3]> = (0..m)
+                    .map(|_| [rng.range(-(extent as i64), extent as i64) as i32, rng.range(0, extent as i64) as i32, rng.range(-3, 3) as i32 + j as i32 % 2])
+                    .collect();
+                c.sort_unstable();
+                c.dedup();
+                c
+            })
+            .collect();
+        let refs: Vec<&[[i32; 3]]> = clouds.iter().map(|c| c.as_slice()).collect();
+        let cpu = aerograsp::fallback::tcvf::tcvf(&refs).unwrap();
+        let mut g = aerograsp::gpu::tcvf::GpuTcvf::new(&ctx).unwrap();
+        prop_assert_eq!(g.tcvf(&refs).unwrap(), cpu.clone());
+        // And the definition: in every cloud.
+        for key in &cpu {
+            prop_assert!(clouds.iter().all(|c| c.binary_search(key).is_ok()));
+        }
+        let expected = clouds[0].iter().filter(|key| clouds.iter().all(|c| c.binary_search(key).is_ok())).count();
+        prop_assert_eq!(cpu.len(), expected);
+    }
+}
+
 /// Real 640x480 images and the full front end (corners, matching, triangulation) through the
 /// public [`Engine`] on both backends: identical corner lists and identical match lists.
 #[test]

@@ -188,6 +188,33 @@ fn voxelize_shader_matches_rust() {
 }
 
 #[test]
+fn tcvf_shader_matches_rust() {
+    use aerograsp::fallback::tcvf::TcvfParams;
+    let m = module("tcvf");
+    type P = TcvfParams;
+    assert_layout(
+        &m,
+        "TcvfParams",
+        size_of::<P>(),
+        &[
+            ("origin_x", offset_of!(P, origin)),
+            ("origin_y", offset_of!(P, origin) + 4),
+            ("origin_z", offset_of!(P, origin) + 8),
+            ("num_clouds", offset_of!(P, num_clouds)),
+            ("dim_x", offset_of!(P, dims)),
+            ("dim_y", offset_of!(P, dims) + 4),
+            ("dim_z", offset_of!(P, dims) + 8),
+            ("words_per_cloud", offset_of!(P, words_per_cloud)),
+            ("num_voxels", offset_of!(P, num_voxels)),
+            ("smallest_offset", offset_of!(P, smallest_offset)),
+            ("smallest_len", offset_of!(P, smallest_len)),
+            ("_pad", offset_of!(P, _pad)),
+        ],
+    );
+    assert_eq!(entry_points(&m), ["clear", "mark", "test_all"]);
+}
+
+#[test]
 fn every_shader_file_is_checked() {
     let dir = format!("{}/shaders", env!("CARGO_MANIFEST_DIR"));
     let mut names: Vec<String> = std::fs::read_dir(dir)
@@ -197,6 +224,6 @@ fn every_shader_file_is_checked() {
     names.sort();
     assert_eq!(
         names,
-        ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl", "voxelize.wgsl"]
+        ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl", "tcvf.wgsl", "voxelize.wgsl"]
     );
 }

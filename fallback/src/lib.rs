@@ -10,6 +10,7 @@ pub mod epipolar_ssd;
 pub mod image;
 pub mod rectify;
 pub mod shi_tomasi;
+pub mod tcvf;
 pub mod voxelize;
 
 pub use image::GrayImage;

@@ -7,6 +7,7 @@
 pub mod epipolar_ssd;
 pub mod rectify;
 pub mod shi_tomasi;
+pub mod tcvf;
 pub mod voxelize;
 
 use std::sync::{Arc, Mutex};
@@ -23,6 +24,8 @@ pub mod shaders {
     pub const EPIPOLAR_SSD: &str = include_str!("../../shaders/epipolar_ssd.wgsl");
     /// `shaders/rectify.wgsl`.
     pub const RECTIFY: &str = include_str!("../../shaders/rectify.wgsl");
+    /// `shaders/tcvf.wgsl`.
+    pub const TCVF: &str = include_str!("../../shaders/tcvf.wgsl");
     /// `shaders/voxelize.wgsl`.
     pub const VOXELIZE: &str = include_str!("../../shaders/voxelize.wgsl");
 }
