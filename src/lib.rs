@@ -16,6 +16,7 @@ pub mod backend;
 pub mod corners;
 pub mod demo_data;
 pub mod engine;
+pub mod icp;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod io;

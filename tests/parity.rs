@@ -179,6 +179,55 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Correspondences are decided by transformed `f32` coordinates, which a GPU that fuses
+    /// multiply-adds may round differently. The property: every source point gets the same map
+    /// index on both backends, or else both answers are near-ties — their distances from the
+    /// CPU-transformed point differ by at most `NEAR_TIE` relative to the search radius², or one
+    /// of them sits within that margin of the radius. On lavapipe the count of such cases is 0.
+    #[test]
+    fn icp_nn_cpu_equals_gpu_up_to_near_ties(n in 1usize..1500, m in 0usize..1500, seed in any::<u64>(), deg in 0.0f64..30.0, max in 0.01f32..0.3) {
+        const NEAR_TIE: f64 = 1e-5;
+        let Some(ctx) = common::gpu() else { return Ok(()); };
+        let mut rng = Rng(seed);
+        let mut u = || (rng.next() >> 40) as f32 / (1u64 << 24) as f32;
+        let map: Vec<[f32; 3]> = (0..m).map(|_| [u(), u() * 0.7, u() * 0.3]).collect();
+        // Some source points duplicate map points exactly (exact ties between duplicates).
+        let source: Vec<[f32; 3]> = (0..n).map(|i| if i % 5 == 0 && m > 0 { map[i % m] } else { [u() * 1.2 - 0.1, u() * 0.8, u() * 0.4] }).collect();
+        let t = common::rigid([1.0, 2.0, 0.5], deg, [0.01, -0.02, 0.005]);
+        let grid = aerograsp::fallback::icp_nn::MapGrid::new(&map, max).unwrap();
+        let kp = grid.params(aerograsp::icp::rows_f32(&t), source.len(), max);
+        let mut cpu = Vec::new();
+        aerograsp::fallback::icp_nn::icp_nn(&kp, &grid, &source, &mut cpu);
+        let mut g = aerograsp::gpu::icp_nn::GpuIcpNn::new(&ctx).unwrap();
+        g.set_clouds(&grid, &source).unwrap();
+        let mut gpu = Vec::new();
+        g.correspondences(&kp, &mut gpu).unwrap();
+        let r2 = f64::from(max) * f64::from(max);
+        let mut near_ties = 0;
+        for (i, (a, b)) in cpu.iter().zip(&gpu).enumerate() {
+            if a == b {
+                continue;
+            }
+            let s = aerograsp::fallback::icp_nn::transform_point(&kp.transform, source[i]);
+            let d = |j: u32| if j == u32::MAX { r2 } else { f64::from(aerograsp::fallback::icp_nn::dist2(s, map[j as usize])) };
+            let (da, db) = (d(a.0), d(b.0));
+            prop_assert!((da - db).abs() <= NEAR_TIE * r2 || (da - r2).abs() <= NEAR_TIE * r2 || (db - r2).abs() <= NEAR_TIE * r2,
+                "point {i}: cpu {a:?} gpu {b:?}");
+            near_ties += 1;
+        }
+        if near_ties > 0 {
+            eprintln!("icp_nn: {near_ties} near-ties of {n} points");
+        }
+        // lavapipe does not fuse: there the outputs are identical.
+        if ctx.is_software() {
+            prop_assert_eq!(near_ties, 0);
+        }
+    }
+}
+
 /// Real 640x480 images and the full front end (corners, matching, triangulation) through the
 /// public [`Engine`] on both backends: identical corner lists and identical match lists.
 #[test]

@@ -215,6 +215,36 @@ fn tcvf_shader_matches_rust() {
 }
 
 #[test]
+fn icp_nn_shader_matches_rust() {
+    use aerograsp::fallback::icp_nn::IcpNnParams;
+    let m = module("icp_nn");
+    type P = IcpNnParams;
+    assert_layout(
+        &m,
+        "IcpNnParams",
+        size_of::<P>(),
+        &[
+            ("row0", offset_of!(P, transform)),
+            ("row1", offset_of!(P, transform) + 16),
+            ("row2", offset_of!(P, transform) + 32),
+            ("origin_x", offset_of!(P, origin)),
+            ("origin_y", offset_of!(P, origin) + 4),
+            ("origin_z", offset_of!(P, origin) + 8),
+            ("inv_cell", offset_of!(P, inv_cell)),
+            ("dim_x", offset_of!(P, dims)),
+            ("dim_y", offset_of!(P, dims) + 4),
+            ("dim_z", offset_of!(P, dims) + 8),
+            ("num_source", offset_of!(P, num_source)),
+            ("max_dist2", offset_of!(P, max_dist2)),
+            ("_pad0", offset_of!(P, _pad)),
+            ("_pad1", offset_of!(P, _pad) + 4),
+            ("_pad2", offset_of!(P, _pad) + 8),
+        ],
+    );
+    assert_eq!(entry_points(&m), ["main"]);
+}
+
+#[test]
 fn every_shader_file_is_checked() {
     let dir = format!("{}/shaders", env!("CARGO_MANIFEST_DIR"));
     let mut names: Vec<String> = std::fs::read_dir(dir)
@@ -224,6 +254,6 @@ fn every_shader_file_is_checked() {
     names.sort();
     assert_eq!(
         names,
-        ["epipolar_ssd.wgsl", "rectify.wgsl", "shi_tomasi.wgsl", "tcvf.wgsl", "voxelize.wgsl"]
+        ["epipolar_ssd.wgsl", "icp_nn.wgsl", "rectify.wgsl", "shi_tomasi.wgsl", "tcvf.wgsl", "voxelize.wgsl"]
     );
 }

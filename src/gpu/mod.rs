@@ -5,6 +5,7 @@
 //! `run`-style methods and nowhere else.
 
 pub mod epipolar_ssd;
+pub mod icp_nn;
 pub mod rectify;
 pub mod shi_tomasi;
 pub mod tcvf;
@@ -22,6 +23,8 @@ pub mod shaders {
     pub const SHI_TOMASI: &str = include_str!("../../shaders/shi_tomasi.wgsl");
     /// `shaders/epipolar_ssd.wgsl`.
     pub const EPIPOLAR_SSD: &str = include_str!("../../shaders/epipolar_ssd.wgsl");
+    /// `shaders/icp_nn.wgsl`.
+    pub const ICP_NN: &str = include_str!("../../shaders/icp_nn.wgsl");
     /// `shaders/rectify.wgsl`.
     pub const RECTIFY: &str = include_str!("../../shaders/rectify.wgsl");
     /// `shaders/tcvf.wgsl`.

@@ -52,3 +52,46 @@ pub fn gpu() -> Option<aerograsp::gpu::GpuContext> {
         }
     }
 }
+
+/// x, y, z of the vertices of an ASCII PLY (test helper; the library reader is `cloud::io`).
+pub fn ply_xyz(rel: &str) -> Vec<[f32; 3]> {
+    let text = std::fs::read_to_string(data(rel)).unwrap();
+    let mut lines = text.lines();
+    let mut n = 0usize;
+    for l in lines.by_ref() {
+        if let Some(v) = l.strip_prefix("element vertex ") {
+            n = v.trim().parse().unwrap();
+        }
+        if l.trim() == "end_header" {
+            break;
+        }
+    }
+    lines
+        .take(n)
+        .map(|l| {
+            let v: Vec<f32> = l.split_whitespace().take(3).map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+/// A rigid transform: rotation of `deg` degrees about `axis`, then translation `t`.
+pub fn rigid(axis: [f64; 3], deg: f64, t: [f64; 3]) -> nalgebra::Matrix4<f64> {
+    let axis = nalgebra::Unit::new_normalize(nalgebra::Vector3::new(axis[0], axis[1], axis[2]));
+    let r = nalgebra::Rotation3::from_axis_angle(&axis, deg.to_radians());
+    let mut m = r.to_homogeneous();
+    m[(0, 3)] = t[0];
+    m[(1, 3)] = t[1];
+    m[(2, 3)] = t[2];
+    m
+}
+
+/// `t · p` for every point.
+pub fn apply(t: &nalgebra::Matrix4<f64>, pts: &[[f32; 3]]) -> Vec<[f32; 3]> {
+    pts.iter()
+        .map(|p| {
+            let q = t.transform_point(&nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect()
+}

@@ -1,0 +1,238 @@
+//! Point-to-point ICP of a cloud to the map (paper Section 2.5): correspondences from the
+//! `icp_nn` kernel on either backend, the rigid fit by SVD, PCL-style convergence and fitness,
+//! and rejection of a result that moved too far from the EKF's guess.
+
+use nalgebra::{Matrix3, Matrix4, Vector3};
+
+use crate::fallback::icp_nn::{self as nn, IcpNnParams, MapGrid, NO_MATCH};
+use crate::{Error, Result};
+
+/// When to reject an alignment (paper Appendix A). `f64::INFINITY` disables a test.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rejection {
+    /// Largest fitness score (mean squared correspondence distance, map units²): Appendix A
+    /// "ICP max fitting score", 0.05–0.1.
+    pub max_fitness: f64,
+    /// Largest translation between the guess and the result, map units: 0.05–0.15 m.
+    pub max_translation: f64,
+    /// Largest rotation between the guess and the result, degrees: 10–20°.
+    pub max_rotation_deg: f64,
+}
+
+impl Rejection {
+    /// No rejection.
+    pub const NONE: Rejection =
+        Rejection { max_fitness: f64::INFINITY, max_translation: f64::INFINITY, max_rotation_deg: f64::INFINITY };
+}
+
+impl Default for Rejection {
+    /// The upper ends of Appendix A's ranges: fitness 0.1, translation 0.15 m, rotation 20°.
+    fn default() -> Self {
+        Self { max_fitness: 0.1, max_translation: 0.15, max_rotation_deg: 20.0 }
+    }
+}
+
+/// ICP parameters (Appendix A: max epsilon 0.001, iterations 10–50, max correspondence
+/// distance 0.1–0.2 m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IcpParams {
+    /// Largest distance of a correspondence, map units.
+    pub max_correspondence: f64,
+    /// Largest number of iterations.
+    pub iterations: usize,
+    /// Converged when an iteration moves the estimate by at most this squared translation
+    /// (PCL's transformation epsilon) and rotates it by at most `acos(0.99999)` (≈ 0.26°).
+    pub epsilon: f64,
+    /// Rejection thresholds, relative to the initial guess.
+    pub rejection: Rejection,
+}
+
+impl Default for IcpParams {
+    fn default() -> Self {
+        Self { max_correspondence: 0.1, iterations: 30, epsilon: 1e-8, rejection: Rejection::NONE }
+    }
+}
+
+/// Why an alignment was rejected.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rejected {
+    /// No source point had a map point within the correspondence distance.
+    NoCorrespondences,
+    /// Fewer than three correspondences: the fit is undetermined.
+    TooFewCorrespondences(usize),
+    /// The fitness score exceeded the threshold.
+    Fitness {
+        /// The score.
+        fitness: f64,
+        /// The threshold.
+        max: f64,
+    },
+    /// The result moved farther than allowed from the guess.
+    Translation {
+        /// Distance from the guess, map units.
+        distance: f64,
+        /// The threshold.
+        max: f64,
+    },
+    /// The result turned farther than allowed from the guess.
+    Rotation {
+        /// Angle from the guess, degrees.
+        degrees: f64,
+        /// The threshold.
+        max: f64,
+    },
+}
+
+impl std::fmt::Display for Rejected {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Rejected::NoCorrespondences => write!(f, "no correspondences"),
+            Rejected::TooFewCorrespondences(n) => write!(f, "only {n} correspondences"),
+            Rejected::Fitness { fitness, max } => write!(f, "fitness {fitness:.6e} > {max}"),
+            Rejected::Translation { distance, max } => write!(f, "translation {distance:.6} > {max}"),
+            Rejected::Rotation { degrees, max } => write!(f, "rotation {degrees:.4} deg > {max}"),
+        }
+    }
+}
+
+/// The result of [`align`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct IcpResult {
+    /// Source → map transform.
+    pub transform: Matrix4<f64>,
+    /// PCL's fitness score at the final transform: mean squared distance of the source points to
+    /// their nearest map point, over the points that have one within the correspondence distance.
+    pub fitness: f64,
+    /// Iterations run.
+    pub iterations: usize,
+    /// True when the epsilon criterion stopped the loop before the iteration limit.
+    pub converged: bool,
+    /// Correspondences at the final transform.
+    pub correspondences: usize,
+    /// Why the result must not be used, if it must not.
+    pub rejected: Option<Rejected>,
+}
+
+/// The 3x4 `f32` rows the kernel takes.
+pub fn rows_f32(t: &Matrix4<f64>) -> [[f32; 4]; 3] {
+    let mut r = [[0f32; 4]; 3];
+    for (i, row) in r.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = t[(i, j)] as f32;
+        }
+    }
+    r
+}
+
+/// The rigid transform minimising `Σ |R s_i + t − m_i|²` (Kabsch / Umeyama without scale).
+pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Matrix4<f64>> {
+    if pairs.len() < 3 {
+        return None;
+    }
+    let n = pairs.len() as f64;
+    let cs = pairs.iter().fold(Vector3::zeros(), |a, (s, _)| a + s) / n;
+    let cm = pairs.iter().fold(Vector3::zeros(), |a, (_, m)| a + m) / n;
+    let h = pairs.iter().fold(Matrix3::zeros(), |a, (s, m)| a + (s - cs) * (m - cm).transpose());
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let mut d = Matrix3::identity();
+    if (vt.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = vt.transpose() * d * u.transpose();
+    let t = cm - r * cs;
+    let mut out = Matrix4::identity();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    out.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
+    Some(out)
+}
+
+/// Rotation angle of a transform, degrees.
+pub fn rotation_deg(t: &Matrix4<f64>) -> f64 {
+    let tr = t[(0, 0)] + t[(1, 1)] + t[(2, 2)];
+    ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Translation length of a transform.
+pub fn translation(t: &Matrix4<f64>) -> f64 {
+    Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]).norm()
+}
+
+/// A correspondence search: fills `out[i]` for every source point under the parameters'
+/// transform (the CPU port or a GPU kernel).
+pub type Search<'a> = dyn FnMut(&IcpNnParams, &mut Vec<(u32, f32)>) -> Result<()> + 'a;
+
+/// Aligns `source` to `map` from `init` with the correspondence search `search` over `grid`
+/// (built from `map` with the same maximum distance).
+pub fn align(
+    source: &[[f32; 3]],
+    map: &[[f32; 3]],
+    grid: &MapGrid,
+    init: &Matrix4<f64>,
+    params: &IcpParams,
+    search: &mut Search<'_>,
+) -> Result<IcpResult> {
+    if !(params.max_correspondence > 0.0 && params.max_correspondence.is_finite()) {
+        return Err(Error::param("max_correspondence", format!("{} is not > 0", params.max_correspondence)));
+    }
+    let max = params.max_correspondence as f32;
+    let mut t = *init;
+    let mut matches = Vec::with_capacity(source.len());
+    let mut pairs = Vec::with_capacity(source.len());
+    let mut iterations = 0;
+    let mut converged = false;
+    let mut rejected = None;
+    while iterations < params.iterations {
+        search(&grid.params(rows_f32(&t), source.len(), max), &mut matches)?;
+        pairs.clear();
+        for (s, &(j, _)) in source.iter().zip(&matches) {
+            if j != NO_MATCH {
+                let s = t.transform_point(&nalgebra::Point3::new(s[0] as f64, s[1] as f64, s[2] as f64)).coords;
+                let m = map[j as usize];
+                pairs.push((s, Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)));
+            }
+        }
+        iterations += 1;
+        let Some(step) = rigid_fit(&pairs) else {
+            rejected = Some(if pairs.is_empty() { Rejected::NoCorrespondences } else { Rejected::TooFewCorrespondences(pairs.len()) });
+            break;
+        };
+        t = step * t;
+        let cos = 0.5 * (step[(0, 0)] + step[(1, 1)] + step[(2, 2)] - 1.0);
+        let dt2 = step[(0, 3)].powi(2) + step[(1, 3)].powi(2) + step[(2, 3)].powi(2);
+        if cos >= 0.99999 && dt2 <= params.epsilon {
+            converged = true;
+            break;
+        }
+    }
+    search(&grid.params(rows_f32(&t), source.len(), max), &mut matches)?;
+    let found: Vec<f64> = matches.iter().filter(|m| m.0 != NO_MATCH).map(|m| f64::from(m.1)).collect();
+    let fitness = if found.is_empty() { f64::INFINITY } else { found.iter().sum::<f64>() / found.len() as f64 };
+    if rejected.is_none() {
+        let inv = init.try_inverse().ok_or_else(|| Error::param("init", "not invertible".to_string()))?;
+        let delta = t * inv;
+        let r = &params.rejection;
+        rejected = if found.is_empty() {
+            Some(Rejected::NoCorrespondences)
+        } else if fitness > r.max_fitness {
+            Some(Rejected::Fitness { fitness, max: r.max_fitness })
+        } else if translation(&delta) > r.max_translation {
+            Some(Rejected::Translation { distance: translation(&delta), max: r.max_translation })
+        } else if rotation_deg(&delta) > r.max_rotation_deg {
+            Some(Rejected::Rotation { degrees: rotation_deg(&delta), max: r.max_rotation_deg })
+        } else {
+            None
+        };
+    }
+    Ok(IcpResult { transform: t, fitness, iterations, converged, correspondences: found.len(), rejected })
+}
+
+/// [`align`] with the CPU correspondence search.
+pub fn align_cpu(source: &[[f32; 3]], map: &[[f32; 3]], init: &Matrix4<f64>, params: &IcpParams) -> Result<IcpResult> {
+    let grid = MapGrid::new(map, params.max_correspondence as f32)?;
+    let g = &grid;
+    align(source, map, &grid, init, params, &mut |p, out| {
+        nn::icp_nn(p, g, source, out);
+        Ok(())
+    })
+}
