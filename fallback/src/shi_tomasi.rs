@@ -127,16 +127,19 @@ pub fn isqrt_bitwise(d: u64) -> u32 {
     r
 }
 
-/// Exact `floor(sqrt(d))`: an `f64` estimate corrected to the exact integer root. Equal to
-/// [`isqrt_bitwise`] for every `u64` (property-tested), and much faster on a CPU.
+/// Exact `floor(sqrt(d))` for `d < 2^62`: an `f64` estimate corrected to the exact integer root.
+/// Equal to [`isqrt_bitwise`] (tested), and much faster on a CPU.
+///
+/// One correction step each way suffices: `d` rounds to `f64` with relative error `2^-53`, so the
+/// estimate is within `2^31 · 2^-53 < 1e-6` of the true root and its floor is off by at most one.
 #[inline]
 pub fn isqrt(d: u64) -> u32 {
-    // d < 2^62 converts exactly enough through i64, which is cheaper than u64 -> f64 on x86.
+    // d < 2^62 converts through i64, which is cheaper than u64 -> f64 on x86.
     let mut r = ((d as i64) as f64).sqrt() as u64;
-    while r * r > d {
+    if r * r > d {
         r -= 1;
     }
-    while (r + 1) * (r + 1) <= d {
+    if (r + 1) * (r + 1) <= d {
         r += 1;
     }
     r as u32
@@ -270,29 +273,34 @@ pub fn box_horizontal_score(
     let (w, h, bs) = (p.width as i32, p.height as usize, p.block_size as i32);
     let anchor = bs / 2;
     let mut max = 0u32;
+    let mut sums = vec![[0i32; 4]; w as usize];
     for y in 0..h {
         let row = &vsum[y * w as usize..(y + 1) * w as usize];
-        let out = &mut scores[y * w as usize..(y + 1) * w as usize];
-        // Sliding window along the row, as in box_vertical.
-        let mut s = [0i32; 3];
+        // Sliding window along the row, as in box_vertical; the scores follow in a second loop
+        // whose iterations are independent, so the square roots overlap.
+        let mut s = [0i32; 4];
         for k in 0..bs {
             let c = row[reflect101(k - anchor, w) as usize];
-            s = [s[0] + c[0], s[1] + c[1], s[2] + c[2]];
+            s = [s[0] + c[0], s[1] + c[1], s[2] + c[2], 0];
         }
-        for x in 0..w {
-            if x > 0 {
-                let (enter, leave) = (x - anchor + bs - 1, x - 1 - anchor);
-                // Reflection only where the window crosses the row's ends.
-                let (enter, leave) = if leave >= 0 && enter < w {
-                    (enter as usize, leave as usize)
-                } else {
-                    (reflect101(enter, w) as usize, reflect101(leave, w) as usize)
-                };
-                let (e, l) = (row[enter], row[leave]);
-                s = [s[0] + e[0] - l[0], s[1] + e[1] - l[1], s[2] + e[2] - l[2]];
-            }
-            let v = score(s[0], s[1], s[2]);
-            out[x as usize] = v;
+        sums[0] = s;
+        for x in 1..w {
+            let (enter, leave) = (x - anchor + bs - 1, x - 1 - anchor);
+            // Reflection only where the window crosses the row's ends.
+            let (enter, leave) = if leave >= 0 && enter < w {
+                (enter as usize, leave as usize)
+            } else {
+                (reflect101(enter, w) as usize, reflect101(leave, w) as usize)
+            };
+            let (e, l) = (row[enter], row[leave]);
+            s = [s[0] + e[0] - l[0], s[1] + e[1] - l[1], s[2] + e[2] - l[2], 0];
+            sums[x as usize] = s;
+        }
+        let out = &mut scores[y * w as usize..(y + 1) * w as usize];
+        for (o, s) in out.iter_mut().zip(&sums) {
+            *o = score(s[0], s[1], s[2]);
+        }
+        for (x, &v) in out.iter().enumerate() {
             if v > max && allowed(p, mask, x as u32, y as u32) {
                 max = v;
             }
