@@ -16,10 +16,12 @@ struct IcpNnParams {
     dim_z: u32,
     num_source: u32,
     max_dist2: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
+    cell: f32,
+    max_shell: u32,
+    _pad: u32,
 }
+
+const SHELL_MARGIN: f32 = 0.999;
 
 const NO_MATCH: u32 = 0xffffffffu;
 
@@ -56,25 +58,37 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let c = vec3<i32>(cell_coord(s.x, params.origin_x), cell_coord(s.y, params.origin_y), cell_coord(s.z, params.origin_z));
     var best = NO_MATCH;
     var best_d = params.max_dist2;
-    for (var dx = -1; dx <= 1; dx++) {
-        for (var dy = -1; dy <= 1; dy++) {
-            for (var dz = -1; dz <= 1; dz++) {
-                let q = c + vec3<i32>(dx, dy, dz);
-                if (q.x < 0 || q.y < 0 || q.z < 0 || u32(q.x) >= params.dim_x || u32(q.y) >= params.dim_y || u32(q.z) >= params.dim_z) {
-                    continue;
+    for (var r = 0; r <= i32(params.max_shell); r++) {
+        for (var dx = -r; dx <= r; dx++) {
+            for (var dy = -r; dy <= r; dy++) {
+                // Only the shell (cells at Chebyshev distance exactly r): inside its x and y
+                // faces every dz, elsewhere only dz = ±r.
+                var step = 2 * r;
+                if (abs(dx) == r || abs(dy) == r || r == 0) {
+                    step = 1;
                 }
-                let cell = (u32(q.x) * params.dim_y + u32(q.y)) * params.dim_z + u32(q.z);
-                for (var j = cell_start[cell]; j < cell_start[cell + 1u]; j++) {
-                    let m = map_points[j];
-                    let d = s - m.xyz;
-                    let d2 = d.x * d.x + d.y * d.y + d.z * d.z;
-                    let idx = bitcast<u32>(m.w);
-                    if (d2 < best_d || (d2 == best_d && idx < best)) {
-                        best_d = d2;
-                        best = idx;
+                for (var dz = -r; dz <= r; dz += step) {
+                    let q = c + vec3<i32>(dx, dy, dz);
+                    if (q.x < 0 || q.y < 0 || q.z < 0 || u32(q.x) >= params.dim_x || u32(q.y) >= params.dim_y || u32(q.z) >= params.dim_z) {
+                        continue;
+                    }
+                    let cell = (u32(q.x) * params.dim_y + u32(q.y)) * params.dim_z + u32(q.z);
+                    for (var j = cell_start[cell]; j < cell_start[cell + 1u]; j++) {
+                        let m = map_points[j];
+                        let d = s - m.xyz;
+                        let d2 = d.x * d.x + d.y * d.y + d.z * d.z;
+                        let idx = bitcast<u32>(m.w);
+                        if (d2 < best_d || (d2 == best_d && idx < best)) {
+                            best_d = d2;
+                            best = idx;
+                        }
                     }
                 }
             }
+        }
+        let reach = f32(r) * params.cell * SHELL_MARGIN;
+        if (best != NO_MATCH && best_d < reach * reach) {
+            break;
         }
     }
     if (best == NO_MATCH) {

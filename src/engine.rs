@@ -1,5 +1,5 @@
-//! [`Engine`]: the stereo front end on the backend chosen once, with every buffer reused across
-//! frames.
+//! [`Engine`]: every kernel (stereo front end and map stages) on the backend chosen once, with
+//! buffers reused across frames.
 
 use crate::backend::Backend;
 use crate::calib::{Rectification, RectifiedStereo};
@@ -10,16 +10,22 @@ use crate::fallback::GrayImage;
 use crate::stereo::{self, CpuMatcher, MatchParams, StereoMatch};
 use crate::{Error, Result};
 
+use crate::fallback::voxelize::Voxel;
 #[cfg(feature = "gpu")]
 use crate::gpu::{
-    epipolar_ssd::GpuEpipolarSsd, rectify::GpuRectify, shi_tomasi::GpuShiTomasi, GpuContext,
+    epipolar_ssd::GpuEpipolarSsd, icp_nn::GpuIcpNn, rectify::GpuRectify, shi_tomasi::GpuShiTomasi,
+    tcvf::GpuTcvf, voxelize::GpuVoxelize, GpuContext,
 };
+use crate::icp::{IcpParams, IcpResult};
 
 #[cfg(feature = "gpu")]
 struct GpuStages {
     ctx: GpuContext,
     corners: GpuShiTomasi,
     matcher: GpuEpipolarSsd,
+    voxelize: GpuVoxelize,
+    tcvf: GpuTcvf,
+    icp_nn: GpuIcpNn,
 }
 
 /// The kernels of the stereo front end on one backend. Build it once and feed it frames.
@@ -66,10 +72,16 @@ impl Engine {
         let ctx = GpuContext::new(hardware_only)?;
         let corners = GpuShiTomasi::new(&ctx)?;
         let matcher = GpuEpipolarSsd::new(&ctx)?;
+        let voxelize = GpuVoxelize::new(&ctx)?;
+        let tcvf = GpuTcvf::new(&ctx)?;
+        let icp_nn = GpuIcpNn::new(&ctx)?;
         Ok(GpuStages {
             ctx,
             corners,
             matcher,
+            voxelize,
+            tcvf,
+            icp_nn,
         })
     }
 
@@ -83,6 +95,15 @@ impl Engine {
         {
             false
         }
+    }
+
+    /// True when the kernels run on a software GPU adapter (lavapipe, llvmpipe).
+    pub fn is_software_gpu(&self) -> bool {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            return g.ctx.is_software();
+        }
+        false
     }
 
     /// `cpu`, or `gpu: ADAPTER (BACKEND)`.
@@ -151,6 +172,50 @@ impl Engine {
         let kp = params.kernel_params(left.width(), left.height(), points.len())?;
         let raw = self.match_raw(left, right, &points, &kp)?;
         Ok(stereo::finish(&points, &raw, &kp, params, calib))
+    }
+
+    /// Occupied voxels of `points` at `leaf` (same units), sorted by key, with centroids.
+    pub fn voxelize(&mut self, points: &[[f32; 3]], leaf: f64) -> Result<Vec<Voxel>> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.voxelize.voxelize(points, leaf);
+        }
+        crate::fallback::voxelize::voxelize(points, leaf)?
+            .map_err(|e| Error::param("cloud", format!("cannot voxelise at leaf {leaf}: {e}")))
+    }
+
+    /// TCVF: the voxel keys occupied in every cloud of the history, sorted.
+    pub fn tcvf(&mut self, history: &[&[[i32; 3]]]) -> Result<Vec<[i32; 3]>> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.tcvf.tcvf(history);
+        }
+        Ok(crate::fallback::tcvf::tcvf(history)?)
+    }
+
+    /// Point-to-point ICP of `source` to `map` from `init` (source → map), correspondences on
+    /// this engine's backend.
+    pub fn icp(
+        &mut self,
+        source: &[[f32; 3]],
+        map: &[[f32; 3]],
+        init: &nalgebra::Matrix4<f64>,
+        params: &IcpParams,
+    ) -> Result<IcpResult> {
+        let grid = crate::fallback::icp_nn::MapGrid::new(map, params.max_correspondence as f32)?;
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            g.icp_nn.set_clouds(&grid, source)?;
+            let nn = &mut g.icp_nn;
+            return crate::icp::align(source, map, &grid, init, params, &mut |p, out| {
+                nn.correspondences(p, out)
+            });
+        }
+        let gr = &grid;
+        crate::icp::align(source, map, &grid, init, params, &mut |p, out| {
+            crate::fallback::icp_nn::icp_nn(p, gr, source, out);
+            Ok(())
+        })
     }
 
     /// A rectifier for a raw pair, on this engine's backend, holding both tables.

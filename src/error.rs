@@ -33,6 +33,17 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A point-cloud file (PLY or PCD) is malformed, truncated or of an unsupported kind.
+    #[error("{path}: {location}: {message}")]
+    Cloud {
+        /// The file.
+        path: PathBuf,
+        /// Where in the file: `"line 12"` for header and text problems, `"byte 345"` for binary
+        /// data, `"extension"` when the file name itself is the problem.
+        location: String,
+        /// What is wrong.
+        message: String,
+    },
     /// Two images that must have equal sizes do not.
     #[error("image sizes differ: {left_width}x{left_height} and {right_width}x{right_height}")]
     SizeMismatch {

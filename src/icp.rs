@@ -4,7 +4,7 @@
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
-use crate::fallback::icp_nn::{self as nn, IcpNnParams, MapGrid, NO_MATCH};
+use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NO_MATCH};
 use crate::{Error, Result};
 
 /// When to reject an alignment (paper Appendix A). `f64::INFINITY` disables a test.
@@ -21,14 +21,21 @@ pub struct Rejection {
 
 impl Rejection {
     /// No rejection.
-    pub const NONE: Rejection =
-        Rejection { max_fitness: f64::INFINITY, max_translation: f64::INFINITY, max_rotation_deg: f64::INFINITY };
+    pub const NONE: Rejection = Rejection {
+        max_fitness: f64::INFINITY,
+        max_translation: f64::INFINITY,
+        max_rotation_deg: f64::INFINITY,
+    };
 }
 
 impl Default for Rejection {
     /// The upper ends of Appendix A's ranges: fitness 0.1, translation 0.15 m, rotation 20°.
     fn default() -> Self {
-        Self { max_fitness: 0.1, max_translation: 0.15, max_rotation_deg: 20.0 }
+        Self {
+            max_fitness: 0.1,
+            max_translation: 0.15,
+            max_rotation_deg: 20.0,
+        }
     }
 }
 
@@ -49,7 +56,12 @@ pub struct IcpParams {
 
 impl Default for IcpParams {
     fn default() -> Self {
-        Self { max_correspondence: 0.1, iterations: 30, epsilon: 1e-8, rejection: Rejection::NONE }
+        Self {
+            max_correspondence: 0.1,
+            iterations: 30,
+            epsilon: 1e-8,
+            rejection: Rejection::NONE,
+        }
     }
 }
 
@@ -89,7 +101,9 @@ impl std::fmt::Display for Rejected {
             Rejected::NoCorrespondences => write!(f, "no correspondences"),
             Rejected::TooFewCorrespondences(n) => write!(f, "only {n} correspondences"),
             Rejected::Fitness { fitness, max } => write!(f, "fitness {fitness:.6e} > {max}"),
-            Rejected::Translation { distance, max } => write!(f, "translation {distance:.6} > {max}"),
+            Rejected::Translation { distance, max } => {
+                write!(f, "translation {distance:.6} > {max}")
+            }
             Rejected::Rotation { degrees, max } => write!(f, "rotation {degrees:.4} deg > {max}"),
         }
     }
@@ -132,7 +146,9 @@ pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Matrix4<f64>>
     let n = pairs.len() as f64;
     let cs = pairs.iter().fold(Vector3::zeros(), |a, (s, _)| a + s) / n;
     let cm = pairs.iter().fold(Vector3::zeros(), |a, (_, m)| a + m) / n;
-    let h = pairs.iter().fold(Matrix3::zeros(), |a, (s, m)| a + (s - cs) * (m - cm).transpose());
+    let h = pairs.iter().fold(Matrix3::zeros(), |a, (s, m)| {
+        a + (s - cs) * (m - cm).transpose()
+    });
     let svd = h.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
     let mut d = Matrix3::identity();
@@ -173,7 +189,10 @@ pub fn align(
     search: &mut Search<'_>,
 ) -> Result<IcpResult> {
     if !(params.max_correspondence > 0.0 && params.max_correspondence.is_finite()) {
-        return Err(Error::param("max_correspondence", format!("{} is not > 0", params.max_correspondence)));
+        return Err(Error::param(
+            "max_correspondence",
+            format!("{} is not > 0", params.max_correspondence),
+        ));
     }
     let max = params.max_correspondence as f32;
     let mut t = *init;
@@ -187,14 +206,24 @@ pub fn align(
         pairs.clear();
         for (s, &(j, _)) in source.iter().zip(&matches) {
             if j != NO_MATCH {
-                let s = t.transform_point(&nalgebra::Point3::new(s[0] as f64, s[1] as f64, s[2] as f64)).coords;
+                let s = t
+                    .transform_point(&nalgebra::Point3::new(
+                        s[0] as f64,
+                        s[1] as f64,
+                        s[2] as f64,
+                    ))
+                    .coords;
                 let m = map[j as usize];
                 pairs.push((s, Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)));
             }
         }
         iterations += 1;
         let Some(step) = rigid_fit(&pairs) else {
-            rejected = Some(if pairs.is_empty() { Rejected::NoCorrespondences } else { Rejected::TooFewCorrespondences(pairs.len()) });
+            rejected = Some(if pairs.is_empty() {
+                Rejected::NoCorrespondences
+            } else {
+                Rejected::TooFewCorrespondences(pairs.len())
+            });
             break;
         };
         t = step * t;
@@ -206,33 +235,59 @@ pub fn align(
         }
     }
     search(&grid.params(rows_f32(&t), source.len(), max), &mut matches)?;
-    let found: Vec<f64> = matches.iter().filter(|m| m.0 != NO_MATCH).map(|m| f64::from(m.1)).collect();
-    let fitness = if found.is_empty() { f64::INFINITY } else { found.iter().sum::<f64>() / found.len() as f64 };
+    let found: Vec<f64> = matches
+        .iter()
+        .filter(|m| m.0 != NO_MATCH)
+        .map(|m| f64::from(m.1))
+        .collect();
+    let fitness = if found.is_empty() {
+        f64::INFINITY
+    } else {
+        found.iter().sum::<f64>() / found.len() as f64
+    };
     if rejected.is_none() {
-        let inv = init.try_inverse().ok_or_else(|| Error::param("init", "not invertible".to_string()))?;
+        let inv = init
+            .try_inverse()
+            .ok_or_else(|| Error::param("init", "not invertible".to_string()))?;
         let delta = t * inv;
         let r = &params.rejection;
         rejected = if found.is_empty() {
             Some(Rejected::NoCorrespondences)
         } else if fitness > r.max_fitness {
-            Some(Rejected::Fitness { fitness, max: r.max_fitness })
+            Some(Rejected::Fitness {
+                fitness,
+                max: r.max_fitness,
+            })
         } else if translation(&delta) > r.max_translation {
-            Some(Rejected::Translation { distance: translation(&delta), max: r.max_translation })
+            Some(Rejected::Translation {
+                distance: translation(&delta),
+                max: r.max_translation,
+            })
         } else if rotation_deg(&delta) > r.max_rotation_deg {
-            Some(Rejected::Rotation { degrees: rotation_deg(&delta), max: r.max_rotation_deg })
+            Some(Rejected::Rotation {
+                degrees: rotation_deg(&delta),
+                max: r.max_rotation_deg,
+            })
         } else {
             None
         };
     }
-    Ok(IcpResult { transform: t, fitness, iterations, converged, correspondences: found.len(), rejected })
+    Ok(IcpResult {
+        transform: t,
+        fitness,
+        iterations,
+        converged,
+        correspondences: found.len(),
+        rejected,
+    })
 }
 
-/// [`align`] with the CPU correspondence search.
-pub fn align_cpu(source: &[[f32; 3]], map: &[[f32; 3]], init: &Matrix4<f64>, params: &IcpParams) -> Result<IcpResult> {
-    let grid = MapGrid::new(map, params.max_correspondence as f32)?;
-    let g = &grid;
-    align(source, map, &grid, init, params, &mut |p, out| {
-        nn::icp_nn(p, g, source, out);
-        Ok(())
-    })
+/// [`align`] with the CPU correspondence search (see also [`crate::Engine::icp`]).
+pub fn align_cpu(
+    source: &[[f32; 3]],
+    map: &[[f32; 3]],
+    init: &Matrix4<f64>,
+    params: &IcpParams,
+) -> Result<IcpResult> {
+    crate::Engine::new(crate::Backend::Cpu)?.icp(source, map, init, params)
 }

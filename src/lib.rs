@@ -8,6 +8,7 @@
 #![deny(missing_docs)]
 
 pub mod calib;
+pub mod cloud;
 pub mod error;
 
 pub use aerograsp_fallback as fallback;
@@ -16,9 +17,9 @@ pub mod backend;
 pub mod corners;
 pub mod demo_data;
 pub mod engine;
-pub mod icp;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod icp;
 pub mod io;
 pub mod stereo;
 

@@ -55,6 +55,113 @@ enum Command {
         #[command(flatten)]
         backend: BackendArg,
     },
+    /// Statistical outlier removal (PCL semantics): writes the kept points and prints
+    /// `kept N` and `removed M`.
+    Outliers {
+        /// Input cloud, `.ply` or `.pcd`.
+        input: PathBuf,
+        /// Output cloud, `.ply` or `.pcd`.
+        output: PathBuf,
+        /// Neighbours whose mean distance is measured per point.
+        #[arg(long, default_value_t = 20)]
+        mean_k: usize,
+        /// Points farther than mean + std-dev · σ are removed.
+        #[arg(long, default_value_t = 2.0)]
+        std_dev: f64,
+    },
+    /// Voxel grid: writes one point per occupied voxel (the centroid of its points) and prints
+    /// `voxels N`.
+    Voxel {
+        /// Input cloud, `.ply` or `.pcd`.
+        input: PathBuf,
+        /// Output cloud, `.ply` or `.pcd`.
+        output: PathBuf,
+        /// Voxel side, in the cloud's units (metres: 0.005–0.03).
+        #[arg(long, default_value_t = 0.005)]
+        leaf: f64,
+        #[command(flatten)]
+        backend: BackendArg,
+    },
+    /// Point-to-point ICP of SOURCE to TARGET. Prints the 4x4 source→target transform
+    /// (row-major, one line), then `fitness F`, `iterations N`, `converged true|false`, and
+    /// `rejected REASON` when a rejection threshold is exceeded.
+    Icp {
+        /// Cloud to move, `.ply` or `.pcd`.
+        source: PathBuf,
+        /// Cloud to align to, `.ply` or `.pcd`.
+        target: PathBuf,
+        /// Largest correspondence distance, cloud units.
+        #[arg(long, default_value_t = 0.1)]
+        max_correspondence: f64,
+        /// Largest number of iterations.
+        #[arg(long, default_value_t = 30)]
+        iterations: usize,
+        /// Convergence: squared translation of an iteration at most this.
+        #[arg(long, default_value_t = 1e-8)]
+        epsilon: f64,
+        /// Initial guess, 16 numbers row-major.
+        #[arg(
+            long,
+            num_args = 16,
+            allow_negative_numbers = true,
+            value_delimiter = ' '
+        )]
+        init: Option<Vec<f64>>,
+        /// Reject when the fitness score exceeds this (cloud units²).
+        #[arg(long)]
+        max_fitness: Option<f64>,
+        /// Reject when the result is farther than this from the guess (cloud units).
+        #[arg(long)]
+        max_translation: Option<f64>,
+        /// Reject when the result turns more than this from the guess (degrees).
+        #[arg(long)]
+        max_rotation: Option<f64>,
+        #[command(flatten)]
+        backend: BackendArg,
+    },
+    /// RANSAC plane: prints `a b c d` (unit normal, ax + by + cz + d = 0) and `inliers N`.
+    Plane {
+        /// Input cloud, `.ply` or `.pcd`.
+        input: PathBuf,
+        /// Largest point-to-plane distance of an inlier, cloud units.
+        #[arg(long, default_value_t = 0.01)]
+        threshold: f64,
+        /// RANSAC iterations.
+        #[arg(long, default_value_t = 1000)]
+        iterations: usize,
+        /// Seed of the sampling: equal seeds give equal planes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Expected normal `x,y,z` (e.g. the floor's); planes farther than --angle are ignored.
+        #[arg(long, value_parser = parse_vec3)]
+        normal: Option<[f64; 3]>,
+        /// Angle tolerance around --normal, degrees.
+        #[arg(long, default_value_t = 15.0)]
+        angle: f64,
+        /// Write the inliers to this cloud file.
+        #[arg(long)]
+        inliers: Option<PathBuf>,
+        /// Write the points off the plane to this cloud file.
+        #[arg(long)]
+        outliers: Option<PathBuf>,
+    },
+    /// Euclidean clusters: writes OUTDIR/cluster_000.ply, … and prints one line per cluster,
+    /// `index points cx cy cz`, largest first.
+    Cluster {
+        /// Input cloud, `.ply` or `.pcd`.
+        input: PathBuf,
+        /// Folder for the cluster files (created if missing).
+        outdir: PathBuf,
+        /// Largest distance between neighbours of one cluster, cloud units (Appendix A: 0.035 m).
+        #[arg(long, default_value_t = 0.035)]
+        tolerance: f64,
+        /// Smallest cluster kept, points.
+        #[arg(long, default_value_t = 15)]
+        min: usize,
+        /// Largest cluster kept, points.
+        #[arg(long, default_value_t = 5000)]
+        max: usize,
+    },
     /// Runs corners, matching and triangulation on the built-in Middlebury "Motorcycle" pair and
     /// prints a summary with the accuracy against its ground truth.
     Demo {
@@ -122,6 +229,21 @@ struct MatchArgs {
     /// Farthest depth kept, metres.
     #[arg(long, default_value_t = f64::INFINITY)]
     max_depth: f64,
+}
+
+fn parse_vec3(s: &str) -> std::result::Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("'{p}' is not a number"))
+        })
+        .collect::<std::result::Result<_, _>>()?;
+    match v[..] {
+        [x, y, z] => Ok([x, y, z]),
+        _ => Err("expected x,y,z".into()),
+    }
 }
 
 fn parse_roi(s: &str) -> std::result::Result<Roi, String> {
@@ -275,6 +397,167 @@ fn run(cli: Cli) -> Result<()> {
                     m.x, m.y, m.disparity, m.score, m.point[0], m.point[1], m.point[2]
                 )
             })))
+        }
+        Command::Outliers {
+            input,
+            output,
+            mean_k,
+            std_dev,
+        } => {
+            use aerograsp::cloud::{io, outliers};
+            let cloud = io::read_cloud(&input)?;
+            let (kept, _) = outliers::remove_outliers(
+                &cloud,
+                &outliers::OutlierParams {
+                    mean_k,
+                    std_dev_mul: std_dev,
+                },
+            )?;
+            io::write_cloud(&kept, &output)?;
+            emit(
+                [
+                    format!("kept {}", kept.len()),
+                    format!("removed {}", cloud.len() - kept.len()),
+                ]
+                .into_iter(),
+            )
+        }
+        Command::Voxel {
+            input,
+            output,
+            leaf,
+            backend,
+        } => {
+            use aerograsp::cloud::{io, PointCloud};
+            let cloud = io::read_cloud(&input)?;
+            let mut engine = engine(&backend)?;
+            let voxels = engine.voxelize(&cloud.points, leaf)?;
+            let out = PointCloud::new(
+                voxels
+                    .iter()
+                    .map(|v| v.centroid.map(|c| c as f32))
+                    .collect(),
+            );
+            io::write_cloud(&out, &output)?;
+            emit(std::iter::once(format!("voxels {}", out.len())))
+        }
+        Command::Icp {
+            source,
+            target,
+            max_correspondence,
+            iterations,
+            epsilon,
+            init,
+            max_fitness,
+            max_translation,
+            max_rotation,
+            backend,
+        } => {
+            use aerograsp::cloud::io;
+            use aerograsp::icp::{IcpParams, Rejection};
+            let src = io::read_cloud(&source)?;
+            let tgt = io::read_cloud(&target)?;
+            let init = match init {
+                Some(v) => nalgebra::Matrix4::from_row_slice(&v),
+                None => nalgebra::Matrix4::identity(),
+            };
+            let rejection = Rejection {
+                max_fitness: max_fitness.unwrap_or(f64::INFINITY),
+                max_translation: max_translation.unwrap_or(f64::INFINITY),
+                max_rotation_deg: max_rotation.unwrap_or(f64::INFINITY),
+            };
+            let params = IcpParams {
+                max_correspondence,
+                iterations,
+                epsilon,
+                rejection,
+            };
+            let mut engine = engine(&backend)?;
+            let r = engine.icp(&src.points, &tgt.points, &init, &params)?;
+            let m: Vec<String> = (0..4)
+                .flat_map(|i| (0..4).map(move |j| (i, j)))
+                .map(|(i, j)| format!("{:.9}", r.transform[(i, j)]))
+                .collect();
+            let mut lines = vec![
+                m.join(" "),
+                format!("fitness {:.9e}", r.fitness),
+                format!("iterations {}", r.iterations),
+                format!("converged {}", r.converged),
+            ];
+            if let Some(why) = r.rejected {
+                lines.push(format!("rejected {why}"));
+            }
+            emit(lines.into_iter())
+        }
+        Command::Plane {
+            input,
+            threshold,
+            iterations,
+            seed,
+            normal,
+            angle,
+            inliers,
+            outliers,
+        } => {
+            use aerograsp::cloud::{io, plane};
+            let cloud = io::read_cloud(&input)?;
+            let p = plane::PlaneParams {
+                threshold,
+                iterations,
+                seed,
+                expected_normal: normal,
+                angle_tolerance_deg: angle,
+            };
+            let m = plane::ransac_plane(&cloud, &p)?;
+            if let Some(path) = inliers {
+                io::write_cloud(&cloud.select(&m.inliers), &path)?;
+            }
+            if let Some(path) = outliers {
+                io::write_cloud(&plane::remove_indices(&cloud, &m.inliers), &path)?;
+            }
+            let [a, b, c] = m.normal;
+            emit(
+                [
+                    format!("{a:.9} {b:.9} {c:.9} {:.9}", m.d),
+                    format!("inliers {}", m.inliers.len()),
+                ]
+                .into_iter(),
+            )
+        }
+        Command::Cluster {
+            input,
+            outdir,
+            tolerance,
+            min,
+            max,
+        } => {
+            use aerograsp::cloud::{cluster, io};
+            let cloud = io::read_cloud(&input)?;
+            let clusters = cluster::euclidean_clusters(
+                &cloud,
+                &cluster::ClusterParams {
+                    tolerance,
+                    min_size: min,
+                    max_size: max,
+                },
+            )?;
+            std::fs::create_dir_all(&outdir).map_err(|e| Error::io(&outdir, e))?;
+            let mut lines = Vec::new();
+            for (i, idx) in clusters.iter().enumerate() {
+                io::write_cloud(
+                    &cloud.select(idx),
+                    &outdir.join(format!("cluster_{i:03}.ply")),
+                )?;
+                let c = cluster::centroid(&cloud, idx);
+                lines.push(format!(
+                    "{i} {} {:.6} {:.6} {:.6}",
+                    idx.len(),
+                    c[0],
+                    c[1],
+                    c[2]
+                ));
+            }
+            emit(lines.into_iter())
         }
         Command::Demo { backend } => demo(&backend),
     }

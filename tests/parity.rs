@@ -129,7 +129,7 @@ proptest! {
         let mut u = || (rng.next() >> 11) as f64 / (1u64 << 53) as f64;
         let mut pts: Vec<[f32; 3]> = Vec::with_capacity(n);
         for i in 0..n {
-            if dup > 0 && i > 0 && i as u64 % (dup + 1) == 0 {
+            if dup > 0 && i > 0 && (i as u64).is_multiple_of(dup + 1) {
                 // Repeated points and points exactly on voxel boundaries.
                 let prev = pts[i - 1];
                 pts.push(if i % 2 == 0 { prev } else { [(leaf * (i % 7) as f64) as f32, prev[1], -(leaf as f32)] });
@@ -298,4 +298,36 @@ fn real_images_engine_cpu_equals_gpu() {
         .rectify_pair(&rl, &rr)
         .unwrap();
     assert_eq!(a, b);
+}
+
+/// The whole ICP through the public [`Engine`] on both backends, on the real bunny: on a
+/// software adapter (no fused multiply-add) the results are identical; on any GPU they agree
+/// within 1e-6 (near-tie correspondences can only move the fit by rounding-level amounts).
+#[test]
+fn icp_engine_cpu_equals_gpu_on_real_cloud() {
+    let Some(ctx) = common::gpu() else { return };
+    let map = common::ply_xyz("clouds/bunny.ply");
+    let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
+    let source = common::apply(&truth.try_inverse().unwrap(), &map);
+    let params = aerograsp::icp::IcpParams {
+        max_correspondence: 0.05,
+        iterations: 50,
+        epsilon: 1e-14,
+        ..Default::default()
+    };
+    let init = nalgebra::Matrix4::identity();
+    let a = Engine::new(Backend::Cpu)
+        .unwrap()
+        .icp(&source, &map, &init, &params)
+        .unwrap();
+    let b = Engine::new(Backend::Gpu)
+        .unwrap()
+        .icp(&source, &map, &init, &params)
+        .unwrap();
+    if ctx.is_software() {
+        assert_eq!(a, b);
+    } else {
+        assert!((a.transform - b.transform).abs().max() < 1e-6);
+    }
+    assert!(a.converged);
 }

@@ -236,9 +236,9 @@ fn icp_nn_shader_matches_rust() {
             ("dim_z", offset_of!(P, dims) + 8),
             ("num_source", offset_of!(P, num_source)),
             ("max_dist2", offset_of!(P, max_dist2)),
-            ("_pad0", offset_of!(P, _pad)),
-            ("_pad1", offset_of!(P, _pad) + 4),
-            ("_pad2", offset_of!(P, _pad) + 8),
+            ("cell", offset_of!(P, cell)),
+            ("max_shell", offset_of!(P, max_shell)),
+            ("_pad", offset_of!(P, _pad)),
         ],
     );
     assert_eq!(entry_points(&m), ["main"]);
@@ -254,6 +254,13 @@ fn every_shader_file_is_checked() {
     names.sort();
     assert_eq!(
         names,
-        ["epipolar_ssd.wgsl", "icp_nn.wgsl", "rectify.wgsl", "shi_tomasi.wgsl", "tcvf.wgsl", "voxelize.wgsl"]
+        [
+            "epipolar_ssd.wgsl",
+            "icp_nn.wgsl",
+            "rectify.wgsl",
+            "shi_tomasi.wgsl",
+            "tcvf.wgsl",
+            "voxelize.wgsl"
+        ]
     );
 }

@@ -293,7 +293,12 @@ pub fn box_horizontal_score(
                 (reflect101(enter, w) as usize, reflect101(leave, w) as usize)
             };
             let (e, l) = (row[enter], row[leave]);
-            s = [s[0] + e[0] - l[0], s[1] + e[1] - l[1], s[2] + e[2] - l[2], 0];
+            s = [
+                s[0] + e[0] - l[0],
+                s[1] + e[1] - l[1],
+                s[2] + e[2] - l[2],
+                0,
+            ];
             sums[x as usize] = s;
         }
         let out = &mut scores[y * w as usize..(y + 1) * w as usize];

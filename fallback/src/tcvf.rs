@@ -58,7 +58,11 @@ pub fn bit_of(p: &TcvfParams, key: [i32; 3]) -> Option<u32> {
 pub fn plan(clouds: &[&[[i32; 3]]]) -> Result<Option<TcvfParams>, KernelError> {
     let k = clouds.len();
     if k == 0 || k > MAX_CLOUDS as usize {
-        return Err(KernelError::OutOfRange { name: "history size", value: k as i64, range: "1..=32" });
+        return Err(KernelError::OutOfRange {
+            name: "history size",
+            value: k as i64,
+            range: "1..=32",
+        });
     }
     let mut lo = [i32::MIN; 3];
     let mut hi = [i32::MAX; 3];
@@ -67,7 +71,9 @@ pub fn plan(clouds: &[&[[i32; 3]]]) -> Result<Option<TcvfParams>, KernelError> {
             return Ok(None);
         }
         for c in 0..3 {
-            let (mn, mx) = cloud.iter().fold((i32::MAX, i32::MIN), |(a, b), v| (a.min(v[c]), b.max(v[c])));
+            let (mn, mx) = cloud
+                .iter()
+                .fold((i32::MAX, i32::MIN), |(a, b), v| (a.min(v[c]), b.max(v[c])));
             lo[c] = lo[c].max(mn);
             hi[c] = hi[c].min(mx);
         }
@@ -78,10 +84,18 @@ pub fn plan(clouds: &[&[[i32; 3]]]) -> Result<Option<TcvfParams>, KernelError> {
     let dims = [0, 1, 2].map(|c| (i64::from(hi[c]) - i64::from(lo[c]) + 1) as u64);
     let bits = dims[0] * dims[1] * dims[2];
     if bits > MAX_BITS {
-        return Err(KernelError::OutOfRange { name: "TCVF grid bits", value: bits as i64, range: "<= 2^28" });
+        return Err(KernelError::OutOfRange {
+            name: "TCVF grid bits",
+            value: bits as i64,
+            range: "<= 2^28",
+        });
     }
     let total: usize = clouds.iter().map(|c| c.len()).sum();
-    let (smallest, _) = clouds.iter().enumerate().min_by_key(|(i, c)| (c.len(), *i)).unwrap_or((0, &clouds[0]));
+    let (smallest, _) = clouds
+        .iter()
+        .enumerate()
+        .min_by_key(|(i, c)| (c.len(), *i))
+        .unwrap_or((0, &clouds[0]));
     let offset: usize = clouds[..smallest].iter().map(|c| c.len()).sum();
     Ok(Some(TcvfParams {
         origin: lo,
@@ -97,7 +111,11 @@ pub fn plan(clouds: &[&[[i32; 3]]]) -> Result<Option<TcvfParams>, KernelError> {
 
 /// The clouds concatenated as `[kx, ky, kz, cloud index]`, the shader's input.
 pub fn concat(clouds: &[&[[i32; 3]]]) -> Vec<[i32; 4]> {
-    clouds.iter().enumerate().flat_map(|(j, c)| c.iter().map(move |k| [k[0], k[1], k[2], j as i32])).collect()
+    clouds
+        .iter()
+        .enumerate()
+        .flat_map(|(j, c)| c.iter().map(move |k| [k[0], k[1], k[2], j as i32]))
+        .collect()
 }
 
 /// Pass 1: sets the bit of every voxel of every cloud in its cloud's bitset.
@@ -116,7 +134,9 @@ pub fn test_all(p: &TcvfParams, voxels: &[[i32; 4]], bits: &[u32], out: &mut Vec
     out.clear();
     for i in 0..p.smallest_len as usize {
         let v = voxels[p.smallest_offset as usize + i];
-        let Some(b) = bit_of(p, [v[0], v[1], v[2]]) else { continue };
+        let Some(b) = bit_of(p, [v[0], v[1], v[2]]) else {
+            continue;
+        };
         let mut all = true;
         for j in 0..p.num_clouds as usize {
             let word = j * p.words_per_cloud as usize + (b >> 5) as usize;
@@ -132,7 +152,9 @@ pub fn test_all(p: &TcvfParams, voxels: &[[i32; 4]], bits: &[u32], out: &mut Vec
 
 /// The keys occupied in every cloud, sorted (CPU backend).
 pub fn tcvf(clouds: &[&[[i32; 3]]]) -> Result<Vec<[i32; 3]>, KernelError> {
-    let Some(p) = plan(clouds)? else { return Ok(Vec::new()) };
+    let Some(p) = plan(clouds)? else {
+        return Ok(Vec::new());
+    };
     let voxels = concat(clouds);
     let mut bits = vec![0u32; p.words_per_cloud as usize * p.num_clouds as usize];
     mark(&p, &voxels, &mut bits);

@@ -71,7 +71,12 @@ pub struct VoxelState {
 impl VoxelState {
     /// The state before `quantize`.
     pub fn initial() -> Self {
-        Self { min_key: [i32::MAX; 3], error: 0, max_key: [i32::MIN; 3], voxels: 0 }
+        Self {
+            min_key: [i32::MAX; 3],
+            error: 0,
+            max_key: [i32::MIN; 3],
+            voxels: 0,
+        }
     }
 }
 
@@ -102,7 +107,11 @@ pub fn hash(key: u32, mask: u32) -> u32 {
 /// Pass 1.
 pub fn clear(table: &mut [VoxelSlot]) {
     for s in table.iter_mut() {
-        *s = VoxelSlot { key: EMPTY, count: 0, sum: [0; 3] };
+        *s = VoxelSlot {
+            key: EMPTY,
+            count: 0,
+            sum: [0; 3],
+        };
     }
 }
 
@@ -218,7 +227,11 @@ pub fn finish(records: &mut [VoxelSlot], state: &VoxelState, leaf: f64) -> Vec<V
                     + 0.5;
                 centroid[c] = q * quantum;
             }
-            Voxel { key, count: r.count, centroid }
+            Voxel {
+                key,
+                count: r.count,
+                centroid,
+            }
         })
         .collect()
 }
@@ -226,10 +239,18 @@ pub fn finish(records: &mut [VoxelSlot], state: &VoxelState, leaf: f64) -> Vec<V
 /// Checks the parameters and the leaf for a cloud of `num_points`.
 pub fn params(num_points: usize, leaf: f64) -> Result<VoxelParams, KernelError> {
     if num_points > MAX_POINTS as usize {
-        return Err(KernelError::OutOfRange { name: "points", value: num_points as i64, range: "0..=4194304" });
+        return Err(KernelError::OutOfRange {
+            name: "points",
+            value: num_points as i64,
+            range: "0..=4194304",
+        });
     }
     if !(leaf.is_finite() && leaf > 0.0) {
-        return Err(KernelError::OutOfRange { name: "leaf", value: 0, range: "finite and > 0" });
+        return Err(KernelError::OutOfRange {
+            name: "leaf",
+            value: 0,
+            range: "finite and > 0",
+        });
     }
     Ok(VoxelParams {
         num_points: num_points as u32,
@@ -251,7 +272,10 @@ pub fn state_error(state: &VoxelState) -> Option<&'static str> {
 }
 
 /// The whole kernel on the CPU: voxels sorted by key.
-pub fn voxelize(points: &[[f32; 3]], leaf: f64) -> Result<Result<Vec<Voxel>, &'static str>, KernelError> {
+pub fn voxelize(
+    points: &[[f32; 3]],
+    leaf: f64,
+) -> Result<Result<Vec<Voxel>, &'static str>, KernelError> {
     let p = params(points.len(), leaf)?;
     let flat: &[f32] = bytemuck::cast_slice(points);
     let mut q = vec![[0i32; 4]; points.len()];
@@ -273,7 +297,11 @@ pub fn voxelize(points: &[[f32; 3]], leaf: f64) -> Result<Result<Vec<Voxel>, &'s
 
 impl Default for VoxelSlot {
     fn default() -> Self {
-        Self { key: EMPTY, count: 0, sum: [0; 3] }
+        Self {
+            key: EMPTY,
+            count: 0,
+            sum: [0; 3],
+        }
     }
 }
 
@@ -283,7 +311,11 @@ mod tests {
 
     #[test]
     fn two_voxels_and_centroids() {
-        let pts = [[0.001f32, 0.001, 0.001], [0.003, 0.003, 0.003], [0.012, 0.0, 0.0]];
+        let pts = [
+            [0.001f32, 0.001, 0.001],
+            [0.003, 0.003, 0.003],
+            [0.012, 0.0, 0.0],
+        ];
         let v = voxelize(&pts, 0.01).unwrap().unwrap();
         assert_eq!(v.len(), 2);
         assert_eq!(v[0].key, [0, 0, 0]);
@@ -304,7 +336,11 @@ mod tests {
     fn range_errors_are_reported() {
         assert!(voxelize(&[[f32::NAN, 0.0, 0.0]], 0.01).unwrap().is_err());
         assert!(voxelize(&[[1e9, 0.0, 0.0]], 0.01).unwrap().is_err());
-        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.25]], 0.01).unwrap().is_err());
-        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.2]], 0.01).unwrap().is_ok());
+        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.25]], 0.01)
+            .unwrap()
+            .is_err());
+        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.2]], 0.01)
+            .unwrap()
+            .is_ok());
     }
 }

@@ -17,7 +17,9 @@ pub struct GpuTcvf {
 
 impl std::fmt::Debug for GpuTcvf {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuTcvf").field("adapter", &self.ctx.adapter_name()).finish()
+        f.debug_struct("GpuTcvf")
+            .field("adapter", &self.ctx.adapter_name())
+            .finish()
     }
 }
 
@@ -25,12 +27,18 @@ impl GpuTcvf {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         let pipelines = ctx.pipeline("tcvf", shaders::TCVF, &ENTRIES)?;
-        Ok(Self { ctx: ctx.clone(), pipelines, buffers: None })
+        Ok(Self {
+            ctx: ctx.clone(),
+            pipelines,
+            buffers: None,
+        })
     }
 
     /// The keys occupied in every cloud of `clouds`, sorted.
     pub fn tcvf(&mut self, clouds: &[&[[i32; 3]]]) -> Result<Vec<[i32; 3]>> {
-        let Some(p) = tc::plan(clouds)? else { return Ok(Vec::new()) };
+        let Some(p) = tc::plan(clouds)? else {
+            return Ok(Vec::new());
+        };
         let voxels = tc::concat(clouds);
         let words = p.words_per_cloud as usize * p.num_clouds as usize;
         let ctx = self.ctx.clone();
@@ -55,17 +63,37 @@ impl GpuTcvf {
         q.write_buffer(vbuf, 0, bytemuck::cast_slice(&voxels));
         let pl = &self.pipelines;
         let groups = [
-            ctx.bind("tcvf clear", &pl[0], &[(0, params), (2, bits), (3, passing)]),
+            ctx.bind(
+                "tcvf clear",
+                &pl[0],
+                &[(0, params), (2, bits), (3, passing)],
+            ),
             ctx.bind("tcvf mark", &pl[1], &[(0, params), (1, vbuf), (2, bits)]),
-            ctx.bind("tcvf test", &pl[2], &[(0, params), (1, vbuf), (2, bits), (3, passing)]),
+            ctx.bind(
+                "tcvf test",
+                &pl[2],
+                &[(0, params), (1, vbuf), (2, bits), (3, passing)],
+            ),
         ];
-        let sizes = [groups_1d(words as u32), groups_1d(p.num_voxels), groups_1d(p.smallest_len)];
-        let passes: Vec<_> = pl.iter().zip(&groups).zip(sizes).map(|((a, b), s)| (a, b, s)).collect();
+        let sizes = [
+            groups_1d(words as u32),
+            groups_1d(p.num_voxels),
+            groups_1d(p.smallest_len),
+        ];
+        let passes: Vec<_> = pl
+            .iter()
+            .zip(&groups)
+            .zip(sizes)
+            .map(|((a, b), s)| (a, b, s))
+            .collect();
         ctx.dispatch("tcvf", &passes)?;
         let bytes = ctx.read(passing, staging, 4 + u64::from(p.smallest_len) * 4)?;
         let all: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
         let count = all.first().copied().unwrap_or(0) as usize;
-        let mut idx = all.get(1..1 + count).map(<[u32]>::to_vec).unwrap_or_default();
+        let mut idx = all
+            .get(1..1 + count)
+            .map(<[u32]>::to_vec)
+            .unwrap_or_default();
         Ok(tc::keys_of(&p, &voxels, &mut idx))
     }
 }

@@ -26,7 +26,9 @@ pub struct GpuVoxelize {
 
 impl std::fmt::Debug for GpuVoxelize {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuVoxelize").field("adapter", &self.ctx.adapter_name()).finish()
+        f.debug_struct("GpuVoxelize")
+            .field("adapter", &self.ctx.adapter_name())
+            .finish()
     }
 }
 
@@ -34,7 +36,11 @@ impl GpuVoxelize {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         let pipelines = ctx.pipeline("voxelize", shaders::VOXELIZE, &ENTRIES)?;
-        Ok(Self { ctx: ctx.clone(), pipelines, buffers: None })
+        Ok(Self {
+            ctx: ctx.clone(),
+            pipelines,
+            buffers: None,
+        })
     }
 
     fn alloc(&self, cap: usize) -> Buffers {
@@ -42,7 +48,10 @@ impl GpuVoxelize {
         let p = &self.pipelines;
         let slots = vx::table_capacity(cap) as u64;
         let slot_size = std::mem::size_of::<VoxelSlot>() as u64;
-        let params = ctx.uniform("voxel params", &<vx::VoxelParams as bytemuck::Zeroable>::zeroed());
+        let params = ctx.uniform(
+            "voxel params",
+            &<vx::VoxelParams as bytemuck::Zeroable>::zeroed(),
+        );
         let points = ctx.storage("points", cap as u64 * 12);
         let qpoints = ctx.storage("qpoints", cap as u64 * 16);
         let state = ctx.storage("voxel state", std::mem::size_of::<VoxelState>() as u64);
@@ -51,11 +60,31 @@ impl GpuVoxelize {
         let staging = ctx.staging("voxel staging", cap as u64 * slot_size);
         let groups = [
             ctx.bind("clear", &p[0], &[(0, &params), (4, &table)]),
-            ctx.bind("quantize", &p[1], &[(0, &params), (1, &points), (2, &qpoints), (3, &state)]),
-            ctx.bind("insert", &p[2], &[(0, &params), (2, &qpoints), (3, &state), (4, &table)]),
-            ctx.bind("compact", &p[3], &[(0, &params), (3, &state), (4, &table), (5, &records)]),
+            ctx.bind(
+                "quantize",
+                &p[1],
+                &[(0, &params), (1, &points), (2, &qpoints), (3, &state)],
+            ),
+            ctx.bind(
+                "insert",
+                &p[2],
+                &[(0, &params), (2, &qpoints), (3, &state), (4, &table)],
+            ),
+            ctx.bind(
+                "compact",
+                &p[3],
+                &[(0, &params), (3, &state), (4, &table), (5, &records)],
+            ),
         ];
-        Buffers { points_cap: cap, params, points, state, records, staging, groups }
+        Buffers {
+            points_cap: cap,
+            params,
+            points,
+            state,
+            records,
+            staging,
+            groups,
+        }
     }
 
     /// Occupied voxels of `points` with leaf size `leaf` (same units), sorted by key.
@@ -69,7 +98,10 @@ impl GpuVoxelize {
             let ctx = self.ctx.clone();
             self.buffers = Some(ctx.scoped("voxelize buffers", || self.alloc(cap))?);
         }
-        let b = self.buffers.as_ref().ok_or_else(|| Error::Gpu("buffers missing".into()))?;
+        let b = self
+            .buffers
+            .as_ref()
+            .ok_or_else(|| Error::Gpu("buffers missing".into()))?;
         let q = self.ctx.queue();
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
         q.write_buffer(&b.points, 0, bytemuck::cast_slice(points));
@@ -77,16 +109,26 @@ impl GpuVoxelize {
         let over_table = groups_1d(p.table_mask + 1);
         let over_points = groups_1d(p.num_points);
         let sizes = [over_table, over_points, over_points, over_table];
-        let passes: Vec<_> =
-            self.pipelines.iter().zip(&b.groups).zip(sizes).map(|((pl, g), s)| (pl, g, s)).collect();
+        let passes: Vec<_> = self
+            .pipelines
+            .iter()
+            .zip(&b.groups)
+            .zip(sizes)
+            .map(|((pl, g), s)| (pl, g, s))
+            .collect();
         self.ctx.dispatch("voxelize", &passes)?;
         let state_bytes = std::mem::size_of::<VoxelState>() as u64;
-        let state: VoxelState = bytemuck::pod_read_unaligned(&self.ctx.read(&b.state, &b.staging, state_bytes)?);
+        let state: VoxelState =
+            bytemuck::pod_read_unaligned(&self.ctx.read(&b.state, &b.staging, state_bytes)?);
         if let Some(e) = vx::state_error(&state) {
-            return Err(Error::param("cloud", format!("cannot voxelise at leaf {leaf}: {e}")));
+            return Err(Error::param(
+                "cloud",
+                format!("cannot voxelise at leaf {leaf}: {e}"),
+            ));
         }
         let size = u64::from(state.voxels) * std::mem::size_of::<VoxelSlot>() as u64;
-        let mut records: Vec<VoxelSlot> = bytemuck::pod_collect_to_vec(&self.ctx.read(&b.records, &b.staging, size)?);
+        let mut records: Vec<VoxelSlot> =
+            bytemuck::pod_collect_to_vec(&self.ctx.read(&b.records, &b.staging, size)?);
         Ok(vx::finish(&mut records, &state, leaf))
     }
 }

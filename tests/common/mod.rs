@@ -69,7 +69,11 @@ pub fn ply_xyz(rel: &str) -> Vec<[f32; 3]> {
     lines
         .take(n)
         .map(|l| {
-            let v: Vec<f32> = l.split_whitespace().take(3).map(|x| x.parse().unwrap()).collect();
+            let v: Vec<f32> = l
+                .split_whitespace()
+                .take(3)
+                .map(|x| x.parse().unwrap())
+                .collect();
             [v[0], v[1], v[2]]
         })
         .collect()
@@ -90,7 +94,11 @@ pub fn rigid(axis: [f64; 3], deg: f64, t: [f64; 3]) -> nalgebra::Matrix4<f64> {
 pub fn apply(t: &nalgebra::Matrix4<f64>, pts: &[[f32; 3]]) -> Vec<[f32; 3]> {
     pts.iter()
         .map(|p| {
-            let q = t.transform_point(&nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            let q = t.transform_point(&nalgebra::Point3::new(
+                p[0] as f64,
+                p[1] as f64,
+                p[2] as f64,
+            ));
             [q.x as f32, q.y as f32, q.z as f32]
         })
         .collect()

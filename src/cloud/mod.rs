@@ -1,0 +1,43 @@
+//! Point clouds and the map-side stages of the paper (Sections 2.4–2.7): file I/O, statistical
+//! outlier removal, RANSAC plane, Euclidean clusters and the spatial search they share.
+
+pub mod cluster;
+pub mod io;
+pub mod outliers;
+pub mod plane;
+pub mod search;
+
+/// A point cloud: positions as `f32` triples, as PCL and PLY store them. Units are the data's
+/// (aerograsp itself works in metres; frames are named where clouds are produced).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointCloud {
+    /// The points, in file or pipeline order.
+    pub points: Vec<[f32; 3]>,
+}
+
+impl PointCloud {
+    /// A cloud holding `points`.
+    pub fn new(points: Vec<[f32; 3]>) -> Self {
+        Self { points }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when the cloud has no points.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The points at `indices`, in that order.
+    pub fn select(&self, indices: &[usize]) -> PointCloud {
+        PointCloud {
+            points: indices
+                .iter()
+                .filter_map(|&i| self.points.get(i).copied())
+                .collect(),
+        }
+    }
+}

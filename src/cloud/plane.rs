@@ -1,0 +1,406 @@
+//! RANSAC plane detection (paper Section 2.4: the floor model is found in the map with RANSAC and
+//! its points removed before candidate extraction), after PCL's `SACSegmentation` with
+//! `SACMODEL_PLANE`, `SAC_RANSAC` and `setOptimizeCoefficients(true)`.
+//!
+//! Seeded and deterministic: the same cloud, parameters and seed give the same plane on every
+//! machine. The random generator is SplitMix64, kept in this file.
+
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+
+use super::PointCloud;
+use crate::{Error, Result};
+
+/// Parameters of [`ransac_plane`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneParams {
+    /// Inlier distance: a point is an inlier when its distance to the plane is `<= threshold`,
+    /// in the cloud's units (metres in the pipeline). Default 0.01.
+    pub threshold: f64,
+    /// Number of RANSAC iterations (samples of three points); fixed, without PCL's adaptive early
+    /// stop, so the result does not depend on luck in the first samples. Default 1000.
+    pub iterations: usize,
+    /// Seed of the sampler. Default 1.
+    pub seed: u64,
+    /// When set, candidate planes whose unit normal makes an angle larger than
+    /// [`PlaneParams::angle_tolerance_deg`] with both `expected_normal` and its opposite are
+    /// rejected (PCL's `SACMODEL_PERPENDICULAR_PLANE` with `setAxis`/`setEpsAngle`). Any non-zero
+    /// length; dimensionless. Default `None`.
+    pub expected_normal: Option<[f64; 3]>,
+    /// Angle tolerance for [`PlaneParams::expected_normal`], in degrees. Default 10.
+    pub angle_tolerance_deg: f64,
+}
+
+impl Default for PlaneParams {
+    fn default() -> Self {
+        Self {
+            threshold: 0.01,
+            iterations: 1000,
+            seed: 1,
+            expected_normal: None,
+            angle_tolerance_deg: 10.0,
+        }
+    }
+}
+
+/// A plane `normal · x + d = 0` and the indices of its inliers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlaneModel {
+    /// Unit normal (dimensionless). Canonical sign from [`ransac_plane`]: the component of
+    /// largest magnitude is positive (ties go to the first of x, y, z).
+    pub normal: [f64; 3],
+    /// Offset, in the cloud's units: the signed distance from the origin to the plane is `-d`.
+    pub d: f64,
+    /// Indices of the cloud points within the threshold of the plane, ascending.
+    pub inliers: Vec<usize>,
+}
+
+impl PlaneModel {
+    /// Signed distance of `p` to the plane, positive on the side the normal points to, in the
+    /// cloud's units.
+    pub fn signed_distance(&self, p: [f32; 3]) -> f64 {
+        signed_distance(self.normal, self.d, p)
+    }
+
+    /// The same plane with the normal (and `d`) negated if needed so that `normal · n >= 0`:
+    /// e.g. `with_sign_of([0, 0, 1])` makes a floor normal point up in a z-up frame.
+    pub fn with_sign_of(&self, n: [f64; 3]) -> PlaneModel {
+        let dot = self.normal[0] * n[0] + self.normal[1] * n[1] + self.normal[2] * n[2];
+        if dot < 0.0 {
+            PlaneModel {
+                normal: self.normal.map(|c| -c),
+                d: -self.d,
+                inliers: self.inliers.clone(),
+            }
+        } else {
+            self.clone()
+        }
+    }
+}
+
+/// SplitMix64 (Steele, Lea and Flood 2014): tiny, fast, and well mixed for sampling.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `0..n` for `n >= 1` (Lemire's multiply-shift; bias below 2^-40 for the sizes
+    /// of point clouds, and deterministic).
+    fn below(&mut self, n: usize) -> usize {
+        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
+    }
+}
+
+fn signed_distance(n: [f64; 3], d: f64, p: [f32; 3]) -> f64 {
+    n[0] * f64::from(p[0]) + n[1] * f64::from(p[1]) + n[2] * f64::from(p[2]) + d
+}
+
+fn to_v(p: [f32; 3]) -> Vector3<f64> {
+    Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+}
+
+/// The plane through three points, or `None` when they are (nearly) collinear: the sine of the
+/// angle at `a` below 1e-6.
+fn plane_through(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> Option<([f64; 3], f64)> {
+    let (a, b, c) = (to_v(a), to_v(b), to_v(c));
+    let u = b - a;
+    let v = c - a;
+    let n = u.cross(&v);
+    let n2 = n.norm_squared();
+    if !(n2.is_finite() && n2 > 1e-12 * u.norm_squared() * v.norm_squared()) {
+        return None;
+    }
+    let n = n / n2.sqrt();
+    Some(([n.x, n.y, n.z], -n.dot(&a)))
+}
+
+/// Flips `(n, d)` so that the component of `n` of largest magnitude is positive.
+fn canonical(n: [f64; 3], d: f64) -> ([f64; 3], f64) {
+    let mut k = 0;
+    for a in 1..3 {
+        if n[a].abs() > n[k].abs() {
+            k = a;
+        }
+    }
+    if n[k] < 0.0 {
+        (n.map(|c| -c), -d)
+    } else {
+        (n, d)
+    }
+}
+
+/// Least-squares plane through `idx` (PCA: normal = eigenvector of the smallest eigenvalue of the
+/// covariance, as PCL's `optimizeModelCoefficients`), or `None` when degenerate.
+fn fit_plane(points: &[[f32; 3]], idx: &[usize]) -> Option<([f64; 3], f64)> {
+    if idx.len() < 3 {
+        return None;
+    }
+    let mut c = Vector3::zeros();
+    for &i in idx {
+        c += to_v(points[i]);
+    }
+    c /= idx.len() as f64;
+    let mut m = Matrix3::zeros();
+    for &i in idx {
+        let q = to_v(points[i]) - c;
+        m += q * q.transpose();
+    }
+    let eig = SymmetricEigen::new(m);
+    let mut k = 0;
+    for a in 1..3 {
+        if eig.eigenvalues[a] < eig.eigenvalues[k] {
+            k = a;
+        }
+    }
+    let n = eig.eigenvectors.column(k).into_owned();
+    let len = n.norm();
+    if !(len.is_finite() && len > 0.0) {
+        return None;
+    }
+    let n = n / len;
+    Some(([n.x, n.y, n.z], -n.dot(&c)))
+}
+
+fn validate(p: &PlaneParams) -> Result<Option<([f64; 3], f64)>> {
+    if !(p.threshold.is_finite() && p.threshold >= 0.0) {
+        return Err(Error::param(
+            "threshold",
+            format!("must be finite and >= 0, got {}", p.threshold),
+        ));
+    }
+    if p.iterations == 0 {
+        return Err(Error::param("iterations", "must be at least 1"));
+    }
+    let Some(e) = p.expected_normal else {
+        return Ok(None);
+    };
+    let len = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
+    if !(len.is_finite() && len > 0.0) {
+        return Err(Error::param(
+            "expected_normal",
+            format!("must be finite and non-zero, got {e:?}"),
+        ));
+    }
+    if !(p.angle_tolerance_deg.is_finite() && p.angle_tolerance_deg >= 0.0) {
+        return Err(Error::param(
+            "angle_tolerance_deg",
+            format!("must be finite and >= 0, got {}", p.angle_tolerance_deg),
+        ));
+    }
+    let cos_tol = p.angle_tolerance_deg.min(90.0).to_radians().cos();
+    Ok(Some((e.map(|c| c / len), cos_tol)))
+}
+
+fn within_angle(n: [f64; 3], axis: Option<([f64; 3], f64)>) -> bool {
+    match axis {
+        None => true,
+        Some((e, cos_tol)) => (n[0] * e[0] + n[1] * e[1] + n[2] * e[2]).abs() >= cos_tol,
+    }
+}
+
+/// Finds the plane with the most inliers in `cloud` by RANSAC, then refines it by least squares.
+///
+/// Each of `p.iterations` iterations samples three distinct points (uniformly, among the points
+/// with finite coordinates), skips collinear samples and, with `p.expected_normal`, samples
+/// whose plane is off by more than the angle tolerance; counts the points within
+/// `p.threshold`; and keeps the plane with the most inliers (ties: the earlier iteration). The
+/// winner is refitted to its inliers by PCA (as PCL with `setOptimizeCoefficients(true)`), the
+/// refit kept unless it is degenerate or leaves the angle tolerance, and the inliers are
+/// recounted with the final plane. The normal's sign is canonical (largest component positive);
+/// use [`PlaneModel::with_sign_of`] to orient it.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for a negative or non-finite threshold, zero iterations, a zero or
+/// non-finite expected normal or a bad angle tolerance (names `threshold`, `iterations`,
+/// `expected_normal`, `angle_tolerance_deg`); also (named `cloud`) when the cloud has fewer than
+/// three finite points or no sample gave a valid plane (all collinear, or none within the angle
+/// tolerance).
+pub fn ransac_plane(cloud: &PointCloud, p: &PlaneParams) -> Result<PlaneModel> {
+    let axis = validate(p)?;
+    let pts = &cloud.points;
+    let finite: Vec<usize> = (0..pts.len())
+        .filter(|&i| pts[i].iter().all(|c| c.is_finite()))
+        .collect();
+    let n = finite.len();
+    if n < 3 {
+        return Err(Error::param(
+            "cloud",
+            format!("a plane needs at least 3 finite points, the cloud has {n}"),
+        ));
+    }
+    let count = |normal: [f64; 3], d: f64| {
+        finite
+            .iter()
+            .filter(|&&i| signed_distance(normal, d, pts[i]).abs() <= p.threshold)
+            .count()
+    };
+
+    let mut rng = SplitMix64(p.seed);
+    let mut best: Option<([f64; 3], f64, usize)> = None;
+    for _ in 0..p.iterations {
+        let i0 = rng.below(n);
+        let mut i1 = rng.below(n - 1);
+        if i1 >= i0 {
+            i1 += 1;
+        }
+        let (lo, hi) = (i0.min(i1), i0.max(i1));
+        let mut i2 = rng.below(n - 2);
+        if i2 >= lo {
+            i2 += 1;
+        }
+        if i2 >= hi {
+            i2 += 1;
+        }
+        let Some((normal, d)) = plane_through(pts[finite[i0]], pts[finite[i1]], pts[finite[i2]])
+        else {
+            continue;
+        };
+        if !within_angle(normal, axis) {
+            continue;
+        }
+        let c = count(normal, d);
+        if best.is_none_or(|b| c > b.2) {
+            best = Some((normal, d, c));
+        }
+    }
+    let Some((normal, d, _)) = best else {
+        return Err(Error::param(
+            "cloud",
+            if axis.is_some() {
+                "no sampled plane was non-degenerate and within the angle tolerance"
+            } else {
+                "no sampled plane was non-degenerate (collinear points?)"
+            },
+        ));
+    };
+
+    let inliers_of = |normal: [f64; 3], d: f64| -> Vec<usize> {
+        finite
+            .iter()
+            .copied()
+            .filter(|&i| signed_distance(normal, d, pts[i]).abs() <= p.threshold)
+            .collect()
+    };
+    let first = inliers_of(normal, d);
+    let (normal, d) = match fit_plane(pts, &first) {
+        Some((rn, rd)) if within_angle(rn, axis) => (rn, rd),
+        _ => (normal, d),
+    };
+    let (normal, d) = canonical(normal, d);
+    Ok(PlaneModel {
+        normal,
+        d,
+        inliers: inliers_of(normal, d),
+    })
+}
+
+/// The points of `cloud` whose indices are not in `indices`, in cloud order. `indices` is
+/// typically a sorted inlier list; any order, duplicates and out-of-range values are accepted.
+pub fn remove_indices(cloud: &PointCloud, indices: &[usize]) -> PointCloud {
+    let mut drop = vec![false; cloud.len()];
+    for &i in indices {
+        if let Some(f) = drop.get_mut(i) {
+            *f = true;
+        }
+    }
+    PointCloud::new(
+        cloud
+            .points
+            .iter()
+            .zip(&drop)
+            .filter(|(_, &f)| !f)
+            .map(|(&p, _)| p)
+            .collect(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn floor_and_wall() -> PointCloud {
+        let mut pts = Vec::new();
+        for i in 0..30 {
+            for j in 0..30 {
+                pts.push([i as f32 * 0.02, j as f32 * 0.02, 0.0]);
+            }
+        }
+        for i in 0..20 {
+            for k in 1..20 {
+                pts.push([0.7, i as f32 * 0.02, k as f32 * 0.02]);
+            }
+        }
+        PointCloud::new(pts)
+    }
+
+    #[test]
+    fn finds_the_floor_then_the_wall_when_asked() {
+        let cloud = floor_and_wall();
+        let m = ransac_plane(&cloud, &PlaneParams::default()).unwrap();
+        assert!((m.normal[2] - 1.0).abs() < 1e-9, "{:?}", m.normal);
+        assert!(m.d.abs() < 1e-9);
+        assert_eq!(m.inliers, (0..900).collect::<Vec<_>>());
+        let p = PlaneParams {
+            expected_normal: Some([-2.0, 0.0, 0.0]),
+            ..PlaneParams::default()
+        };
+        let w = ransac_plane(&cloud, &p).unwrap();
+        assert!((w.normal[0] - 1.0).abs() < 1e-9, "{:?}", w.normal);
+        assert!((w.d + 0.7).abs() < 1e-6);
+        assert_eq!(w.inliers.len(), 380);
+        let flipped = w.with_sign_of([-1.0, 0.0, 0.0]);
+        assert!(flipped.normal[0] < 0.0 && flipped.d > 0.0);
+        assert!(flipped.signed_distance([0.0, 0.0, 0.0]) > 0.0);
+    }
+
+    #[test]
+    fn degenerate_inputs_error() {
+        let line = PointCloud::new((0..50).map(|i| [i as f32, 2.0 * i as f32, 0.0]).collect());
+        assert!(ransac_plane(&line, &PlaneParams::default()).is_err());
+        let two = PointCloud::new(vec![[0.0; 3], [1.0, 0.0, 0.0]]);
+        assert!(ransac_plane(&two, &PlaneParams::default()).is_err());
+        let cloud = floor_and_wall();
+        let p = PlaneParams {
+            expected_normal: Some([1.0, 1.0, 0.0]),
+            angle_tolerance_deg: 5.0,
+            ..PlaneParams::default()
+        };
+        assert!(ransac_plane(&cloud, &p).is_err());
+        let p = PlaneParams {
+            iterations: 0,
+            ..PlaneParams::default()
+        };
+        assert!(ransac_plane(&cloud, &p).is_err());
+        let p = PlaneParams {
+            expected_normal: Some([0.0; 3]),
+            ..PlaneParams::default()
+        };
+        assert!(ransac_plane(&cloud, &p).is_err());
+    }
+
+    #[test]
+    fn sampler_draws_distinct_uniform_triples() {
+        let mut rng = SplitMix64(3);
+        let mut hist = [0usize; 5];
+        for _ in 0..10_000 {
+            let v = rng.below(5);
+            hist[v] += 1;
+        }
+        assert!(hist.iter().all(|&h| (1800..2200).contains(&h)), "{hist:?}");
+    }
+
+    #[test]
+    fn remove_indices_keeps_order() {
+        let cloud = PointCloud::new((0..6).map(|i| [i as f32, 0.0, 0.0]).collect());
+        let out = remove_indices(&cloud, &[1, 4, 4, 99]);
+        assert_eq!(
+            out.points.iter().map(|p| p[0]).collect::<Vec<_>>(),
+            vec![0.0, 2.0, 3.0, 5.0]
+        );
+    }
+}
