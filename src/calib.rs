@@ -982,12 +982,10 @@ impl StereoCalibration {
     fn check_geometry(&self, right: &Path) -> Result<()> {
         let (l, r) = (&self.left, &self.right);
         if (l.width, l.height) != (r.width, r.height) {
-            return Err(Error::SizeMismatch {
-                left_width: l.width,
-                left_height: l.height,
-                right_width: r.width,
-                right_height: r.height,
-            });
+            return Err(Error::size_mismatch(
+                (l.width, l.height),
+                (r.width, r.height),
+            ));
         }
         let (rot, t) = self.right_from_left();
         if t.norm() <= 0.0 {
@@ -1065,12 +1063,10 @@ impl StereoCalibration {
         }
         let (l, rc) = (&self.left, &self.right);
         if (l.width, l.height) != (rc.width, rc.height) {
-            return Err(Error::SizeMismatch {
-                left_width: l.width,
-                left_height: l.height,
-                right_width: rc.width,
-                right_height: rc.height,
-            });
+            return Err(Error::size_mismatch(
+                (l.width, l.height),
+                (rc.width, rc.height),
+            ));
         }
         let (w, h) = (l.width, l.height);
         let (nx, ny) = (w as f64, h as f64);

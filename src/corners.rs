@@ -118,12 +118,10 @@ impl CornerParams {
 pub(crate) fn check_mask(img: &GrayImage, mask: Option<&GrayImage>) -> Result<()> {
     if let Some(m) = mask {
         if (m.width(), m.height()) != (img.width(), img.height()) {
-            return Err(Error::SizeMismatch {
-                left_width: img.width(),
-                left_height: img.height(),
-                right_width: m.width(),
-                right_height: m.height(),
-            });
+            return Err(Error::size_mismatch(
+                (img.width(), img.height()),
+                (m.width(), m.height()),
+            ));
         }
     }
     Ok(())

@@ -161,12 +161,10 @@ impl Engine {
     ) -> Result<Vec<StereoMatch>> {
         stereo::check_pair(left, right)?;
         if (left.width(), left.height()) != (calib.width, calib.height) {
-            return Err(Error::SizeMismatch {
-                left_width: left.width(),
-                left_height: left.height(),
-                right_width: calib.width,
-                right_height: calib.height,
-            });
+            return Err(Error::size_mismatch(
+                (left.width(), left.height()),
+                (calib.width, calib.height),
+            ));
         }
         let points = stereo::points_of(corners);
         let kp = params.kernel_params(left.width(), left.height(), points.len())?;
@@ -269,12 +267,10 @@ impl Rectifier {
             RectifierInner::Cpu(lm, rm) => {
                 let p = &self.params;
                 if (left.width(), left.height()) != (p.src_width, p.src_height) {
-                    return Err(Error::SizeMismatch {
-                        left_width: p.src_width,
-                        left_height: p.src_height,
-                        right_width: left.width(),
-                        right_height: left.height(),
-                    });
+                    return Err(Error::size_mismatch(
+                        (p.src_width, p.src_height),
+                        (left.width(), left.height()),
+                    ));
                 }
                 let mut out_l = GrayImage::zeros(p.dst_width, p.dst_height);
                 let mut out_r = GrayImage::zeros(p.dst_width, p.dst_height);

@@ -96,6 +96,16 @@ impl Error {
         }
     }
 
+    /// An [`Error::SizeMismatch`] between images of sizes `a` and `b` (width, height).
+    pub fn size_mismatch(a: (u32, u32), b: (u32, u32)) -> Self {
+        Error::SizeMismatch {
+            left_width: a.0,
+            left_height: a.1,
+            right_width: b.0,
+            right_height: b.1,
+        }
+    }
+
     /// An [`Error::InvalidParameter`].
     pub fn param(name: &'static str, message: impl Into<String>) -> Self {
         Error::InvalidParameter {

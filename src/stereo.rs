@@ -146,12 +146,10 @@ pub fn finish(
 /// Checks that a stereo pair has equal sizes.
 pub fn check_pair(left: &GrayImage, right: &GrayImage) -> Result<()> {
     if (left.width(), left.height()) != (right.width(), right.height()) {
-        return Err(Error::SizeMismatch {
-            left_width: left.width(),
-            left_height: left.height(),
-            right_width: right.width(),
-            right_height: right.height(),
-        });
+        return Err(Error::size_mismatch(
+            (left.width(), left.height()),
+            (right.width(), right.height()),
+        ));
     }
     Ok(())
 }

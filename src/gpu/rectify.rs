@@ -74,12 +74,10 @@ impl GpuRectify {
     pub fn rectify(&self, src: &GrayImage) -> Result<GrayImage> {
         let p = &self.params;
         if (src.width(), src.height()) != (p.src_width, p.src_height) {
-            return Err(Error::SizeMismatch {
-                left_width: p.src_width,
-                left_height: p.src_height,
-                right_width: src.width(),
-                right_height: src.height(),
-            });
+            return Err(Error::size_mismatch(
+                (p.src_width, p.src_height),
+                (src.width(), src.height()),
+            ));
         }
         let dst_len = p.dst_width as usize * p.dst_height as usize;
         let words = u32::try_from(dst_len.div_ceil(4))

@@ -28,6 +28,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
+sys.dont_write_bytecode = True  # keep __pycache__ out of tests/data/clouds
 import pcl_oracles as po  # noqa: E402
 
 SCRATCH = os.environ.get("SCRATCH_TIMING", "/tmp/aerograsp_timing")
