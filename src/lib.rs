@@ -15,6 +15,7 @@ pub use aerograsp_fallback as fallback;
 pub use error::{Error, Result};
 pub mod backend;
 pub mod corners;
+pub mod dataset;
 pub mod demo_data;
 pub mod engine;
 #[cfg(feature = "gpu")]
