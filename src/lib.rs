@@ -22,6 +22,7 @@ pub mod engine;
 pub mod gpu;
 pub mod icp;
 pub mod io;
+pub mod map;
 pub mod stereo;
 
 pub use backend::Backend;
