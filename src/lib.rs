@@ -23,6 +23,7 @@ pub mod gpu;
 pub mod icp;
 pub mod io;
 pub mod map;
+pub mod sim;
 pub mod stereo;
 
 pub use backend::Backend;

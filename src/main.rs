@@ -162,6 +162,31 @@ enum Command {
         #[arg(long, default_value_t = 5000)]
         max: usize,
     },
+    /// Renders one of the paper's four test scenarios as a EuRoC-layout recording (stereo images,
+    /// IMU, ground truth of the drone and the objects) and prints a summary.
+    Simulate {
+        /// laboratory, street1, street2 or testbed (paper Table 1).
+        #[arg(long)]
+        scenario: String,
+        /// Output folder; it must not hold a recording (`mav0/`) already.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed: equal seeds give byte-identical recordings.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Length, seconds.
+        #[arg(long, default_value_t = 15.0)]
+        seconds: f64,
+        /// Frame rate of each camera, hertz.
+        #[arg(long, default_value_t = 20.0)]
+        fps: f64,
+        /// An image that replaces the floor texture.
+        #[arg(long)]
+        floor_texture: Option<PathBuf>,
+        /// A folder of images that replace the objects' printed skins.
+        #[arg(long)]
+        skins: Option<PathBuf>,
+    },
     /// Runs corners, matching and triangulation on the built-in Middlebury "Motorcycle" pair and
     /// prints a summary with the accuracy against its ground truth.
     Demo {
@@ -558,6 +583,40 @@ fn run(cli: Cli) -> Result<()> {
                 ));
             }
             emit(lines.into_iter())
+        }
+        Command::Simulate {
+            scenario,
+            out,
+            seed,
+            seconds,
+            fps,
+            floor_texture,
+            skins,
+        } => {
+            use aerograsp::sim::{simulate, SimParams};
+            let params = SimParams {
+                scenario: scenario.parse()?,
+                seed,
+                seconds,
+                fps,
+                floor_texture,
+                skins,
+            };
+            let r = simulate(&params, &out)?;
+            emit(
+                [
+                    format!("scenario {}", r.scenario),
+                    format!("frames {} per camera, {} images", r.frames, r.images),
+                    format!("imu samples {}", r.imu_samples),
+                    format!("objects {}", r.objects),
+                    format!(
+                        "seconds setup {:.2} render {:.2} total {:.2}",
+                        r.setup_seconds, r.render_seconds, r.total_seconds
+                    ),
+                    format!("written to {}", out.display()),
+                ]
+                .into_iter(),
+            )
         }
         Command::Demo { backend } => demo(&backend),
     }

@@ -258,3 +258,53 @@ fn demo_runs_on_built_in_data() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("within 1 px"), "{text}");
 }
+
+#[test]
+fn simulate_writes_a_recording_the_reader_reads() {
+    let out = tmp("sim_street2");
+    let _ = std::fs::remove_dir_all(&out);
+    let r = run(&[
+        "simulate",
+        "--scenario",
+        "street2",
+        "--out",
+        out.to_str().unwrap(),
+        "--seconds",
+        "0.5",
+        "--fps",
+        "10",
+        "--seed",
+        "3",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = String::from_utf8_lossy(&r.stdout);
+    assert!(
+        text.starts_with("scenario street2\nframes 5 per camera, 10 images\n"),
+        "{text}"
+    );
+    let rec = aerograsp::dataset::read_recording(&out).unwrap();
+    assert_eq!((rec.cam0.frames.len(), rec.cam1.frames.len()), (5, 5));
+    assert_eq!(rec.objects.len(), 16);
+    assert!(rec.imu.is_some() && !rec.ground_truth.is_empty());
+    // A second run into the same folder refuses instead of mixing recordings.
+    let again = run(&[
+        "simulate",
+        "--scenario",
+        "street2",
+        "--out",
+        out.to_str().unwrap(),
+        "--seconds",
+        "0.5",
+    ]);
+    assert_error(&again, &[]);
+    assert_error(
+        &run(&[
+            "simulate",
+            "--scenario",
+            "mars",
+            "--out",
+            tmp("x").to_str().unwrap(),
+        ]),
+        &["mars"],
+    );
+}
