@@ -115,14 +115,7 @@ pub fn parse_pcd(bytes: &[u8], path: &Path) -> Result<PointCloud> {
 
 /// Writes `cloud` as binary little-endian PLY: one `vertex` element with `float x, y, z`.
 pub fn write_ply(cloud: &PointCloud, path: &Path) -> Result<()> {
-    let mut out = ply_header(cloud.len(), "binary_little_endian").into_bytes();
-    out.reserve(cloud.len().saturating_mul(12));
-    for p in &cloud.points {
-        for v in p {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    write_atomic(path, &out)
+    write_binary(cloud, ply_header(cloud.len(), "binary_little_endian"), path)
 }
 
 /// Writes `cloud` as ASCII PLY: one `vertex` element with `float x, y, z`, each value written
@@ -135,7 +128,13 @@ pub fn write_ply_ascii(cloud: &PointCloud, path: &Path) -> Result<()> {
 
 /// Writes `cloud` as PCD v0.7 `DATA binary` with fields `x y z` (`F4`), `HEIGHT 1`.
 pub fn write_pcd(cloud: &PointCloud, path: &Path) -> Result<()> {
-    let mut out = pcd_header(cloud.len(), "binary").into_bytes();
+    write_binary(cloud, pcd_header(cloud.len(), "binary"), path)
+}
+
+/// `header` followed by every point as three little-endian `f32`: the body of binary PLY and
+/// binary PCD alike.
+fn write_binary(cloud: &PointCloud, header: String, path: &Path) -> Result<()> {
+    let mut out = header.into_bytes();
     out.reserve(cloud.len().saturating_mul(12));
     for p in &cloud.points {
         for v in p {
