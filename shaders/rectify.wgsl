@@ -20,7 +20,10 @@ const REMAP_FRAC_BITS: u32 = 5u;
 
 @group(0) @binding(0) var<uniform> params: RemapParams;
 @group(0) @binding(1) var<storage, read> src: array<u32>;
-@group(0) @binding(2) var<storage, read> map: array<i32>;
+// The table's x and y components in two arrays (the host splits the interleaved table), so that
+// each fits one storage binding at the largest image size.
+@group(0) @binding(2) var<storage, read> map_x: array<i32>;
+@group(0) @binding(4) var<storage, read> map_y: array<i32>;
 @group(0) @binding(3) var<storage, read_write> dst: array<u32>;
 
 // Source pixel (x, y), or 0 outside the image.
@@ -55,9 +58,10 @@ fn sample(sx: i32, sy: i32) -> u32 {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let n = params.dst_width * params.dst_height;
-    let word = gid.x;
+    // Dispatches wider than the per-dimension limit use a second dimension.
+    let word = gid.x + gid.y * nwg.x * 64u;
     if (word >= (n + 3u) / 4u) {
         return;
     }
@@ -67,7 +71,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (i >= n) {
             break;
         }
-        let v = sample(map[2u * i], map[2u * i + 1u]);
+        let v = sample(map_x[i], map_y[i]);
         packed = packed | (v << (8u * k));
     }
     dst[word] = packed;

@@ -15,6 +15,10 @@ struct ShiTomasiParams {
     roi_y1: u32,
     use_mask: u32,
     max_candidates: u32,
+    band_y0: u32,
+    band_y1: u32,
+    cov_y0: u32,
+    cov_y1: u32,
     _pad0: u32,
     _pad1: u32,
 }
@@ -29,6 +33,9 @@ const QUALITY_SHIFT: u32 = 24u;
 @group(0) @binding(0) var<uniform> params: ShiTomasiParams;
 // Grey image, 4 pixels per word, little-endian.
 @group(0) @binding(1) var<storage, read> img: array<u32>;
+// The image is processed in bands of rows band_y0..band_y1, so that the per-pixel buffers of a
+// band fit one storage binding; cov holds rows cov_y0..cov_y1 (the band and the rows its windows
+// reach), vsum the band's rows. Both are indexed relative to their first row.
 // Per pixel: Ix², Ix·Iy, Iy², 0.
 @group(0) @binding(2) var<storage, read_write> cov: array<vec4<i32>>;
 // Per pixel: vertical window sums of cov.
@@ -128,25 +135,25 @@ fn allowed(x: u32, y: u32) -> bool {
 
 @compute @workgroup_size(16, 16)
 fn gradients(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= params.width || gid.y >= params.height) {
+    if (gid.x >= params.width || gid.y >= params.cov_y1 - params.cov_y0) {
         return;
     }
     let w = i32(params.width);
     let h = i32(params.height);
     let x = i32(gid.x);
-    let y = i32(gid.y);
+    let y = i32(params.cov_y0 + gid.y);
     let ym = reflect101(y - 1, h);
     let yp = reflect101(y + 1, h);
     let xm = reflect101(x - 1, w);
     let xp = reflect101(x + 1, w);
     let dx = (px(xp, ym) - px(xm, ym)) + 2 * (px(xp, y) - px(xm, y)) + (px(xp, yp) - px(xm, yp));
     let dy = (px(xm, yp) - px(xm, ym)) + 2 * (px(x, yp) - px(x, ym)) + (px(xp, yp) - px(xp, ym));
-    cov[y * w + x] = vec4<i32>(dx * dx, dx * dy, dy * dy, 0);
+    cov[gid.y * params.width + gid.x] = vec4<i32>(dx * dx, dx * dy, dy * dy, 0);
 }
 
 @compute @workgroup_size(16, 16)
 fn box_vertical(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= params.width || gid.y >= params.height) {
+    if (gid.x >= params.width || gid.y >= params.band_y1 - params.band_y0) {
         return;
     }
     let w = i32(params.width);
@@ -154,35 +161,35 @@ fn box_vertical(@builtin(global_invocation_id) gid: vec3<u32>) {
     let bs = i32(params.block_size);
     let anchor = bs / 2;
     let x = i32(gid.x);
-    let y = i32(gid.y);
+    let y = i32(params.band_y0 + gid.y);
     var s = vec4<i32>(0);
     for (var k = 0; k < bs; k++) {
-        let yy = reflect101(y - anchor + k, h);
+        let yy = reflect101(y - anchor + k, h) - i32(params.cov_y0);
         let c = cov[yy * w + x];
         s = vec4<i32>(s.x + c.x, s.y + c.y, s.z + c.z, 0);
     }
-    vsum[y * w + x] = s;
+    vsum[gid.y * params.width + gid.x] = s;
 }
 
 @compute @workgroup_size(16, 16)
 fn box_horizontal_score(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= params.width || gid.y >= params.height) {
+    if (gid.x >= params.width || gid.y >= params.band_y1 - params.band_y0) {
         return;
     }
     let w = i32(params.width);
     let bs = i32(params.block_size);
     let anchor = bs / 2;
     let x = i32(gid.x);
-    let y = i32(gid.y);
+    let y = params.band_y0 + gid.y;
     var s = vec3<i32>(0);
     for (var k = 0; k < bs; k++) {
         let xx = reflect101(x - anchor + k, w);
-        let c = vsum[y * w + xx];
+        let c = vsum[i32(gid.y) * w + xx];
         s = vec3<i32>(s.x + c.x, s.y + c.y, s.z + c.z);
     }
     let v = score(s.x, s.y, s.z);
-    scores[y * w + x] = v;
-    if (allowed(gid.x, gid.y)) {
+    scores[y * params.width + gid.x] = v;
+    if (allowed(gid.x, y)) {
         atomicMax(&state.max_score, v);
     }
 }
@@ -190,8 +197,8 @@ fn box_horizontal_score(@builtin(global_invocation_id) gid: vec3<u32>) {
 @compute @workgroup_size(16, 16)
 fn select_candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = gid.x;
-    let y = gid.y;
-    if (x < 1u || y < 1u || x + 1u >= params.width || y + 1u >= params.height) {
+    let y = params.band_y0 + gid.y;
+    if (y >= params.band_y1 || x < 1u || y < 1u || x + 1u >= params.width || y + 1u >= params.height) {
         return;
     }
     let w = params.width;

@@ -48,6 +48,8 @@ const EMPTY: u32 = 0xffffffffu;
 const Q_LIMIT: f32 = 1073741824.0;
 const ERROR_RANGE: u32 = 1u;
 const ERROR_EXTENT: u32 = 2u;
+const ERROR_PROBES: u32 = 4u;
+const MAX_PROBES: u32 = 4096u;
 
 @group(0) @binding(0) var<uniform> params: VoxelParams;
 // x, y, z per point, tightly packed.
@@ -55,16 +57,83 @@ const ERROR_EXTENT: u32 = 2u;
 // Quantised points: qx, qy, qz, 0.
 @group(0) @binding(2) var<storage, read_write> qpoints: array<vec4<i32>>;
 @group(0) @binding(3) var<storage, read_write> state: VoxelState;
-@group(0) @binding(4) var<storage, read_write> table: array<VoxelSlot>;
+// The hash table in two halves, slots 0..capacity/2 and capacity/2..capacity, so that a table
+// of 2^23 slots (160 MiB) fits the 128 MiB storage binding every adapter offers.
+@group(0) @binding(4) var<storage, read_write> table_lo: array<VoxelSlot>;
+@group(0) @binding(6) var<storage, read_write> table_hi: array<VoxelSlot>;
 @group(0) @binding(5) var<storage, read_write> records: array<VoxelRecord>;
+
+fn half_slots() -> u32 {
+    return (params.table_mask + 1u) / 2u;
+}
+
+fn clear_slot(i: u32) {
+    let h = half_slots();
+    if (i < h) {
+        atomicStore(&table_lo[i].key, EMPTY);
+        atomicStore(&table_lo[i].count, 0u);
+        atomicStore(&table_lo[i].sum_x, 0u);
+        atomicStore(&table_lo[i].sum_y, 0u);
+        atomicStore(&table_lo[i].sum_z, 0u);
+    } else {
+        atomicStore(&table_hi[i - h].key, EMPTY);
+        atomicStore(&table_hi[i - h].count, 0u);
+        atomicStore(&table_hi[i - h].sum_x, 0u);
+        atomicStore(&table_hi[i - h].sum_y, 0u);
+        atomicStore(&table_hi[i - h].sum_z, 0u);
+    }
+}
+
+// Tries to claim slot i for `key`: (key found there before, 1 if this call stored it).
+fn claim(i: u32, key: u32) -> vec2<u32> {
+    let h = half_slots();
+    if (i < h) {
+        let r = atomicCompareExchangeWeak(&table_lo[i].key, EMPTY, key);
+        return vec2<u32>(r.old_value, select(0u, 1u, r.exchanged));
+    }
+    let r = atomicCompareExchangeWeak(&table_hi[i - h].key, EMPTY, key);
+    return vec2<u32>(r.old_value, select(0u, 1u, r.exchanged));
+}
+
+fn add_point(i: u32, off: vec3<u32>) {
+    let h = half_slots();
+    if (i < h) {
+        atomicAdd(&table_lo[i].count, 1u);
+        atomicAdd(&table_lo[i].sum_x, off.x);
+        atomicAdd(&table_lo[i].sum_y, off.y);
+        atomicAdd(&table_lo[i].sum_z, off.z);
+    } else {
+        atomicAdd(&table_hi[i - h].count, 1u);
+        atomicAdd(&table_hi[i - h].sum_x, off.x);
+        atomicAdd(&table_hi[i - h].sum_y, off.y);
+        atomicAdd(&table_hi[i - h].sum_z, off.z);
+    }
+}
+
+fn load_slot(i: u32) -> VoxelRecord {
+    let h = half_slots();
+    if (i < h) {
+        return VoxelRecord(atomicLoad(&table_lo[i].key), atomicLoad(&table_lo[i].count),
+            atomicLoad(&table_lo[i].sum_x), atomicLoad(&table_lo[i].sum_y), atomicLoad(&table_lo[i].sum_z));
+    }
+    return VoxelRecord(atomicLoad(&table_hi[i - h].key), atomicLoad(&table_hi[i - h].count),
+        atomicLoad(&table_hi[i - h].sum_x), atomicLoad(&table_hi[i - h].sum_y), atomicLoad(&table_hi[i - h].sum_z));
+}
 
 // Dispatches wider than 65535 workgroups use a second dimension.
 fn linear_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * 64u;
 }
 
+// A full-avalanche 32-bit mix, so that grid-structured keys spread like random ones.
 fn hash(key: u32, mask: u32) -> u32 {
-    return ((key * 0x9E3779B1u) ^ (key >> 15u)) & mask;
+    var x = key;
+    x ^= x >> 16u;
+    x *= 0x7feb352du;
+    x ^= x >> 15u;
+    x *= 0x846ca68bu;
+    x ^= x >> 16u;
+    return x & mask;
 }
 
 // floor(v · inv_quantum), with `ok` false out of range (NaN included).
@@ -83,11 +152,7 @@ fn clear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     if (i > params.table_mask) {
         return;
     }
-    atomicStore(&table[i].key, EMPTY);
-    atomicStore(&table[i].count, 0u);
-    atomicStore(&table[i].sum_x, 0u);
-    atomicStore(&table[i].sum_y, 0u);
-    atomicStore(&table[i].sum_z, 0u);
+    clear_slot(i);
 }
 
 @compute @workgroup_size(64)
@@ -128,22 +193,26 @@ fn insert(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     }
     let key = (u32(rx) << (KEY_BITS_Y + KEY_BITS_Z)) | (u32(ry) << KEY_BITS_Z) | u32(rz);
     var slot = hash(key, params.table_mask);
-    // At most n keys in 2n slots: probing ends.
+    // At most n keys in 2n slots: probing ends; past MAX_PROBES the cloud is refused rather than
+    // letting one invocation loop long.
+    var probes = 0u;
     loop {
-        let r = atomicCompareExchangeWeak(&table[slot].key, EMPTY, key);
-        if (r.exchanged || r.old_value == key) {
+        let r = claim(slot, key);
+        if (r.y == 1u || r.x == key) {
             break;
         }
-        if (r.old_value != EMPTY) {
+        if (r.x != EMPTY) {
+            probes += 1u;
+            if (probes >= MAX_PROBES) {
+                atomicOr(&state.error, ERROR_PROBES);
+                return;
+            }
             slot = (slot + 1u) & params.table_mask;
         }
         // A spurious failure (old value EMPTY, not exchanged) retries the same slot.
     }
     let offset_mask = (1 << OFFSET_BITS) - 1;
-    atomicAdd(&table[slot].count, 1u);
-    atomicAdd(&table[slot].sum_x, u32(q.x & offset_mask));
-    atomicAdd(&table[slot].sum_y, u32(q.y & offset_mask));
-    atomicAdd(&table[slot].sum_z, u32(q.z & offset_mask));
+    add_point(slot, vec3<u32>(u32(q.x & offset_mask), u32(q.y & offset_mask), u32(q.z & offset_mask)));
 }
 
 @compute @workgroup_size(64)
@@ -152,16 +221,10 @@ fn compact(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroup
     if (i > params.table_mask) {
         return;
     }
-    let key = atomicLoad(&table[i].key);
-    if (key == EMPTY) {
+    let rec = load_slot(i);
+    if (rec.key == EMPTY) {
         return;
     }
     let k = atomicAdd(&state.voxels, 1u);
-    records[k] = VoxelRecord(
-        key,
-        atomicLoad(&table[i].count),
-        atomicLoad(&table[i].sum_x),
-        atomicLoad(&table[i].sum_y),
-        atomicLoad(&table[i].sum_z),
-    );
+    records[k] = rec;
 }

@@ -101,6 +101,10 @@ impl CornerParams {
             roi_y1: y1,
             use_mask: u32::from(use_mask),
             max_candidates: width.saturating_mul(height),
+            band_y0: 0,
+            band_y1: height,
+            cov_y0: 0,
+            cov_y1: height,
             _pad: [0; 2],
         };
         p.validate()?;

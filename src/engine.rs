@@ -21,6 +21,7 @@ use crate::icp::{IcpParams, IcpResult};
 #[cfg(feature = "gpu")]
 struct GpuStages {
     ctx: GpuContext,
+    self_test: std::time::Duration,
     corners: GpuShiTomasi,
     matcher: GpuEpipolarSsd,
     voxelize: GpuVoxelize,
@@ -34,6 +35,7 @@ pub struct Engine {
     cpu_matcher: CpuMatcher,
     #[cfg(feature = "gpu")]
     gpu: Option<GpuStages>,
+    warning: Option<String>,
 }
 
 impl std::fmt::Debug for Engine {
@@ -46,12 +48,25 @@ impl Engine {
     /// Resolves `backend`: `Cpu` always works; `Gpu` opens any adapter (software ones included)
     /// or fails with [`Error::NoAdapter`]; `Auto` takes a hardware adapter when there is one and
     /// the CPU otherwise.
+    ///
+    /// A GPU is used only after it passes the known-answer self-test
+    /// ([`crate::gpu::self_test`]): every kernel once on a built-in input, compared with its CPU
+    /// twin. On a mismatch `Gpu` fails with [`Error::SelfTest`] and `Auto` falls back to the CPU
+    /// and says why in [`Engine::warning`].
     pub fn new(backend: Backend) -> Result<Self> {
+        let mut warning = None;
         #[cfg(feature = "gpu")]
         let gpu = match backend {
             Backend::Cpu => None,
             Backend::Gpu => Some(Self::open_gpu(false)?),
-            Backend::Auto => Self::open_gpu(true).ok(),
+            Backend::Auto => match Self::open_gpu(true) {
+                Ok(g) => Some(g),
+                Err(e @ Error::SelfTest { .. }) => {
+                    warning = Some(format!("{e}; using the CPU"));
+                    None
+                }
+                Err(_) => None,
+            },
         };
         #[cfg(not(feature = "gpu"))]
         if backend == Backend::Gpu {
@@ -64,19 +79,38 @@ impl Engine {
             cpu_matcher: CpuMatcher::default(),
             #[cfg(feature = "gpu")]
             gpu,
+            warning,
         })
+    }
+
+    /// Why this engine runs on the CPU although `Auto` found a GPU (the GPU failed its
+    /// self-test), as one line; `None` otherwise.
+    pub fn warning(&self) -> Option<&str> {
+        self.warning.as_deref()
     }
 
     #[cfg(feature = "gpu")]
     fn open_gpu(hardware_only: bool) -> Result<GpuStages> {
         let ctx = GpuContext::new(hardware_only)?;
-        let corners = GpuShiTomasi::new(&ctx)?;
-        let matcher = GpuEpipolarSsd::new(&ctx)?;
-        let voxelize = GpuVoxelize::new(&ctx)?;
-        let tcvf = GpuTcvf::new(&ctx)?;
-        let icp_nn = GpuIcpNn::new(&ctx)?;
+        let mut corners = GpuShiTomasi::new(&ctx)?;
+        let mut matcher = GpuEpipolarSsd::new(&ctx)?;
+        let mut voxelize = GpuVoxelize::new(&ctx)?;
+        let mut tcvf = GpuTcvf::new(&ctx)?;
+        let mut icp_nn = GpuIcpNn::new(&ctx)?;
+        let t0 = std::time::Instant::now();
+        crate::gpu::self_test::run(
+            &ctx,
+            crate::gpu::self_test::Kernels {
+                corners: &mut corners,
+                matcher: &mut matcher,
+                voxelize: &mut voxelize,
+                tcvf: &mut tcvf,
+                icp_nn: &mut icp_nn,
+            },
+        )?;
         Ok(GpuStages {
             ctx,
+            self_test: t0.elapsed(),
             corners,
             matcher,
             voxelize,
@@ -113,6 +147,15 @@ impl Engine {
             return format!("gpu: {}", g.ctx.adapter_name());
         }
         "cpu".to_string()
+    }
+
+    /// How long the GPU's start-up self-test took; `None` on the CPU.
+    pub fn self_test_time(&self) -> Option<std::time::Duration> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            return Some(g.self_test);
+        }
+        None
     }
 
     /// Shi–Tomasi corners of `img`, strongest first. `mask`: non-zero pixels may hold corners.

@@ -70,6 +70,34 @@ pub enum Error {
     /// The GPU backend was requested but no adapter could be found or opened.
     #[error("no GPU adapter: {0}")]
     NoAdapter(String),
+    /// An input needs a GPU buffer or dispatch beyond the adapter's limits; refused before
+    /// anything runs.
+    #[error("GPU {kernel}: {what} needs {asked} bytes, above the adapter's {limit} of {max}")]
+    GpuLimit {
+        /// The kernel.
+        kernel: &'static str,
+        /// The buffer.
+        what: &'static str,
+        /// The wgpu limit's name.
+        limit: &'static str,
+        /// Bytes the input needs.
+        asked: u64,
+        /// The limit, bytes.
+        max: u64,
+    },
+    /// A GPU kernel computed a different answer from its CPU twin in the start-up self-test:
+    /// the driver is not trusted.
+    #[error(
+        "GPU self-test failed on {adapter}: kernel {kernel} differs from its CPU twin ({detail})"
+    )]
+    SelfTest {
+        /// The adapter.
+        adapter: String,
+        /// The kernel that disagreed.
+        kernel: &'static str,
+        /// What differed.
+        detail: String,
+    },
     /// The GPU reported an error: validation, out of memory, or device loss.
     #[error("GPU error: {0}")]
     Gpu(String),

@@ -332,7 +332,17 @@ fn engine(arg: &BackendArg) -> Result<Engine> {
         None => Backend::from_env()?.unwrap_or_default(),
     };
     let engine = Engine::new(backend)?;
-    eprintln!("aerograsp: backend {backend} -> {}", engine.description());
+    if let Some(w) = engine.warning() {
+        eprintln!("aerograsp: warning: {w}");
+    }
+    match engine.self_test_time() {
+        Some(t) => eprintln!(
+            "aerograsp: backend {backend} -> {} (self-test passed in {:.1} ms)",
+            engine.description(),
+            t.as_secs_f64() * 1e3
+        ),
+        None => eprintln!("aerograsp: backend {backend} -> {}", engine.description()),
+    }
     Ok(engine)
 }
 

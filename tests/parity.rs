@@ -13,8 +13,12 @@ use aerograsp::fallback::epipolar_ssd::{self as ssd, SsdParams, SsdPoint};
 use aerograsp::fallback::rectify::{self as remap, RemapParams};
 use aerograsp::fallback::shi_tomasi::{self as st, ShiTomasiScratch};
 use aerograsp::gpu::epipolar_ssd::GpuEpipolarSsd;
+use aerograsp::gpu::icp_nn::GpuIcpNn;
 use aerograsp::gpu::rectify::GpuRectify;
 use aerograsp::gpu::shi_tomasi::GpuShiTomasi;
+use aerograsp::gpu::tcvf::GpuTcvf;
+use aerograsp::gpu::voxelize::GpuVoxelize;
+use aerograsp::gpu::GpuLimits;
 use aerograsp::{Backend, Engine};
 use common::gen::{self, Rng};
 use proptest::prelude::*;
@@ -24,17 +28,97 @@ fn sorted(mut v: Vec<st::Candidate>) -> Vec<st::Candidate> {
     v
 }
 
+/// Cases per property: `PROPTEST_CASES` when set (the deep run in the README uses 10,000),
+/// else `default`, the small number CI runs.
+fn cases(default: u32) -> u32 {
+    std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn config(default: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases: cases(default),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
+/// Small planning limits that force every split path on small inputs: 48 KiB bindings and at
+/// most 5 workgroups per dispatch dimension.
+const SMALL: GpuLimits = GpuLimits {
+    max_binding: 48 << 10,
+    max_buffer: 48 << 10,
+    max_groups: 5,
+};
+
+thread_local! {
+    /// Kernels built once per test thread, at the device's limits and at [`SMALL`].
+    static KERNELS: std::cell::RefCell<Option<Kernels>> = const { std::cell::RefCell::new(None) };
+}
+
+struct Kernels {
+    corners: GpuShiTomasi,
+    corners_small: GpuShiTomasi,
+    matcher: GpuEpipolarSsd,
+    matcher_small: GpuEpipolarSsd,
+    icp: GpuIcpNn,
+    icp_small: GpuIcpNn,
+    voxelize: GpuVoxelize,
+    tcvf: GpuTcvf,
+}
+
+/// Runs `f` on this thread's kernels; `None` without an adapter (see `common::gpu`).
+fn with_kernels<T>(f: impl FnOnce(&mut Kernels) -> T) -> Option<T> {
+    let ctx = common::gpu()?;
+    KERNELS.with(|k| {
+        let mut k = k.borrow_mut();
+        let k = k.get_or_insert_with(|| {
+            let small = ctx.with_limits(SMALL);
+            Kernels {
+                corners: GpuShiTomasi::new(&ctx).unwrap(),
+                corners_small: GpuShiTomasi::new(&small).unwrap(),
+                matcher: GpuEpipolarSsd::new(&ctx).unwrap(),
+                matcher_small: GpuEpipolarSsd::new(&small).unwrap(),
+                icp: GpuIcpNn::new(&ctx).unwrap(),
+                icp_small: GpuIcpNn::new(&small).unwrap(),
+                voxelize: GpuVoxelize::new(&ctx).unwrap(),
+                tcvf: GpuTcvf::new(&ctx).unwrap(),
+            }
+        });
+        Some(f(k))
+    })
+}
+
+/// Disparity ranges `(min, max)` across the accepted space: small, the CLI default (50..=300),
+/// the paper's Appendix A range at 640x480 (50..=300 with some slack), the limit 0..=1023, and
+/// anything in between.
+fn disparity_range() -> impl Strategy<Value = (i32, i32)> {
+    prop_oneof![
+        (-6i32..20, 0i32..40).prop_map(|(lo, span)| (lo, lo + span)),
+        Just((50, 300)),
+        (30i32..70, 200i32..330).prop_map(|(lo, hi)| (lo, hi)),
+        Just((0, 1023)),
+        (-40i32..200, 0i32..1024).prop_map(|(lo, span)| (lo, lo + span)),
+    ]
+}
+
+/// Image widths from tiny to 2000 px, odd sizes included.
+fn width() -> impl Strategy<Value = u32> {
+    prop_oneof![8u32..96, 96u32..700, 700u32..=2000]
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 40, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(config(40))]
 
     #[test]
     fn shi_tomasi_cpu_equals_gpu(
-        w in 3u32..72, h in 3u32..56, seed in any::<u64>(), kind in 0u8..4,
-        block in prop_oneof![1u32..8, Just(31u32)], quality in 0.001f64..0.6,
+        w in prop_oneof![3u32..72, 72u32..=2000], h in 3u32..56, seed in any::<u64>(), kind in 0u8..4,
+        block in prop_oneof![1u32..8, 8u32..=31], quality in 0.001f64..0.6,
         min_distance in 0.0f64..9.0, max_corners in 0usize..60,
         use_mask in any::<bool>(), use_roi in any::<bool>(),
     ) {
-        let Some(ctx) = common::gpu() else { return Ok(()); };
         let img = gen::image(w, h, seed, kind);
         let mask = use_mask.then(|| gen::mask(w, h, seed, 60));
         let mut rng = Rng(seed);
@@ -48,36 +132,64 @@ proptest! {
         let mut scratch = ShiTomasiScratch::default();
         let mask_bytes = mask.as_ref().map(|m| m.data()).unwrap_or(&[]);
         let cpu_max = st::candidates(&kp, img.data(), mask_bytes, &mut scratch).unwrap();
-
-        let mut g = GpuShiTomasi::new(&ctx).unwrap();
-        let (gpu_max, gpu_cands) = g.candidates(&kp, img.data(), mask.as_ref().map(|m| m.data())).unwrap();
-
-        // Intermediate buffers, whole.
         let mut cov = vec![[0i32; 4]; kp.len()];
         st::gradients(&kp, img.data(), &mut cov).unwrap();
-        prop_assert_eq!(&g.read_gradients().unwrap(), &cov);
         let mut vsum = vec![[0i32; 4]; kp.len()];
         st::box_vertical(&kp, &cov, &mut vsum).unwrap();
-        prop_assert_eq!(&g.read_window_sums().unwrap(), &vsum);
-        prop_assert_eq!(&g.read_scores().unwrap(), &scratch.scores().to_vec());
-        prop_assert_eq!(gpu_max, cpu_max);
-        prop_assert_eq!(sorted(gpu_cands), sorted(scratch.candidates().to_vec()));
-
-        // The final list, through the public detectors.
         let cpu = CpuShiTomasi::default().detect(&img, mask.as_ref(), &params).unwrap();
-        let gpu = g.detect(&img, mask.as_ref(), &params).unwrap();
-        prop_assert_eq!(gpu, cpu);
+
+        let Some(r) = with_kernels(|k| -> Result<(), TestCaseError> {
+            let g = &mut k.corners;
+            let (gpu_max, gpu_cands) = g.candidates(&kp, img.data(), mask.as_ref().map(|m| m.data())).unwrap();
+            // Intermediate buffers, whole (these images fit one band).
+            prop_assert_eq!(g.bands().len(), 1);
+            prop_assert_eq!(&g.read_gradients().unwrap(), &cov);
+            prop_assert_eq!(&g.read_window_sums().unwrap(), &vsum);
+            prop_assert_eq!(&g.read_scores().unwrap(), &scratch.scores().to_vec());
+            prop_assert_eq!(gpu_max, cpu_max);
+            prop_assert_eq!(sorted(gpu_cands), sorted(scratch.candidates().to_vec()));
+            // The final list, through the public detectors.
+            prop_assert_eq!(g.detect(&img, mask.as_ref(), &params).unwrap(), cpu.clone());
+            Ok(())
+        }) else { return Ok(()); };
+        r?;
+    }
+
+    /// The same outputs when the image is split into bands of rows (small binding limit).
+    #[test]
+    fn shi_tomasi_bands_equal_the_whole_image(
+        w in 3u32..40, h in 40u32..300, seed in any::<u64>(), kind in 0u8..4,
+        block in prop_oneof![1u32..8, 8u32..=31], quality in 0.001f64..0.6, use_mask in any::<bool>(),
+    ) {
+        let img = gen::image(w, h, seed, kind);
+        let mask = use_mask.then(|| gen::mask(w, h, seed, 60));
+        let params = CornerParams { max_corners: 0, quality, min_distance: 0.0, block_size: block, roi: None };
+        let kp = params.kernel_params(w, h, use_mask).unwrap();
+        let mut scratch = ShiTomasiScratch::default();
+        let mask_bytes = mask.as_ref().map(|m| m.data()).unwrap_or(&[]);
+        let cpu_max = st::candidates(&kp, img.data(), mask_bytes, &mut scratch).unwrap();
+        let Some(r) = with_kernels(|k| -> Result<(), TestCaseError> {
+            let g = &mut k.corners_small;
+            let (gpu_max, gpu_cands) = g.candidates(&kp, img.data(), mask.as_ref().map(|m| m.data())).unwrap();
+            // 48 KiB bindings hold at most 3072 / w rows of gradients.
+            prop_assert!(g.bands().len() as u32 >= h / (3072 / w).max(1), "{:?}", g.bands());
+            prop_assert_eq!(&g.read_scores().unwrap(), &scratch.scores().to_vec());
+            prop_assert_eq!(gpu_max, cpu_max);
+            prop_assert_eq!(sorted(gpu_cands), sorted(scratch.candidates().to_vec()));
+            Ok(())
+        }) else { return Ok(()); };
+        r?;
     }
 
     #[test]
     fn epipolar_ssd_cpu_equals_gpu(
-        w in 8u32..96, h in 3u32..40, seed in any::<u64>(), half in 0u32..=7,
-        min_d in -6i32..20, span in 0i32..40, max_ssd in prop_oneof![Just(u32::MAX - 1), 0u32..200_000],
-        uniqueness in 0u32..=100, lr in any::<bool>(), lr_tolerance in 0u32..3, npts in 0usize..120,
-        noise in 0i64..20,
+        w in width(), h in 1u32..40, seed in any::<u64>(), half in 0u32..=7,
+        (min_d, max_d) in disparity_range(), max_ssd in prop_oneof![Just(u32::MAX - 1), 0u32..200_000, 0u32..3_000_000],
+        uniqueness in 0u32..=100, lr in prop_oneof![3 => Just(true), 1 => Just(false)], lr_tolerance in 0u32..3,
+        npts in 0usize..120, noise in 0i64..20, small in any::<bool>(),
     ) {
-        let Some(ctx) = common::gpu() else { return Ok(()); };
-        let (left, right) = gen::pair(w, h, seed, 24, noise);
+        let max_shift = if w > 300 { 320 } else { 24 };
+        let (left, right) = gen::pair(w, h, seed, max_shift, noise);
         let mut rng = Rng(seed ^ 0xabc);
         // Points anywhere, including where the template leaves the image.
         let points: Vec<SsdPoint> = (0..npts)
@@ -85,18 +197,22 @@ proptest! {
             .collect();
         let kp = SsdParams {
             width: w, height: h, half, num_points: npts as u32, min_disparity: min_d,
-            max_disparity: min_d + span, max_ssd, uniqueness, lr_check: u32::from(lr), lr_tolerance, _pad: [0; 2],
+            max_disparity: max_d, max_ssd, uniqueness, lr_check: u32::from(lr), lr_tolerance, _pad: [0; 2],
         };
         let mut cpu = Vec::new();
         ssd::epipolar_ssd(&kp, left.data(), right.data(), &points, &mut cpu).unwrap();
-        let mut g = GpuEpipolarSsd::new(&ctx).unwrap();
-        let gpu = g.match_raw(&left, &right, &points, &kp).unwrap().to_vec();
+        let Some(gpu) = with_kernels(|k| {
+            // Small limits: a few points per chunk, folded dispatches (images up to 48 KiB).
+            let g = if small && w * h <= 48 << 10 { &mut k.matcher_small } else { &mut k.matcher };
+            g.match_raw(&left, &right, &points, &kp).unwrap().to_vec()
+        }) else { return Ok(()); };
         prop_assert_eq!(gpu, cpu);
     }
 
     #[test]
     fn rectify_cpu_equals_gpu(
-        sw in 1u32..60, sh in 1u32..40, dw in 1u32..60, dh in 1u32..40, seed in any::<u64>(), kind in 0u8..4,
+        sw in prop_oneof![1u32..60, 60u32..=2000], sh in 1u32..40, dw in prop_oneof![1u32..60, 60u32..=2000], dh in 1u32..40,
+        seed in any::<u64>(), kind in 0u8..4,
     ) {
         let Some(ctx) = common::gpu() else { return Ok(()); };
         let src = gen::image(sw, sh, seed, kind);
@@ -120,11 +236,10 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(config(32))]
 
     #[test]
-    fn voxelize_cpu_equals_gpu(n in 0usize..4000, seed in any::<u64>(), leaf in 0.004f64..0.05, spread in 0.01f64..12.0, dup in 0u64..4) {
-        let Some(ctx) = common::gpu() else { return Ok(()); };
+    fn voxelize_cpu_equals_gpu(n in prop_oneof![0usize..3, 0usize..4000], seed in any::<u64>(), leaf in 0.004f64..0.05, spread in 0.01f64..12.0, dup in 0u64..4) {
         let mut rng = Rng(seed);
         let mut u = || (rng.next() >> 11) as f64 / (1u64 << 53) as f64;
         let mut pts: Vec<[f32; 3]> = Vec::with_capacity(n);
@@ -138,21 +253,15 @@ proptest! {
             }
         }
         let cpu = aerograsp::fallback::voxelize::voxelize(&pts, leaf).unwrap();
-        let mut g = aerograsp::gpu::voxelize::GpuVoxelize::new(&ctx).unwrap();
-        let gpu = g.voxelize(&pts, leaf);
+        let Some(gpu) = with_kernels(|k| k.voxelize.voxelize(&pts, leaf)) else { return Ok(()); };
         match cpu {
             Ok(v) => prop_assert_eq!(gpu.unwrap(), v),
             Err(_) => prop_assert!(gpu.is_err()),
         }
     }
-}
-
-proptest! {
-    #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
-    fn tcvf_cpu_equals_gpu(k in 1usize..5, n in 0usize..600, seed in any::<u64>(), extent in 2i32..40) {
-        let Some(ctx) = common::gpu() else { return Ok(()); };
+    fn tcvf_cpu_equals_gpu(k in prop_oneof![1usize..5, 5usize..=32], n in 0usize..600, seed in any::<u64>(), extent in 2i32..40) {
         let mut rng = Rng(seed);
         // Clouds drawn from one region so that many voxels are shared.
         let clouds: Vec<Vec<[i32; 3]>> = (0..k)
@@ -168,8 +277,8 @@ proptest! {
             .collect();
         let refs: Vec<&[[i32; 3]]> = clouds.iter().map(|c| c.as_slice()).collect();
         let cpu = aerograsp::fallback::tcvf::tcvf(&refs).unwrap();
-        let mut g = aerograsp::gpu::tcvf::GpuTcvf::new(&ctx).unwrap();
-        prop_assert_eq!(g.tcvf(&refs).unwrap(), cpu.clone());
+        let Some(gpu) = with_kernels(|kern| kern.tcvf.tcvf(&refs).unwrap()) else { return Ok(()); };
+        prop_assert_eq!(gpu, cpu.clone());
         // And the definition: in every cloud.
         for key in &cpu {
             prop_assert!(clouds.iter().all(|c| c.binary_search(key).is_ok()));
@@ -180,17 +289,24 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 24, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(config(24))]
 
     /// Correspondences are decided by transformed `f32` coordinates, which a GPU that fuses
     /// multiply-adds may round differently. The property: every source point gets the same map
     /// index on both backends, or else both answers are near-ties — their distances from the
     /// CPU-transformed point differ by at most `NEAR_TIE` relative to the search radius², or one
     /// of them sits within that margin of the radius. On lavapipe the count of such cases is 0.
+    ///
+    /// The budget of steps per dispatch varies from 1 (every search resumes thousands of times)
+    /// to the default; the small limits fold the dispatch into two dimensions.
     #[test]
-    fn icp_nn_cpu_equals_gpu_up_to_near_ties(n in 1usize..1500, m in 0usize..1500, seed in any::<u64>(), deg in 0.0f64..30.0, max in 0.01f32..0.3) {
+    fn icp_nn_cpu_equals_gpu_up_to_near_ties(
+        n in prop_oneof![0usize..3, 1usize..1500], m in prop_oneof![0usize..3, 0usize..1500], seed in any::<u64>(),
+        deg in 0.0f64..30.0, max in 0.01f32..0.3,
+        budget in prop_oneof![1u32..8, 8u32..200, Just(aerograsp::fallback::icp_nn::DEFAULT_BUDGET)],
+        small in any::<bool>(),
+    ) {
         const NEAR_TIE: f64 = 1e-5;
-        let Some(ctx) = common::gpu() else { return Ok(()); };
         let mut rng = Rng(seed);
         let mut u = || (rng.next() >> 40) as f32 / (1u64 << 24) as f32;
         let map: Vec<[f32; 3]> = (0..m).map(|_| [u(), u() * 0.7, u() * 0.3]).collect();
@@ -198,13 +314,23 @@ proptest! {
         let source: Vec<[f32; 3]> = (0..n).map(|i| if i % 5 == 0 && m > 0 { map[i % m] } else { [u() * 1.2 - 0.1, u() * 0.8, u() * 0.4] }).collect();
         let t = common::rigid([1.0, 2.0, 0.5], deg, [0.01, -0.02, 0.005]);
         let grid = aerograsp::fallback::icp_nn::MapGrid::new(&map, max).unwrap();
-        let kp = grid.params(aerograsp::icp::rows_f32(&t), source.len(), max);
+        let kp = aerograsp::fallback::icp_nn::IcpNnParams { budget, ..grid.params(aerograsp::icp::rows_f32(&t), source.len(), max) };
         let mut cpu = Vec::new();
         aerograsp::fallback::icp_nn::icp_nn(&kp, &grid, &source, &mut cpu);
-        let mut g = aerograsp::gpu::icp_nn::GpuIcpNn::new(&ctx).unwrap();
-        g.set_clouds(&grid, &source).unwrap();
-        let mut gpu = Vec::new();
-        g.correspondences(&kp, &mut gpu).unwrap();
+        // The answer does not depend on the budget.
+        let mut cpu_default = Vec::new();
+        aerograsp::fallback::icp_nn::icp_nn(&aerograsp::fallback::icp_nn::IcpNnParams { budget: u32::MAX, ..kp }, &grid, &source, &mut cpu_default);
+        prop_assert_eq!(&cpu, &cpu_default);
+        let fits_small = (source.len() * 32).max(map.len() * 16).max(grid.cell_start.len() * 4) <= 48 << 10
+            && source.len() <= 5 * 5 * 64;
+        let Some(gpu) = with_kernels(|k| {
+            let g = if small && fits_small { &mut k.icp_small } else { &mut k.icp };
+            g.set_clouds(&grid, &source).unwrap();
+            let mut gpu = Vec::new();
+            g.correspondences(&kp, &mut gpu).unwrap();
+            gpu
+        }) else { return Ok(()); };
+        prop_assert_eq!(gpu.len(), cpu.len());
         let r2 = f64::from(max) * f64::from(max);
         let mut near_ties = 0;
         for (i, (a, b)) in cpu.iter().zip(&gpu).enumerate() {
@@ -222,7 +348,7 @@ proptest! {
             eprintln!("icp_nn: {near_ties} near-ties of {n} points");
         }
         // lavapipe does not fuse: there the outputs are identical.
-        if ctx.is_software() {
+        if common::gpu().is_some_and(|c| c.is_software()) {
             prop_assert_eq!(near_ties, 0);
         }
     }

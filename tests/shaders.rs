@@ -65,6 +65,10 @@ fn shi_tomasi_shader_matches_rust() {
             ("roi_y1", offset_of!(P, roi_y1)),
             ("use_mask", offset_of!(P, use_mask)),
             ("max_candidates", offset_of!(P, max_candidates)),
+            ("band_y0", offset_of!(P, band_y0)),
+            ("band_y1", offset_of!(P, band_y1)),
+            ("cov_y0", offset_of!(P, cov_y0)),
+            ("cov_y1", offset_of!(P, cov_y1)),
             ("_pad0", offset_of!(P, _pad)),
             ("_pad1", offset_of!(P, _pad) + 4),
         ],
@@ -121,7 +125,15 @@ fn epipolar_ssd_shader_matches_rust() {
             ("_pad", offset_of!(M, _pad)),
         ],
     );
-    assert_eq!(entry_points(&m), ["main"]);
+    assert_eq!(
+        entry_points(&m),
+        [
+            "costs_forward",
+            "select_forward",
+            "costs_backward",
+            "select_backward"
+        ]
+    );
     assert_eq!(size_of::<aerograsp::fallback::epipolar_ssd::SsdPoint>(), 8);
 }
 
@@ -238,10 +250,26 @@ fn icp_nn_shader_matches_rust() {
             ("max_dist2", offset_of!(P, max_dist2)),
             ("cell", offset_of!(P, cell)),
             ("max_shell", offset_of!(P, max_shell)),
-            ("_pad", offset_of!(P, _pad)),
+            ("budget", offset_of!(P, budget)),
         ],
     );
-    assert_eq!(entry_points(&m), ["main"]);
+    type S = aerograsp::fallback::icp_nn::NnState;
+    assert_layout(
+        &m,
+        "NnState",
+        size_of::<S>(),
+        &[
+            ("r", offset_of!(S, r)),
+            ("dx", offset_of!(S, dx)),
+            ("dy", offset_of!(S, dy)),
+            ("dz", offset_of!(S, dz)),
+            ("j", offset_of!(S, j)),
+            ("end", offset_of!(S, end)),
+            ("best", offset_of!(S, best)),
+            ("best_d", offset_of!(S, best_d)),
+        ],
+    );
+    assert_eq!(entry_points(&m), ["begin", "resume"]);
 }
 
 #[test]

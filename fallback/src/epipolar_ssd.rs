@@ -16,6 +16,23 @@
 //!
 //! The costs at `d − 1` and `d + 1` are returned so that the host fits a parabola for sub-pixel
 //! disparity from integers, identically for both backends ([`subpixel_offset`]).
+//!
+//! The work is four passes, the shader's entry points, so that no GPU invocation does more
+//! than one template or one scan of a cost row (see [`MAX_DISPARITIES`]):
+//! 1. [`costs_forward`]: one cost per (point, disparity), the left template against the right
+//!    image;
+//! 2. [`select_forward`]: per point, the best disparity, its neighbours, the second best, and the
+//!    score and uniqueness tests;
+//! 3. [`costs_backward`]: for matches pending the left–right check, one cost per (point,
+//!    disparity) of the right template against the left image;
+//! 4. [`select_backward`]: the disparity found from the right, and the left–right decision.
+//!
+//! Why passes: a software adapter caps the loop iterations of one invocation. lavapipe
+//! (Mesa's llvmpipe) shares one counter of 65535 iterations between all loops of a shader
+//! invocation and silently leaves every loop once it runs out (`LP_MAX_TGSI_LOOP_ITERATIONS`
+//! in gallivm). A kernel whose invocation loops over disparities × template² therefore returned
+//! cut-short searches at large ranges. Here an invocation loops at most `(2·half + 1)² + 15`
+//! times (a cost) or `2 · 1024` times (a row scan), whatever the parameters.
 #![allow(
     clippy::needless_range_loop,
     reason = "keeps the code easily comparable to shaders/epipolar_ssd.wgsl"
@@ -33,6 +50,13 @@ pub const STATUS_SCORE: u32 = 2;
 pub const STATUS_AMBIGUOUS: u32 = 3;
 /// The left–right consistency check failed.
 pub const STATUS_LEFT_RIGHT: u32 = 4;
+/// Internal: the forward search passed and the left–right check is still to run (passes 3 and
+/// 4). Never part of a returned result.
+pub const STATUS_PENDING: u32 = 5;
+/// Largest number of disparities searched (`max_disparity − min_disparity + 1`): 0..=1023. It
+/// bounds the work of one GPU invocation (a cost row of at most 1024 entries is scanned twice),
+/// which software adapters such as lavapipe cap per invocation.
+pub const MAX_DISPARITIES: u32 = 1024;
 /// Cost reported for a disparity outside the searched range.
 pub const NO_COST: u32 = u32::MAX;
 /// Largest template half size: side 15 (the paper's range is 7–15), so that an SSD stays below
@@ -79,18 +103,7 @@ impl SsdParams {
                 Err(KernelError::OutOfRange { name, value, range })
             }
         };
-        range(
-            "width",
-            self.width.into(),
-            (1..=16384).contains(&self.width),
-            "1..=16384",
-        )?;
-        range(
-            "height",
-            self.height.into(),
-            (1..=16384).contains(&self.height),
-            "1..=16384",
-        )?;
+        crate::image::check_size(self.width, self.height)?;
         range(
             "half",
             self.half.into(),
@@ -98,12 +111,17 @@ impl SsdParams {
             "0..=7 (template side <= 15)",
         )?;
         range(
-            "max_disparity",
-            self.max_disparity.into(),
-            self.max_disparity >= self.min_disparity
-                && self.min_disparity > -16384
-                && self.max_disparity < 16384,
-            "min_disparity..16384",
+            "min_disparity",
+            self.min_disparity.into(),
+            self.min_disparity > -16384 && self.min_disparity < 16384,
+            "-16383..=16383",
+        )?;
+        let span = i64::from(self.max_disparity) - i64::from(self.min_disparity) + 1;
+        range(
+            "disparities",
+            span,
+            (1..=i64::from(MAX_DISPARITIES)).contains(&span),
+            "1..=1024 (max_disparity - min_disparity + 1)",
         )?;
         range(
             "uniqueness",
@@ -144,6 +162,12 @@ pub struct SsdMatch {
     pub lr_disparity: i32,
     /// Padding.
     pub _pad: u32,
+}
+
+/// Number of disparities in the searched range: the length of one point's cost row.
+#[inline]
+pub fn num_disparities(p: &SsdParams) -> usize {
+    (i64::from(p.max_disparity) - i64::from(p.min_disparity) + 1) as usize
 }
 
 /// SSD between the template of `a` centred at (xa, y) and the template of `b` at (xb, y).
@@ -190,41 +214,52 @@ pub fn valid_range(p: &SsdParams, x: i32, sign: i32) -> (i32, i32) {
     }
 }
 
-/// Best and second-best search of the template of `a` at (x, y) against `b` at `x − sign·d`:
-/// returns (best d, best cost, cost at d − 1, cost at d + 1, second best), or `None` when no
-/// disparity fits. `costs` is scratch space.
-///
-/// The shader runs two passes over the range (best, then neighbours and second best) to avoid a
-/// per-disparity array; the CPU keeps the costs of the first pass instead. The results are the
-/// same: the second pass recomputes the identical integer costs.
-pub fn search(
-    p: &SsdParams,
-    a: &[u8],
-    b: &[u8],
-    x: i32,
-    y: i32,
-    sign: i32,
-    costs: &mut Vec<u32>,
-) -> Option<[u32; 5]> {
+/// True when the template around `pt` lies inside the left image.
+#[inline]
+pub fn template_fits(p: &SsdParams, pt: SsdPoint) -> bool {
+    let h = p.half;
+    pt.x >= h && pt.y >= h && pt.x + h < p.width && pt.y + h < p.height
+}
+
+/// The cost row of one template: `row[j]` is the SSD of the template of `a` at (x, y) against
+/// `b` at `x − sign·d` with `d = min_disparity + j`, or [`NO_COST`] where that template leaves
+/// the image. The shader computes each entry in its own invocation.
+#[inline]
+pub fn cost_row(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32, row: &mut [u32]) {
     let (lo, hi) = valid_range(p, x, sign);
-    if lo > hi {
-        return None;
+    for (j, c) in row.iter_mut().enumerate() {
+        let d = p.min_disparity + j as i32;
+        *c = if d < lo || d > hi {
+            NO_COST
+        } else {
+            ssd(p, a, b, x, x - sign * d, y)
+        };
     }
-    costs.clear();
-    costs.extend((lo..=hi).map(|d| ssd(p, a, b, x, x - sign * d, y)));
+}
+
+/// Lowest cost of `row` over the disparities `lo..=hi`, ties to the lower disparity:
+/// `(best d, best cost)`.
+#[inline]
+pub fn best_of(p: &SsdParams, row: &[u32], lo: i32, hi: i32) -> (i32, u32) {
     let mut best_d = lo;
     let mut best = NO_COST;
-    for (i, &c) in costs.iter().enumerate() {
+    for d in lo..=hi {
+        let c = row[(d - p.min_disparity) as usize];
         if c < best {
             best = c;
-            best_d = lo + i as i32;
+            best_d = d;
         }
     }
-    let mut prev = NO_COST;
-    let mut next = NO_COST;
-    let mut second = NO_COST;
-    for (i, &c) in costs.iter().enumerate() {
-        let d = lo + i as i32;
+    (best_d, best)
+}
+
+/// Costs at `best_d − 1` and `best_d + 1`, and the lowest cost at least two disparities away
+/// from `best_d`, over `lo..=hi` (each [`NO_COST`] when there is none).
+#[inline]
+pub fn neighbours(p: &SsdParams, row: &[u32], lo: i32, hi: i32, best_d: i32) -> [u32; 3] {
+    let (mut prev, mut next, mut second) = (NO_COST, NO_COST, NO_COST);
+    for d in lo..=hi {
+        let c = row[(d - p.min_disparity) as usize];
         if d == best_d - 1 {
             prev = c;
         } else if d == best_d + 1 {
@@ -233,67 +268,117 @@ pub fn search(
             second = second.min(c);
         }
     }
-    Some([best_d as u32, best, prev, next, second])
+    [prev, next, second]
 }
 
-/// Matches one point; the body of the shader's `main`.
+/// The result before any search: the template does not fit.
+pub const OUT_OF_IMAGE: SsdMatch = SsdMatch {
+    disparity: 0,
+    status: STATUS_OUT_OF_IMAGE,
+    cost: NO_COST,
+    cost_prev: NO_COST,
+    cost_next: NO_COST,
+    second: NO_COST,
+    lr_disparity: 0,
+    _pad: 0,
+};
+
+/// Pass 1 (`costs_forward`): the cost row of the left template at `pt` against the right image,
+/// all [`NO_COST`] when the template does not fit the left image.
+pub fn costs_forward(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint, row: &mut [u32]) {
+    if template_fits(p, pt) {
+        cost_row(p, left, right, pt.x as i32, pt.y as i32, 1, row);
+    } else {
+        row.fill(NO_COST);
+    }
+}
+
+/// Pass 2 (`select_forward`): best disparity, neighbours and second best from the forward cost
+/// row, and the score and uniqueness tests. With the left–right check on, a match that passes
+/// them is [`STATUS_PENDING`] for passes 3 and 4.
+pub fn select_forward(p: &SsdParams, pt: SsdPoint, row: &[u32]) -> SsdMatch {
+    let mut m = OUT_OF_IMAGE;
+    if !template_fits(p, pt) {
+        return m;
+    }
+    let (lo, hi) = valid_range(p, pt.x as i32, 1);
+    if lo > hi {
+        return m;
+    }
+    (m.disparity, m.cost) = best_of(p, row, lo, hi);
+    [m.cost_prev, m.cost_next, m.second] = neighbours(p, row, lo, hi, m.disparity);
+    m.lr_disparity = m.disparity;
+    m.status = if m.cost > p.max_ssd {
+        STATUS_SCORE
+    } else if m.second != NO_COST && m.second * 100 <= m.cost * (100 + p.uniqueness) {
+        STATUS_AMBIGUOUS
+    } else if p.lr_check != 0 {
+        STATUS_PENDING
+    } else {
+        STATUS_OK
+    };
+    m
+}
+
+/// Pass 3 (`costs_backward`): for a pending match, the cost row of the right template at
+/// `xr = x − disparity` against the left image at `xr + d'`; all [`NO_COST`] otherwise.
+pub fn costs_backward(
+    p: &SsdParams,
+    left: &[u8],
+    right: &[u8],
+    pt: SsdPoint,
+    m: &SsdMatch,
+    row: &mut [u32],
+) {
+    if m.status == STATUS_PENDING {
+        cost_row(
+            p,
+            right,
+            left,
+            pt.x as i32 - m.disparity,
+            pt.y as i32,
+            -1,
+            row,
+        );
+    } else {
+        row.fill(NO_COST);
+    }
+}
+
+/// Pass 4 (`select_backward`): the disparity found from the right image, and the left–right
+/// decision for a pending match.
+pub fn select_backward(p: &SsdParams, pt: SsdPoint, m: &mut SsdMatch, row: &[u32]) {
+    if m.status != STATUS_PENDING {
+        return;
+    }
+    let (lo, hi) = valid_range(p, pt.x as i32 - m.disparity, -1);
+    if lo > hi {
+        m.status = STATUS_LEFT_RIGHT;
+        return;
+    }
+    m.lr_disparity = best_of(p, row, lo, hi).0;
+    m.status = if m.lr_disparity.abs_diff(m.disparity) > p.lr_tolerance {
+        STATUS_LEFT_RIGHT
+    } else {
+        STATUS_OK
+    };
+}
+
+/// Matches one point: the four passes in order. `row` is scratch space.
 pub fn match_point(
     p: &SsdParams,
     left: &[u8],
     right: &[u8],
     pt: SsdPoint,
-    costs: &mut Vec<u32>,
+    row: &mut Vec<u32>,
 ) -> SsdMatch {
-    let mut m = SsdMatch {
-        disparity: 0,
-        status: STATUS_OUT_OF_IMAGE,
-        cost: NO_COST,
-        cost_prev: NO_COST,
-        cost_next: NO_COST,
-        second: NO_COST,
-        lr_disparity: 0,
-        _pad: 0,
-    };
-    let h = p.half;
-    if pt.x < h || pt.y < h || pt.x + h >= p.width || pt.y + h >= p.height {
-        return m;
+    row.resize(num_disparities(p), NO_COST);
+    costs_forward(p, left, right, pt, row);
+    let mut m = select_forward(p, pt, row);
+    if m.status == STATUS_PENDING {
+        costs_backward(p, left, right, pt, &m, row);
+        select_backward(p, pt, &mut m, row);
     }
-    let (x, y) = (pt.x as i32, pt.y as i32);
-    let Some(r) = search(p, left, right, x, y, 1, costs) else {
-        return m;
-    };
-    m.disparity = r[0] as i32;
-    m.cost = r[1];
-    m.cost_prev = r[2];
-    m.cost_next = r[3];
-    m.second = r[4];
-    m.lr_disparity = m.disparity;
-    if m.cost > p.max_ssd {
-        m.status = STATUS_SCORE;
-        return m;
-    }
-    if m.second != NO_COST && m.second * 100 <= m.cost * (100 + p.uniqueness) {
-        m.status = STATUS_AMBIGUOUS;
-        return m;
-    }
-    if p.lr_check != 0 {
-        // The right template at xr = x - d, searched in the left image at xr + d'.
-        let xr = x - m.disparity;
-        match search(p, right, left, xr, y, -1, costs) {
-            Some(back) => {
-                m.lr_disparity = back[0] as i32;
-                if m.lr_disparity.abs_diff(m.disparity) > p.lr_tolerance {
-                    m.status = STATUS_LEFT_RIGHT;
-                    return m;
-                }
-            }
-            None => {
-                m.status = STATUS_LEFT_RIGHT;
-                return m;
-            }
-        }
-    }
-    m.status = STATUS_OK;
     m
 }
 
@@ -324,11 +409,11 @@ pub fn epipolar_ssd(
         });
     }
     out.clear();
-    let mut costs = Vec::new();
+    let mut row = Vec::new();
     out.extend(
         points
             .iter()
-            .map(|&pt| match_point(p, left, right, pt, &mut costs)),
+            .map(|&pt| match_point(p, left, right, pt, &mut row)),
     );
     Ok(())
 }

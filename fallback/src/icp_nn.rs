@@ -47,8 +47,8 @@ pub struct IcpNnParams {
     pub cell: f32,
     /// Outermost shell searched: `floor(max_dist / cell) + 1`.
     pub max_shell: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// Steps per point per dispatch ([`DEFAULT_BUDGET`]); the answer does not depend on it.
+    pub budget: u32,
 }
 
 /// The map bucketed by grid cell: points sorted by cell with their original indices, and the
@@ -160,7 +160,7 @@ impl MapGrid {
             max_dist2: max_dist * max_dist,
             cell: self.cell,
             max_shell: (max_dist / self.cell).floor() as u32 + 1,
-            _pad: 0,
+            budget: DEFAULT_BUDGET,
         }
     }
 }
@@ -182,66 +182,157 @@ pub fn dist2(a: [f32; 3], b: [f32; 3]) -> f32 {
     d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 }
 
+/// Where the search of one source point stands, so that it can stop after a budget of steps
+/// and resume in a later dispatch. Kept in sync with `NnState` in the shader.
+///
+/// The search visits the cells of shell `r` in the order `dx`, then `dy`, then `dz` (only
+/// `dz = ±r` inside the shell's x and y faces), and in each cell its points `j..end`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct NnState {
+    /// Current shell, or [`SEARCH_DONE`].
+    pub r: i32,
+    /// Current cell, relative to the point's own cell.
+    pub dx: i32,
+    /// See `dx`.
+    pub dy: i32,
+    /// See `dx`.
+    pub dz: i32,
+    /// Next point of the current cell.
+    pub j: u32,
+    /// End of the current cell's points.
+    pub end: u32,
+    /// Best map index so far, or [`NO_MATCH`].
+    pub best: u32,
+    /// Its squared distance (the squared limit while there is none).
+    pub best_d: f32,
+}
+
+/// [`NnState::r`] of a finished search.
+pub const SEARCH_DONE: i32 = -1;
+/// Steps (point visits and cell moves) per point per dispatch on the GPU. It bounds the loop
+/// iterations of one invocation: lavapipe caps them at 65535 per invocation and silently leaves
+/// every loop after that, so a dense map must not make one invocation loop longer.
+pub const DEFAULT_BUDGET: u32 = 8192;
+
+/// The cell of transformed point `s`.
+#[inline]
+pub fn home_cell(p: &IcpNnParams, s: [f32; 3]) -> [i32; 3] {
+    [0, 1, 2].map(|a| cell_coord(s[a], p.origin[a], p.inv_cell))
+}
+
+/// The point range `start..end` of cell `c + d`, empty outside the grid.
+#[inline]
+pub fn cell_range(p: &IcpNnParams, cell_start: &[u32], c: [i32; 3], d: [i32; 3]) -> (u32, u32) {
+    let q = [c[0] + d[0], c[1] + d[1], c[2] + d[2]];
+    if q[0] < 0
+        || q[1] < 0
+        || q[2] < 0
+        || q[0] as u32 >= p.dims[0]
+        || q[1] as u32 >= p.dims[1]
+        || q[2] as u32 >= p.dims[2]
+    {
+        return (0, 0);
+    }
+    let cell = ((q[0] as u32 * p.dims[1] + q[1] as u32) * p.dims[2] + q[2] as u32) as usize;
+    (cell_start[cell], cell_start[cell + 1])
+}
+
+/// The state before the first step: shell 0, the point's own cell.
+pub fn begin(p: &IcpNnParams, cell_start: &[u32], s: [f32; 3]) -> NnState {
+    let (j, end) = cell_range(p, cell_start, home_cell(p, s), [0; 3]);
+    NnState {
+        r: 0,
+        dx: 0,
+        dy: 0,
+        dz: 0,
+        j,
+        end,
+        best: NO_MATCH,
+        best_d: p.max_dist2,
+    }
+}
+
+/// Runs up to `budget` steps of the search of transformed point `s`; true when it is finished.
+/// Each step visits one map point or moves to the next cell. After a whole shell `r`, the
+/// search stops once the best squared distance is below `(r · cell · SHELL_MARGIN)²`, or after
+/// shell `max_shell`.
+pub fn resume(
+    p: &IcpNnParams,
+    points: &[[f32; 4]],
+    cell_start: &[u32],
+    s: [f32; 3],
+    st: &mut NnState,
+    budget: u32,
+) -> bool {
+    let c = home_cell(p, s);
+    let mut left = budget;
+    while st.r != SEARCH_DONE && left > 0 {
+        left -= 1;
+        if st.j < st.end {
+            let m = points[st.j as usize];
+            let d = dist2(s, [m[0], m[1], m[2]]);
+            let idx = m[3].to_bits();
+            if d < st.best_d || (d == st.best_d && idx < st.best) {
+                st.best_d = d;
+                st.best = idx;
+            }
+            st.j += 1;
+            continue;
+        }
+        // The next cell of shell r: inside its x and y faces every dz, elsewhere only dz = ±r.
+        let r = st.r;
+        let step = if st.dx.abs() == r || st.dy.abs() == r || r == 0 {
+            1
+        } else {
+            2 * r
+        };
+        st.dz += step;
+        if st.dz > r {
+            st.dz = -r;
+            st.dy += 1;
+            if st.dy > r {
+                st.dy = -r;
+                st.dx += 1;
+            }
+        }
+        if st.dx > r {
+            // Shell r is complete.
+            let reach = r as f32 * p.cell * SHELL_MARGIN;
+            if (st.best != NO_MATCH && st.best_d < reach * reach) || r >= p.max_shell as i32 {
+                st.r = SEARCH_DONE;
+                break;
+            }
+            st.r = r + 1;
+            (st.dx, st.dy, st.dz) = (-st.r, -st.r, -st.r);
+        }
+        (st.j, st.end) = cell_range(p, cell_start, c, [st.dx, st.dy, st.dz]);
+    }
+    st.r == SEARCH_DONE
+}
+
+/// The answer of a finished search: `(original index, d²)`, or `(NO_MATCH, 0)`.
+#[inline]
+pub fn answer(st: &NnState) -> (u32, f32) {
+    if st.best == NO_MATCH {
+        (NO_MATCH, 0.0)
+    } else {
+        (st.best, st.best_d)
+    }
+}
+
 /// Nearest map point to source point `s` (already transformed), as `(original index, d²)`, or
-/// `(NO_MATCH, 0)`.
+/// `(NO_MATCH, 0)`: the whole search, in budgets of `p.budget` steps as the GPU runs it (the
+/// answer does not depend on the budget).
 pub fn nearest(
     p: &IcpNnParams,
     points: &[[f32; 4]],
     cell_start: &[u32],
     s: [f32; 3],
 ) -> (u32, f32) {
-    let c = [0, 1, 2].map(|a| cell_coord(s[a], p.origin[a], p.inv_cell));
-    let mut best = NO_MATCH;
-    let mut best_d = p.max_dist2;
-    let mut r = 0i32;
-    while r <= p.max_shell as i32 {
-        for dx in -r..=r {
-            for dy in -r..=r {
-                // Only the shell (cells at Chebyshev distance exactly r): inside its x and y
-                // faces every dz, elsewhere only dz = ±r.
-                let step = if dx.abs() == r || dy.abs() == r || r == 0 {
-                    1
-                } else {
-                    2 * r
-                };
-                let mut dz = -r;
-                while dz <= r {
-                    let q = [c[0] + dx, c[1] + dy, c[2] + dz];
-                    dz += step;
-                    if q[0] < 0
-                        || q[1] < 0
-                        || q[2] < 0
-                        || q[0] as u32 >= p.dims[0]
-                        || q[1] as u32 >= p.dims[1]
-                        || q[2] as u32 >= p.dims[2]
-                    {
-                        continue;
-                    }
-                    let cell = ((q[0] as u32 * p.dims[1] + q[1] as u32) * p.dims[2] + q[2] as u32)
-                        as usize;
-                    for j in cell_start[cell]..cell_start[cell + 1] {
-                        let m = points[j as usize];
-                        let d = dist2(s, [m[0], m[1], m[2]]);
-                        let idx = m[3].to_bits();
-                        if d < best_d || (d == best_d && idx < best) {
-                            best_d = d;
-                            best = idx;
-                        }
-                    }
-                }
-            }
-        }
-        let reach = r as f32 * p.cell * SHELL_MARGIN;
-        if best != NO_MATCH && best_d < reach * reach {
-            break;
-        }
-        r += 1;
-    }
-    if best == NO_MATCH {
-        (NO_MATCH, 0.0)
-    } else {
-        (best, best_d)
-    }
+    let mut st = begin(p, cell_start, s);
+    while !resume(p, points, cell_start, s, &mut st, p.budget.max(1)) {}
+    answer(&st)
 }
 
 /// Correspondences of every source point (CPU backend): `out[i] = (map index or NO_MATCH, d²)`.

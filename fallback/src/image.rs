@@ -92,6 +92,35 @@ impl GrayImage {
     }
 }
 
+/// Largest image side accepted by every kernel, pixels.
+pub const MAX_SIDE: u32 = 16384;
+/// Largest image accepted by every kernel, pixels (2^25, e.g. 8192x4096 or 5792x5792): one
+/// `u32` per pixel then fits the 128 MiB storage binding that every GPU adapter offers, so both
+/// backends accept exactly the same images.
+pub const MAX_PIXELS: u64 = 1 << 25;
+
+/// Checks an image size against [`MAX_SIDE`] and [`MAX_PIXELS`].
+pub fn check_size(width: u32, height: u32) -> Result<(), KernelError> {
+    for (name, v) in [("width", width), ("height", height)] {
+        if v == 0 || v > MAX_SIDE {
+            return Err(KernelError::OutOfRange {
+                name,
+                value: i64::from(v),
+                range: "1..=16384",
+            });
+        }
+    }
+    let n = u64::from(width) * u64::from(height);
+    if n > MAX_PIXELS {
+        return Err(KernelError::OutOfRange {
+            name: "pixels",
+            value: n as i64,
+            range: "1..=33554432 (2^25)",
+        });
+    }
+    Ok(())
+}
+
 /// OpenCV's 8-bit RGB to grey: ITU-R 601 weights (0.299, 0.587, 0.114) in 15-bit fixed point,
 /// rounded.
 pub fn rgb_to_gray(r: u8, g: u8, b: u8) -> u8 {

@@ -79,6 +79,8 @@ pub fn rectify(
     map: &[i32],
     dst: &mut [u8],
 ) -> Result<(), KernelError> {
+    crate::image::check_size(params.src_width, params.src_height)?;
+    crate::image::check_size(params.dst_width, params.dst_height)?;
     let src_len = params.src_width as usize * params.src_height as usize;
     let dst_len = params.dst_width as usize * params.dst_height as usize;
     if src.len() != src_len {

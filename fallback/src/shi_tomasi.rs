@@ -57,6 +57,15 @@ pub struct ShiTomasiParams {
     pub use_mask: u32,
     /// Capacity of the candidate buffer.
     pub max_candidates: u32,
+    /// First row of the band this dispatch works on (the GPU splits large images into bands
+    /// whose buffers fit one storage binding; the CPU passes work on the whole image: 0).
+    pub band_y0: u32,
+    /// End row of the band, exclusive (the CPU: `height`).
+    pub band_y1: u32,
+    /// First row held in the band's gradient buffer (the CPU: 0).
+    pub cov_y0: u32,
+    /// End row held in the band's gradient buffer, exclusive (the CPU: `height`).
+    pub cov_y1: u32,
     /// Padding to a 16-byte multiple.
     pub _pad: [u32; 2],
 }
@@ -64,15 +73,7 @@ pub struct ShiTomasiParams {
 impl ShiTomasiParams {
     /// Checks the ranges the integer arithmetic is proven for.
     pub fn validate(&self) -> Result<(), KernelError> {
-        for (name, v) in [("width", self.width), ("height", self.height)] {
-            if v == 0 || v > 16384 {
-                return Err(KernelError::OutOfRange {
-                    name,
-                    value: i64::from(v),
-                    range: "1..=16384",
-                });
-            }
-        }
+        crate::image::check_size(self.width, self.height)?;
         if self.block_size == 0 || self.block_size > MAX_BLOCK_SIZE {
             return Err(KernelError::OutOfRange {
                 name: "block_size",
@@ -99,6 +100,25 @@ impl ShiTomasiParams {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+}
+
+/// The rows `(first, end)` that the vertical windows of output rows `y0..y1` read, reflection at
+/// the image border included: the gradient rows a band needs. Exact, not a bound.
+pub fn cov_window(height: u32, block_size: u32, y0: u32, y1: u32) -> (u32, u32) {
+    let (h, bs) = (height as i32, block_size as i32);
+    let anchor = bs / 2;
+    let (mut lo, mut hi) = (i32::MAX, i32::MIN);
+    for y in y0 as i32..y1 as i32 {
+        for k in 0..bs {
+            let yy = reflect101(y - anchor + k, h);
+            lo = lo.min(yy);
+            hi = hi.max(yy);
+        }
+    }
+    if lo > hi {
+        return (y0, y0);
+    }
+    (lo as u32, hi as u32 + 1)
 }
 
 /// A candidate corner: its score and its pixel index `y * width + x`. Same layout as the
@@ -652,7 +672,24 @@ mod tests {
             roi_y1: h,
             use_mask: 0,
             max_candidates: w * h,
+            band_y0: 0,
+            band_y1: h,
+            cov_y0: 0,
+            cov_y1: h,
             _pad: [0; 2],
         }
+    }
+
+    #[test]
+    fn cov_window_is_the_rows_the_windows_read() {
+        // Interior band: the band widened by the anchor above and block_size - 1 - anchor below.
+        assert_eq!(cov_window(100, 5, 40, 60), (38, 62));
+        assert_eq!(cov_window(100, 4, 40, 60), (38, 61));
+        // At the borders reflection stays inside the image.
+        assert_eq!(cov_window(100, 7, 0, 10), (0, 13));
+        assert_eq!(cov_window(100, 7, 90, 100), (87, 100));
+        // A window wider than the image reflects repeatedly: the whole image.
+        assert_eq!(cov_window(3, 31, 0, 3), (0, 3));
+        assert_eq!(cov_window(100, 1, 5, 5), (5, 5));
     }
 }

@@ -14,8 +14,11 @@ use crate::KernelError;
 
 /// Largest history.
 pub const MAX_CLOUDS: u32 = 32;
-/// Largest bitset per cloud, bits (32 MiB).
-pub const MAX_BITS: u64 = 1 << 28;
+/// Largest bitsets, bits of all clouds together (`k` × grid cells; 128 MiB, one storage binding
+/// on every GPU adapter).
+pub const MAX_BITS: u64 = 1 << 30;
+/// Largest number of voxels of all clouds together (16 bytes each on the GPU: 128 MiB).
+pub const MAX_VOXELS: u64 = 1 << 23;
 
 /// Per-dispatch parameters. Kept in sync with `TcvfParams` in `shaders/tcvf.wgsl`.
 #[repr(C)]
@@ -83,14 +86,23 @@ pub fn plan(clouds: &[&[[i32; 3]]]) -> Result<Option<TcvfParams>, KernelError> {
     }
     let dims = [0, 1, 2].map(|c| (i64::from(hi[c]) - i64::from(lo[c]) + 1) as u64);
     let bits = dims[0] * dims[1] * dims[2];
-    if bits > MAX_BITS {
+    // Per cloud, rounded up to whole words, as the bitsets are laid out.
+    let all_bits = bits.div_ceil(32) * 32 * k as u64;
+    if all_bits > MAX_BITS {
         return Err(KernelError::OutOfRange {
-            name: "TCVF grid bits",
-            value: bits as i64,
-            range: "<= 2^28",
+            name: "TCVF grid bits (history size x grid cells)",
+            value: all_bits as i64,
+            range: "<= 2^30",
         });
     }
     let total: usize = clouds.iter().map(|c| c.len()).sum();
+    if total as u64 > MAX_VOXELS {
+        return Err(KernelError::OutOfRange {
+            name: "TCVF voxels (all clouds)",
+            value: total as i64,
+            range: "<= 2^23",
+        });
+    }
     let (smallest, _) = clouds
         .iter()
         .enumerate()

@@ -39,6 +39,13 @@ pub const Q_LIMIT: f32 = 1_073_741_824.0;
 pub const ERROR_RANGE: u32 = 1;
 /// Error flag: the cloud spans more voxels than the 32-bit key holds.
 pub const ERROR_EXTENT: u32 = 2;
+/// Error flag: a key probed [`MAX_PROBES`] occupied slots. With at most half the slots used
+/// and a full-avalanche hash this does not happen in practice; it keeps the work of one GPU
+/// invocation bounded (lavapipe caps an invocation's loop iterations and then exits the loop
+/// silently), and turns what would be a wrong table into an error on both backends.
+pub const ERROR_PROBES: u32 = 4;
+/// Largest number of occupied slots probed for one key.
+pub const MAX_PROBES: u32 = 4096;
 
 /// Per-dispatch parameters. Kept in sync with `VoxelParams` in `shaders/voxelize.wgsl`.
 #[repr(C)]
@@ -98,10 +105,17 @@ pub fn table_capacity(n: usize) -> usize {
     (2 * n).next_power_of_two().max(64)
 }
 
-/// The slot where probing for `key` starts.
+/// The slot where probing for `key` starts: a full-avalanche 32-bit mix, so that
+/// grid-structured keys spread like random ones.
 #[inline]
 pub fn hash(key: u32, mask: u32) -> u32 {
-    (key.wrapping_mul(0x9E37_79B1) ^ (key >> 15)) & mask
+    let mut x = key;
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^= x >> 16;
+    x & mask
 }
 
 /// Pass 1.
@@ -164,16 +178,26 @@ pub fn insert(p: &VoxelParams, q: &[[i32; 4]], table: &mut [VoxelSlot], state: &
         }
         let key = (rel[0] << (KEY_BITS[1] + KEY_BITS[2])) | (rel[1] << KEY_BITS[2]) | rel[2];
         let mut slot = hash(key, p.table_mask);
-        // The table holds at most n keys in 2n slots, so probing ends.
-        loop {
+        // The table holds at most n keys in 2n slots, so probing ends; past MAX_PROBES the cloud
+        // is refused, as the shader does.
+        let mut probes = 0;
+        let found = loop {
             let s = &mut table[slot as usize];
             if s.key == EMPTY {
                 s.key = key;
             }
             if s.key == key {
-                break;
+                break true;
+            }
+            probes += 1;
+            if probes >= MAX_PROBES {
+                break false;
             }
             slot = (slot + 1) & p.table_mask;
+        };
+        if !found {
+            state.error |= ERROR_PROBES;
+            continue;
         }
         let s = &mut table[slot as usize];
         s.count += 1;
@@ -266,6 +290,8 @@ pub fn state_error(state: &VoxelState) -> Option<&'static str> {
         Some("a coordinate is NaN or farther than 2^20 leaf sizes from the origin")
     } else if state.error & ERROR_EXTENT != 0 {
         Some("the cloud spans more than 2048 x 2048 x 1024 voxels")
+    } else if state.error & ERROR_PROBES != 0 {
+        Some("the voxel hash table probed 4096 slots for one voxel")
     } else {
         None
     }

@@ -1,28 +1,44 @@
 //! Host side of `shaders/epipolar_ssd.wgsl`: [`aerograsp_fallback::epipolar_ssd`] on the GPU,
-//! one invocation per point, with buffers kept between frames.
+//! its four passes in one submission per chunk of points, with buffers kept between frames.
+//!
+//! The points are processed in chunks small enough that a chunk's cost rows
+//! (`points × disparities × 4` bytes) fit one storage binding and its points one dispatch
+//! dimension; usually the whole frame is one chunk.
 
-use crate::fallback::epipolar_ssd::{SsdMatch, SsdParams, SsdPoint};
+use crate::fallback::epipolar_ssd::{self as es, SsdMatch, SsdParams, SsdPoint};
 use crate::fallback::GrayImage;
 use crate::gpu::{groups, pack_bytes, shaders, GpuContext};
 use crate::stereo::check_pair;
 use crate::{Error, Result};
 
+const KERNEL: &str = "epipolar_ssd";
+const ENTRIES: [&str; 4] = [
+    "costs_forward",
+    "select_forward",
+    "costs_backward",
+    "select_backward",
+];
+const MATCH_BYTES: u64 = std::mem::size_of::<SsdMatch>() as u64;
+
 struct Buffers {
     pixels: usize,
-    points: usize,
+    /// Points per chunk.
+    chunk: usize,
+    /// Disparities per cost row.
+    disparities: usize,
     params: wgpu::Buffer,
     left: wgpu::Buffer,
     right: wgpu::Buffer,
     pts: wgpu::Buffer,
     matches: wgpu::Buffer,
     staging: wgpu::Buffer,
-    group: wgpu::BindGroup,
+    groups: [wgpu::BindGroup; 4],
 }
 
 /// GPU epipolar matcher. Same inputs and outputs as [`crate::stereo::CpuMatcher`].
 pub struct GpuEpipolarSsd {
     ctx: GpuContext,
-    pipeline: wgpu::ComputePipeline,
+    pipelines: Vec<wgpu::ComputePipeline>,
     buffers: Option<Buffers>,
     raw: Vec<SsdMatch>,
 }
@@ -38,49 +54,88 @@ impl std::fmt::Debug for GpuEpipolarSsd {
 impl GpuEpipolarSsd {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let mut p = ctx.pipeline("epipolar_ssd", shaders::EPIPOLAR_SSD, &["main"])?;
-        let pipeline = p
-            .pop()
-            .ok_or_else(|| Error::Gpu("epipolar_ssd pipeline missing".into()))?;
+        let pipelines = ctx.pipeline(KERNEL, shaders::EPIPOLAR_SSD, &ENTRIES)?;
         Ok(Self {
             ctx: ctx.clone(),
-            pipeline,
+            pipelines,
             buffers: None,
             raw: Vec::new(),
         })
     }
 
-    fn alloc(&self, pixels: usize, points: usize) -> Buffers {
+    /// Points per chunk for `points` points and rows of `disparities` costs: as many as one
+    /// binding and one dispatch dimension hold.
+    fn chunk_size(&self, points: usize, disparities: usize) -> Result<usize> {
+        let l = self.ctx.limits();
+        let row = disparities as u64 * 4;
+        let fit = (l.max_binding / row)
+            .min(l.max_binding / MATCH_BYTES)
+            .min(u64::from(l.max_groups));
+        if fit == 0 {
+            return Err(self.ctx.limit_error(KERNEL, "one cost row", row));
+        }
+        Ok((points as u64).min(fit) as usize)
+    }
+
+    fn alloc(&self, pixels: usize, chunk: usize, disparities: usize) -> Result<Buffers> {
         let ctx = &self.ctx;
+        let image_bytes = pixels.div_ceil(4) as u64 * 4;
+        ctx.check_binding(KERNEL, "an image", image_bytes)?;
         let params = ctx.uniform("ssd params", &<SsdParams as bytemuck::Zeroable>::zeroed());
-        let left = ctx.storage("left", pixels.div_ceil(4) as u64 * 4);
-        let right = ctx.storage("right", pixels.div_ceil(4) as u64 * 4);
-        let pts = ctx.storage("points", points as u64 * 8);
-        let size = points as u64 * std::mem::size_of::<SsdMatch>() as u64;
-        let matches = ctx.storage("matches", size);
-        let staging = ctx.staging("matches staging", size);
-        let group = ctx.bind(
-            "epipolar_ssd",
-            &self.pipeline,
-            &[
-                (0, &params),
-                (1, &left),
-                (2, &right),
-                (3, &pts),
-                (4, &matches),
-            ],
-        );
-        Buffers {
+        let left = ctx.storage("left", image_bytes);
+        let right = ctx.storage("right", image_bytes);
+        let pts = ctx.storage("points", chunk as u64 * 8);
+        let matches = ctx.storage("matches", chunk as u64 * MATCH_BYTES);
+        let costs = ctx.storage("costs", chunk as u64 * disparities as u64 * 4);
+        let staging = ctx.staging("matches staging", chunk as u64 * MATCH_BYTES);
+        let p = &self.pipelines;
+        let groups = [
+            ctx.bind(
+                ENTRIES[0],
+                &p[0],
+                &[
+                    (0, &params),
+                    (1, &left),
+                    (2, &right),
+                    (3, &pts),
+                    (5, &costs),
+                ],
+            ),
+            ctx.bind(
+                ENTRIES[1],
+                &p[1],
+                &[(0, &params), (3, &pts), (4, &matches), (5, &costs)],
+            ),
+            ctx.bind(
+                ENTRIES[2],
+                &p[2],
+                &[
+                    (0, &params),
+                    (1, &left),
+                    (2, &right),
+                    (3, &pts),
+                    (4, &matches),
+                    (5, &costs),
+                ],
+            ),
+            ctx.bind(
+                ENTRIES[3],
+                &p[3],
+                &[(0, &params), (3, &pts), (4, &matches), (5, &costs)],
+            ),
+        ];
+        Ok(Buffers {
             pixels,
-            points,
+            chunk,
+            disparities,
             params,
             left,
             right,
             pts,
             matches,
             staging,
-            group,
-        }
+            groups,
+        })
     }
 
     /// Raw integer results of `points` on a rectified pair, one per point, bit-identical to the
@@ -107,32 +162,54 @@ impl GpuEpipolarSsd {
         if points.is_empty() {
             return Ok(&self.raw);
         }
-        let fits =
-            matches!(&self.buffers, Some(b) if b.pixels == pixels && b.points >= points.len());
+        let disparities = es::num_disparities(kp);
+        let chunk = self.chunk_size(points.len(), disparities)?;
+        let fits = matches!(&self.buffers, Some(b) if b.pixels == pixels
+            && b.chunk >= chunk && b.disparities == disparities);
         if !fits {
-            // Grow the point capacity in powers of two so that a varying corner count reuses buffers.
-            let cap = points.len().next_power_of_two();
+            // Grow the chunk in powers of two so that a varying corner count reuses buffers.
+            let cap = chunk
+                .next_power_of_two()
+                .min(self.chunk_size(usize::MAX, disparities)?);
             let ctx = self.ctx.clone();
-            self.buffers = Some(ctx.scoped("epipolar_ssd buffers", || self.alloc(pixels, cap))?);
+            self.buffers = Some(ctx.scoped("epipolar_ssd buffers", || {
+                self.alloc(pixels, cap.max(chunk), disparities)
+            })??);
         }
         let b = self
             .buffers
             .as_ref()
             .ok_or_else(|| Error::Gpu("buffers missing".into()))?;
         let q = self.ctx.queue();
-        q.write_buffer(&b.params, 0, bytemuck::bytes_of(kp));
         q.write_buffer(&b.left, 0, bytemuck::cast_slice(&pack_bytes(left.data())));
         q.write_buffer(&b.right, 0, bytemuck::cast_slice(&pack_bytes(right.data())));
-        q.write_buffer(&b.pts, 0, bytemuck::cast_slice(points));
-        let n = u32::try_from(points.len())
-            .map_err(|_| Error::param("points", "too many".to_string()))?;
-        self.ctx.dispatch(
-            "epipolar_ssd",
-            &[(&self.pipeline, &b.group, [groups(n, 64), 1, 1])],
-        )?;
-        let size = points.len() as u64 * std::mem::size_of::<SsdMatch>() as u64;
-        let bytes = self.ctx.read(&b.matches, &b.staging, size)?;
-        self.raw = bytemuck::pod_collect_to_vec(&bytes);
+        let row_groups = groups(disparities as u32, 64);
+        for part in points.chunks(chunk) {
+            // `chunk` fits in one dispatch dimension, hence in u32.
+            let n = part.len() as u32;
+            let p = SsdParams {
+                num_points: n,
+                ..*kp
+            };
+            q.write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
+            q.write_buffer(&b.pts, 0, bytemuck::cast_slice(part));
+            let per_point = self.ctx.groups_1d(n)?;
+            let sizes = [[row_groups, n, 1], per_point, [row_groups, n, 1], per_point];
+            let passes: Vec<_> = self
+                .pipelines
+                .iter()
+                .zip(&b.groups)
+                .zip(sizes)
+                .take(if kp.lr_check != 0 { 4 } else { 2 })
+                .map(|((pl, g), s)| (pl, g, s))
+                .collect();
+            self.ctx.dispatch(KERNEL, &passes)?;
+            let bytes = self
+                .ctx
+                .read(&b.matches, &b.staging, u64::from(n) * MATCH_BYTES)?;
+            self.raw
+                .extend(bytemuck::pod_collect_to_vec::<u8, SsdMatch>(&bytes));
+        }
         Ok(&self.raw)
     }
 }

@@ -2,23 +2,28 @@
 //! and the source cloud are uploaded once per [`GpuIcpNn::set_clouds`]; each ICP iteration then
 //! uploads only the 3x4 transform and reads back the correspondences.
 
-use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NO_MATCH};
-use crate::gpu::{groups_1d, shaders, GpuContext};
+use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NnState, NO_MATCH};
+use crate::gpu::{shaders, GpuContext};
 use crate::{Error, Result};
+
+const KERNEL: &str = "icp_nn";
+const STATE_BYTES: u64 = std::mem::size_of::<NnState>() as u64;
 
 struct Buffers {
     num_source: usize,
+    num_map: usize,
     params: wgpu::Buffer,
     out: wgpu::Buffer,
+    pending: wgpu::Buffer,
     staging: wgpu::Buffer,
-    group: wgpu::BindGroup,
+    groups: [wgpu::BindGroup; 2],
 }
 
 /// GPU correspondence search. Same output as [`aerograsp_fallback::icp_nn::icp_nn`] up to the
 /// near-ties described there.
 pub struct GpuIcpNn {
     ctx: GpuContext,
-    pipeline: wgpu::ComputePipeline,
+    pipelines: Vec<wgpu::ComputePipeline>,
     buffers: Option<Buffers>,
 }
 
@@ -33,13 +38,10 @@ impl std::fmt::Debug for GpuIcpNn {
 impl GpuIcpNn {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let mut p = ctx.pipeline("icp_nn", shaders::ICP_NN, &["main"])?;
-        let pipeline = p
-            .pop()
-            .ok_or_else(|| Error::Gpu("icp_nn pipeline missing".into()))?;
+        let pipelines = ctx.pipeline(KERNEL, shaders::ICP_NN, &["begin", "resume"])?;
         Ok(Self {
             ctx: ctx.clone(),
-            pipeline,
+            pipelines,
             buffers: None,
         })
     }
@@ -47,33 +49,58 @@ impl GpuIcpNn {
     /// Uploads the map grid and the source cloud for the iterations that follow.
     pub fn set_clouds(&mut self, grid: &MapGrid, source: &[[f32; 3]]) -> Result<()> {
         let ctx = self.ctx.clone();
+        let n = source.len() as u64;
+        ctx.check_binding(KERNEL, "source points", n * 12)?;
+        ctx.check_binding(KERNEL, "search states", n * STATE_BYTES)?;
+        ctx.check_binding(KERNEL, "map points", grid.points.len() as u64 * 16)?;
+        ctx.check_binding(KERNEL, "grid cells", grid.cell_start.len() as u64 * 4)?;
+        let pl = &self.pipelines;
         let b = ctx.scoped("icp_nn buffers", || {
             let params = ctx.uniform(
                 "icp_nn params",
                 &<IcpNnParams as bytemuck::Zeroable>::zeroed(),
             );
-            let src = ctx.storage("icp source", source.len() as u64 * 12);
+            let src = ctx.storage("icp source", n * 12);
             let map = ctx.storage("icp map", grid.points.len() as u64 * 16);
             let starts = ctx.storage("icp cells", grid.cell_start.len() as u64 * 4);
-            let out = ctx.storage("icp matches", source.len() as u64 * 8);
-            let staging = ctx.staging("icp staging", source.len() as u64 * 8);
+            let out = ctx.storage("icp matches", n * 8);
+            let states = ctx.storage("icp states", n * STATE_BYTES);
+            let pending = ctx.storage("icp pending", 4);
+            let staging = ctx.staging("icp staging", n * 8);
             ctx.queue()
                 .write_buffer(&src, 0, bytemuck::cast_slice(source));
             ctx.queue()
                 .write_buffer(&map, 0, bytemuck::cast_slice(&grid.points));
             ctx.queue()
                 .write_buffer(&starts, 0, bytemuck::cast_slice(&grid.cell_start));
-            let group = ctx.bind(
-                "icp_nn",
-                &self.pipeline,
-                &[(0, &params), (1, &src), (2, &map), (3, &starts), (4, &out)],
-            );
+            let groups = [
+                ctx.bind(
+                    "icp_nn begin",
+                    &pl[0],
+                    &[(0, &params), (1, &src), (3, &starts), (5, &states)],
+                ),
+                ctx.bind(
+                    "icp_nn resume",
+                    &pl[1],
+                    &[
+                        (0, &params),
+                        (1, &src),
+                        (2, &map),
+                        (3, &starts),
+                        (4, &out),
+                        (5, &states),
+                        (6, &pending),
+                    ],
+                ),
+            ];
             Buffers {
                 num_source: source.len(),
+                num_map: grid.points.len(),
                 params,
                 out,
+                pending,
                 staging,
-                group,
+                groups,
             }
         })?;
         self.buffers = Some(b);
@@ -97,18 +124,44 @@ impl GpuIcpNn {
         if b.num_source == 0 {
             return Ok(());
         }
-        self.ctx
-            .queue()
-            .write_buffer(&b.params, 0, bytemuck::bytes_of(p));
-        self.ctx.dispatch(
-            "icp_nn",
-            &[(&self.pipeline, &b.group, groups_1d(p.num_source))],
-        )?;
-        let raw: Vec<[u32; 2]> = bytemuck::pod_collect_to_vec(&self.ctx.read(
-            &b.out,
-            &b.staging,
-            b.num_source as u64 * 8,
-        )?);
+        let ctx = &self.ctx;
+        let p = IcpNnParams {
+            budget: p.budget.max(1),
+            ..*p
+        };
+        ctx.queue()
+            .write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
+        let size = ctx.groups_1d(p.num_source)?;
+        let (begin, resume) = (
+            (&self.pipelines[0], &b.groups[0], size),
+            (&self.pipelines[1], &b.groups[1], size),
+        );
+        // A search takes at most one step per cell of its shells and per map point: that many
+        // budgets bound the rounds, so a driver fault cannot turn into an endless loop.
+        let shells = 2 * u64::from(p.max_shell) + 1;
+        let steps = shells * shells * shells + b.num_map as u64 + 2;
+        let max_rounds = steps.div_ceil(u64::from(p.budget)) + 1;
+        let mut passes = vec![begin, resume];
+        let mut rounds = 0u64;
+        loop {
+            ctx.queue()
+                .write_buffer(&b.pending, 0, bytemuck::bytes_of(&0u32));
+            ctx.dispatch(KERNEL, &passes)?;
+            rounds += 1;
+            let pending: u32 = bytemuck::pod_read_unaligned(&ctx.read(&b.pending, &b.staging, 4)?);
+            if pending == 0 {
+                break;
+            }
+            if rounds >= max_rounds {
+                return Err(Error::Gpu(format!(
+                    "icp_nn: {pending} searches unfinished after {rounds} rounds of {} steps",
+                    p.budget
+                )));
+            }
+            passes = vec![resume];
+        }
+        let raw: Vec<[u32; 2]> =
+            bytemuck::pod_collect_to_vec(&ctx.read(&b.out, &b.staging, b.num_source as u64 * 8)?);
         out.extend(raw.iter().map(|m| {
             if m[0] == NO_MATCH {
                 (NO_MATCH, 0.0)

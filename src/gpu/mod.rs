@@ -7,6 +7,7 @@
 pub mod epipolar_ssd;
 pub mod icp_nn;
 pub mod rectify;
+pub mod self_test;
 pub mod shi_tomasi;
 pub mod tcvf;
 pub mod voxelize;
@@ -33,6 +34,53 @@ pub mod shaders {
     pub const VOXELIZE: &str = include_str!("../../shaders/voxelize.wgsl");
 }
 
+/// The sizes the host code plans its buffers and dispatches against: the device's limits, or
+/// lower ones set with [`GpuContext::with_limits`] (tests use that to exercise the split paths
+/// on small inputs).
+///
+/// Every kernel splits its work so that no binding, buffer or dispatch exceeds these, and
+/// refuses with [`Error::GpuLimit`] before running when it cannot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GpuLimits {
+    /// Largest storage-buffer binding, bytes (`max_storage_buffer_binding_size`).
+    pub max_binding: u64,
+    /// Largest buffer, bytes (`max_buffer_size`).
+    pub max_buffer: u64,
+    /// Largest workgroup count per dispatch dimension (`max_compute_workgroups_per_dimension`).
+    pub max_groups: u32,
+}
+
+impl GpuLimits {
+    /// WebGPU's downlevel defaults, the least any adapter we open must offer: 128 MiB bindings,
+    /// 256 MiB buffers, 65535 workgroups per dimension. The documented input limits of every
+    /// kernel fit these.
+    pub const MINIMUM: GpuLimits = GpuLimits {
+        max_binding: 128 << 20,
+        max_buffer: 256 << 20,
+        max_groups: 65535,
+    };
+
+    fn of(l: &wgpu::Limits) -> Self {
+        Self {
+            max_binding: l.max_storage_buffer_binding_size,
+            max_buffer: l.max_buffer_size,
+            max_groups: l.max_compute_workgroups_per_dimension,
+        }
+    }
+
+    /// The smaller of each limit.
+    pub fn min(self, o: GpuLimits) -> GpuLimits {
+        GpuLimits {
+            max_binding: self.max_binding.min(o.max_binding),
+            max_buffer: self.max_buffer.min(o.max_buffer),
+            max_groups: self.max_groups.min(o.max_groups),
+        }
+    }
+}
+
+/// Smallest storage buffer: one element of the largest array element type of any shader.
+pub(crate) const MIN_STORAGE: u64 = 64;
+
 /// Device, queue and the adapter they came from. Cheap to clone (wgpu handles are shared).
 #[derive(Clone, Debug)]
 pub struct GpuContext {
@@ -40,6 +88,32 @@ pub struct GpuContext {
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     lost: Arc<Mutex<Option<String>>>,
+    limits: GpuLimits,
+}
+
+/// Keeps the Vulkan loader's implicit `VK_LAYER_MESA_device_select` layer from probing Wayland
+/// and X11 to pick a display GPU (it prints `error: XDG_RUNTIME_DIR is invalid ...` twice on a
+/// headless machine). We rank adapters ourselves, so the layer has nothing to add. Its own
+/// manifest names `NODEVICE_SELECT=1` as the switch; a value the user set is left alone.
+fn quiet_window_system_probing() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("NODEVICE_SELECT").is_none() {
+            // Set once, before the first Vulkan call of the process, from the thread opening the
+            // GPU; Rust's environment lock orders it with every other std::env access.
+            std::env::set_var("NODEVICE_SELECT", "1");
+        }
+    });
+}
+
+/// Condenses a wgpu error report (a multi-line "Validation Error / Caused by:" dump) to one line.
+pub(crate) fn one_line(report: &str) -> String {
+    report
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && *l != "Caused by:" && *l != "Validation Error")
+        .collect::<Vec<_>>()
+        .join(": ")
 }
 
 impl GpuContext {
@@ -47,6 +121,7 @@ impl GpuContext {
     /// `hardware_only`, software adapters (lavapipe, llvmpipe) are refused. The device asks for
     /// WebGPU's downlevel limits only, so a software Vulkan driver suffices.
     pub fn new(hardware_only: bool) -> Result<Self> {
+        quiet_window_system_probing();
         // Vulkan first; GL only when Vulkan has no adapter (its EGL probing is noisy and slow).
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::VULKAN;
@@ -88,14 +163,26 @@ impl GpuContext {
             })
         })?;
         let info = adapter.get_info();
+        // The adapter's real limits, which are often larger than the downlevel defaults: fewer,
+        // larger chunks. Below the minimum every kernel is planned for, the adapter is refused.
+        let required_limits = adapter.limits();
+        let limits = GpuLimits::of(&required_limits);
+        if limits.min(GpuLimits::MINIMUM) != GpuLimits::MINIMUM {
+            return Err(Error::NoAdapter(format!(
+                "{}: limits {limits:?} are below the minimum {:?}",
+                info.name,
+                GpuLimits::MINIMUM
+            )));
+        }
         let desc = wgpu::DeviceDescriptor {
             label: Some("aerograsp"),
             required_features: wgpu::Features::empty(),
-            required_limits: wgpu::Limits::downlevel_defaults(),
+            required_limits,
             ..Default::default()
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
-            .map_err(|e| Error::NoAdapter(format!("{}: {e}", info.name)))?;
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
+            Error::NoAdapter(format!("{}: {}", info.name, one_line(&e.to_string())))
+        })?;
         let lost = Arc::new(Mutex::new(None));
         let flag = lost.clone();
         device.set_device_lost_callback(move |reason, message| {
@@ -108,7 +195,72 @@ impl GpuContext {
             queue,
             info,
             lost,
+            limits,
         })
+    }
+
+    /// The limits the kernels plan against.
+    pub fn limits(&self) -> GpuLimits {
+        self.limits
+    }
+
+    /// This context with its planning limits lowered to `limits` (never raised above the
+    /// device's). Kernels built from the returned context split their work at these sizes.
+    pub fn with_limits(&self, limits: GpuLimits) -> Self {
+        Self {
+            limits: self.limits.min(limits),
+            ..self.clone()
+        }
+    }
+
+    /// The error for a buffer of `bytes` above the binding limit.
+    pub(crate) fn limit_error(
+        &self,
+        kernel: &'static str,
+        what: &'static str,
+        bytes: u64,
+    ) -> Error {
+        Error::GpuLimit {
+            kernel,
+            what,
+            limit: "max_storage_buffer_binding_size",
+            asked: bytes,
+            max: self.limits.max_binding,
+        }
+    }
+
+    /// Refuses a binding of `bytes` that exceeds the binding limit, naming `kernel` and `what`.
+    pub(crate) fn check_binding(
+        &self,
+        kernel: &'static str,
+        what: &'static str,
+        bytes: u64,
+    ) -> Result<()> {
+        if bytes > self.limits.max_binding {
+            return Err(self.limit_error(kernel, what, bytes));
+        }
+        Ok(())
+    }
+
+    /// Workgroup counts for `n` items in 1-D groups of 64, folded into a second dimension past
+    /// the per-dimension limit; shaders rebuild the index as
+    /// `gid.x + gid.y · num_workgroups.x · 64`.
+    pub(crate) fn groups_1d(&self, n: u32) -> Result<[u32; 3]> {
+        let g = groups(n, 64);
+        let m = self.limits.max_groups;
+        if g <= m {
+            Ok([g, 1, 1])
+        } else if g.div_ceil(m) <= m {
+            Ok([m, g.div_ceil(m), 1])
+        } else {
+            Err(Error::GpuLimit {
+                kernel: "dispatch",
+                what: "workgroups",
+                limit: "max_compute_workgroups_per_dimension",
+                asked: u64::from(g),
+                max: u64::from(m),
+            })
+        }
     }
 
     /// Adapter name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)`.
@@ -150,7 +302,7 @@ impl GpuContext {
         let v = pollster::block_on(val.pop());
         let o = pollster::block_on(oom.pop());
         if let Some(e) = v.or(o) {
-            return Err(Error::Gpu(format!("{what}: {e}")));
+            return Err(Error::Gpu(format!("{what}: {}", one_line(&e.to_string()))));
         }
         self.check_lost()?;
         Ok(out)
@@ -187,11 +339,12 @@ impl GpuContext {
         })
     }
 
-    /// A storage buffer of `size` bytes (at least 4) that can be copied from and written to.
+    /// A storage buffer of `size` bytes that can be copied from and written to; at least
+    /// [`MIN_STORAGE`] bytes, so that an empty input still binds one element of any array.
     pub(crate) fn storage(&self, label: &str, size: u64) -> wgpu::Buffer {
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
-            size: size.max(4).next_multiple_of(4),
+            size: size.max(MIN_STORAGE).next_multiple_of(4),
             usage: wgpu::BufferUsages::STORAGE
                 | wgpu::BufferUsages::COPY_SRC
                 | wgpu::BufferUsages::COPY_DST,
@@ -209,11 +362,12 @@ impl GpuContext {
             })
     }
 
-    /// A readback buffer of `size` bytes.
+    /// A readback buffer of `size` bytes (at least [`MIN_STORAGE`], so that it also holds any
+    /// kernel's small state).
     pub(crate) fn staging(&self, label: &str, size: u64) -> wgpu::Buffer {
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
-            size: size.max(4).next_multiple_of(4),
+            size: size.max(MIN_STORAGE).next_multiple_of(4),
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         })
@@ -318,15 +472,4 @@ pub fn pack_bytes(bytes: &[u8]) -> Vec<u32> {
 /// Workgroup counts covering `n` items with groups of `size`.
 pub(crate) fn groups(n: u32, size: u32) -> u32 {
     n.div_ceil(size).max(1)
-}
-
-/// Workgroup counts for `n` items in 1-D groups of 64, folded into a second dimension past
-/// 65535 groups; shaders rebuild the index as `gid.x + gid.y · num_workgroups.x · 64`.
-pub(crate) fn groups_1d(n: u32) -> [u32; 3] {
-    let g = groups(n, 64);
-    if g <= 65535 {
-        [g, 1, 1]
-    } else {
-        [65535, g.div_ceil(65535), 1]
-    }
 }

@@ -4,7 +4,7 @@
 
 use crate::fallback::rectify::RemapParams;
 use crate::fallback::{GrayImage, KernelError};
-use crate::gpu::{groups, pack_bytes, shaders, GpuContext};
+use crate::gpu::{pack_bytes, shaders, GpuContext};
 use crate::{Error, Result};
 
 /// GPU remap through a fixed table. Same results as [`aerograsp_fallback::rectify::rectify`].
@@ -42,20 +42,34 @@ impl GpuRectify {
         let pipeline = p
             .pop()
             .ok_or_else(|| Error::Gpu("rectify pipeline missing".into()))?;
+        crate::fallback::image::check_size(params.src_width, params.src_height)?;
+        crate::fallback::image::check_size(params.dst_width, params.dst_height)?;
         let src_bytes = (params.src_width as u64 * params.src_height as u64).div_ceil(4) * 4;
         let dst_bytes = (dst_len as u64).div_ceil(4) * 4;
+        ctx.check_binding("rectify", "source image", src_bytes)?;
+        ctx.check_binding("rectify", "remap table (one component)", dst_len as u64 * 4)?;
+        let (xs, ys): (Vec<i32>, Vec<i32>) = map.chunks_exact(2).map(|c| (c[0], c[1])).unzip();
         let (src, dst, staging, group) = ctx.scoped("rectify buffers", || {
             let uniform = ctx.uniform("remap params", params);
             let src = ctx.storage("remap src", src_bytes);
-            let table = ctx.storage("remap table", map.len() as u64 * 4);
+            let table_x = ctx.storage("remap table x", dst_len as u64 * 4);
+            let table_y = ctx.storage("remap table y", dst_len as u64 * 4);
             ctx.queue()
-                .write_buffer(&table, 0, bytemuck::cast_slice(map));
+                .write_buffer(&table_x, 0, bytemuck::cast_slice(&xs));
+            ctx.queue()
+                .write_buffer(&table_y, 0, bytemuck::cast_slice(&ys));
             let dst = ctx.storage("remap dst", dst_bytes);
             let staging = ctx.staging("remap staging", dst_bytes);
             let group = ctx.bind(
                 "rectify",
                 &pipeline,
-                &[(0, &uniform), (1, &src), (2, &table), (3, &dst)],
+                &[
+                    (0, &uniform),
+                    (1, &src),
+                    (2, &table_x),
+                    (3, &dst),
+                    (4, &table_y),
+                ],
             );
             (src, dst, staging, group)
         })?;
@@ -87,7 +101,7 @@ impl GpuRectify {
             .write_buffer(&self.src, 0, bytemuck::cast_slice(&pack_bytes(src.data())));
         self.ctx.dispatch(
             "rectify",
-            &[(&self.pipeline, &self.group, [groups(words, 64), 1, 1])],
+            &[(&self.pipeline, &self.group, self.ctx.groups_1d(words)?)],
         )?;
         let mut bytes = self.ctx.read(&self.dst, &self.staging, dst_len as u64)?;
         bytes.truncate(dst_len);

@@ -7,6 +7,7 @@ use crate::fallback::GrayImage;
 use crate::gpu::{groups, pack_bytes, shaders, GpuContext};
 use crate::{Error, Result};
 
+const KERNEL: &str = "shi_tomasi";
 const ENTRIES: [&str; 4] = [
     "gradients",
     "box_vertical",
@@ -14,10 +15,16 @@ const ENTRIES: [&str; 4] = [
     "select_candidates",
 ];
 
+/// One band of rows: its parameters and bind groups.
+struct Band {
+    params: ShiTomasiParams,
+    groups: [wgpu::BindGroup; 4],
+}
+
 struct Buffers {
     width: u32,
     height: u32,
-    params: wgpu::Buffer,
+    block_size: u32,
     img: wgpu::Buffer,
     cov: wgpu::Buffer,
     vsum: wgpu::Buffer,
@@ -26,10 +33,15 @@ struct Buffers {
     state: wgpu::Buffer,
     candidates: wgpu::Buffer,
     staging: wgpu::Buffer,
-    groups: [wgpu::BindGroup; 4],
+    uniforms: Vec<wgpu::Buffer>,
+    bands: Vec<Band>,
 }
 
 /// GPU Shi–Tomasi detector. Same inputs and outputs as [`crate::corners::CpuShiTomasi`].
+///
+/// Images whose per-pixel buffers do not fit one storage binding are processed in bands of
+/// rows (each with the gradient rows its windows reach); the result does not depend on the
+/// split.
 pub struct GpuShiTomasi {
     ctx: GpuContext,
     pipelines: Vec<wgpu::ComputePipeline>,
@@ -44,10 +56,17 @@ impl std::fmt::Debug for GpuShiTomasi {
     }
 }
 
+/// Bands `(y0, y1)` of at most `rows` rows covering `0..height`.
+fn split_rows(height: u32, rows: u32) -> Vec<(u32, u32)> {
+    (0..height.div_ceil(rows))
+        .map(|b| (b * rows, ((b + 1) * rows).min(height)))
+        .collect()
+}
+
 impl GpuShiTomasi {
     /// Compiles the kernel's pipelines.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let pipelines = ctx.pipeline("shi_tomasi", shaders::SHI_TOMASI, &ENTRIES)?;
+        let pipelines = ctx.pipeline(KERNEL, shaders::SHI_TOMASI, &ENTRIES)?;
         Ok(Self {
             ctx: ctx.clone(),
             pipelines,
@@ -55,56 +74,88 @@ impl GpuShiTomasi {
         })
     }
 
-    fn alloc(ctx: &GpuContext, p: &[wgpu::ComputePipeline], width: u32, height: u32) -> Buffers {
+    /// The bands of a `width` x `height` image with windows of `block_size`: as many rows as the
+    /// gradient, window-sum and candidate buffers of one band allow in one binding.
+    fn plan(&self, width: u32, height: u32, block_size: u32) -> Result<Vec<(u32, u32)>> {
+        let ctx = &self.ctx;
         let n = u64::from(width) * u64::from(height);
-        let zero = ShiTomasiParams {
-            width,
-            height,
-            ..bytemuck::Zeroable::zeroed()
-        };
-        let params = ctx.uniform("shi_tomasi params", &zero);
+        ctx.check_binding(KERNEL, "image", n.div_ceil(4) * 4)?;
+        ctx.check_binding(KERNEL, "score map", n * 4)?;
+        let row = u64::from(width) * 16;
+        let reach = u64::from(block_size - 1);
+        let rows = (ctx.limits().max_binding / row).saturating_sub(reach);
+        if rows == 0 {
+            return Err(ctx.limit_error(KERNEL, "one band of gradients", (1 + reach) * row));
+        }
+        let rows = rows.min(u64::from(height)) as u32;
+        let bands = split_rows(height, rows);
+        // The exact rows each band's windows reach must fit the gradient buffer.
+        for &(y0, y1) in &bands {
+            let (c0, c1) = st::cov_window(height, block_size, y0, y1);
+            ctx.check_binding(KERNEL, "a band of gradients", u64::from(c1 - c0) * row)?;
+        }
+        Ok(bands)
+    }
+
+    fn alloc(&self, p: &ShiTomasiParams, bands: &[(u32, u32)]) -> Buffers {
+        let ctx = &self.ctx;
+        let pl = &self.pipelines;
+        let (width, height) = (p.width, p.height);
+        let w = u64::from(width);
+        let n = w * u64::from(height);
+        let windows: Vec<(u32, u32)> = bands
+            .iter()
+            .map(|&(y0, y1)| st::cov_window(height, p.block_size, y0, y1))
+            .collect();
+        let band_rows = bands.iter().map(|b| b.1 - b.0).max().unwrap_or(0);
+        let cov_rows = windows.iter().map(|c| c.1 - c.0).max().unwrap_or(0);
         let img = ctx.storage("image", n.div_ceil(4) * 4);
-        let cov = ctx.storage("cov", n * 16);
-        let vsum = ctx.storage("vsum", n * 16);
+        let cov = ctx.storage("cov", u64::from(cov_rows) * w * 16);
+        let vsum = ctx.storage("vsum", u64::from(band_rows) * w * 16);
         let mask = ctx.storage("mask", n.div_ceil(4) * 4);
         let scores = ctx.storage("scores", n * 4);
         let state = ctx.storage("state", 8);
-        let candidates = ctx.storage("candidates", n * 8);
-        let staging = ctx.staging("staging", n * 16);
-        let groups = [
-            ctx.bind("gradients", &p[0], &[(0, &params), (1, &img), (2, &cov)]),
-            ctx.bind(
-                "box_vertical",
-                &p[1],
-                &[(0, &params), (2, &cov), (3, &vsum)],
-            ),
-            ctx.bind(
-                "box_horizontal_score",
-                &p[2],
-                &[
-                    (0, &params),
-                    (3, &vsum),
-                    (4, &mask),
-                    (5, &scores),
-                    (6, &state),
-                ],
-            ),
-            ctx.bind(
-                "select_candidates",
-                &p[3],
-                &[
-                    (0, &params),
-                    (4, &mask),
-                    (5, &scores),
-                    (6, &state),
-                    (7, &candidates),
-                ],
-            ),
-        ];
+        let candidates = ctx.storage("candidates", u64::from(band_rows) * w * 8);
+        let staging = ctx.staging("staging", u64::from(band_rows) * w * 8);
+        let mut uniforms = Vec::new();
+        let mut out = Vec::new();
+        for (&(y0, y1), &(c0, c1)) in bands.iter().zip(&windows) {
+            let params = ShiTomasiParams {
+                max_candidates: (y1 - y0) * width,
+                band_y0: y0,
+                band_y1: y1,
+                cov_y0: c0,
+                cov_y1: c1,
+                ..*p
+            };
+            let u = ctx.uniform("shi_tomasi params", &params);
+            let groups = [
+                ctx.bind(ENTRIES[0], &pl[0], &[(0, &u), (1, &img), (2, &cov)]),
+                ctx.bind(ENTRIES[1], &pl[1], &[(0, &u), (2, &cov), (3, &vsum)]),
+                ctx.bind(
+                    ENTRIES[2],
+                    &pl[2],
+                    &[(0, &u), (3, &vsum), (4, &mask), (5, &scores), (6, &state)],
+                ),
+                ctx.bind(
+                    ENTRIES[3],
+                    &pl[3],
+                    &[
+                        (0, &u),
+                        (4, &mask),
+                        (5, &scores),
+                        (6, &state),
+                        (7, &candidates),
+                    ],
+                ),
+            ];
+            uniforms.push(u);
+            out.push(Band { params, groups });
+        }
         Buffers {
             width,
             height,
-            params,
+            block_size: p.block_size,
             img,
             cov,
             vsum,
@@ -113,7 +164,8 @@ impl GpuShiTomasi {
             state,
             candidates,
             staging,
-            groups,
+            uniforms,
+            bands: out,
         }
     }
 
@@ -140,43 +192,67 @@ impl GpuShiTomasi {
             ));
         }
         let ctx = self.ctx.clone();
-        if !matches!(&self.buffers, Some(b) if b.width == p.width && b.height == p.height) {
-            self.buffers = Some(ctx.scoped("shi_tomasi buffers", || {
-                Self::alloc(&ctx, &self.pipelines, p.width, p.height)
-            })?);
+        let same =
+            |b: &Buffers| (b.width, b.height, b.block_size) == (p.width, p.height, p.block_size);
+        if !matches!(&self.buffers, Some(b) if same(b)) {
+            let bands = self.plan(p.width, p.height, p.block_size)?;
+            self.buffers = Some(ctx.scoped("shi_tomasi buffers", || self.alloc(p, &bands))?);
         }
         let b = self
             .buffers
             .as_ref()
             .ok_or_else(|| Error::Gpu("buffers missing".into()))?;
-        ctx.queue()
-            .write_buffer(&b.params, 0, bytemuck::bytes_of(p));
-        ctx.queue()
-            .write_buffer(&b.img, 0, bytemuck::cast_slice(&pack_bytes(img)));
+        let q = ctx.queue();
+        // Every band's parameters: this call's, with the band's rows.
+        for (u, band) in b.uniforms.iter().zip(&b.bands) {
+            let bp = ShiTomasiParams {
+                max_candidates: band.params.max_candidates,
+                band_y0: band.params.band_y0,
+                band_y1: band.params.band_y1,
+                cov_y0: band.params.cov_y0,
+                cov_y1: band.params.cov_y1,
+                ..*p
+            };
+            q.write_buffer(u, 0, bytemuck::bytes_of(&bp));
+        }
+        q.write_buffer(&b.img, 0, bytemuck::cast_slice(&pack_bytes(img)));
         if let Some(m) = mask {
-            ctx.queue()
-                .write_buffer(&b.mask, 0, bytemuck::cast_slice(&pack_bytes(m)));
+            q.write_buffer(&b.mask, 0, bytemuck::cast_slice(&pack_bytes(m)));
         }
-        ctx.queue()
-            .write_buffer(&b.state, 0, bytemuck::cast_slice(&[0u32, 0u32]));
-        let wg = [groups(p.width, 16), groups(p.height, 16), 1];
-        let passes: Vec<_> = self
-            .pipelines
-            .iter()
-            .zip(&b.groups)
-            .map(|(pl, g)| (pl, g, wg))
-            .collect();
-        ctx.dispatch("shi_tomasi", &passes)?;
-        let state: Vec<u32> = bytemuck::pod_collect_to_vec(&ctx.read(&b.state, &b.staging, 8)?);
-        let (max, count) = (state[0], state[1]);
-        if count > p.max_candidates {
-            return Err(Error::Gpu(format!(
-                "{count} candidates overflow the buffer of {}",
-                p.max_candidates
-            )));
+        q.write_buffer(&b.state, 0, bytemuck::cast_slice(&[0u32, 0u32]));
+        // Scores and the maximum for every band, then the candidates band by band.
+        let wg = |rows: u32| [groups(p.width, 16), groups(rows, 16), 1];
+        let pl = &self.pipelines;
+        let mut passes = Vec::new();
+        for band in &b.bands {
+            let bp = &band.params;
+            passes.push((&pl[0], &band.groups[0], wg(bp.cov_y1 - bp.cov_y0)));
+            passes.push((&pl[1], &band.groups[1], wg(bp.band_y1 - bp.band_y0)));
+            passes.push((&pl[2], &band.groups[2], wg(bp.band_y1 - bp.band_y0)));
         }
-        let bytes = ctx.read(&b.candidates, &b.staging, u64::from(count) * 8)?;
-        Ok((max, bytemuck::pod_collect_to_vec(&bytes)))
+        ctx.dispatch(KERNEL, &passes)?;
+        let mut max = 0;
+        let mut out = Vec::new();
+        for band in &b.bands {
+            let bp = &band.params;
+            q.write_buffer(&b.state, 4, bytemuck::bytes_of(&0u32));
+            ctx.dispatch(
+                KERNEL,
+                &[(&pl[3], &band.groups[3], wg(bp.band_y1 - bp.band_y0))],
+            )?;
+            let state: Vec<u32> = bytemuck::pod_collect_to_vec(&ctx.read(&b.state, &b.staging, 8)?);
+            let count;
+            (max, count) = (state[0], state[1]);
+            if count > bp.max_candidates {
+                return Err(Error::Gpu(format!(
+                    "{count} candidates overflow the band buffer of {}",
+                    bp.max_candidates
+                )));
+            }
+            let bytes = ctx.read(&b.candidates, &b.staging, u64::from(count) * 8)?;
+            out.extend(bytemuck::pod_collect_to_vec::<u8, Candidate>(&bytes));
+        }
+        Ok((max, out))
     }
 
     /// Corners of `img`, strongest first; the same list as the CPU detector returns.
@@ -208,17 +284,40 @@ impl GpuShiTomasi {
             .as_ref()
             .ok_or_else(|| Error::Gpu("no detection has run yet".into()))?;
         let n = u64::from(b.width) * u64::from(b.height);
-        let bytes = self.ctx.read(pick(b), &b.staging, n * elem)?;
+        let staging = self.ctx.staging("read back", n * elem);
+        let bytes = self.ctx.read(pick(b), &staging, n * elem)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
-    /// Gradient products of the last run (`[Ix², Ix·Iy, Iy², 0]` per pixel), for parity tests.
+    /// Bands of rows `(first, end)` of the last run: one when the image fits one binding.
+    pub fn bands(&self) -> Vec<(u32, u32)> {
+        self.buffers.as_ref().map_or_else(Vec::new, |b| {
+            b.bands
+                .iter()
+                .map(|band| (band.params.band_y0, band.params.band_y1))
+                .collect()
+        })
+    }
+
+    fn one_band(&self) -> Result<()> {
+        match self.bands().len() {
+            1 => Ok(()),
+            n => Err(Error::Gpu(format!(
+                "intermediate buffers hold one band of rows, the last run had {n}"
+            ))),
+        }
+    }
+
+    /// Gradient products of the last run (`[Ix², Ix·Iy, Iy², 0]` per pixel), for parity tests;
+    /// only when it ran as one band.
     pub fn read_gradients(&self) -> Result<Vec<[i32; 4]>> {
+        self.one_band()?;
         self.read_back(|b| &b.cov, 16)
     }
 
-    /// Vertical window sums of the last run, for parity tests.
+    /// Vertical window sums of the last run, for parity tests; only when it ran as one band.
     pub fn read_window_sums(&self) -> Result<Vec<[i32; 4]>> {
+        self.one_band()?;
         self.read_back(|b| &b.vsum, 16)
     }
 

@@ -1,7 +1,7 @@
 //! Host side of `shaders/tcvf.wgsl`: [`aerograsp_fallback::tcvf`] on the GPU.
 
 use crate::fallback::tcvf::{self as tc, TcvfParams};
-use crate::gpu::{groups_1d, shaders, GpuContext};
+use crate::gpu::{shaders, GpuContext};
 use crate::{Error, Result};
 
 const ENTRIES: [&str; 3] = ["clear", "mark", "test_all"];
@@ -42,8 +42,17 @@ impl GpuTcvf {
         let voxels = tc::concat(clouds);
         let words = p.words_per_cloud as usize * p.num_clouds as usize;
         let ctx = self.ctx.clone();
+        ctx.check_binding("tcvf", "voxels", voxels.len() as u64 * 16)?;
+        ctx.check_binding("tcvf", "bitsets", words as u64 * 4)?;
+        ctx.check_binding("tcvf", "passing list", 4 + u64::from(p.smallest_len) * 4)?;
         if !matches!(&self.buffers, Some((v, w, _)) if *v >= voxels.len() && *w >= words) {
-            let (vc, wc) = (voxels.len().next_power_of_two(), words.next_power_of_two());
+            // Powers of two for reuse, but never above what one binding holds.
+            let cap = |n: usize, elem: u64| {
+                (n.next_power_of_two() as u64)
+                    .min(ctx.limits().max_binding / elem)
+                    .max(n as u64) as usize
+            };
+            let (vc, wc) = (cap(voxels.len(), 16), cap(words, 4));
             let bufs = ctx.scoped("tcvf buffers", || {
                 [
                     ctx.uniform("tcvf params", &p),
@@ -76,9 +85,9 @@ impl GpuTcvf {
             ),
         ];
         let sizes = [
-            groups_1d(words as u32),
-            groups_1d(p.num_voxels),
-            groups_1d(p.smallest_len),
+            ctx.groups_1d(words as u32)?,
+            ctx.groups_1d(p.num_voxels)?,
+            ctx.groups_1d(p.smallest_len)?,
         ];
         let passes: Vec<_> = pl
             .iter()

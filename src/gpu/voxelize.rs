@@ -2,9 +2,10 @@
 //! buffers kept while the cloud size does not grow.
 
 use crate::fallback::voxelize::{self as vx, Voxel, VoxelSlot, VoxelState};
-use crate::gpu::{groups_1d, shaders, GpuContext};
+use crate::gpu::{shaders, GpuContext};
 use crate::{Error, Result};
 
+const KERNEL: &str = "voxelize";
 const ENTRIES: [&str; 4] = ["clear", "quantize", "insert", "compact"];
 
 struct Buffers {
@@ -35,7 +36,7 @@ impl std::fmt::Debug for GpuVoxelize {
 impl GpuVoxelize {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let pipelines = ctx.pipeline("voxelize", shaders::VOXELIZE, &ENTRIES)?;
+        let pipelines = ctx.pipeline(KERNEL, shaders::VOXELIZE, &ENTRIES)?;
         Ok(Self {
             ctx: ctx.clone(),
             pipelines,
@@ -43,23 +44,37 @@ impl GpuVoxelize {
         })
     }
 
-    fn alloc(&self, cap: usize) -> Buffers {
+    fn alloc(&self, cap: usize) -> Result<Buffers> {
         let ctx = &self.ctx;
         let p = &self.pipelines;
-        let slots = vx::table_capacity(cap) as u64;
+        let half = vx::table_capacity(cap) as u64 / 2;
         let slot_size = std::mem::size_of::<VoxelSlot>() as u64;
+        let n = cap as u64;
+        for (what, bytes) in [
+            ("points", n * 12),
+            ("quantised points", n * 16),
+            ("hash table half", half * slot_size),
+            ("voxel records", n * slot_size),
+        ] {
+            ctx.check_binding(KERNEL, what, bytes)?;
+        }
         let params = ctx.uniform(
             "voxel params",
             &<vx::VoxelParams as bytemuck::Zeroable>::zeroed(),
         );
-        let points = ctx.storage("points", cap as u64 * 12);
-        let qpoints = ctx.storage("qpoints", cap as u64 * 16);
+        let points = ctx.storage("points", n * 12);
+        let qpoints = ctx.storage("qpoints", n * 16);
         let state = ctx.storage("voxel state", std::mem::size_of::<VoxelState>() as u64);
-        let table = ctx.storage("voxel table", slots * slot_size);
-        let records = ctx.storage("voxel records", cap as u64 * slot_size);
-        let staging = ctx.staging("voxel staging", cap as u64 * slot_size);
+        let table_lo = ctx.storage("voxel table lo", half * slot_size);
+        let table_hi = ctx.storage("voxel table hi", half * slot_size);
+        let records = ctx.storage("voxel records", n * slot_size);
+        let staging = ctx.staging("voxel staging", n * slot_size);
         let groups = [
-            ctx.bind("clear", &p[0], &[(0, &params), (4, &table)]),
+            ctx.bind(
+                "clear",
+                &p[0],
+                &[(0, &params), (4, &table_lo), (6, &table_hi)],
+            ),
             ctx.bind(
                 "quantize",
                 &p[1],
@@ -68,15 +83,27 @@ impl GpuVoxelize {
             ctx.bind(
                 "insert",
                 &p[2],
-                &[(0, &params), (2, &qpoints), (3, &state), (4, &table)],
+                &[
+                    (0, &params),
+                    (2, &qpoints),
+                    (3, &state),
+                    (4, &table_lo),
+                    (6, &table_hi),
+                ],
             ),
             ctx.bind(
                 "compact",
                 &p[3],
-                &[(0, &params), (3, &state), (4, &table), (5, &records)],
+                &[
+                    (0, &params),
+                    (3, &state),
+                    (4, &table_lo),
+                    (5, &records),
+                    (6, &table_hi),
+                ],
             ),
         ];
-        Buffers {
+        Ok(Buffers {
             points_cap: cap,
             params,
             points,
@@ -84,7 +111,7 @@ impl GpuVoxelize {
             records,
             staging,
             groups,
-        }
+        })
     }
 
     /// Occupied voxels of `points` with leaf size `leaf` (same units), sorted by key.
@@ -96,7 +123,7 @@ impl GpuVoxelize {
         if !matches!(&self.buffers, Some(b) if b.points_cap >= points.len()) {
             let cap = points.len().next_power_of_two();
             let ctx = self.ctx.clone();
-            self.buffers = Some(ctx.scoped("voxelize buffers", || self.alloc(cap))?);
+            self.buffers = Some(ctx.scoped("voxelize buffers", || self.alloc(cap))??);
         }
         let b = self
             .buffers
@@ -106,8 +133,8 @@ impl GpuVoxelize {
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
         q.write_buffer(&b.points, 0, bytemuck::cast_slice(points));
         q.write_buffer(&b.state, 0, bytemuck::bytes_of(&VoxelState::initial()));
-        let over_table = groups_1d(p.table_mask + 1);
-        let over_points = groups_1d(p.num_points);
+        let over_table = self.ctx.groups_1d(p.table_mask + 1)?;
+        let over_points = self.ctx.groups_1d(p.num_points)?;
         let sizes = [over_table, over_points, over_points, over_table];
         let passes: Vec<_> = self
             .pipelines
