@@ -54,6 +54,10 @@ impl Engine {
     /// twin. On a mismatch `Gpu` fails with [`Error::SelfTest`] and `Auto` falls back to the CPU
     /// and says why in [`Engine::warning`].
     pub fn new(backend: Backend) -> Result<Self> {
+        #[cfg_attr(
+            not(feature = "gpu"),
+            allow(unused_mut, reason = "set only by the GPU path")
+        )]
         let mut warning = None;
         #[cfg(feature = "gpu")]
         let gpu = match backend {
@@ -243,6 +247,7 @@ impl Engine {
         init: &nalgebra::Matrix4<f64>,
         params: &IcpParams,
     ) -> Result<IcpResult> {
+        crate::fallback::icp_nn::check_points("source points", source.len())?;
         let grid = crate::fallback::icp_nn::MapGrid::new(map, params.max_correspondence as f32)?;
         #[cfg(feature = "gpu")]
         if let Some(g) = &mut self.gpu {

@@ -198,7 +198,8 @@ enum Command {
 #[derive(Args, Debug)]
 struct BackendArg {
     /// Compute backend: auto (a hardware GPU if present, else CPU), cpu, or gpu (any adapter,
-    /// software ones included). Default: $AEROGRASP_BACKEND, else auto.
+    /// software ones included). A GPU must pass a start-up self-test against the CPU first.
+    /// Default: $AEROGRASP_BACKEND, else auto.
     #[arg(long)]
     backend: Option<String>,
 }
@@ -230,7 +231,7 @@ struct MatchArgs {
     /// Smallest disparity searched, pixels.
     #[arg(long, default_value_t = 50, allow_negative_numbers = true)]
     min_disparity: i32,
-    /// Largest disparity searched, pixels.
+    /// Largest disparity searched, pixels; at most 1024 disparities in all.
     #[arg(long, default_value_t = 300, allow_negative_numbers = true)]
     max_disparity: i32,
     /// Template side, odd, 1..=15 pixels.

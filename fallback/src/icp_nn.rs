@@ -24,6 +24,21 @@ use crate::KernelError;
 pub const NO_MATCH: u32 = u32::MAX;
 /// Largest number of grid cells.
 pub const MAX_CELLS: u64 = 1 << 22;
+/// Largest number of map points, and of source points: 2^22 (on the GPU a source point's search
+/// state takes 32 bytes, so 2^22 of them fill one 128 MiB binding).
+pub const MAX_POINTS: usize = 1 << 22;
+
+/// Checks a cloud's size against [`MAX_POINTS`].
+pub fn check_points(name: &'static str, n: usize) -> Result<(), KernelError> {
+    if n > MAX_POINTS {
+        return Err(KernelError::OutOfRange {
+            name,
+            value: n as i64,
+            range: "0..=4194304",
+        });
+    }
+    Ok(())
+}
 /// Relative safety margin of the early exit.
 pub const SHELL_MARGIN: f32 = 0.999;
 
@@ -87,7 +102,8 @@ impl MapGrid {
                 range: "finite and > 0",
             });
         }
-        if map.len() >= u32::MAX as usize / 2 || map.iter().flatten().any(|v| !v.is_finite()) {
+        check_points("map points", map.len())?;
+        if map.iter().flatten().any(|v| !v.is_finite()) {
             return Err(KernelError::OutOfRange {
                 name: "map points",
                 value: map.len() as i64,

@@ -68,8 +68,8 @@ impl GpuEpipolarSsd {
     fn chunk_size(&self, points: usize, disparities: usize) -> Result<usize> {
         let l = self.ctx.limits();
         let row = disparities as u64 * 4;
-        let fit = (l.max_binding / row)
-            .min(l.max_binding / MATCH_BYTES)
+        let fit = (l.max_alloc() / row)
+            .min(l.max_alloc() / MATCH_BYTES)
             .min(u64::from(l.max_groups));
         if fit == 0 {
             return Err(self.ctx.limit_error(KERNEL, "one cost row", row));

@@ -76,6 +76,12 @@ impl GpuLimits {
             max_groups: self.max_groups.min(o.max_groups),
         }
     }
+
+    /// The largest buffer the kernels create: every buffer is bound whole, or is a staging copy
+    /// of one that is, so it must fit both one binding and one buffer.
+    pub fn max_alloc(&self) -> u64 {
+        self.max_binding.min(self.max_buffer)
+    }
 }
 
 /// Smallest storage buffer: one element of the largest array element type of any shader.
@@ -472,4 +478,25 @@ pub fn pack_bytes(bytes: &[u8]) -> Vec<u32> {
 /// Workgroup counts covering `n` items with groups of `size`.
 pub(crate) fn groups(n: u32, size: u32) -> u32 {
     n.div_ceil(size).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wgpu_reports_become_one_line() {
+        let report = "Validation Error\n\nCaused by:\n  In Device::create_bind_group, label = 'x'\n    Buffer binding 4 range 167772160 exceeds `max_*_buffer_binding_size` limit 134217728\n";
+        assert_eq!(
+            one_line(report),
+            "In Device::create_bind_group, label = 'x': Buffer binding 4 range 167772160 exceeds `max_*_buffer_binding_size` limit 134217728"
+        );
+        assert_eq!(one_line("plain"), "plain");
+    }
+
+    #[test]
+    fn workgroups_fold_into_a_second_dimension() {
+        assert_eq!(groups(0, 64), 1);
+        assert_eq!(groups(65, 64), 2);
+    }
 }

@@ -83,7 +83,7 @@ impl GpuShiTomasi {
         ctx.check_binding(KERNEL, "score map", n * 4)?;
         let row = u64::from(width) * 16;
         let reach = u64::from(block_size - 1);
-        let rows = (ctx.limits().max_binding / row).saturating_sub(reach);
+        let rows = (ctx.limits().max_alloc() / row).saturating_sub(reach);
         if rows == 0 {
             return Err(ctx.limit_error(KERNEL, "one band of gradients", (1 + reach) * row));
         }

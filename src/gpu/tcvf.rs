@@ -49,7 +49,7 @@ impl GpuTcvf {
             // Powers of two for reuse, but never above what one binding holds.
             let cap = |n: usize, elem: u64| {
                 (n.next_power_of_two() as u64)
-                    .min(ctx.limits().max_binding / elem)
+                    .min(ctx.limits().max_alloc() / elem)
                     .max(n as u64) as usize
             };
             let (vc, wc) = (cap(voxels.len(), 16), cap(words, 4));
