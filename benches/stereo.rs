@@ -71,30 +71,31 @@ fn epipolar_ssd(c: &mut Criterion) {
         .detect(&left, None, &CornerParams::default())
         .unwrap_or_default();
     let points = points_of(&corners);
-    let mp = MatchParams {
-        min_disparity: 0,
-        max_disparity: 70,
-        ..MatchParams::default()
-    };
-    let Ok(kp) = mp.kernel_params(left.width(), left.height(), points.len()) else {
-        return;
-    };
     let mut g = c.benchmark_group("epipolar_ssd");
-    let id = format!(
-        "640x480/{}pts/{}disp",
-        points.len(),
-        kp.max_disparity - kp.min_disparity + 1
-    );
-    let mut cpu = CpuMatcher::default();
-    g.bench_function(BenchmarkId::new("cpu", &id), |b| {
-        b.iter(|| cpu.match_raw(&left, &right, &points, &kp).map(|v| v.len()))
-    });
-    #[cfg(feature = "gpu")]
-    if let Some(ctx) = gpu() {
-        if let Ok(mut k) = aerograsp::gpu::epipolar_ssd::GpuEpipolarSsd::new(&ctx) {
-            g.bench_function(BenchmarkId::new("gpu", &id), |b| {
-                b.iter_custom(|n| time_gpu(n, || drop(k.match_raw(&left, &right, &points, &kp))))
-            });
+    // The Middlebury range (0..=70) and the CLI default (50..=300, the paper's range).
+    for (lo, hi) in [(0, 70), (50, 300)] {
+        let mp = MatchParams {
+            min_disparity: lo,
+            max_disparity: hi,
+            ..MatchParams::default()
+        };
+        let Ok(kp) = mp.kernel_params(left.width(), left.height(), points.len()) else {
+            return;
+        };
+        let id = format!("640x480/{}pts/{lo}..={hi}", points.len());
+        let mut cpu = CpuMatcher::default();
+        g.bench_function(BenchmarkId::new("cpu", &id), |b| {
+            b.iter(|| cpu.match_raw(&left, &right, &points, &kp).map(|v| v.len()))
+        });
+        #[cfg(feature = "gpu")]
+        if let Some(ctx) = gpu() {
+            if let Ok(mut k) = aerograsp::gpu::epipolar_ssd::GpuEpipolarSsd::new(&ctx) {
+                g.bench_function(BenchmarkId::new("gpu", &id), |b| {
+                    b.iter_custom(|n| {
+                        time_gpu(n, || drop(k.match_raw(&left, &right, &points, &kp)))
+                    })
+                });
+            }
         }
     }
     g.finish();

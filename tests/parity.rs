@@ -46,11 +46,11 @@ fn config(default: u32) -> ProptestConfig {
 }
 
 /// Small planning limits that force every split path on small inputs: 48 KiB bindings and at
-/// most 5 workgroups per dispatch dimension.
+/// most 16 workgroups per dispatch dimension (a cost row of 1024 disparities needs 16).
 const SMALL: GpuLimits = GpuLimits {
     max_binding: 48 << 10,
     max_buffer: 48 << 10,
-    max_groups: 5,
+    max_groups: 16,
 };
 
 thread_local! {
@@ -314,7 +314,12 @@ proptest! {
         let source: Vec<[f32; 3]> = (0..n).map(|i| if i % 5 == 0 && m > 0 { map[i % m] } else { [u() * 1.2 - 0.1, u() * 0.8, u() * 0.4] }).collect();
         let t = common::rigid([1.0, 2.0, 0.5], deg, [0.01, -0.02, 0.005]);
         let grid = aerograsp::fallback::icp_nn::MapGrid::new(&map, max).unwrap();
-        let kp = aerograsp::fallback::icp_nn::IcpNnParams { budget, ..grid.params(aerograsp::icp::rows_f32(&t), source.len(), max) };
+        let kp = grid.params(aerograsp::icp::rows_f32(&t), source.len(), max);
+        // At most about 300 rounds of dispatches: a search takes up to one step per cell of its
+        // shells and per map point.
+        let shells = u64::from(2 * kp.max_shell + 1);
+        let steps = shells * shells * shells + m as u64;
+        let kp = aerograsp::fallback::icp_nn::IcpNnParams { budget: budget.max(steps.div_ceil(300) as u32), ..kp };
         let mut cpu = Vec::new();
         aerograsp::fallback::icp_nn::icp_nn(&kp, &grid, &source, &mut cpu);
         // The answer does not depend on the budget.
@@ -322,7 +327,7 @@ proptest! {
         aerograsp::fallback::icp_nn::icp_nn(&aerograsp::fallback::icp_nn::IcpNnParams { budget: u32::MAX, ..kp }, &grid, &source, &mut cpu_default);
         prop_assert_eq!(&cpu, &cpu_default);
         let fits_small = (source.len() * 32).max(map.len() * 16).max(grid.cell_start.len() * 4) <= 48 << 10
-            && source.len() <= 5 * 5 * 64;
+            && source.len() <= 16 * 16 * 64;
         let Some(gpu) = with_kernels(|k| {
             let g = if small && fits_small { &mut k.icp_small } else { &mut k.icp };
             g.set_clouds(&grid, &source).unwrap();

@@ -74,6 +74,11 @@ impl GpuEpipolarSsd {
         if fit == 0 {
             return Err(self.ctx.limit_error(KERNEL, "one cost row", row));
         }
+        self.ctx.check_groups(
+            KERNEL,
+            "workgroups per cost row",
+            groups(disparities as u32, 64),
+        )?;
         Ok((points as u64).min(fit) as usize)
     }
 

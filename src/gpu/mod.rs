@@ -248,6 +248,25 @@ impl GpuContext {
         Ok(())
     }
 
+    /// Refuses `groups` workgroups in one dispatch dimension beyond the limit.
+    pub(crate) fn check_groups(
+        &self,
+        kernel: &'static str,
+        what: &'static str,
+        groups: u32,
+    ) -> Result<()> {
+        if groups > self.limits.max_groups {
+            return Err(Error::GpuLimit {
+                kernel,
+                what,
+                limit: "max_compute_workgroups_per_dimension",
+                asked: u64::from(groups),
+                max: u64::from(self.limits.max_groups),
+            });
+        }
+        Ok(())
+    }
+
     /// Workgroup counts for `n` items in 1-D groups of 64, folded into a second dimension past
     /// the per-dimension limit; shaders rebuild the index as
     /// `gid.x + gid.y · num_workgroups.x · 64`.

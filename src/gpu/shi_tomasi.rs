@@ -83,7 +83,12 @@ impl GpuShiTomasi {
         ctx.check_binding(KERNEL, "score map", n * 4)?;
         let row = u64::from(width) * 16;
         let reach = u64::from(block_size - 1);
-        let rows = (ctx.limits().max_alloc() / row).saturating_sub(reach);
+        ctx.check_groups(KERNEL, "workgroups per image row", groups(width, 16))?;
+        // Rows per band: as many as one binding holds, and 16 per workgroup of a dispatch.
+        let per_dispatch = u64::from(ctx.limits().max_groups) * 16;
+        let rows = (ctx.limits().max_alloc() / row)
+            .min(per_dispatch)
+            .saturating_sub(reach);
         if rows == 0 {
             return Err(ctx.limit_error(KERNEL, "one band of gradients", (1 + reach) * row));
         }
