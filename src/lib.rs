@@ -16,14 +16,12 @@ pub use error::{Error, Result};
 pub mod backend;
 pub mod corners;
 pub mod dataset;
-pub mod demo_data;
 pub mod engine;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod icp;
 pub mod io;
 pub mod map;
-pub mod sim;
 pub mod stereo;
 
 pub use backend::Backend;

@@ -5,9 +5,17 @@ mod common;
 
 use aerograsp::calib::read_middlebury;
 use aerograsp::corners::CornerParams;
-use aerograsp::demo_data::{match_params, score_against};
+/// The demo's data and parameters, shared with the `aerograsp demo` command.
+#[path = "../cli/src/demo_data.rs"]
+#[expect(
+    dead_code,
+    reason = "the test uses only the parameters and the scoring"
+)]
+mod demo_data;
+
 use aerograsp::io::read_pfm;
 use aerograsp::{Backend, Engine};
+use demo_data::{match_params, score_against};
 
 #[test]
 fn motorcycle_matches_are_within_one_pixel_of_ground_truth() {

@@ -5,11 +5,12 @@ use std::path::PathBuf;
 
 use aerograsp::fallback::GrayImage;
 
-/// Path of a file under tests/data.
+/// Path of a file under the workspace's tests/data (this module is shared by the test suites
+/// of every package of the workspace).
 pub fn data(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(rel)
+    let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    while !dir.join("tests/data").is_dir() && dir.pop() {}
+    dir.join("tests/data").join(rel)
 }
 
 /// Loads a grey test image.

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use aerograsp::calib::RectifiedStereo;
 use aerograsp::corners::CornerParams;
 use aerograsp::dataset::{read_recording, GroundTruth, Recording};
-use aerograsp::sim::{simulate, RenderOptions, Scenario, SimParams, Simulator};
 use aerograsp::stereo::MatchParams;
 use aerograsp::{Backend, Engine};
+use aerograsp_sim::{simulate, RenderOptions, Scenario, SimParams, Simulator};
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 
 /// A fresh, empty temporary folder for this test process.

@@ -3,6 +3,7 @@
 //! self-test refused with one line.
 #![cfg(feature = "gpu")]
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use std::process::{Command, Output};

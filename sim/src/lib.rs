@@ -1,5 +1,5 @@
 //! Scenario simulator: synthetic recordings of the paper's four test scenarios (Ramon Soria et
-//! al., Sensors 2016, Section 3 and Table 1), written in the EuRoC layout of [`crate::dataset`].
+//! al., Sensors 2016, Section 3 and Table 1), written in the EuRoC layout of [`aerograsp::dataset`].
 //!
 //! | scenario | location | movement | floor |
 //! | --- | --- | --- | --- |
@@ -11,7 +11,7 @@
 //! **World.** Frame: z up, metres, the floor is the plane `z = 0`. Sixteen static objects of the
 //! paper's categories stand on it: four cans (upright cylinders), four juice boxes, three
 //! circuits (thin boxes), two toy cars and three cardboard boxes, printed with the skins
-//! (`assets/skins`, or the images of [`SimParams::skins`]) and procedural patterns, among them
+//! (`sim/assets/skins`, or the images of [`SimParams::skins`]) and procedural patterns, among them
 //! look-alikes (a cola can and its generic copy; three juice boxes of one brand in different
 //! flavours). They are placed at random inside `[-0.75, 0.75]²` m, centres at least 0.28 m apart.
 //! One directional light shades them (ambient + Lambert) and casts their shadows on the floor.
@@ -67,11 +67,13 @@ use std::time::Instant;
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
-use crate::calib::{PinholeCamera, RectifiedStereo};
-use crate::dataset::{GroundTruth, ImuInfo, ImuSample, ObjectTruth, Orientation, RecordingWriter};
-use crate::fallback::GrayImage;
-use crate::io::FloatImage;
-use crate::{Error, Result};
+use aerograsp::calib::{PinholeCamera, RectifiedStereo};
+use aerograsp::dataset::{
+    GroundTruth, ImuInfo, ImuSample, ObjectTruth, Orientation, RecordingWriter,
+};
+use aerograsp::fallback::GrayImage;
+use aerograsp::io::FloatImage;
+use aerograsp::{Error, Result};
 
 pub use render::RenderOptions;
 
@@ -438,7 +440,7 @@ fn load_skins(dir: Option<&Path>) -> Result<Vec<Photo>> {
     }
     paths
         .iter()
-        .map(|p| Ok(Photo::from_gray(&crate::io::load_gray(p)?)))
+        .map(|p| Ok(Photo::from_gray(&aerograsp::io::load_gray(p)?)))
         .collect()
 }
 
@@ -515,7 +517,7 @@ impl Simulator {
         let mut floor_rng = SplitMix64::stream(seed, 1);
         let floor = match &params.floor_texture {
             Some(path) => {
-                let p = Photo::from_gray(&crate::io::load_gray(path)?);
+                let p = Photo::from_gray(&aerograsp::io::load_gray(path)?);
                 Floor::Tiled(world::photo_floor(&p, 0.001, 1.0, 0.0))
             }
             None => match params.scenario {
@@ -859,7 +861,7 @@ impl Simulator {
 
 /// Simulates `params` and writes the recording to `out` (which must not hold a `mav0/` yet):
 /// both cameras' frames and `sensor.yaml`, the IMU's samples, `sensor.yaml` and orientation
-/// estimates, the ground-truth states and the objects (see [`crate::dataset`] for the layout).
+/// estimates, the ground-truth states and the objects (see [`aerograsp::dataset`] for the layout).
 /// Rendering uses every core; PNG encoding overlaps it on a writer thread.
 pub fn simulate(params: &SimParams, out: &Path) -> Result<SimReport> {
     let start = Instant::now();

@@ -1,5 +1,6 @@
 //! The `aerograsp` binary: outputs, and one clear error line with a non-zero exit on bad input.
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use std::path::PathBuf;

@@ -2,24 +2,24 @@
 //! with its calibration and ground-truth disparities (Scharstein et al., GCPR 2014; as shipped in
 //! scikit-image's data folder). Embedded in the binary so that the demo needs no files.
 
-use crate::calib::{parse_middlebury, RectifiedStereo};
-use crate::fallback::GrayImage;
-use crate::io::{parse_pfm, FloatImage};
-use crate::stereo::{MatchParams, StereoMatch};
-use crate::Result;
+use aerograsp::calib::{parse_middlebury, RectifiedStereo};
+use aerograsp::fallback::GrayImage;
+use aerograsp::io::{parse_pfm, FloatImage};
+use aerograsp::stereo::{MatchParams, StereoMatch};
+use aerograsp::Result;
 
 /// Left image, PNG.
-pub const LEFT_PNG: &[u8] = include_bytes!("../tests/data/motorcycle/im0.png");
+pub const LEFT_PNG: &[u8] = include_bytes!("../../tests/data/motorcycle/im0.png");
 /// Right image, PNG.
-pub const RIGHT_PNG: &[u8] = include_bytes!("../tests/data/motorcycle/im1.png");
+pub const RIGHT_PNG: &[u8] = include_bytes!("../../tests/data/motorcycle/im1.png");
 /// Middlebury calib.txt.
-pub const CALIB_TXT: &str = include_str!("../tests/data/motorcycle/calib.txt");
+pub const CALIB_TXT: &str = include_str!("../../tests/data/motorcycle/calib.txt");
 /// Ground-truth disparity of the left image, PFM.
-pub const DISP0_PFM: &[u8] = include_bytes!("../tests/data/motorcycle/disp0.pfm");
+pub const DISP0_PFM: &[u8] = include_bytes!("../../tests/data/motorcycle/disp0.pfm");
 
 /// Decodes an embedded image to grey.
 pub fn image(bytes: &[u8], name: &str) -> Result<GrayImage> {
-    crate::io::decode_gray(bytes, std::path::Path::new(name))
+    aerograsp::io::decode_gray(bytes, std::path::Path::new(name))
 }
 
 /// The pair's calibration.

@@ -1,5 +1,6 @@
 //! The point-cloud commands of the `aerograsp` binary on the real clouds.
 
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use std::path::PathBuf;

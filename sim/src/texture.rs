@@ -7,36 +7,27 @@
 
 use std::path::Path;
 
-use crate::fallback::GrayImage;
-use crate::Result;
+use aerograsp::fallback::GrayImage;
+use aerograsp::Result;
 
 /// The photographs shipped under `assets/`, embedded in the library.
 pub(crate) mod assets {
     /// Gravel floor photo (512 x 512 grey PNG).
-    pub const GRAVEL: &[u8] = include_bytes!("../../assets/textures/gravel.png");
+    pub const GRAVEL: &[u8] = include_bytes!("../assets/textures/gravel.png");
     /// Brick pavement photo (512 x 512 grey PNG).
-    pub const BRICK: &[u8] = include_bytes!("../../assets/textures/brick.png");
+    pub const BRICK: &[u8] = include_bytes!("../assets/textures/brick.png");
     /// Grass photo (512 x 512 grey PNG).
-    pub const GRASS: &[u8] = include_bytes!("../../assets/textures/grass.png");
+    pub const GRASS: &[u8] = include_bytes!("../assets/textures/grass.png");
     /// The built-in skins, in the order object prints refer to them.
     pub const SKINS: [(&str, &[u8]); 8] = [
-        (
-            "chelsea.png",
-            include_bytes!("../../assets/skins/chelsea.png"),
-        ),
-        (
-            "coffee.png",
-            include_bytes!("../../assets/skins/coffee.png"),
-        ),
-        ("coins.png", include_bytes!("../../assets/skins/coins.png")),
-        ("color.png", include_bytes!("../../assets/skins/color.png")),
-        ("logo.png", include_bytes!("../../assets/skins/logo.png")),
-        ("page.png", include_bytes!("../../assets/skins/page.png")),
-        (
-            "rocket.jpg",
-            include_bytes!("../../assets/skins/rocket.jpg"),
-        ),
-        ("text.png", include_bytes!("../../assets/skins/text.png")),
+        ("chelsea.png", include_bytes!("../assets/skins/chelsea.png")),
+        ("coffee.png", include_bytes!("../assets/skins/coffee.png")),
+        ("coins.png", include_bytes!("../assets/skins/coins.png")),
+        ("color.png", include_bytes!("../assets/skins/color.png")),
+        ("logo.png", include_bytes!("../assets/skins/logo.png")),
+        ("page.png", include_bytes!("../assets/skins/page.png")),
+        ("rocket.jpg", include_bytes!("../assets/skins/rocket.jpg")),
+        ("text.png", include_bytes!("../assets/skins/text.png")),
     ];
 }
 
@@ -59,7 +50,7 @@ impl Photo {
 
     /// Decodes an embedded image.
     pub fn decode(bytes: &[u8], name: &str) -> Result<Photo> {
-        Ok(Photo::from_gray(&crate::io::decode_gray(
+        Ok(Photo::from_gray(&aerograsp::io::decode_gray(
             bytes,
             Path::new(name),
         )?))

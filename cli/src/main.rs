@@ -1,5 +1,7 @@
 //! The `aerograsp` command-line tool.
 
+mod demo_data;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -604,7 +606,7 @@ fn run(cli: Cli) -> Result<()> {
             floor_texture,
             skins,
         } => {
-            use aerograsp::sim::{simulate, SimParams};
+            use aerograsp_sim::{simulate, SimParams};
             let params = SimParams {
                 scenario: scenario.parse()?,
                 seed,
@@ -634,7 +636,7 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn demo(backend: &BackendArg) -> Result<()> {
-    use aerograsp::demo_data as d;
+    use crate::demo_data as d;
     let left = d::image(d::LEFT_PNG, "built-in im0.png")?;
     let right = d::image(d::RIGHT_PNG, "built-in im1.png")?;
     let calib = d::calibration()?;
@@ -657,7 +659,7 @@ fn demo(backend: &BackendArg) -> Result<()> {
         t_corners += (t1 - t0).as_secs_f64();
         t_match += (t2 - t1).as_secs_f64();
     }
-    let s = aerograsp::demo_data::score_against(&matches, &gt);
+    let s = demo_data::score_against(&matches, &gt);
     println!(
         "Middlebury 2014 Motorcycle (quarter size, {}x{}), backend {}",
         left.width(),
