@@ -10,8 +10,10 @@
 use std::path::Path;
 use std::time::Duration;
 
-use aerograsp::cloud::{cluster, outliers, plane, PointCloud};
-use aerograsp::icp::{IcpParams, Rejection};
+use aerograsp::cloud::PointCloud;
+use aerograsp::stages::clusters as cluster;
+use aerograsp::stages::icp::{self, IcpParams, Rejection};
+use aerograsp::stages::{outliers, plane};
 use aerograsp::{Backend, Engine};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::{Matrix4, Point3, Rotation3, Unit, Vector3};
@@ -112,7 +114,7 @@ fn icp(c: &mut Criterion) {
             }
             g.bench_function(BenchmarkId::new(backend, format!("{name}/30it")), |b| {
                 b.iter(|| {
-                    e.icp(&source, &map, &Matrix4::identity(), &params)
+                    icp::align(&mut e, &source, &map, &Matrix4::identity(), &params)
                         .map(|r| r.iterations)
                 })
             });

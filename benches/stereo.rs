@@ -1,18 +1,17 @@
 //! Kernel benchmarks of the stereo front end at 640x480 on both backends.
 //!
-//! `cargo bench --bench stereo`. GPU rows appear when an adapter exists (lavapipe counts: its
-//! numbers measure a software rasteriser, not a GPU). GPU times include upload and readback, i.e.
-//! what a caller of the pipeline object waits for.
+//! `cargo bench --bench stereo`. Each kernel runs through the [`Engine`] of each backend; GPU rows
+//! appear when an adapter exists. GPU times include upload and readback, i.e. what a caller of
+//! the engine waits for.
 
 use std::path::Path;
 use std::time::Duration;
-#[cfg(feature = "gpu")]
-use std::time::Instant;
 
-use aerograsp::corners::{CornerParams, CpuShiTomasi};
-use aerograsp::fallback::rectify::{self as remap, RemapParams};
+use aerograsp::fallback::rectify::RemapParams;
 use aerograsp::fallback::GrayImage;
-use aerograsp::stereo::{points_of, CpuMatcher, MatchParams};
+use aerograsp::stages::corners::{self, CornerParams};
+use aerograsp::stages::stereo::{points_of, MatchParams};
+use aerograsp::{Backend, Engine};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 
 fn load(rel: &str) -> GrayImage {
@@ -22,44 +21,31 @@ fn load(rel: &str) -> GrayImage {
     aerograsp::io::load_gray(&p).unwrap_or_else(|e| panic!("{e}"))
 }
 
-#[cfg(feature = "gpu")]
-fn gpu() -> Option<aerograsp::gpu::GpuContext> {
-    match aerograsp::gpu::GpuContext::new(false) {
-        Ok(c) => {
-            eprintln!("GPU adapter: {}", c.adapter_name());
-            Some(c)
+/// One engine per backend: the CPU always, the GPU when an adapter exists (lavapipe counts: its
+/// numbers measure a software rasteriser, not a GPU).
+fn engines() -> Vec<(&'static str, Engine)> {
+    let mut out = vec![(
+        "cpu",
+        Engine::new(Backend::Cpu).unwrap_or_else(|e| panic!("{e}")),
+    )];
+    match Engine::new(Backend::Gpu) {
+        Ok(e) => {
+            eprintln!("GPU: {}", e.description());
+            out.push(("gpu", e));
         }
-        Err(e) => {
-            eprintln!("no GPU adapter, GPU rows skipped: {e}");
-            None
-        }
+        Err(e) => eprintln!("no GPU, GPU rows skipped: {e}"),
     }
-}
-
-#[cfg(feature = "gpu")]
-fn time_gpu(iters: u64, mut f: impl FnMut()) -> Duration {
-    let t = Instant::now();
-    for _ in 0..iters {
-        f();
-    }
-    t.elapsed()
+    out
 }
 
 fn shi_tomasi(c: &mut Criterion) {
     let img = load("corners/motorcycle_left.png");
     let params = CornerParams::default();
     let mut g = c.benchmark_group("shi_tomasi");
-    let mut cpu = CpuShiTomasi::default();
-    g.bench_function(BenchmarkId::new("cpu", "640x480"), |b| {
-        b.iter(|| cpu.detect(&img, None, &params).map(|v| v.len()))
-    });
-    #[cfg(feature = "gpu")]
-    if let Some(ctx) = gpu() {
-        if let Ok(mut k) = aerograsp::gpu::shi_tomasi::GpuShiTomasi::new(&ctx) {
-            g.bench_function(BenchmarkId::new("gpu", "640x480"), |b| {
-                b.iter_custom(|n| time_gpu(n, || drop(k.detect(&img, None, &params))))
-            });
-        }
+    for (name, mut e) in engines() {
+        g.bench_function(BenchmarkId::new(name, "640x480"), |b| {
+            b.iter(|| corners::detect(&mut e, &img, None, &params).map(|v| v.len()))
+        });
     }
     g.finish();
 }
@@ -67,11 +53,14 @@ fn shi_tomasi(c: &mut Criterion) {
 fn epipolar_ssd(c: &mut Criterion) {
     let left = load("corners/motorcycle_left.png");
     let right = load("corners/motorcycle_right.png");
-    let corners = CpuShiTomasi::default()
-        .detect(&left, None, &CornerParams::default())
-        .unwrap_or_default();
+    let Ok(mut cpu) = Engine::new(Backend::Cpu) else {
+        return;
+    };
+    let corners =
+        corners::detect(&mut cpu, &left, None, &CornerParams::default()).unwrap_or_default();
     let points = points_of(&corners);
     let mut g = c.benchmark_group("epipolar_ssd");
+    let mut engines = engines();
     // The Middlebury range (0..=70) and the CLI default (50..=300, the paper's range).
     for (lo, hi) in [(0, 70), (50, 300)] {
         let mp = MatchParams {
@@ -83,19 +72,10 @@ fn epipolar_ssd(c: &mut Criterion) {
             return;
         };
         let id = format!("640x480/{}pts/{lo}..={hi}", points.len());
-        let mut cpu = CpuMatcher::default();
-        g.bench_function(BenchmarkId::new("cpu", &id), |b| {
-            b.iter(|| cpu.match_raw(&left, &right, &points, &kp).map(|v| v.len()))
-        });
-        #[cfg(feature = "gpu")]
-        if let Some(ctx) = gpu() {
-            if let Ok(mut k) = aerograsp::gpu::epipolar_ssd::GpuEpipolarSsd::new(&ctx) {
-                g.bench_function(BenchmarkId::new("gpu", &id), |b| {
-                    b.iter_custom(|n| {
-                        time_gpu(n, || drop(k.match_raw(&left, &right, &points, &kp)))
-                    })
-                });
-            }
+        for (name, e) in &mut engines {
+            g.bench_function(BenchmarkId::new(*name, &id), |b| {
+                b.iter(|| e.epipolar_ssd(&kp, &left, &right, &points).map(|v| v.len()))
+            });
         }
     }
     g.finish();
@@ -125,17 +105,13 @@ fn rectify(c: &mut Criterion) {
         })
         .collect();
     let mut g = c.benchmark_group("rectify");
-    let mut dst = vec![0u8; (w * h) as usize];
-    g.bench_function(BenchmarkId::new("cpu", "640x480"), |b| {
-        b.iter(|| remap::rectify(&p, img.data(), &map, &mut dst))
-    });
-    #[cfg(feature = "gpu")]
-    if let Some(ctx) = gpu() {
-        if let Ok(k) = aerograsp::gpu::rectify::GpuRectify::new(&ctx, &p, &map) {
-            g.bench_function(BenchmarkId::new("gpu", "640x480"), |b| {
-                b.iter_custom(|n| time_gpu(n, || drop(k.rectify(&img))))
-            });
-        }
+    for (name, e) in engines() {
+        let Ok(table) = e.remap(&p, &map) else {
+            continue;
+        };
+        g.bench_function(BenchmarkId::new(name, "640x480"), |b| {
+            b.iter(|| table.apply(&img).map(|i| i.width()))
+        });
     }
     g.finish();
 }

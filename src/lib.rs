@@ -3,26 +3,18 @@
 //! Manipulation on UAVs Using Low Cost Stereo Sensors*, Sensors 2016.
 //!
 //! Every compute kernel exists twice with identical semantics: a CPU port in
-//! [`aerograsp_fallback`] and a WGSL shader driven by [`gpu`] (feature `gpu`). Which one runs is
+//! [`aerograsp_fallback`] and a WGSL shader driven by [`compute::gpu`] (feature `gpu`). Which one runs is
 //! chosen explicitly with a [`Backend`].
 #![deny(missing_docs)]
 
 pub mod calib;
 pub mod cloud;
+pub mod compute;
+pub mod dataset;
 pub mod error;
+pub mod io;
+pub mod stages;
 
 pub use aerograsp_fallback as fallback;
+pub use compute::{Backend, Engine};
 pub use error::{Error, Result};
-pub mod backend;
-pub mod corners;
-pub mod dataset;
-pub mod engine;
-#[cfg(feature = "gpu")]
-pub mod gpu;
-pub mod icp;
-pub mod io;
-pub mod map;
-pub mod stereo;
-
-pub use backend::Backend;
-pub use engine::Engine;

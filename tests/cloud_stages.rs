@@ -4,11 +4,11 @@
 
 use std::path::PathBuf;
 
-use aerograsp::cloud::cluster::{centroid, euclidean_clusters, ClusterParams};
-use aerograsp::cloud::outliers::{remove_outliers, OutlierParams};
-use aerograsp::cloud::plane::{ransac_plane, remove_indices, PlaneParams};
-use aerograsp::cloud::search::dist2;
 use aerograsp::cloud::PointCloud;
+use aerograsp::stages::clusters::{centroid, euclidean_clusters, ClusterParams};
+use aerograsp::stages::outliers::{remove_outliers, OutlierParams};
+use aerograsp::stages::plane::{ransac_plane, remove_indices, PlaneParams};
+use aerograsp::stages::search::dist2;
 
 // ---------------------------------------------------------------------------------------------
 // Helpers

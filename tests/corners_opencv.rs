@@ -3,8 +3,9 @@
 
 mod common;
 
-use aerograsp::corners::{CornerParams, CpuShiTomasi};
 use aerograsp::fallback::GrayImage;
+use aerograsp::stages::corners::{self, CornerParams};
+use aerograsp::{Backend, Engine};
 
 const IMAGES: [&str; 6] = [
     "motorcycle_left",
@@ -55,8 +56,8 @@ fn covered(a: &[(i64, i64)], b: &[(i64, i64)]) -> f64 {
 }
 
 fn ours(img: &GrayImage, mask: Option<&GrayImage>, p: &CornerParams) -> Vec<(i64, i64)> {
-    CpuShiTomasi::default()
-        .detect(img, mask, p)
+    let mut engine = Engine::new(Backend::Cpu).unwrap();
+    corners::detect(&mut engine, img, mask, p)
         .unwrap()
         .iter()
         .map(|c| (i64::from(c.x), i64::from(c.y)))

@@ -5,14 +5,15 @@
 
 mod common;
 
-use aerograsp::corners::CornerParams;
+use aerograsp::compute::gpu::epipolar_ssd::GpuEpipolarSsd;
+use aerograsp::compute::gpu::shi_tomasi::GpuShiTomasi;
+use aerograsp::compute::gpu::voxelize::GpuVoxelize;
+use aerograsp::compute::gpu::GpuLimits;
 use aerograsp::fallback::epipolar_ssd::{self as ssd, SsdParams, SsdPoint};
 use aerograsp::fallback::icp_nn::MAX_POINTS as ICP_MAX_POINTS;
 use aerograsp::fallback::voxelize::MAX_POINTS;
-use aerograsp::gpu::epipolar_ssd::GpuEpipolarSsd;
-use aerograsp::gpu::shi_tomasi::GpuShiTomasi;
-use aerograsp::gpu::voxelize::GpuVoxelize;
-use aerograsp::gpu::GpuLimits;
+use aerograsp::stages::corners::{self, CornerParams};
+use aerograsp::stages::icp;
 use aerograsp::{Backend, Engine, Error};
 use common::gen::{self, Rng};
 
@@ -27,9 +28,7 @@ fn cloud(n: usize, seed: u64) -> Vec<[f32; 3]> {
 fn voxelize_at_the_point_limit_equals_the_cpu_and_beyond_is_refused_by_both() {
     let Some(ctx) = common::gpu() else { return };
     let pts = cloud(MAX_POINTS as usize, 1);
-    let cpu = aerograsp::fallback::voxelize::voxelize(&pts, 0.004)
-        .unwrap()
-        .unwrap();
+    let cpu = aerograsp::fallback::voxelize::voxelize(&pts, 0.004).unwrap();
     let gpu = GpuVoxelize::new(&ctx)
         .unwrap()
         .voxelize(&pts, 0.004)
@@ -59,8 +58,8 @@ fn corners_of_a_4096_square_image_equal_the_cpu_and_larger_than_the_limit_is_ref
     };
     let mut cpu = Engine::new(Backend::Cpu).unwrap();
     let mut gpu = Engine::new(Backend::Gpu).unwrap();
-    let a = cpu.corners(&img, None, &p).unwrap();
-    let b = gpu.corners(&img, None, &p).unwrap();
+    let a = corners::detect(&mut cpu, &img, None, &p).unwrap();
+    let b = corners::detect(&mut gpu, &img, None, &p).unwrap();
     assert!(a.len() > 100_000, "{}", a.len());
     assert_eq!(a, b);
 
@@ -68,7 +67,7 @@ fn corners_of_a_4096_square_image_equal_the_cpu_and_larger_than_the_limit_is_ref
     for (w, h) in [(8192, 4097), (16385, 2)] {
         let big = aerograsp::fallback::GrayImage::zeros(w, h);
         for e in [&mut cpu, &mut gpu] {
-            let err = e.corners(&big, None, &p).unwrap_err().to_string();
+            let err = corners::detect(e, &big, None, &p).unwrap_err().to_string();
             assert!(
                 err.contains("33554432") || err.contains("16384"),
                 "{w}x{h}: {err}"
@@ -131,7 +130,7 @@ fn matcher_splits_more_points_than_one_dispatch_holds() {
 #[test]
 fn icp_on_empty_clouds_is_rejected_alike_and_too_many_points_are_refused() {
     let Some(_) = common::gpu() else { return };
-    let params = aerograsp::icp::IcpParams::default();
+    let params = aerograsp::stages::icp::IcpParams::default();
     let init = nalgebra::Matrix4::identity();
     let some = cloud(50, 2);
     let mut results = Vec::new();
@@ -142,7 +141,7 @@ fn icp_on_empty_clouds_is_rejected_alike_and_too_many_points_are_refused() {
             (&some[..], &[][..]),
             (&[][..], &[][..]),
         ] {
-            let r = e.icp(src, map, &init, &params).unwrap();
+            let r = icp::align(&mut e, src, map, &init, &params).unwrap();
             assert!(r.rejected.is_some(), "{b}: {r:?}");
             assert!(!r.converged);
             results.push(r);
@@ -153,7 +152,9 @@ fn icp_on_empty_clouds_is_rejected_alike_and_too_many_points_are_refused() {
     for b in [Backend::Cpu, Backend::Gpu] {
         let mut e = Engine::new(b).unwrap();
         for (src, map) in [(&over[..], &some[..]), (&some[..], &over[..])] {
-            let err = e.icp(src, map, &init, &params).unwrap_err().to_string();
+            let err = icp::align(&mut e, src, map, &init, &params)
+                .unwrap_err()
+                .to_string();
             assert!(err.contains("4194305"), "{err}");
         }
     }

@@ -3,7 +3,18 @@
 
 mod common;
 
-use aerograsp::icp::{align_cpu, rotation_deg, translation, IcpParams, Rejected, Rejection};
+use aerograsp::stages::icp::{align, rotation_deg, translation, IcpParams, Rejected, Rejection};
+use aerograsp::{Backend, Engine};
+
+/// ICP on the CPU backend.
+fn align_cpu(
+    source: &[[f32; 3]],
+    map: &[[f32; 3]],
+    init: &Matrix4<f64>,
+    params: &IcpParams,
+) -> aerograsp::Result<aerograsp::stages::icp::IcpResult> {
+    align(&mut Engine::new(Backend::Cpu)?, source, map, init, params)
+}
 use nalgebra::Matrix4;
 
 /// (cloud, millimetres per unit, max correspondence distance in cloud units)

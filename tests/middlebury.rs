@@ -4,7 +4,8 @@
 mod common;
 
 use aerograsp::calib::read_middlebury;
-use aerograsp::corners::CornerParams;
+use aerograsp::stages::corners::{self, CornerParams};
+use aerograsp::stages::stereo;
 /// The demo's data and parameters, shared with the `aerograsp demo` command.
 #[path = "../cli/src/demo_data.rs"]
 #[expect(
@@ -25,13 +26,17 @@ fn motorcycle_matches_are_within_one_pixel_of_ground_truth() {
     let gt = read_pfm(&common::data("motorcycle/disp0.pfm")).unwrap();
     assert_eq!((gt.width, gt.height), (left.width(), left.height()));
     let mut engine = Engine::new(Backend::Cpu).unwrap();
-    let corners = engine
-        .corners(&left, None, &CornerParams::default())
-        .unwrap();
+    let corners = corners::detect(&mut engine, &left, None, &CornerParams::default()).unwrap();
     assert!(corners.len() > 1500 && corners.len() <= 2000);
-    let matches = engine
-        .match_corners(&left, &right, &corners, &match_params(), &calib)
-        .unwrap();
+    let matches = stereo::match_corners(
+        &mut engine,
+        &left,
+        &right,
+        &corners,
+        &match_params(),
+        &calib,
+    )
+    .unwrap();
     for m in &matches {
         // Depth from the calibration: Z = f · B / (d + doffs).
         let z = calib.focal * calib.baseline / (m.disparity + calib.doffs());

@@ -1,25 +1,31 @@
 //! CPU ≡ GPU: every kernel's whole output, bit for bit, on random inputs and real images.
 //!
+//! Every property is written once, as a function of an [`Engine`], and [`conform`] runs it on
+//! each backend: the CPU, the GPU at its own limits, and the GPU planned against [`SMALL`]
+//! limits (so that bands of rows, chunks of points and folded dispatches happen on small
+//! inputs). A new kernel gets its parity test by one `conform(|e| e.new_kernel(...))` line in a
+//! property with a generator.
+//!
 //! Tolerance for float fields: none. Every value that the kernels produce is an integer; the
 //! floats reported to users (sub-pixel disparity, normalised score, eigenvalue, X/Y/Z) are computed
 //! on the host from those integers by the same code for both backends, so they are bit-identical
-//! too, and the tests assert exact equality.
+//! too, and the tests assert exact equality. The one exception, `icp_nn`, is explained there.
 #![cfg(feature = "gpu")]
 
 mod common;
 
-use aerograsp::corners::{CornerParams, CpuShiTomasi, Roi};
-use aerograsp::fallback::epipolar_ssd::{self as ssd, SsdParams, SsdPoint};
+use std::cell::RefCell;
+use std::fmt::Debug;
+
+use aerograsp::compute::gpu::shi_tomasi::GpuShiTomasi;
+use aerograsp::compute::gpu::GpuLimits;
+use aerograsp::fallback::epipolar_ssd::{SsdParams, SsdPoint};
 use aerograsp::fallback::rectify::{self as remap, RemapParams};
 use aerograsp::fallback::shi_tomasi::{self as st, ShiTomasiScratch};
-use aerograsp::gpu::epipolar_ssd::GpuEpipolarSsd;
-use aerograsp::gpu::icp_nn::GpuIcpNn;
-use aerograsp::gpu::rectify::GpuRectify;
-use aerograsp::gpu::shi_tomasi::GpuShiTomasi;
-use aerograsp::gpu::tcvf::GpuTcvf;
-use aerograsp::gpu::voxelize::GpuVoxelize;
-use aerograsp::gpu::GpuLimits;
-use aerograsp::{Backend, Engine};
+use aerograsp::stages::corners::{self, CornerParams, Roi};
+use aerograsp::stages::rectify::Rectifier;
+use aerograsp::stages::{icp, stereo};
+use aerograsp::{Backend, Engine, Error};
 use common::gen::{self, Rng};
 use proptest::prelude::*;
 
@@ -53,41 +59,60 @@ const SMALL: GpuLimits = GpuLimits {
     max_groups: 16,
 };
 
+/// The engines of one test thread: the CPU, and the GPU engines with their names.
+struct Engines {
+    cpu: Engine,
+    gpus: Vec<(&'static str, Engine)>,
+}
+
 thread_local! {
-    /// Kernels built once per test thread, at the device's limits and at [`SMALL`].
-    static KERNELS: std::cell::RefCell<Option<Kernels>> = const { std::cell::RefCell::new(None) };
+    static ENGINES: RefCell<Option<Engines>> = const { RefCell::new(None) };
 }
 
-struct Kernels {
-    corners: GpuShiTomasi,
-    corners_small: GpuShiTomasi,
-    matcher: GpuEpipolarSsd,
-    matcher_small: GpuEpipolarSsd,
-    icp: GpuIcpNn,
-    icp_small: GpuIcpNn,
-    voxelize: GpuVoxelize,
-    tcvf: GpuTcvf,
-}
-
-/// Runs `f` on this thread's kernels; `None` without an adapter (see `common::gpu`).
-fn with_kernels<T>(f: impl FnOnce(&mut Kernels) -> T) -> Option<T> {
-    let ctx = common::gpu()?;
-    KERNELS.with(|k| {
-        let mut k = k.borrow_mut();
-        let k = k.get_or_insert_with(|| {
-            let small = ctx.with_limits(SMALL);
-            Kernels {
-                corners: GpuShiTomasi::new(&ctx).unwrap(),
-                corners_small: GpuShiTomasi::new(&small).unwrap(),
-                matcher: GpuEpipolarSsd::new(&ctx).unwrap(),
-                matcher_small: GpuEpipolarSsd::new(&small).unwrap(),
-                icp: GpuIcpNn::new(&ctx).unwrap(),
-                icp_small: GpuIcpNn::new(&small).unwrap(),
-                voxelize: GpuVoxelize::new(&ctx).unwrap(),
-                tcvf: GpuTcvf::new(&ctx).unwrap(),
+/// Runs `f` on this thread's engines (built once; without an adapter only the CPU, unless
+/// `AEROGRASP_REQUIRE_GPU=1` makes that a failure, see `common::gpu`).
+fn with_engines<T>(f: impl FnOnce(&mut Engines) -> T) -> T {
+    ENGINES.with(|cell| {
+        let mut cell = cell.borrow_mut();
+        let engines = cell.get_or_insert_with(|| {
+            let gpus = match common::gpu() {
+                Some(ctx) => vec![
+                    ("gpu", Engine::on_gpu(ctx.clone()).unwrap()),
+                    (
+                        "gpu, small limits",
+                        Engine::on_gpu(ctx.with_limits(SMALL)).unwrap(),
+                    ),
+                ],
+                None => Vec::new(),
+            };
+            Engines {
+                cpu: Engine::new(Backend::Cpu).unwrap(),
+                gpus,
             }
         });
-        Some(f(k))
+        f(engines)
+    })
+}
+
+/// The conformance helper: `kernel` on the CPU, then on every GPU engine, each of which must
+/// give the same output or the same error. A GPU engine whose planning limits the input
+/// exceeds ([`Error::GpuLimit`], only the small-limit engine) is skipped. Returns the CPU's
+/// result.
+fn conform<T: PartialEq + Debug>(
+    kernel: impl Fn(&mut Engine) -> aerograsp::Result<T>,
+) -> Result<Result<T, String>, TestCaseError> {
+    with_engines(|e| {
+        let cpu = kernel(&mut e.cpu).map_err(|err| err.to_string());
+        for (name, gpu) in &mut e.gpus {
+            match kernel(gpu) {
+                Err(Error::GpuLimit { .. }) if *name != "gpu" => {}
+                other => {
+                    let other = other.map_err(|err| err.to_string());
+                    prop_assert_eq!(&other, &cpu, "{}", name);
+                }
+            }
+        }
+        Ok(cpu)
     })
 }
 
@@ -112,9 +137,12 @@ fn width() -> impl Strategy<Value = u32> {
 proptest! {
     #![proptest_config(config(40))]
 
+    /// Candidates, maximum and the final corner list; tall narrow images split into bands of
+    /// rows under the small limits.
     #[test]
     fn shi_tomasi_cpu_equals_gpu(
-        w in prop_oneof![3u32..72, 72u32..=2000], h in 3u32..56, seed in any::<u64>(), kind in 0u8..4,
+        (w, h) in prop_oneof![(3u32..72, 3u32..56), (72u32..=2000, 3u32..56), (3u32..40, 40u32..300)],
+        seed in any::<u64>(), kind in 0u8..4,
         block in prop_oneof![1u32..8, 8u32..=31], quality in 0.001f64..0.6,
         min_distance in 0.0f64..9.0, max_corners in 0usize..60,
         use_mask in any::<bool>(), use_roi in any::<bool>(),
@@ -128,57 +156,51 @@ proptest! {
         });
         let params = CornerParams { max_corners, quality, min_distance, block_size: block, roi };
         let kp = params.kernel_params(w, h, use_mask).unwrap();
-
-        let mut scratch = ShiTomasiScratch::default();
-        let mask_bytes = mask.as_ref().map(|m| m.data()).unwrap_or(&[]);
-        let cpu_max = st::candidates(&kp, img.data(), mask_bytes, &mut scratch).unwrap();
-        let mut cov = vec![[0i32; 4]; kp.len()];
-        st::gradients(&kp, img.data(), &mut cov).unwrap();
-        let mut vsum = vec![[0i32; 4]; kp.len()];
-        st::box_vertical(&kp, &cov, &mut vsum).unwrap();
-        let cpu = CpuShiTomasi::default().detect(&img, mask.as_ref(), &params).unwrap();
-
-        let Some(r) = with_kernels(|k| -> Result<(), TestCaseError> {
-            let g = &mut k.corners;
-            let (gpu_max, gpu_cands) = g.candidates(&kp, img.data(), mask.as_ref().map(|m| m.data())).unwrap();
-            // Intermediate buffers, whole (these images fit one band).
-            prop_assert_eq!(g.bands().len(), 1);
-            prop_assert_eq!(&g.read_gradients().unwrap(), &cov);
-            prop_assert_eq!(&g.read_window_sums().unwrap(), &vsum);
-            prop_assert_eq!(&g.read_scores().unwrap(), &scratch.scores().to_vec());
-            prop_assert_eq!(gpu_max, cpu_max);
-            prop_assert_eq!(sorted(gpu_cands), sorted(scratch.candidates().to_vec()));
-            // The final list, through the public detectors.
-            prop_assert_eq!(g.detect(&img, mask.as_ref(), &params).unwrap(), cpu.clone());
-            Ok(())
-        }) else { return Ok(()); };
-        r?;
+        let mask_bytes = mask.as_ref().map(|m| m.data());
+        let (_, candidates) = conform(|e| e.shi_tomasi(&kp, img.data(), mask_bytes).map(|(max, c)| (max, sorted(c))))?.unwrap();
+        let list = conform(|e| corners::detect(e, &img, mask.as_ref(), &params))?.unwrap();
+        prop_assert!(list.len() <= candidates.len());
     }
 
-    /// The same outputs when the image is split into bands of rows (small binding limit).
+    /// White box: the GPU's intermediate buffers (gradient products, window sums, scores) equal
+    /// the CPU passes', whole, and the bands of a split image reassemble the same score map.
     #[test]
-    fn shi_tomasi_bands_equal_the_whole_image(
-        w in 3u32..40, h in 40u32..300, seed in any::<u64>(), kind in 0u8..4,
+    fn shi_tomasi_intermediate_buffers_equal_the_cpu_passes(
+        w in 3u32..40, h in 3u32..300, seed in any::<u64>(), kind in 0u8..4,
         block in prop_oneof![1u32..8, 8u32..=31], quality in 0.001f64..0.6, use_mask in any::<bool>(),
     ) {
+        let Some(ctx) = common::gpu() else { return Ok(()); };
         let img = gen::image(w, h, seed, kind);
         let mask = use_mask.then(|| gen::mask(w, h, seed, 60));
         let params = CornerParams { max_corners: 0, quality, min_distance: 0.0, block_size: block, roi: None };
         let kp = params.kernel_params(w, h, use_mask).unwrap();
         let mut scratch = ShiTomasiScratch::default();
-        let mask_bytes = mask.as_ref().map(|m| m.data()).unwrap_or(&[]);
-        let cpu_max = st::candidates(&kp, img.data(), mask_bytes, &mut scratch).unwrap();
-        let Some(r) = with_kernels(|k| -> Result<(), TestCaseError> {
-            let g = &mut k.corners_small;
-            let (gpu_max, gpu_cands) = g.candidates(&kp, img.data(), mask.as_ref().map(|m| m.data())).unwrap();
+        let mask_bytes = mask.as_ref().map(|m| m.data());
+        st::candidates(&kp, img.data(), mask_bytes.unwrap_or(&[]), &mut scratch).unwrap();
+        let mut cov = vec![[0i32; 4]; kp.len()];
+        st::gradients(&kp, img.data(), &mut cov).unwrap();
+        let mut vsum = vec![[0i32; 4]; kp.len()];
+        st::box_vertical(&kp, &cov, &mut vsum).unwrap();
+        thread_local! {
+            static KERNELS: RefCell<Option<(GpuShiTomasi, GpuShiTomasi)>> = const { RefCell::new(None) };
+        }
+        KERNELS.with(|k| -> Result<(), TestCaseError> {
+            let mut k = k.borrow_mut();
+            let (whole, small) = k.get_or_insert_with(|| (
+                GpuShiTomasi::new(&ctx).unwrap(),
+                GpuShiTomasi::new(&ctx.with_limits(SMALL)).unwrap(),
+            ));
+            whole.candidates(&kp, img.data(), mask_bytes).unwrap();
+            prop_assert_eq!(whole.bands().len(), 1);
+            prop_assert_eq!(&whole.read_gradients().unwrap(), &cov);
+            prop_assert_eq!(&whole.read_window_sums().unwrap(), &vsum);
+            prop_assert_eq!(&whole.read_scores().unwrap(), &scratch.scores().to_vec());
+            small.candidates(&kp, img.data(), mask_bytes).unwrap();
             // 48 KiB bindings hold at most 3072 / w rows of gradients.
-            prop_assert!(g.bands().len() as u32 >= h / (3072 / w).max(1), "{:?}", g.bands());
-            prop_assert_eq!(&g.read_scores().unwrap(), &scratch.scores().to_vec());
-            prop_assert_eq!(gpu_max, cpu_max);
-            prop_assert_eq!(sorted(gpu_cands), sorted(scratch.candidates().to_vec()));
+            prop_assert!(small.bands().len() as u32 >= h / (3072 / w).max(1), "{:?}", small.bands());
+            prop_assert_eq!(&small.read_scores().unwrap(), &scratch.scores().to_vec());
             Ok(())
-        }) else { return Ok(()); };
-        r?;
+        })?;
     }
 
     #[test]
@@ -186,7 +208,7 @@ proptest! {
         w in width(), h in 1u32..40, seed in any::<u64>(), half in 0u32..=7,
         (min_d, max_d) in disparity_range(), max_ssd in prop_oneof![Just(u32::MAX - 1), 0u32..200_000, 0u32..3_000_000],
         uniqueness in 0u32..=100, lr in prop_oneof![3 => Just(true), 1 => Just(false)], lr_tolerance in 0u32..3,
-        npts in 0usize..120, noise in 0i64..20, small in any::<bool>(),
+        npts in 0usize..120, noise in 0i64..20,
     ) {
         let max_shift = if w > 300 { 320 } else { 24 };
         let (left, right) = gen::pair(w, h, seed, max_shift, noise);
@@ -199,14 +221,8 @@ proptest! {
             width: w, height: h, half, num_points: npts as u32, min_disparity: min_d,
             max_disparity: max_d, max_ssd, uniqueness, lr_check: u32::from(lr), lr_tolerance, _pad: [0; 2],
         };
-        let mut cpu = Vec::new();
-        ssd::epipolar_ssd(&kp, left.data(), right.data(), &points, &mut cpu).unwrap();
-        let Some(gpu) = with_kernels(|k| {
-            // Small limits: a few points per chunk, folded dispatches (images up to 48 KiB).
-            let g = if small && w * h <= 48 << 10 { &mut k.matcher_small } else { &mut k.matcher };
-            g.match_raw(&left, &right, &points, &kp).unwrap().to_vec()
-        }) else { return Ok(()); };
-        prop_assert_eq!(gpu, cpu);
+        let cpu = conform(|e| e.epipolar_ssd(&kp, &left, &right, &points).map(<[_]>::to_vec))?;
+        prop_assert_eq!(cpu.map(|m| m.len()), Ok(npts));
     }
 
     #[test]
@@ -214,7 +230,6 @@ proptest! {
         sw in prop_oneof![1u32..60, 60u32..=2000], sh in 1u32..40, dw in prop_oneof![1u32..60, 60u32..=2000], dh in 1u32..40,
         seed in any::<u64>(), kind in 0u8..4,
     ) {
-        let Some(ctx) = common::gpu() else { return Ok(()); };
         let src = gen::image(sw, sh, seed, kind);
         let p = RemapParams { src_width: sw, src_height: sh, dst_width: dw, dst_height: dh };
         let mut rng = Rng(seed);
@@ -228,10 +243,8 @@ proptest! {
                 }
             })
             .collect();
-        let mut cpu = vec![0u8; (dw * dh) as usize];
-        remap::rectify(&p, src.data(), &map, &mut cpu).unwrap();
-        let gpu = GpuRectify::new(&ctx, &p, &map).unwrap().rectify(&src).unwrap();
-        prop_assert_eq!(gpu.data(), &cpu[..]);
+        let cpu = conform(|e| e.remap(&p, &map)?.apply(&src))?;
+        prop_assert!(cpu.is_ok());
     }
 }
 
@@ -252,11 +265,9 @@ proptest! {
                 pts.push([((u() - 0.5) * spread) as f32, ((u() - 0.3) * spread) as f32, ((u() - 0.5) * spread * 0.4) as f32]);
             }
         }
-        let cpu = aerograsp::fallback::voxelize::voxelize(&pts, leaf).unwrap();
-        let Some(gpu) = with_kernels(|k| k.voxelize.voxelize(&pts, leaf)) else { return Ok(()); };
-        match cpu {
-            Ok(v) => prop_assert_eq!(gpu.unwrap(), v),
-            Err(_) => prop_assert!(gpu.is_err()),
+        // Refusals (a cloud too wide for the key) must be the same error on both backends.
+        if let Ok(voxels) = conform(|e| e.voxelize(&pts, leaf))? {
+            prop_assert_eq!(voxels.iter().map(|v| v.count as usize).sum::<usize>(), n);
         }
     }
 
@@ -276,9 +287,7 @@ proptest! {
             })
             .collect();
         let refs: Vec<&[[i32; 3]]> = clouds.iter().map(|c| c.as_slice()).collect();
-        let cpu = aerograsp::fallback::tcvf::tcvf(&refs).unwrap();
-        let Some(gpu) = with_kernels(|kern| kern.tcvf.tcvf(&refs).unwrap()) else { return Ok(()); };
-        prop_assert_eq!(gpu, cpu.clone());
+        let cpu = conform(|e| e.tcvf(&refs))?.unwrap();
         // And the definition: in every cloud.
         for key in &cpu {
             prop_assert!(clouds.iter().all(|c| c.binary_search(key).is_ok()));
@@ -297,14 +306,13 @@ proptest! {
     /// CPU-transformed point differ by at most `NEAR_TIE` relative to the search radius², or one
     /// of them sits within that margin of the radius. On lavapipe the count of such cases is 0.
     ///
-    /// The budget of steps per dispatch varies from 1 (every search resumes thousands of times)
-    /// to the default; the small limits fold the dispatch into two dimensions.
+    /// The budget of steps per dispatch varies from 1 (every search resumes over hundreds of
+    /// dispatches) to the default; the small limits fold the dispatch into two dimensions.
     #[test]
     fn icp_nn_cpu_equals_gpu_up_to_near_ties(
         n in prop_oneof![0usize..3, 1usize..1500], m in prop_oneof![0usize..3, 0usize..1500], seed in any::<u64>(),
         deg in 0.0f64..30.0, max in 0.01f32..0.3,
         budget in prop_oneof![1u32..8, 8u32..200, Just(aerograsp::fallback::icp_nn::DEFAULT_BUDGET)],
-        small in any::<bool>(),
     ) {
         const NEAR_TIE: f64 = 1e-5;
         let mut rng = Rng(seed);
@@ -314,48 +322,52 @@ proptest! {
         let source: Vec<[f32; 3]> = (0..n).map(|i| if i % 5 == 0 && m > 0 { map[i % m] } else { [u() * 1.2 - 0.1, u() * 0.8, u() * 0.4] }).collect();
         let t = common::rigid([1.0, 2.0, 0.5], deg, [0.01, -0.02, 0.005]);
         let grid = aerograsp::fallback::icp_nn::MapGrid::new(&map, max).unwrap();
-        let kp = grid.params(aerograsp::icp::rows_f32(&t), source.len(), max);
+        let kp = grid.params(icp::rows_f32(&t), source.len(), max);
         // At most about 300 rounds of dispatches: a search takes up to one step per cell of its
         // shells and per map point.
         let shells = u64::from(2 * kp.max_shell + 1);
         let steps = shells * shells * shells + m as u64;
         let kp = aerograsp::fallback::icp_nn::IcpNnParams { budget: budget.max(steps.div_ceil(300) as u32), ..kp };
-        let mut cpu = Vec::new();
-        aerograsp::fallback::icp_nn::icp_nn(&kp, &grid, &source, &mut cpu);
+        let search = |e: &mut Engine| -> aerograsp::Result<Vec<(u32, f32)>> {
+            let mut out = Vec::new();
+            e.icp_nn(&grid, &source)?.correspondences(&kp, &mut out)?;
+            Ok(out)
+        };
         // The answer does not depend on the budget.
-        let mut cpu_default = Vec::new();
-        aerograsp::fallback::icp_nn::icp_nn(&aerograsp::fallback::icp_nn::IcpNnParams { budget: u32::MAX, ..kp }, &grid, &source, &mut cpu_default);
-        prop_assert_eq!(&cpu, &cpu_default);
-        let fits_small = (source.len() * 32).max(map.len() * 16).max(grid.cell_start.len() * 4) <= 48 << 10
-            && source.len() <= 16 * 16 * 64;
-        let Some(gpu) = with_kernels(|k| {
-            let g = if small && fits_small { &mut k.icp_small } else { &mut k.icp };
-            g.set_clouds(&grid, &source).unwrap();
-            let mut gpu = Vec::new();
-            g.correspondences(&kp, &mut gpu).unwrap();
-            gpu
-        }) else { return Ok(()); };
-        prop_assert_eq!(gpu.len(), cpu.len());
+        let unbounded = aerograsp::fallback::icp_nn::IcpNnParams { budget: u32::MAX, ..kp };
+        let mut cpu = Vec::new();
+        aerograsp::fallback::icp_nn::icp_nn(&unbounded, &grid, &source, &mut cpu);
         let r2 = f64::from(max) * f64::from(max);
-        let mut near_ties = 0;
-        for (i, (a, b)) in cpu.iter().zip(&gpu).enumerate() {
-            if a == b {
-                continue;
+        with_engines(|e| -> Result<(), TestCaseError> {
+            prop_assert_eq!(&search(&mut e.cpu).unwrap(), &cpu);
+            for (name, g) in &mut e.gpus {
+                let gpu = match search(g) {
+                    Err(Error::GpuLimit { .. }) if *name != "gpu" => continue,
+                    other => other.unwrap(),
+                };
+                prop_assert_eq!(gpu.len(), cpu.len());
+                let mut near_ties = 0;
+                for (i, (a, b)) in cpu.iter().zip(&gpu).enumerate() {
+                    if a == b {
+                        continue;
+                    }
+                    let s = aerograsp::fallback::icp_nn::transform_point(&kp.transform, source[i]);
+                    let d = |j: u32| if j == u32::MAX { r2 } else { f64::from(aerograsp::fallback::icp_nn::dist2(s, map[j as usize])) };
+                    let (da, db) = (d(a.0), d(b.0));
+                    prop_assert!((da - db).abs() <= NEAR_TIE * r2 || (da - r2).abs() <= NEAR_TIE * r2 || (db - r2).abs() <= NEAR_TIE * r2,
+                        "{name}, point {i}: cpu {a:?} gpu {b:?}");
+                    near_ties += 1;
+                }
+                if near_ties > 0 {
+                    eprintln!("icp_nn ({name}): {near_ties} near-ties of {n} points");
+                }
+                // lavapipe does not fuse: there the outputs are identical.
+                if g.is_software_gpu() {
+                    prop_assert_eq!(near_ties, 0);
+                }
             }
-            let s = aerograsp::fallback::icp_nn::transform_point(&kp.transform, source[i]);
-            let d = |j: u32| if j == u32::MAX { r2 } else { f64::from(aerograsp::fallback::icp_nn::dist2(s, map[j as usize])) };
-            let (da, db) = (d(a.0), d(b.0));
-            prop_assert!((da - db).abs() <= NEAR_TIE * r2 || (da - r2).abs() <= NEAR_TIE * r2 || (db - r2).abs() <= NEAR_TIE * r2,
-                "point {i}: cpu {a:?} gpu {b:?}");
-            near_ties += 1;
-        }
-        if near_ties > 0 {
-            eprintln!("icp_nn: {near_ties} near-ties of {n} points");
-        }
-        // lavapipe does not fuse: there the outputs are identical.
-        if common::gpu().is_some_and(|c| c.is_software()) {
-            prop_assert_eq!(near_ties, 0);
-        }
+            Ok(())
+        })?;
     }
 }
 
@@ -378,26 +390,22 @@ fn real_images_engine_cpu_equals_gpu() {
                 ..Default::default()
             },
         ] {
-            let a = cpu.corners(&img, None, &p).unwrap();
-            let b = gpu.corners(&img, None, &p).unwrap();
+            let a = corners::detect(&mut cpu, &img, None, &p).unwrap();
+            let b = corners::detect(&mut gpu, &img, None, &p).unwrap();
             assert_eq!(a, b, "{name}");
         }
     }
     let left = common::gray("motorcycle/im0.png");
     let right = common::gray("motorcycle/im1.png");
     let calib = aerograsp::calib::read_middlebury(&common::data("motorcycle/calib.txt")).unwrap();
-    let corners = cpu.corners(&left, None, &CornerParams::default()).unwrap();
-    let mp = aerograsp::stereo::MatchParams {
+    let corners = corners::detect(&mut cpu, &left, None, &CornerParams::default()).unwrap();
+    let mp = aerograsp::stages::stereo::MatchParams {
         min_disparity: 0,
         max_disparity: 70,
         ..Default::default()
     };
-    let a = cpu
-        .match_corners(&left, &right, &corners, &mp, &calib)
-        .unwrap();
-    let b = gpu
-        .match_corners(&left, &right, &corners, &mp, &calib)
-        .unwrap();
+    let a = stereo::match_corners(&mut cpu, &left, &right, &corners, &mp, &calib).unwrap();
+    let b = stereo::match_corners(&mut gpu, &left, &right, &corners, &mp, &calib).unwrap();
     assert!(a.len() > 500);
     assert_eq!(a, b);
 
@@ -418,13 +426,11 @@ fn real_images_engine_cpu_equals_gpu() {
         out
     };
     let (rl, rr) = (raw(&left), raw(&right));
-    let a = cpu
-        .rectifier(&rect)
+    let a = Rectifier::new(&cpu, &rect)
         .unwrap()
         .rectify_pair(&rl, &rr)
         .unwrap();
-    let b = gpu
-        .rectifier(&rect)
+    let b = Rectifier::new(&gpu, &rect)
         .unwrap()
         .rectify_pair(&rl, &rr)
         .unwrap();
@@ -440,21 +446,29 @@ fn icp_engine_cpu_equals_gpu_on_real_cloud() {
     let map = common::ply_xyz("clouds/bunny.ply");
     let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
     let source = common::apply(&truth.try_inverse().unwrap(), &map);
-    let params = aerograsp::icp::IcpParams {
+    let params = aerograsp::stages::icp::IcpParams {
         max_correspondence: 0.05,
         iterations: 50,
         epsilon: 1e-14,
         ..Default::default()
     };
     let init = nalgebra::Matrix4::identity();
-    let a = Engine::new(Backend::Cpu)
-        .unwrap()
-        .icp(&source, &map, &init, &params)
-        .unwrap();
-    let b = Engine::new(Backend::Gpu)
-        .unwrap()
-        .icp(&source, &map, &init, &params)
-        .unwrap();
+    let a = icp::align(
+        &mut Engine::new(Backend::Cpu).unwrap(),
+        &source,
+        &map,
+        &init,
+        &params,
+    )
+    .unwrap();
+    let b = icp::align(
+        &mut Engine::new(Backend::Gpu).unwrap(),
+        &source,
+        &map,
+        &init,
+        &params,
+    )
+    .unwrap();
     if ctx.is_software() {
         assert_eq!(a, b);
     } else {

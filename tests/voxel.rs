@@ -37,7 +37,7 @@ fn voxel_grid_matches_pcl() {
             let leaf: f64 = leaf_s.parse().unwrap();
             let (count, pcl) = oracle(&format!("clouds/voxel_{cloud}_leaf{leaf_s}.txt"));
             assert_eq!(count, pcl.len());
-            let ours = voxelize(&pts, leaf).unwrap().unwrap();
+            let ours = voxelize(&pts, leaf).unwrap();
             let diff = ours.len().abs_diff(count) as f64 / count as f64;
             // Centroids, matched through the voxel that contains them.
             let mut matched = 0;

@@ -5,7 +5,7 @@
 use aerograsp::calib::{parse_middlebury, RectifiedStereo};
 use aerograsp::fallback::GrayImage;
 use aerograsp::io::{parse_pfm, FloatImage};
-use aerograsp::stereo::{MatchParams, StereoMatch};
+use aerograsp::stages::stereo::{MatchParams, StereoMatch};
 use aerograsp::Result;
 
 /// Left image, PNG.

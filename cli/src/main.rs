@@ -8,9 +8,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use aerograsp::calib::{Calibration, RectifiedStereo};
-use aerograsp::corners::{CornerParams, Roi};
 use aerograsp::fallback::GrayImage;
-use aerograsp::stereo::MatchParams;
+use aerograsp::stages::corners::{self, CornerParams, Roi};
+use aerograsp::stages::rectify::Rectifier;
+use aerograsp::stages::stereo::MatchParams;
+use aerograsp::stages::{icp, stereo};
 use aerograsp::{Backend, Engine, Error, Result};
 use clap::{Args, Parser, Subcommand};
 
@@ -381,7 +383,7 @@ fn prepare(
         Calibration::Rectified(r) => Ok((left, right, *r)),
         Calibration::Stereo(s) => {
             let rect = s.rectify()?;
-            let (l, r) = engine.rectifier(&rect)?.rectify_pair(&left, &right)?;
+            let (l, r) = Rectifier::new(engine, &rect)?.rectify_pair(&left, &right)?;
             Ok((l, r, rect.rectified))
         }
     }
@@ -398,7 +400,7 @@ fn run(cli: Cli) -> Result<()> {
             let mask = corners.mask()?;
             let params = corners.params();
             let mut engine = engine(&backend)?;
-            let list = engine.corners(&img, mask.as_ref(), &params)?;
+            let list = corners::detect(&mut engine, &img, mask.as_ref(), &params)?;
             let header = std::iter::once("x,y,score".to_string());
             emit(
                 header.chain(
@@ -421,8 +423,9 @@ fn run(cli: Cli) -> Result<()> {
             let mask = corners.mask()?;
             let mut engine = engine(&backend)?;
             let (l, r, geometry) = prepare(&engine, &calib, l, r)?;
-            let found = engine.corners(&l, mask.as_ref(), &corners.params())?;
-            let matches = engine.match_corners(&l, &r, &found, &matching.params(), &geometry)?;
+            let found = corners::detect(&mut engine, &l, mask.as_ref(), &corners.params())?;
+            let matches =
+                stereo::match_corners(&mut engine, &l, &r, &found, &matching.params(), &geometry)?;
             eprintln!(
                 "aerograsp: {} corners, {} matches",
                 found.len(),
@@ -442,7 +445,8 @@ fn run(cli: Cli) -> Result<()> {
             mean_k,
             std_dev,
         } => {
-            use aerograsp::cloud::{io, outliers};
+            use aerograsp::cloud::io;
+            use aerograsp::stages::outliers;
             let cloud = io::read_cloud(&input)?;
             let (kept, _) = outliers::remove_outliers(
                 &cloud,
@@ -492,7 +496,7 @@ fn run(cli: Cli) -> Result<()> {
             backend,
         } => {
             use aerograsp::cloud::io;
-            use aerograsp::icp::{IcpParams, Rejection};
+            use aerograsp::stages::icp::{IcpParams, Rejection};
             let src = io::read_cloud(&source)?;
             let tgt = io::read_cloud(&target)?;
             let init = match init {
@@ -511,7 +515,7 @@ fn run(cli: Cli) -> Result<()> {
                 rejection,
             };
             let mut engine = engine(&backend)?;
-            let r = engine.icp(&src.points, &tgt.points, &init, &params)?;
+            let r = icp::align(&mut engine, &src.points, &tgt.points, &init, &params)?;
             let m: Vec<String> = (0..4)
                 .flat_map(|i| (0..4).map(move |j| (i, j)))
                 .map(|(i, j)| format!("{:.9}", r.transform[(i, j)]))
@@ -537,7 +541,8 @@ fn run(cli: Cli) -> Result<()> {
             inliers,
             outliers,
         } => {
-            use aerograsp::cloud::{io, plane};
+            use aerograsp::cloud::io;
+            use aerograsp::stages::plane;
             let cloud = io::read_cloud(&input)?;
             let p = plane::PlaneParams {
                 threshold,
@@ -569,7 +574,8 @@ fn run(cli: Cli) -> Result<()> {
             min,
             max,
         } => {
-            use aerograsp::cloud::{cluster, io};
+            use aerograsp::cloud::io;
+            use aerograsp::stages::clusters as cluster;
             let cloud = io::read_cloud(&input)?;
             let clusters = cluster::euclidean_clusters(
                 &cloud,
@@ -645,16 +651,16 @@ fn demo(backend: &BackendArg) -> Result<()> {
     let cp = CornerParams::default();
     let mp = d::match_params();
     // One warm-up frame (pipelines, buffers), then timed frames.
-    let corners = engine.corners(&left, None, &cp)?;
-    engine.match_corners(&left, &right, &corners, &mp, &calib)?;
+    let corners = corners::detect(&mut engine, &left, None, &cp)?;
+    stereo::match_corners(&mut engine, &left, &right, &corners, &mp, &calib)?;
     let frames = 10;
     let (mut t_corners, mut t_match) = (0.0, 0.0);
     let mut matches = Vec::new();
     for _ in 0..frames {
         let t0 = Instant::now();
-        let c = engine.corners(&left, None, &cp)?;
+        let c = corners::detect(&mut engine, &left, None, &cp)?;
         let t1 = Instant::now();
-        matches = engine.match_corners(&left, &right, &c, &mp, &calib)?;
+        matches = stereo::match_corners(&mut engine, &left, &right, &c, &mp, &calib)?;
         let t2 = Instant::now();
         t_corners += (t1 - t0).as_secs_f64();
         t_match += (t2 - t1).as_secs_f64();

@@ -69,13 +69,12 @@ fn corners_prints_csv_strongest_first_and_matches_the_library() {
     assert_eq!(rows.len(), 300);
     assert!(rows.windows(2).all(|w| w[0].2 >= w[1].2));
     let img = common::gray("corners/gravel.png");
-    let p = aerograsp::corners::CornerParams {
+    let p = aerograsp::stages::corners::CornerParams {
         max_corners: 300,
         ..Default::default()
     };
-    let lib = aerograsp::corners::CpuShiTomasi::default()
-        .detect(&img, None, &p)
-        .unwrap();
+    let mut engine = aerograsp::Engine::new(aerograsp::Backend::Cpu).unwrap();
+    let lib = aerograsp::stages::corners::detect(&mut engine, &img, None, &p).unwrap();
     let xy: Vec<(u32, u32)> = rows.iter().map(|r| (r.0, r.1)).collect();
     assert_eq!(xy, lib.iter().map(|c| (c.x, c.y)).collect::<Vec<_>>());
     // OpenCV's eigenvalue units for 8-bit input: positive and below 1.

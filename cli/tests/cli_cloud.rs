@@ -101,7 +101,8 @@ fn icp_prints_the_transform_and_recovers_pcls_case() {
     let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
     let err = got * truth;
     assert!(
-        aerograsp::icp::translation(&err) < 1e-3 && aerograsp::icp::rotation_deg(&err) < 0.1,
+        aerograsp::stages::icp::translation(&err) < 1e-3
+            && aerograsp::stages::icp::rotation_deg(&err) < 0.1,
         "{got}"
     );
     assert!(lines[1].starts_with("fitness "));

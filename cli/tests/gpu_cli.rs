@@ -11,7 +11,7 @@ use std::process::{Command, Output};
 fn run(args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_aerograsp"));
     c.env_remove("AEROGRASP_BACKEND")
-        .env_remove(aerograsp::gpu::self_test::FAULT_ENV)
+        .env_remove(aerograsp::compute::gpu::self_test::FAULT_ENV)
         // What a bare headless session has: no runtime dir, no layer switches.
         .env_remove("XDG_RUNTIME_DIR")
         .env_remove("NODEVICE_SELECT")
@@ -123,7 +123,7 @@ fn a_gpu_failing_its_self_test_is_refused_with_one_line_naming_the_kernel() {
         "tcvf",
         "icp_nn",
     ] {
-        let fault = [(aerograsp::gpu::self_test::FAULT_ENV, kernel)];
+        let fault = [(aerograsp::compute::gpu::self_test::FAULT_ENV, kernel)];
         let out = run(&["corners", &img, "--backend", "gpu"], &fault);
         let err = stderr(&out);
         assert!(!out.status.success(), "{kernel}: {err}");

@@ -40,7 +40,13 @@ pub enum KernelError {
         /// The valid range, in words.
         range: &'static str,
     },
-    /// Two images that must have equal sizes do not.
-    #[error("image sizes differ: {0}x{1} and {2}x{3}")]
-    SizeMismatch(u32, u32, u32, u32),
+    /// The input is valid but the kernel cannot represent it (a range its integer arithmetic is
+    /// not proven for).
+    #[error("cannot {kernel}: {reason}")]
+    Unrepresentable {
+        /// What the kernel does, as a verb: `"voxelise at leaf 0.005"`.
+        kernel: String,
+        /// Why not.
+        reason: &'static str,
+    },
 }

@@ -297,11 +297,16 @@ pub fn state_error(state: &VoxelState) -> Option<&'static str> {
     }
 }
 
+/// The error for a refused cloud.
+pub fn refusal(leaf: f64, reason: &'static str) -> KernelError {
+    KernelError::Unrepresentable {
+        kernel: format!("voxelise at leaf {leaf}"),
+        reason,
+    }
+}
+
 /// The whole kernel on the CPU: voxels sorted by key.
-pub fn voxelize(
-    points: &[[f32; 3]],
-    leaf: f64,
-) -> Result<Result<Vec<Voxel>, &'static str>, KernelError> {
+pub fn voxelize(points: &[[f32; 3]], leaf: f64) -> Result<Vec<Voxel>, KernelError> {
     let p = params(points.len(), leaf)?;
     let flat: &[f32] = bytemuck::cast_slice(points);
     let mut q = vec![[0i32; 4]; points.len()];
@@ -310,15 +315,15 @@ pub fn voxelize(
     clear(&mut table);
     quantize(&p, flat, &mut q, &mut state);
     if let Some(e) = state_error(&state) {
-        return Ok(Err(e));
+        return Err(refusal(leaf, e));
     }
     insert(&p, &q, &mut table, &mut state);
     if let Some(e) = state_error(&state) {
-        return Ok(Err(e));
+        return Err(refusal(leaf, e));
     }
     let mut out = Vec::new();
     compact(&table, &mut out, &mut state);
-    Ok(Ok(finish(&mut out, &state, leaf)))
+    Ok(finish(&mut out, &state, leaf))
 }
 
 impl Default for VoxelSlot {
@@ -342,7 +347,7 @@ mod tests {
             [0.003, 0.003, 0.003],
             [0.012, 0.0, 0.0],
         ];
-        let v = voxelize(&pts, 0.01).unwrap().unwrap();
+        let v = voxelize(&pts, 0.01).unwrap();
         assert_eq!(v.len(), 2);
         assert_eq!(v[0].key, [0, 0, 0]);
         assert_eq!(v[0].count, 2);
@@ -354,19 +359,15 @@ mod tests {
 
     #[test]
     fn negative_coordinates_floor() {
-        let v = voxelize(&[[-0.0001f32, 0.0, 0.0]], 0.01).unwrap().unwrap();
+        let v = voxelize(&[[-0.0001f32, 0.0, 0.0]], 0.01).unwrap();
         assert_eq!(v[0].key, [-1, 0, 0]);
     }
 
     #[test]
     fn range_errors_are_reported() {
-        assert!(voxelize(&[[f32::NAN, 0.0, 0.0]], 0.01).unwrap().is_err());
-        assert!(voxelize(&[[1e9, 0.0, 0.0]], 0.01).unwrap().is_err());
-        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.25]], 0.01)
-            .unwrap()
-            .is_err());
-        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.2]], 0.01)
-            .unwrap()
-            .is_ok());
+        assert!(voxelize(&[[f32::NAN, 0.0, 0.0]], 0.01).is_err());
+        assert!(voxelize(&[[1e9, 0.0, 0.0]], 0.01).is_err());
+        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.25]], 0.01).is_err());
+        assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.2]], 0.01).is_ok());
     }
 }

@@ -4,9 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use aerograsp::calib::RectifiedStereo;
-use aerograsp::corners::CornerParams;
 use aerograsp::dataset::{read_recording, GroundTruth, Recording};
-use aerograsp::stereo::MatchParams;
+use aerograsp::stages::corners::{self, CornerParams};
+use aerograsp::stages::stereo::{self, MatchParams};
 use aerograsp::{Backend, Engine};
 use aerograsp_sim::{simulate, RenderOptions, Scenario, SimParams, Simulator};
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
@@ -140,12 +140,9 @@ fn triangulated_corners_match_ground_truth_depth() {
         );
         let depth = sim.render_depth(0, t);
         assert_eq!((depth.width, depth.height), (640, 480));
-        let corners = engine
-            .corners(&left, None, &CornerParams::default())
-            .unwrap();
-        let matches = engine
-            .match_corners(&left, &right, &corners, &params, &calib)
-            .unwrap();
+        let corners = corners::detect(&mut engine, &left, None, &CornerParams::default()).unwrap();
+        let matches =
+            stereo::match_corners(&mut engine, &left, &right, &corners, &params, &calib).unwrap();
         let good = matches
             .iter()
             .filter(|m| {

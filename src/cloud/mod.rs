@@ -1,11 +1,6 @@
-//! Point clouds and the map-side stages of the paper (Sections 2.4–2.7): file I/O, statistical
-//! outlier removal, RANSAC plane, Euclidean clusters and the spatial search they share.
+//! Point clouds and their file I/O.
 
-pub mod cluster;
 pub mod io;
-pub mod outliers;
-pub mod plane;
-pub mod search;
 
 /// A point cloud: positions as `f32` triples, as PCL and PLY store them. Units are the data's
 /// (aerograsp itself works in metres; frames are named where clouds are produced).

@@ -39,10 +39,11 @@ pub mod gen;
 /// The GPU context for parity tests. With `AEROGRASP_REQUIRE_GPU=1` (set by `.ci/run`) a missing
 /// adapter fails the test; otherwise the test says so on stderr and returns `None`.
 #[cfg(feature = "gpu")]
-pub fn gpu() -> Option<aerograsp::gpu::GpuContext> {
-    static CTX: std::sync::OnceLock<Result<aerograsp::gpu::GpuContext, String>> =
+pub fn gpu() -> Option<aerograsp::compute::gpu::GpuContext> {
+    static CTX: std::sync::OnceLock<Result<aerograsp::compute::gpu::GpuContext, String>> =
         std::sync::OnceLock::new();
-    let ctx = CTX.get_or_init(|| aerograsp::gpu::GpuContext::new(false).map_err(|e| e.to_string()));
+    let ctx = CTX
+        .get_or_init(|| aerograsp::compute::gpu::GpuContext::new(false).map_err(|e| e.to_string()));
     match ctx.clone() {
         Ok(ctx) => Some(ctx),
         Err(e) => {

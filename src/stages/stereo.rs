@@ -1,10 +1,12 @@
-//! Epipolar SSD matching of left corners in the right image, and triangulation: parameters, the
-//! CPU path and the host-side finishing step that both backends share.
+//! Epipolar SSD matching of left corners in the right image, and triangulation (paper Section
+//! 2.3): parameters, and [`match_corners`], which runs the `epipolar_ssd` kernel on the
+//! [`Engine`]'s backend and finishes its integer results on the host, identically for both.
 
 use crate::calib::RectifiedStereo;
-use crate::corners::Corner;
+use crate::compute::Engine;
 use crate::fallback::epipolar_ssd::{self as ssd, SsdMatch, SsdParams, SsdPoint};
 use crate::fallback::GrayImage;
+use crate::stages::corners::Corner;
 use crate::{Error, Result};
 
 /// Parameters of template matching along the epipolar line (paper Section 2.3 and Appendix A).
@@ -143,34 +145,24 @@ pub fn finish(
         .collect()
 }
 
-/// Checks that a stereo pair has equal sizes.
-pub fn check_pair(left: &GrayImage, right: &GrayImage) -> Result<()> {
-    if (left.width(), left.height()) != (right.width(), right.height()) {
+/// Matches `corners` of the rectified left image in the rectified right image and triangulates
+/// them with `calib`.
+pub fn match_corners(
+    engine: &mut Engine,
+    left: &GrayImage,
+    right: &GrayImage,
+    corners: &[Corner],
+    params: &MatchParams,
+    calib: &RectifiedStereo,
+) -> Result<Vec<StereoMatch>> {
+    if (left.width(), left.height()) != (calib.width, calib.height) {
         return Err(Error::size_mismatch(
             (left.width(), left.height()),
-            (right.width(), right.height()),
+            (calib.width, calib.height),
         ));
     }
-    Ok(())
-}
-
-/// CPU matcher with a reusable result buffer.
-#[derive(Debug, Default)]
-pub struct CpuMatcher {
-    raw: Vec<SsdMatch>,
-}
-
-impl CpuMatcher {
-    /// Raw integer results of `points` on a rectified pair, one per point.
-    pub fn match_raw(
-        &mut self,
-        left: &GrayImage,
-        right: &GrayImage,
-        points: &[SsdPoint],
-        kp: &SsdParams,
-    ) -> Result<&[SsdMatch]> {
-        check_pair(left, right)?;
-        ssd::epipolar_ssd(kp, left.data(), right.data(), points, &mut self.raw)?;
-        Ok(&self.raw)
-    }
+    let points = points_of(corners);
+    let kp = params.kernel_params(left.width(), left.height(), points.len())?;
+    let raw = engine.epipolar_ssd(&kp, left, right, &points)?;
+    Ok(finish(&points, raw, &kp, params, calib))
 }

@@ -12,18 +12,18 @@
 //! `AEROGRASP_SELF_TEST_FAULT=KERNEL` makes the named kernel's comparison fail on purpose, so
 //! that a deployment can check how it handles a refused GPU.
 
+use crate::compute::gpu::epipolar_ssd::GpuEpipolarSsd;
+use crate::compute::gpu::icp_nn::GpuIcpNn;
+use crate::compute::gpu::rectify::GpuRectify;
+use crate::compute::gpu::shi_tomasi::GpuShiTomasi;
+use crate::compute::gpu::tcvf::GpuTcvf;
+use crate::compute::gpu::voxelize::GpuVoxelize;
+use crate::compute::gpu::GpuContext;
 use crate::fallback::epipolar_ssd::{self as es, SsdParams, SsdPoint};
 use crate::fallback::icp_nn::{self as nn, MapGrid};
 use crate::fallback::rectify::{self as remap, RemapParams};
 use crate::fallback::shi_tomasi::{self as st, ShiTomasiParams, ShiTomasiScratch};
 use crate::fallback::{tcvf, voxelize as vx, GrayImage};
-use crate::gpu::epipolar_ssd::GpuEpipolarSsd;
-use crate::gpu::icp_nn::GpuIcpNn;
-use crate::gpu::rectify::GpuRectify;
-use crate::gpu::shi_tomasi::GpuShiTomasi;
-use crate::gpu::tcvf::GpuTcvf;
-use crate::gpu::voxelize::GpuVoxelize;
-use crate::gpu::GpuContext;
 use crate::{Error, Result};
 
 /// Environment variable naming a kernel whose self-test is made to fail (for testing a
@@ -151,8 +151,7 @@ fn voxelize(ctx: &GpuContext, k: &mut GpuVoxelize) -> Result<()> {
     let points: Vec<[f32; 3]> = (0..700)
         .map(|_| [0, 1, 2].map(|_| (rng.below(640) as f32 - 320.0) / 64.0))
         .collect();
-    let cpu = vx::voxelize(&points, 0.25)?
-        .map_err(|e| Error::Gpu(format!("self-test input refused: {e}")))?;
+    let cpu = vx::voxelize(&points, 0.25)?;
     let gpu = k.voxelize(&points, 0.25)?;
     compare(&ctx.adapter_name(), "voxelize", &gpu, &cpu)
 }

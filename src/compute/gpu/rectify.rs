@@ -2,9 +2,9 @@
 //! [`GpuRectify`] holds one remap table on the device (a calibration gives one per camera), so a
 //! stream of frames uploads only the images.
 
+use crate::compute::gpu::{pack_bytes, shaders, GpuContext};
 use crate::fallback::rectify::RemapParams;
 use crate::fallback::{GrayImage, KernelError};
-use crate::gpu::{pack_bytes, shaders, GpuContext};
 use crate::{Error, Result};
 
 /// GPU remap through a fixed table. Same results as [`aerograsp_fallback::rectify::rectify`].

@@ -1,10 +1,8 @@
 //! Host side of `shaders/shi_tomasi.wgsl`: the four passes of
 //! [`aerograsp_fallback::shi_tomasi`] on the GPU, with buffers kept between frames of one size.
 
-use crate::corners::{check_mask, Corner, CornerParams};
+use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams};
-use crate::fallback::GrayImage;
-use crate::gpu::{groups, pack_bytes, shaders, GpuContext};
 use crate::{Error, Result};
 
 const KERNEL: &str = "shi_tomasi";
@@ -37,7 +35,8 @@ struct Buffers {
     bands: Vec<Band>,
 }
 
-/// GPU Shi–Tomasi detector. Same inputs and outputs as [`crate::corners::CpuShiTomasi`].
+/// GPU Shi–Tomasi detector: the four passes of [`aerograsp_fallback::shi_tomasi`], the same
+/// maximum and candidate set as [`aerograsp_fallback::shi_tomasi::candidates`].
 ///
 /// Images whose per-pixel buffers do not fit one storage binding are processed in bands of
 /// rows (each with the gradient rows its windows reach); the result does not depend on the
@@ -258,25 +257,6 @@ impl GpuShiTomasi {
             out.extend(bytemuck::pod_collect_to_vec::<u8, Candidate>(&bytes));
         }
         Ok((max, out))
-    }
-
-    /// Corners of `img`, strongest first; the same list as the CPU detector returns.
-    pub fn detect(
-        &mut self,
-        img: &GrayImage,
-        mask: Option<&GrayImage>,
-        params: &CornerParams,
-    ) -> Result<Vec<Corner>> {
-        check_mask(img, mask)?;
-        let p = params.kernel_params(img.width(), img.height(), mask.is_some())?;
-        let (_, mut cands) = self.candidates(&p, img.data(), mask.map(|m| m.data()))?;
-        Ok(st::order_and_space(
-            img.width(),
-            img.height(),
-            &mut cands,
-            params.min_distance,
-            params.max_corners,
-        ))
     }
 
     fn read_back<T: bytemuck::Pod>(

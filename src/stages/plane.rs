@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
-use super::PointCloud;
+use crate::cloud::PointCloud;
 use crate::{Error, Result};
 
 /// Parameters of [`ransac_plane`].

@@ -1,7 +1,7 @@
 //! Host side of `shaders/tcvf.wgsl`: [`aerograsp_fallback::tcvf`] on the GPU.
 
+use crate::compute::gpu::{shaders, GpuContext};
 use crate::fallback::tcvf::{self as tc, TcvfParams};
-use crate::gpu::{shaders, GpuContext};
 use crate::{Error, Result};
 
 const ENTRIES: [&str; 3] = ["clear", "mark", "test_all"];

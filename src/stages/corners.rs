@@ -1,7 +1,8 @@
-//! Shi–Tomasi corner detection: parameters and the CPU path. The GPU path is
-//! [`crate::gpu::shi_tomasi::GpuShiTomasi`]; [`crate::Engine`] picks one.
+//! Shi–Tomasi corner detection (paper Section 2.3): parameters, and [`detect`], which runs the
+//! `shi_tomasi` kernel on the [`Engine`]'s backend and orders and spaces its candidates.
 
-use crate::fallback::shi_tomasi::{self as st, ShiTomasiParams, ShiTomasiScratch, QUALITY_SHIFT};
+use crate::compute::Engine;
+use crate::fallback::shi_tomasi::{self as st, ShiTomasiParams, QUALITY_SHIFT};
 use crate::fallback::GrayImage;
 use crate::{Error, Result};
 
@@ -119,7 +120,7 @@ impl CornerParams {
     }
 }
 
-pub(crate) fn check_mask(img: &GrayImage, mask: Option<&GrayImage>) -> Result<()> {
+fn check_mask(img: &GrayImage, mask: Option<&GrayImage>) -> Result<()> {
     if let Some(m) = mask {
         if (m.width(), m.height()) != (img.width(), img.height()) {
             return Err(Error::size_mismatch(
@@ -131,36 +132,22 @@ pub(crate) fn check_mask(img: &GrayImage, mask: Option<&GrayImage>) -> Result<()
     Ok(())
 }
 
-/// CPU detector with reusable buffers.
-#[derive(Debug, Default)]
-pub struct CpuShiTomasi {
-    scratch: ShiTomasiScratch,
-}
-
-impl CpuShiTomasi {
-    /// Corners of `img`, strongest first. `mask`: non-zero pixels may hold corners.
-    pub fn detect(
-        &mut self,
-        img: &GrayImage,
-        mask: Option<&GrayImage>,
-        params: &CornerParams,
-    ) -> Result<Vec<Corner>> {
-        check_mask(img, mask)?;
-        let p = params.kernel_params(img.width(), img.height(), mask.is_some())?;
-        let mask = mask.map(|m| m.data()).unwrap_or(&[]);
-        st::candidates(&p, img.data(), mask, &mut self.scratch)?;
-        let mut cands = self.scratch.candidates().to_vec();
-        Ok(st::order_and_space(
-            img.width(),
-            img.height(),
-            &mut cands,
-            params.min_distance,
-            params.max_corners,
-        ))
-    }
-
-    /// The score map of the last [`detect`](Self::detect), row-major.
-    pub fn scores(&self) -> &[u32] {
-        self.scratch.scores()
-    }
+/// Corners of `img`, strongest first (OpenCV's `goodFeaturesToTrack`). `mask`: non-zero pixels
+/// may hold corners. The same list on every backend.
+pub fn detect(
+    engine: &mut Engine,
+    img: &GrayImage,
+    mask: Option<&GrayImage>,
+    params: &CornerParams,
+) -> Result<Vec<Corner>> {
+    check_mask(img, mask)?;
+    let p = params.kernel_params(img.width(), img.height(), mask.is_some())?;
+    let (_, mut candidates) = engine.shi_tomasi(&p, img.data(), mask.map(GrayImage::data))?;
+    Ok(st::order_and_space(
+        img.width(),
+        img.height(),
+        &mut candidates,
+        params.min_distance,
+        params.max_corners,
+    ))
 }

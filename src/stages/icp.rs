@@ -4,6 +4,7 @@
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
+use crate::compute::Engine;
 use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NO_MATCH};
 use crate::{Error, Result};
 
@@ -174,19 +175,14 @@ pub fn translation(t: &Matrix4<f64>) -> f64 {
     Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]).norm()
 }
 
-/// A correspondence search: fills `out[i]` for every source point under the parameters'
-/// transform (the CPU port or a GPU kernel).
-pub type Search<'a> = dyn FnMut(&IcpNnParams, &mut Vec<(u32, f32)>) -> Result<()> + 'a;
-
-/// Aligns `source` to `map` from `init` with the correspondence search `search` over `grid`
-/// (built from `map` with the same maximum distance).
+/// Point-to-point ICP of `source` to `map` from `init` (source → map), with the `icp_nn`
+/// correspondence search on the [`Engine`]'s backend.
 pub fn align(
+    engine: &mut Engine,
     source: &[[f32; 3]],
     map: &[[f32; 3]],
-    grid: &MapGrid,
     init: &Matrix4<f64>,
     params: &IcpParams,
-    search: &mut Search<'_>,
 ) -> Result<IcpResult> {
     if !(params.max_correspondence > 0.0 && params.max_correspondence.is_finite()) {
         return Err(Error::param(
@@ -195,6 +191,9 @@ pub fn align(
         ));
     }
     let max = params.max_correspondence as f32;
+    let grid = MapGrid::new(map, max)?;
+    let mut nn = engine.icp_nn(&grid, source)?;
+    let mut search = |p: &IcpNnParams, out: &mut Vec<(u32, f32)>| nn.correspondences(p, out);
     let mut t = *init;
     let mut matches = Vec::with_capacity(source.len());
     let mut pairs = Vec::with_capacity(source.len());
@@ -280,14 +279,4 @@ pub fn align(
         correspondences: found.len(),
         rejected,
     })
-}
-
-/// [`align`] with the CPU correspondence search (see also [`crate::Engine::icp`]).
-pub fn align_cpu(
-    source: &[[f32; 3]],
-    map: &[[f32; 3]],
-    init: &Matrix4<f64>,
-    params: &IcpParams,
-) -> Result<IcpResult> {
-    crate::Engine::new(crate::Backend::Cpu)?.icp(source, map, init, params)
 }

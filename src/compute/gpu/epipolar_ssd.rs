@@ -5,10 +5,9 @@
 //! (`points × disparities × 4` bytes) fit one storage binding and its points one dispatch
 //! dimension; usually the whole frame is one chunk.
 
+use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext};
 use crate::fallback::epipolar_ssd::{self as es, SsdMatch, SsdParams, SsdPoint};
 use crate::fallback::GrayImage;
-use crate::gpu::{groups, pack_bytes, shaders, GpuContext};
-use crate::stereo::check_pair;
 use crate::{Error, Result};
 
 const KERNEL: &str = "epipolar_ssd";
@@ -35,7 +34,8 @@ struct Buffers {
     groups: [wgpu::BindGroup; 4],
 }
 
-/// GPU epipolar matcher. Same inputs and outputs as [`crate::stereo::CpuMatcher`].
+/// GPU epipolar matcher: the four passes of [`aerograsp_fallback::epipolar_ssd`], the same
+/// results as [`aerograsp_fallback::epipolar_ssd::epipolar_ssd`].
 pub struct GpuEpipolarSsd {
     ctx: GpuContext,
     pipelines: Vec<wgpu::ComputePipeline>,
@@ -152,7 +152,12 @@ impl GpuEpipolarSsd {
         points: &[SsdPoint],
         kp: &SsdParams,
     ) -> Result<&[SsdMatch]> {
-        check_pair(left, right)?;
+        if (left.width(), left.height()) != (right.width(), right.height()) {
+            return Err(Error::size_mismatch(
+                (left.width(), left.height()),
+                (right.width(), right.height()),
+            ));
+        }
         kp.validate()?;
         let pixels = left.data().len();
         if kp.num_points as usize != points.len()

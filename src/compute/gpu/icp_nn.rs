@@ -2,8 +2,8 @@
 //! and the source cloud are uploaded once per [`GpuIcpNn::set_clouds`]; each ICP iteration then
 //! uploads only the 3x4 transform and reads back the correspondences.
 
+use crate::compute::gpu::{shaders, GpuContext};
 use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NnState, NO_MATCH};
-use crate::gpu::{shaders, GpuContext};
 use crate::{Error, Result};
 
 const KERNEL: &str = "icp_nn";

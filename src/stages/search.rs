@@ -1,5 +1,5 @@
 //! Exact nearest-neighbour search over 3-D points: a KD-tree shared by outlier removal
-//! ([`super::outliers`]) and Euclidean clustering ([`super::cluster`]).
+//! ([`super::outliers`]) and Euclidean clustering ([`super::clusters`]).
 //!
 //! Results are exact (no approximation, unlike FLANN's randomised trees) and reproducible: they
 //! are sorted by (squared distance, index), so equidistant points, duplicates included, come out

@@ -21,17 +21,17 @@ use crate::{Error, Result};
 /// WGSL sources, embedded at build time.
 pub mod shaders {
     /// `shaders/shi_tomasi.wgsl`.
-    pub const SHI_TOMASI: &str = include_str!("../../shaders/shi_tomasi.wgsl");
+    pub const SHI_TOMASI: &str = include_str!("../../../shaders/shi_tomasi.wgsl");
     /// `shaders/epipolar_ssd.wgsl`.
-    pub const EPIPOLAR_SSD: &str = include_str!("../../shaders/epipolar_ssd.wgsl");
+    pub const EPIPOLAR_SSD: &str = include_str!("../../../shaders/epipolar_ssd.wgsl");
     /// `shaders/icp_nn.wgsl`.
-    pub const ICP_NN: &str = include_str!("../../shaders/icp_nn.wgsl");
+    pub const ICP_NN: &str = include_str!("../../../shaders/icp_nn.wgsl");
     /// `shaders/rectify.wgsl`.
-    pub const RECTIFY: &str = include_str!("../../shaders/rectify.wgsl");
+    pub const RECTIFY: &str = include_str!("../../../shaders/rectify.wgsl");
     /// `shaders/tcvf.wgsl`.
-    pub const TCVF: &str = include_str!("../../shaders/tcvf.wgsl");
+    pub const TCVF: &str = include_str!("../../../shaders/tcvf.wgsl");
     /// `shaders/voxelize.wgsl`.
-    pub const VOXELIZE: &str = include_str!("../../shaders/voxelize.wgsl");
+    pub const VOXELIZE: &str = include_str!("../../../shaders/voxelize.wgsl");
 }
 
 /// The sizes the host code plans its buffers and dispatches against: the device's limits, or

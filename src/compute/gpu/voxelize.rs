@@ -1,8 +1,8 @@
 //! Host side of `shaders/voxelize.wgsl`: [`aerograsp_fallback::voxelize`] on the GPU, with
 //! buffers kept while the cloud size does not grow.
 
+use crate::compute::gpu::{shaders, GpuContext};
 use crate::fallback::voxelize::{self as vx, Voxel, VoxelSlot, VoxelState};
-use crate::gpu::{shaders, GpuContext};
 use crate::{Error, Result};
 
 const KERNEL: &str = "voxelize";
@@ -148,10 +148,7 @@ impl GpuVoxelize {
         let state: VoxelState =
             bytemuck::pod_read_unaligned(&self.ctx.read(&b.state, &b.staging, state_bytes)?);
         if let Some(e) = vx::state_error(&state) {
-            return Err(Error::param(
-                "cloud",
-                format!("cannot voxelise at leaf {leaf}: {e}"),
-            ));
+            return Err(vx::refusal(leaf, e).into());
         }
         let size = u64::from(state.voxels) * std::mem::size_of::<VoxelSlot>() as u64;
         let mut records: Vec<VoxelSlot> =

@@ -1,0 +1,359 @@
+//! [`Engine`]: every kernel on the backend chosen once, with buffers reused across frames.
+//!
+//! Dispatch only: one method per kernel, taking the kernel's own parameters (the `#[repr(C)]`
+//! structs of [`crate::fallback`]) and returning its raw output. Validation of user-facing
+//! parameters, ordering, triangulation and every other step around a kernel belongs to the
+//! stages ([`crate::stages`]), written once above both backends.
+
+use crate::compute::backend::Backend;
+use crate::fallback::epipolar_ssd::{self as es, SsdMatch, SsdParams, SsdPoint};
+use crate::fallback::icp_nn::{self as nn, IcpNnParams, MapGrid};
+use crate::fallback::rectify::{self as remap, RemapParams};
+use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams, ShiTomasiScratch};
+use crate::fallback::voxelize::{self as vx, Voxel};
+use crate::fallback::{tcvf, GrayImage, KernelError};
+use crate::{Error, Result};
+
+#[cfg(feature = "gpu")]
+use crate::compute::gpu::{
+    epipolar_ssd::GpuEpipolarSsd, icp_nn::GpuIcpNn, rectify::GpuRectify, shi_tomasi::GpuShiTomasi,
+    tcvf::GpuTcvf, voxelize::GpuVoxelize, GpuContext,
+};
+
+#[cfg(feature = "gpu")]
+struct GpuKernels {
+    ctx: GpuContext,
+    self_test: std::time::Duration,
+    shi_tomasi: GpuShiTomasi,
+    epipolar_ssd: GpuEpipolarSsd,
+    voxelize: GpuVoxelize,
+    tcvf: GpuTcvf,
+    icp_nn: GpuIcpNn,
+}
+
+/// Every kernel on one backend. Build it once and feed it frames.
+pub struct Engine {
+    scratch: ShiTomasiScratch,
+    matches: Vec<SsdMatch>,
+    #[cfg(feature = "gpu")]
+    gpu: Option<GpuKernels>,
+    warning: Option<String>,
+}
+
+impl std::fmt::Debug for Engine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.description())
+    }
+}
+
+/// Checks that two images of a pair have the same size.
+pub fn check_same_size(a: &GrayImage, b: &GrayImage) -> Result<()> {
+    if (a.width(), a.height()) != (b.width(), b.height()) {
+        return Err(Error::size_mismatch(
+            (a.width(), a.height()),
+            (b.width(), b.height()),
+        ));
+    }
+    Ok(())
+}
+
+impl Engine {
+    /// Resolves `backend`: `Cpu` always works; `Gpu` opens any adapter (software ones included)
+    /// or fails with [`Error::NoAdapter`]; `Auto` takes a hardware adapter when there is one and
+    /// the CPU otherwise.
+    ///
+    /// A GPU is used only after it passes the known-answer self-test
+    /// ([`crate::compute::gpu::self_test`]): every kernel once on a built-in input, compared
+    /// with its CPU twin. On a mismatch `Gpu` fails with [`Error::SelfTest`] and `Auto` falls
+    /// back to the CPU and says why in [`Engine::warning`].
+    pub fn new(backend: Backend) -> Result<Self> {
+        #[cfg_attr(
+            not(feature = "gpu"),
+            expect(unused_mut, reason = "set only by the GPU path")
+        )]
+        let mut warning = None;
+        #[cfg(feature = "gpu")]
+        let gpu = match backend {
+            Backend::Cpu => None,
+            Backend::Gpu => Some(Self::open_gpu(false)?),
+            Backend::Auto => match Self::open_gpu(true) {
+                Ok(g) => Some(g),
+                Err(e @ Error::SelfTest { .. }) => {
+                    warning = Some(format!("{e}; using the CPU"));
+                    None
+                }
+                Err(_) => None,
+            },
+        };
+        #[cfg(not(feature = "gpu"))]
+        if backend == Backend::Gpu {
+            return Err(Error::NoAdapter(
+                "aerograsp was built without the `gpu` feature".into(),
+            ));
+        }
+        Ok(Self {
+            scratch: ShiTomasiScratch::default(),
+            matches: Vec::new(),
+            #[cfg(feature = "gpu")]
+            gpu,
+            warning,
+        })
+    }
+
+    /// An engine on an already opened GPU context, for instance one with lowered planning
+    /// limits ([`GpuContext::with_limits`]). The GPU must pass the self-test, as in
+    /// [`Engine::new`].
+    #[cfg(feature = "gpu")]
+    pub fn on_gpu(ctx: GpuContext) -> Result<Self> {
+        Ok(Self {
+            scratch: ShiTomasiScratch::default(),
+            matches: Vec::new(),
+            gpu: Some(Self::kernels(ctx)?),
+            warning: None,
+        })
+    }
+
+    #[cfg(feature = "gpu")]
+    fn open_gpu(hardware_only: bool) -> Result<GpuKernels> {
+        Self::kernels(GpuContext::new(hardware_only)?)
+    }
+
+    #[cfg(feature = "gpu")]
+    fn kernels(ctx: GpuContext) -> Result<GpuKernels> {
+        use crate::compute::gpu::self_test;
+        let mut shi_tomasi = GpuShiTomasi::new(&ctx)?;
+        let mut epipolar_ssd = GpuEpipolarSsd::new(&ctx)?;
+        let mut voxelize = GpuVoxelize::new(&ctx)?;
+        let mut tcvf = GpuTcvf::new(&ctx)?;
+        let mut icp_nn = GpuIcpNn::new(&ctx)?;
+        let t0 = std::time::Instant::now();
+        self_test::run(
+            &ctx,
+            self_test::Kernels {
+                corners: &mut shi_tomasi,
+                matcher: &mut epipolar_ssd,
+                voxelize: &mut voxelize,
+                tcvf: &mut tcvf,
+                icp_nn: &mut icp_nn,
+            },
+        )?;
+        Ok(GpuKernels {
+            ctx,
+            self_test: t0.elapsed(),
+            shi_tomasi,
+            epipolar_ssd,
+            voxelize,
+            tcvf,
+            icp_nn,
+        })
+    }
+
+    /// Why this engine runs on the CPU although `Auto` found a GPU (the GPU failed its
+    /// self-test), as one line; `None` otherwise.
+    pub fn warning(&self) -> Option<&str> {
+        self.warning.as_deref()
+    }
+
+    /// True when the kernels run on a GPU adapter.
+    pub fn is_gpu(&self) -> bool {
+        #[cfg(feature = "gpu")]
+        {
+            self.gpu.is_some()
+        }
+        #[cfg(not(feature = "gpu"))]
+        {
+            false
+        }
+    }
+
+    /// True when the kernels run on a software GPU adapter (lavapipe, llvmpipe).
+    pub fn is_software_gpu(&self) -> bool {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            return g.ctx.is_software();
+        }
+        false
+    }
+
+    /// `cpu`, or `gpu: ADAPTER (BACKEND)`.
+    pub fn description(&self) -> String {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            return format!("gpu: {}", g.ctx.adapter_name());
+        }
+        "cpu".to_string()
+    }
+
+    /// How long the GPU's start-up self-test took; `None` on the CPU.
+    pub fn self_test_time(&self) -> Option<std::time::Duration> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            return Some(g.self_test);
+        }
+        None
+    }
+
+    /// Kernel `shi_tomasi`: the maximum score and the candidates of `img` (in no particular
+    /// order). `mask` must be `Some` exactly when `p.use_mask == 1`.
+    pub fn shi_tomasi(
+        &mut self,
+        p: &ShiTomasiParams,
+        img: &[u8],
+        mask: Option<&[u8]>,
+    ) -> Result<(u32, Vec<Candidate>)> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.shi_tomasi.candidates(p, img, mask);
+        }
+        if mask.is_some() != (p.use_mask != 0) {
+            return Err(Error::param("mask", "given without use_mask, or missing"));
+        }
+        let max = st::candidates(p, img, mask.unwrap_or(&[]), &mut self.scratch)?;
+        Ok((max, self.scratch.candidates().to_vec()))
+    }
+
+    /// Kernel `epipolar_ssd`: the integer result of every point on a rectified pair.
+    pub fn epipolar_ssd(
+        &mut self,
+        p: &SsdParams,
+        left: &GrayImage,
+        right: &GrayImage,
+        points: &[SsdPoint],
+    ) -> Result<&[SsdMatch]> {
+        check_same_size(left, right)?;
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.epipolar_ssd.match_raw(left, right, points, p);
+        }
+        es::epipolar_ssd(p, left.data(), right.data(), points, &mut self.matches)?;
+        Ok(&self.matches)
+    }
+
+    /// Kernel `voxelize`: the occupied voxels of `points` at `leaf` (same units), sorted by
+    /// key, with centroids.
+    pub fn voxelize(&mut self, points: &[[f32; 3]], leaf: f64) -> Result<Vec<Voxel>> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.voxelize.voxelize(points, leaf);
+        }
+        Ok(vx::voxelize(points, leaf)?)
+    }
+
+    /// Kernel `tcvf`: the voxel keys occupied in every cloud of `history`, sorted.
+    pub fn tcvf(&mut self, history: &[&[[i32; 3]]]) -> Result<Vec<[i32; 3]>> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            return g.tcvf.tcvf(history);
+        }
+        Ok(tcvf::tcvf(history)?)
+    }
+
+    /// Kernel `icp_nn` for `source` against the bucketed map `grid`: the clouds are uploaded
+    /// once, then [`IcpNn::correspondences`] runs per iteration.
+    pub fn icp_nn<'a>(
+        &'a mut self,
+        grid: &'a MapGrid,
+        source: &'a [[f32; 3]],
+    ) -> Result<IcpNn<'a>> {
+        nn::check_points("source points", source.len())?;
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            g.icp_nn.set_clouds(grid, source)?;
+            return Ok(IcpNn(NnInner::Gpu(&mut g.icp_nn)));
+        }
+        Ok(IcpNn(NnInner::Cpu { grid, source }))
+    }
+
+    /// Kernel `rectify`: a remap table held by this engine's backend, to apply to frames.
+    pub fn remap(&self, p: &RemapParams, map: &[i32]) -> Result<Remap> {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            return Ok(Remap(RemapInner::Gpu(Box::new(GpuRectify::new(
+                &g.ctx, p, map,
+            )?))));
+        }
+        let dst = p.dst_width as usize * p.dst_height as usize;
+        if map.len() != 2 * dst {
+            return Err(KernelError::BadLength {
+                what: "remap table",
+                expected: 2 * dst,
+                got: map.len(),
+            }
+            .into());
+        }
+        Ok(Remap(RemapInner::Cpu {
+            params: *p,
+            map: map.to_vec(),
+        }))
+    }
+}
+
+enum NnInner<'a> {
+    Cpu {
+        grid: &'a MapGrid,
+        source: &'a [[f32; 3]],
+    },
+    #[cfg(feature = "gpu")]
+    Gpu(&'a mut GpuIcpNn),
+}
+
+/// The `icp_nn` kernel with its clouds in place (see [`Engine::icp_nn`]).
+pub struct IcpNn<'a>(NnInner<'a>);
+
+impl IcpNn<'_> {
+    /// Correspondences under the transform of `p`: `out[i] = (map index or NO_MATCH, d²)` per
+    /// source point.
+    pub fn correspondences(&mut self, p: &IcpNnParams, out: &mut Vec<(u32, f32)>) -> Result<()> {
+        match &mut self.0 {
+            NnInner::Cpu { grid, source } => {
+                nn::icp_nn(p, grid, source, out);
+                Ok(())
+            }
+            #[cfg(feature = "gpu")]
+            NnInner::Gpu(g) => g.correspondences(p, out),
+        }
+    }
+}
+
+enum RemapInner {
+    Cpu {
+        params: RemapParams,
+        map: Vec<i32>,
+    },
+    #[cfg(feature = "gpu")]
+    Gpu(Box<GpuRectify>),
+}
+
+/// A remap table on one backend (see [`Engine::remap`]).
+pub struct Remap(RemapInner);
+
+impl std::fmt::Debug for Remap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match &self.0 {
+            RemapInner::Cpu { .. } => "Remap(cpu)",
+            #[cfg(feature = "gpu")]
+            RemapInner::Gpu(_) => "Remap(gpu)",
+        })
+    }
+}
+
+impl Remap {
+    /// Remaps `src` through the table.
+    pub fn apply(&self, src: &GrayImage) -> Result<GrayImage> {
+        match &self.0 {
+            RemapInner::Cpu { params: p, map } => {
+                if (src.width(), src.height()) != (p.src_width, p.src_height) {
+                    return Err(Error::size_mismatch(
+                        (p.src_width, p.src_height),
+                        (src.width(), src.height()),
+                    ));
+                }
+                let mut out = GrayImage::zeros(p.dst_width, p.dst_height);
+                remap::rectify(p, src.data(), map, out.data_mut())?;
+                Ok(out)
+            }
+            #[cfg(feature = "gpu")]
+            RemapInner::Gpu(g) => g.rectify(src),
+        }
+    }
+}

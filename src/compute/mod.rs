@@ -1,0 +1,11 @@
+//! The compute layer: the [`Backend`] choice and the dispatch-only [`Engine`], which runs every
+//! kernel either as its CPU twin in [`crate::fallback`] or as its WGSL shader through
+//! [`gpu`] (feature `gpu`).
+
+pub mod backend;
+pub mod engine;
+#[cfg(feature = "gpu")]
+pub mod gpu;
+
+pub use backend::Backend;
+pub use engine::{Engine, IcpNn, Remap};
