@@ -10,7 +10,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use aerograsp::cloud::PointCloud;
+use aerograsp::geometry::PointCloud;
 use aerograsp::stages::clusters as cluster;
 use aerograsp::stages::icp::{self, IcpParams, Rejection};
 use aerograsp::stages::{outliers, plane};
@@ -21,7 +21,7 @@ use nalgebra::{Matrix4, Point3, Rotation3, Unit, Vector3};
 fn tiled(copies: &[(f64, f64)]) -> Vec<[f32; 3]> {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/clouds/parasaurolophus_6700.ply");
-    let base = aerograsp::cloud::io::read_cloud(&path).unwrap_or_else(|e| panic!("{e}"));
+    let base = aerograsp::formats::cloud::read_cloud(&path).unwrap_or_else(|e| panic!("{e}"));
     let pts: Vec<[f64; 3]> = copies
         .iter()
         .flat_map(|&(i, j)| {

@@ -18,7 +18,7 @@ fn load(rel: &str) -> GrayImage {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data")
         .join(rel);
-    aerograsp::io::load_gray(&p).unwrap_or_else(|e| panic!("{e}"))
+    aerograsp::formats::image::load_gray(&p).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// One engine per backend: the CPU always, the GPU when an adapter exists (lavapipe counts: its

@@ -23,9 +23,20 @@ pub enum Error {
         /// What the decoder said.
         message: String,
     },
-    /// A calibration file is malformed or inconsistent.
+    /// A calibration file (Middlebury `calib.txt`, Kalibr / EuRoC `sensor.yaml`) is malformed or
+    /// inconsistent.
     #[error("{path}:{line}: {message}")]
     Calibration {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number, 0 when the problem is not tied to one line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A data file (CSV, JSON) is malformed.
+    #[error("{path}:{line}: {message}")]
+    Parse {
         /// The file.
         path: PathBuf,
         /// 1-based line number, 0 when the problem is not tied to one line.
@@ -118,6 +129,15 @@ impl Error {
     /// An [`Error::Calibration`] for `path` at `line`.
     pub fn calib(path: impl Into<PathBuf>, line: usize, message: impl Into<String>) -> Self {
         Error::Calibration {
+            path: path.into(),
+            line,
+            message: message.into(),
+        }
+    }
+
+    /// An [`Error::Parse`] for `path` at `line`.
+    pub fn parse(path: impl Into<PathBuf>, line: usize, message: impl Into<String>) -> Self {
+        Error::Parse {
             path: path.into(),
             line,
             message: message.into(),

@@ -7,12 +7,10 @@
 //! chosen explicitly with a [`Backend`].
 #![deny(missing_docs)]
 
-pub mod calib;
-pub mod cloud;
 pub mod compute;
-pub mod dataset;
 pub mod error;
-pub mod io;
+pub mod formats;
+pub mod geometry;
 pub mod stages;
 
 pub use aerograsp_fallback as fallback;

@@ -5,11 +5,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use aerograsp::cloud::io::{
+use aerograsp::formats::cloud::{
     parse_pcd, parse_ply, read_cloud, read_pcd, read_ply, write_cloud, write_pcd, write_pcd_ascii,
     write_ply, write_ply_ascii, CloudFormat,
 };
-use aerograsp::cloud::PointCloud;
+use aerograsp::geometry::PointCloud;
 use aerograsp::Error;
 use proptest::prelude::*;
 

@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use aerograsp::cloud::PointCloud;
+use aerograsp::geometry::PointCloud;
 use aerograsp::stages::clusters::{centroid, euclidean_clusters, ClusterParams};
 use aerograsp::stages::outliers::{remove_outliers, OutlierParams};
 use aerograsp::stages::plane::{ransac_plane, remove_indices, PlaneParams};
@@ -503,7 +503,7 @@ fn header<'a>(head: &'a [(String, String)], key: &str) -> &'a str {
 #[test]
 fn library_reader_agrees_with_test_reader() {
     for f in ["bunny.ply", "parasaurolophus_6700.ply", "scene.ply"] {
-        let lib = aerograsp::cloud::io::read_cloud(&data(f)).unwrap();
+        let lib = aerograsp::formats::cloud::read_cloud(&data(f)).unwrap();
         assert_eq!(lib, read_ascii_ply(f), "{f}");
     }
 }

@@ -10,13 +10,14 @@
 
 use std::path::{Path, PathBuf};
 
-use aerograsp::calib::{read_kalibr, PinholeCamera};
-use aerograsp::dataset::{
+use aerograsp::fallback::GrayImage;
+use aerograsp::formats::euroc::{
     pair_frames, read_camera_yaml, read_imu_yaml, read_recording, write_camera_yaml, Frame,
     FramePair, GroundTruth, ImuInfo, ImuSample, ObjectTruth, Orientation, RecordingWriter,
     CAMERA_CSV_HEADER, GROUND_TRUTH_CSV_HEADER, IMU_CSV_HEADER, ORIENTATION_CSV_HEADER,
 };
-use aerograsp::fallback::GrayImage;
+use aerograsp::formats::kalibr::read_kalibr;
+use aerograsp::geometry::PinholeCamera;
 use nalgebra::Matrix4;
 use proptest::prelude::*;
 

@@ -3,7 +3,8 @@
 
 mod common;
 
-use aerograsp::stages::icp::{align, rotation_deg, translation, IcpParams, Rejected, Rejection};
+use aerograsp::geometry::rigid::{rotation_deg, translation};
+use aerograsp::stages::icp::{align, IcpParams, Rejected, Rejection};
 use aerograsp::{Backend, Engine};
 
 /// ICP on the CPU backend.

@@ -3,7 +3,7 @@
 
 mod common;
 
-use aerograsp::calib::read_middlebury;
+use aerograsp::formats::middlebury::read_middlebury;
 use aerograsp::stages::corners::{self, CornerParams};
 use aerograsp::stages::stereo;
 /// The demo's data and parameters, shared with the `aerograsp demo` command.
@@ -14,7 +14,7 @@ use aerograsp::stages::stereo;
 )]
 mod demo_data;
 
-use aerograsp::io::read_pfm;
+use aerograsp::formats::pfm::read_pfm;
 use aerograsp::{Backend, Engine};
 use demo_data::{match_params, score_against};
 

@@ -322,7 +322,7 @@ proptest! {
         let source: Vec<[f32; 3]> = (0..n).map(|i| if i % 5 == 0 && m > 0 { map[i % m] } else { [u() * 1.2 - 0.1, u() * 0.8, u() * 0.4] }).collect();
         let t = common::rigid([1.0, 2.0, 0.5], deg, [0.01, -0.02, 0.005]);
         let grid = aerograsp::fallback::icp_nn::MapGrid::new(&map, max).unwrap();
-        let kp = grid.params(icp::rows_f32(&t), source.len(), max);
+        let kp = grid.params(aerograsp::geometry::rigid::rows_f32(&t), source.len(), max);
         // At most about 300 rounds of dispatches: a search takes up to one step per cell of its
         // shells and per map point.
         let shells = u64::from(2 * kp.max_shell + 1);
@@ -397,7 +397,9 @@ fn real_images_engine_cpu_equals_gpu() {
     }
     let left = common::gray("motorcycle/im0.png");
     let right = common::gray("motorcycle/im1.png");
-    let calib = aerograsp::calib::read_middlebury(&common::data("motorcycle/calib.txt")).unwrap();
+    let calib =
+        aerograsp::formats::middlebury::read_middlebury(&common::data("motorcycle/calib.txt"))
+            .unwrap();
     let corners = corners::detect(&mut cpu, &left, None, &CornerParams::default()).unwrap();
     let mp = aerograsp::stages::stereo::MatchParams {
         min_disparity: 0,
@@ -410,7 +412,7 @@ fn real_images_engine_cpu_equals_gpu() {
     assert_eq!(a, b);
 
     // Rectification of a raw pair with the EuRoC calibration's tables.
-    let cal = aerograsp::calib::StereoCalibration::from_kalibr_pair(
+    let cal = aerograsp::formats::kalibr::read_kalibr_pair(
         &common::data("euroc/cam0_sensor.yaml"),
         &common::data("euroc/cam1_sensor.yaml"),
     )

@@ -2,9 +2,10 @@
 
 use std::path::{Path, PathBuf};
 
-use aerograsp::calib::{
-    read_kalibr, read_middlebury, Calibration, PinholeCamera, RectifiedStereo, StereoCalibration,
-};
+use aerograsp::formats::kalibr::{read_kalibr, read_kalibr_pair};
+use aerograsp::formats::middlebury::read_middlebury;
+use aerograsp::formats::Calibration;
+use aerograsp::geometry::{PinholeCamera, RectifiedStereo, StereoCalibration};
 use aerograsp::Error;
 use aerograsp_fallback::rectify::{rectify, RemapParams, REMAP_FRAC_BITS, REMAP_OUTSIDE};
 use aerograsp_fallback::GrayImage;
@@ -17,7 +18,7 @@ fn data(rel: &str) -> PathBuf {
 }
 
 fn euroc_pair() -> StereoCalibration {
-    StereoCalibration::from_kalibr_pair(
+    read_kalibr_pair(
         &data("euroc/cam0_sensor.yaml"),
         &data("euroc/cam1_sensor.yaml"),
     )
@@ -309,7 +310,7 @@ fn malformed_kalibr_files_name_file_and_line() {
         read_kalibr(&data("euroc/cam0_sensor.yaml")).unwrap()
     );
     // Swapped cameras are refused with the right-hand file named.
-    let err = StereoCalibration::from_kalibr_pair(
+    let err = read_kalibr_pair(
         &data("euroc/cam1_sensor.yaml"),
         &data("euroc/cam0_sensor.yaml"),
     )

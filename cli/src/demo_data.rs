@@ -2,9 +2,10 @@
 //! with its calibration and ground-truth disparities (Scharstein et al., GCPR 2014; as shipped in
 //! scikit-image's data folder). Embedded in the binary so that the demo needs no files.
 
-use aerograsp::calib::{parse_middlebury, RectifiedStereo};
 use aerograsp::fallback::GrayImage;
-use aerograsp::io::{parse_pfm, FloatImage};
+use aerograsp::formats::middlebury::parse_middlebury;
+use aerograsp::formats::pfm::{parse_pfm, FloatImage};
+use aerograsp::geometry::RectifiedStereo;
 use aerograsp::stages::stereo::{MatchParams, StereoMatch};
 use aerograsp::Result;
 
@@ -19,7 +20,7 @@ pub const DISP0_PFM: &[u8] = include_bytes!("../../tests/data/motorcycle/disp0.p
 
 /// Decodes an embedded image to grey.
 pub fn image(bytes: &[u8], name: &str) -> Result<GrayImage> {
-    aerograsp::io::decode_gray(bytes, std::path::Path::new(name))
+    aerograsp::formats::image::decode_gray(bytes, std::path::Path::new(name))
 }
 
 /// The pair's calibration.

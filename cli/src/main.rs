@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use aerograsp::calib::{Calibration, RectifiedStereo};
 use aerograsp::fallback::GrayImage;
+use aerograsp::formats::Calibration;
+use aerograsp::geometry::RectifiedStereo;
 use aerograsp::stages::corners::{self, CornerParams, Roi};
 use aerograsp::stages::rectify::Rectifier;
 use aerograsp::stages::stereo::MatchParams;
@@ -310,7 +311,7 @@ impl CornerArgs {
     fn mask(&self) -> Result<Option<GrayImage>> {
         self.mask
             .as_deref()
-            .map(aerograsp::io::load_gray)
+            .map(aerograsp::formats::image::load_gray)
             .transpose()
     }
 }
@@ -366,8 +367,8 @@ fn emit(mut lines: impl Iterator<Item = String>) -> Result<()> {
 
 fn load_pair(left: &Path, right: &Path) -> Result<(GrayImage, GrayImage)> {
     Ok((
-        aerograsp::io::load_gray(left)?,
-        aerograsp::io::load_gray(right)?,
+        aerograsp::formats::image::load_gray(left)?,
+        aerograsp::formats::image::load_gray(right)?,
     ))
 }
 
@@ -396,7 +397,7 @@ fn run(cli: Cli) -> Result<()> {
             corners,
             backend,
         } => {
-            let img = aerograsp::io::load_gray(&image)?;
+            let img = aerograsp::formats::image::load_gray(&image)?;
             let mask = corners.mask()?;
             let params = corners.params();
             let mut engine = engine(&backend)?;
@@ -445,7 +446,7 @@ fn run(cli: Cli) -> Result<()> {
             mean_k,
             std_dev,
         } => {
-            use aerograsp::cloud::io;
+            use aerograsp::formats::cloud as io;
             use aerograsp::stages::outliers;
             let cloud = io::read_cloud(&input)?;
             let (kept, _) = outliers::remove_outliers(
@@ -470,7 +471,8 @@ fn run(cli: Cli) -> Result<()> {
             leaf,
             backend,
         } => {
-            use aerograsp::cloud::{io, PointCloud};
+            use aerograsp::formats::cloud as io;
+            use aerograsp::geometry::PointCloud;
             let cloud = io::read_cloud(&input)?;
             let mut engine = engine(&backend)?;
             let voxels = engine.voxelize(&cloud.points, leaf)?;
@@ -495,7 +497,7 @@ fn run(cli: Cli) -> Result<()> {
             max_rotation,
             backend,
         } => {
-            use aerograsp::cloud::io;
+            use aerograsp::formats::cloud as io;
             use aerograsp::stages::icp::{IcpParams, Rejection};
             let src = io::read_cloud(&source)?;
             let tgt = io::read_cloud(&target)?;
@@ -541,7 +543,7 @@ fn run(cli: Cli) -> Result<()> {
             inliers,
             outliers,
         } => {
-            use aerograsp::cloud::io;
+            use aerograsp::formats::cloud as io;
             use aerograsp::stages::plane;
             let cloud = io::read_cloud(&input)?;
             let p = plane::PlaneParams {
@@ -574,7 +576,7 @@ fn run(cli: Cli) -> Result<()> {
             min,
             max,
         } => {
-            use aerograsp::cloud::io;
+            use aerograsp::formats::cloud as io;
             use aerograsp::stages::clusters as cluster;
             let cloud = io::read_cloud(&input)?;
             let clusters = cluster::euclidean_clusters(

@@ -128,7 +128,7 @@ fn match_rectifies_a_kalibr_pair() {
             }
         }
         let p = tmp(name);
-        aerograsp::io::save_gray(&wide, &p).unwrap();
+        aerograsp::formats::image::save_gray(&wide, &p).unwrap();
         p.to_string_lossy().into_owned()
     };
     let l = crop("motorcycle/im0.png", "raw_l.png");
@@ -282,7 +282,7 @@ fn simulate_writes_a_recording_the_reader_reads() {
         text.starts_with("scenario street2\nframes 5 per camera, 10 images\n"),
         "{text}"
     );
-    let rec = aerograsp::dataset::read_recording(&out).unwrap();
+    let rec = aerograsp::formats::euroc::read_recording(&out).unwrap();
     assert_eq!((rec.cam0.frames.len(), rec.cam1.frames.len()), (5, 5));
     assert_eq!(rec.objects.len(), 16);
     assert!(rec.imu.is_some() && !rec.ground_truth.is_empty());

@@ -60,7 +60,10 @@ fn voxel_writes_as_many_points_as_pcl() {
         .parse()
         .unwrap();
     assert_eq!(text.trim(), format!("voxels {pcl}"));
-    assert_eq!(aerograsp::cloud::io::read_cloud(&out).unwrap().len(), pcl);
+    assert_eq!(
+        aerograsp::formats::cloud::read_cloud(&out).unwrap().len(),
+        pcl
+    );
 }
 
 #[test]
@@ -101,8 +104,8 @@ fn icp_prints_the_transform_and_recovers_pcls_case() {
     let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
     let err = got * truth;
     assert!(
-        aerograsp::stages::icp::translation(&err) < 1e-3
-            && aerograsp::stages::icp::rotation_deg(&err) < 0.1,
+        aerograsp::geometry::rigid::translation(&err) < 1e-3
+            && aerograsp::geometry::rigid::rotation_deg(&err) < 0.1,
         "{got}"
     );
     assert!(lines[1].starts_with("fitness "));
@@ -153,7 +156,10 @@ fn plane_then_cluster_finds_the_three_bunnies() {
         .parse()
         .unwrap();
     assert!(n.abs_diff(pcl) as f64 <= 0.01 * pcl as f64, "{n} vs {pcl}");
-    assert_eq!(aerograsp::cloud::io::read_cloud(&inl).unwrap().len(), n);
+    assert_eq!(
+        aerograsp::formats::cloud::read_cloud(&inl).unwrap().len(),
+        n
+    );
 
     let dir = tmp("clusters");
     let text = stdout(&run(&[
@@ -176,7 +182,7 @@ fn plane_then_cluster_finds_the_three_bunnies() {
         assert_eq!(r[0] as usize, i);
         let file = dir.join(format!("cluster_{i:03}.ply"));
         assert_eq!(
-            aerograsp::cloud::io::read_cloud(&file).unwrap().len(),
+            aerograsp::formats::cloud::read_cloud(&file).unwrap().len(),
             r[1] as usize
         );
     }

@@ -1,5 +1,5 @@
 //! Scenario simulator: synthetic recordings of the paper's four test scenarios (Ramon Soria et
-//! al., Sensors 2016, Section 3 and Table 1), written in the EuRoC layout of [`aerograsp::dataset`].
+//! al., Sensors 2016, Section 3 and Table 1), written in the EuRoC layout of [`aerograsp::formats::euroc`].
 //!
 //! | scenario | location | movement | floor |
 //! | --- | --- | --- | --- |
@@ -67,12 +67,12 @@ use std::time::Instant;
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
-use aerograsp::calib::{PinholeCamera, RectifiedStereo};
-use aerograsp::dataset::{
+use aerograsp::fallback::GrayImage;
+use aerograsp::formats::euroc::{
     GroundTruth, ImuInfo, ImuSample, ObjectTruth, Orientation, RecordingWriter,
 };
-use aerograsp::fallback::GrayImage;
-use aerograsp::io::FloatImage;
+use aerograsp::formats::pfm::FloatImage;
+use aerograsp::geometry::{PinholeCamera, RectifiedStereo};
 use aerograsp::{Error, Result};
 
 pub use render::RenderOptions;
@@ -440,7 +440,7 @@ fn load_skins(dir: Option<&Path>) -> Result<Vec<Photo>> {
     }
     paths
         .iter()
-        .map(|p| Ok(Photo::from_gray(&aerograsp::io::load_gray(p)?)))
+        .map(|p| Ok(Photo::from_gray(&aerograsp::formats::image::load_gray(p)?)))
         .collect()
 }
 
@@ -517,7 +517,7 @@ impl Simulator {
         let mut floor_rng = SplitMix64::stream(seed, 1);
         let floor = match &params.floor_texture {
             Some(path) => {
-                let p = Photo::from_gray(&aerograsp::io::load_gray(path)?);
+                let p = Photo::from_gray(&aerograsp::formats::image::load_gray(path)?);
                 Floor::Tiled(world::photo_floor(&p, 0.001, 1.0, 0.0))
             }
             None => match params.scenario {
@@ -861,7 +861,7 @@ impl Simulator {
 
 /// Simulates `params` and writes the recording to `out` (which must not hold a `mav0/` yet):
 /// both cameras' frames and `sensor.yaml`, the IMU's samples, `sensor.yaml` and orientation
-/// estimates, the ground-truth states and the objects (see [`aerograsp::dataset`] for the layout).
+/// estimates, the ground-truth states and the objects (see [`aerograsp::formats::euroc`] for the layout).
 /// Rendering uses every core; PNG encoding overlaps it on a writer thread.
 pub fn simulate(params: &SimParams, out: &Path) -> Result<SimReport> {
     let start = Instant::now();

@@ -50,7 +50,7 @@ impl Photo {
 
     /// Decodes an embedded image.
     pub fn decode(bytes: &[u8], name: &str) -> Result<Photo> {
-        Ok(Photo::from_gray(&aerograsp::io::decode_gray(
+        Ok(Photo::from_gray(&aerograsp::formats::image::decode_gray(
             bytes,
             Path::new(name),
         )?))

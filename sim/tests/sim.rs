@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use aerograsp::calib::RectifiedStereo;
-use aerograsp::dataset::{read_recording, GroundTruth, Recording};
+use aerograsp::formats::euroc::{read_recording, GroundTruth, Recording};
+use aerograsp::geometry::RectifiedStereo;
 use aerograsp::stages::corners::{self, CornerParams};
 use aerograsp::stages::stereo::{self, MatchParams};
 use aerograsp::{Backend, Engine};
@@ -348,14 +348,14 @@ fn custom_skins_and_floor_replace_the_built_in_ones() {
             checker.data_mut()[y * 64 + x] = if (x / 8 + y / 8) % 2 == 0 { 30 } else { 220 };
         }
     }
-    aerograsp::io::save_gray(&checker, &skins.join("checker.png")).unwrap();
+    aerograsp::formats::image::save_gray(&checker, &skins.join("checker.png")).unwrap();
     std::fs::write(skins.join("notes.txt"), "not an image").unwrap();
     let mut stripes = aerograsp::fallback::GrayImage::zeros(128, 128);
     for (i, p) in stripes.data_mut().iter_mut().enumerate() {
         *p = if (i % 128) / 16 % 2 == 0 { 60 } else { 200 };
     }
     let floor = dir.join("floor.png");
-    aerograsp::io::save_gray(&stripes, &floor).unwrap();
+    aerograsp::formats::image::save_gray(&stripes, &floor).unwrap();
 
     let base = SimParams::new(Scenario::Street1);
     let custom = SimParams {

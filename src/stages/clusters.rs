@@ -8,7 +8,7 @@
 use std::collections::VecDeque;
 
 use super::search::KdTree;
-use crate::cloud::PointCloud;
+use crate::geometry::PointCloud;
 use crate::{Error, Result};
 
 /// Parameters of [`euclidean_clusters`].

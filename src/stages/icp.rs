@@ -2,10 +2,11 @@
 //! `icp_nn` kernel on either backend, the rigid fit by SVD, PCL-style convergence and fitness,
 //! and rejection of a result that moved too far from the EKF's guess.
 
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{Matrix4, Vector3};
 
 use crate::compute::Engine;
 use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NO_MATCH};
+use crate::geometry::rigid::{rigid_fit, rotation_deg, rows_f32, translation};
 use crate::{Error, Result};
 
 /// When to reject an alignment (paper Appendix A). `f64::INFINITY` disables a test.
@@ -126,53 +127,6 @@ pub struct IcpResult {
     pub correspondences: usize,
     /// Why the result must not be used, if it must not.
     pub rejected: Option<Rejected>,
-}
-
-/// The 3x4 `f32` rows the kernel takes.
-pub fn rows_f32(t: &Matrix4<f64>) -> [[f32; 4]; 3] {
-    let mut r = [[0f32; 4]; 3];
-    for (i, row) in r.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = t[(i, j)] as f32;
-        }
-    }
-    r
-}
-
-/// The rigid transform minimising `Σ |R s_i + t − m_i|²` (Kabsch / Umeyama without scale).
-pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Matrix4<f64>> {
-    if pairs.len() < 3 {
-        return None;
-    }
-    let n = pairs.len() as f64;
-    let cs = pairs.iter().fold(Vector3::zeros(), |a, (s, _)| a + s) / n;
-    let cm = pairs.iter().fold(Vector3::zeros(), |a, (_, m)| a + m) / n;
-    let h = pairs.iter().fold(Matrix3::zeros(), |a, (s, m)| {
-        a + (s - cs) * (m - cm).transpose()
-    });
-    let svd = h.svd(true, true);
-    let (u, vt) = (svd.u?, svd.v_t?);
-    let mut d = Matrix3::identity();
-    if (vt.transpose() * u.transpose()).determinant() < 0.0 {
-        d[(2, 2)] = -1.0;
-    }
-    let r = vt.transpose() * d * u.transpose();
-    let t = cm - r * cs;
-    let mut out = Matrix4::identity();
-    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    out.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
-    Some(out)
-}
-
-/// Rotation angle of a transform, degrees.
-pub fn rotation_deg(t: &Matrix4<f64>) -> f64 {
-    let tr = t[(0, 0)] + t[(1, 1)] + t[(2, 2)];
-    ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
-}
-
-/// Translation length of a transform.
-pub fn translation(t: &Matrix4<f64>) -> f64 {
-    Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]).norm()
 }
 
 /// Point-to-point ICP of `source` to `map` from `init` (source → map), with the `icp_nn`

@@ -7,7 +7,7 @@
 //! sigma`.
 
 use super::search::KdTree;
-use crate::cloud::PointCloud;
+use crate::geometry::PointCloud;
 use crate::{Error, Result};
 
 /// Parameters of [`remove_outliers`].

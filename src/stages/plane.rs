@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
-use crate::cloud::PointCloud;
+use crate::geometry::PointCloud;
 use crate::{Error, Result};
 
 /// Parameters of [`ransac_plane`].

@@ -1,9 +1,9 @@
 //! Rectification of raw stereo pairs: the two remap tables of a [`Rectification`] held by the
 //! [`Engine`]'s backend and applied to every frame with the `rectify` kernel.
 
-use crate::calib::Rectification;
 use crate::compute::{Engine, Remap};
 use crate::fallback::GrayImage;
+use crate::geometry::Rectification;
 use crate::{Error, Result};
 
 /// Remaps raw stereo pairs into rectified ones.

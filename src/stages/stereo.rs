@@ -2,10 +2,10 @@
 //! 2.3): parameters, and [`match_corners`], which runs the `epipolar_ssd` kernel on the
 //! [`Engine`]'s backend and finishes its integer results on the host, identically for both.
 
-use crate::calib::RectifiedStereo;
 use crate::compute::Engine;
 use crate::fallback::epipolar_ssd::{self as ssd, SsdMatch, SsdParams, SsdPoint};
 use crate::fallback::GrayImage;
+use crate::geometry::RectifiedStereo;
 use crate::stages::corners::Corner;
 use crate::{Error, Result};
 

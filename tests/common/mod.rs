@@ -15,7 +15,7 @@ pub fn data(rel: &str) -> PathBuf {
 
 /// Loads a grey test image.
 pub fn gray(rel: &str) -> GrayImage {
-    aerograsp::io::load_gray(&data(rel)).unwrap()
+    aerograsp::formats::image::load_gray(&data(rel)).unwrap()
 }
 
 /// Reads an `x,y` CSV with a header.

@@ -31,20 +31,21 @@
 //! be sorted by time (equal timestamps allowed). Errors name the file and, for text files, the
 //! 1-based line.
 
-mod text;
 mod writer;
 
 use std::path::{Path, PathBuf};
 
 use nalgebra::Matrix4;
 
-use crate::calib::{read_kalibr, PinholeCamera};
 use crate::fallback::GrayImage;
+use crate::formats::kalibr::parse_kalibr_yaml;
+use crate::formats::yaml::{t_bs_block, Yaml};
+use crate::geometry::PinholeCamera;
 use crate::{Error, Result};
 
 pub use writer::RecordingWriter;
 
-use text::{csv_numbers, csv_rows, csv_time, fmt_f64, fmt_rate, t_bs_block, Yaml};
+use crate::formats::text::{csv_numbers, csv_rows, csv_time, fmt_f64, fmt_rate};
 
 /// The header line of a camera's `data.csv`, exactly as EuRoC writes it.
 pub const CAMERA_CSV_HEADER: &str = "#timestamp [ns],filename";
@@ -241,7 +242,7 @@ impl Recording {
         Ok(self.data_dir(cam)?.join(&frame.path))
     }
 
-    /// Loads frame `index` of camera `cam` as 8-bit grey ([`crate::io::load_gray`]).
+    /// Loads frame `index` of camera `cam` as 8-bit grey ([`crate::formats::image::load_gray`]).
     pub fn load_frame(&self, cam: usize, index: usize) -> Result<GrayImage> {
         let camera = self.camera(cam)?;
         let frame = camera.frames.get(index).ok_or_else(|| {
@@ -253,7 +254,7 @@ impl Recording {
                 ),
             )
         })?;
-        crate::io::load_gray(&self.frame_path(cam, frame)?)
+        crate::formats::image::load_gray(&self.frame_path(cam, frame)?)
     }
 }
 
@@ -323,13 +324,12 @@ fn read_camera(dir: &Path) -> Result<Camera> {
     })
 }
 
-/// Reads a camera `sensor.yaml`: the camera as [`read_kalibr`] reads it, and `rate_hz`
+/// Reads a camera `sensor.yaml`: the camera as [`crate::formats::kalibr::read_kalibr`] reads it, and `rate_hz`
 /// (hertz, required, positive).
 pub fn read_camera_yaml(path: &Path) -> Result<(PinholeCamera, f64)> {
-    let sensor = read_kalibr(path)?;
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let rate_hz = Yaml::parse(path, &text)?.number("rate_hz", true)?;
-    Ok((sensor, rate_hz))
+    let doc = Yaml::parse(path, &text)?;
+    Ok((parse_kalibr_yaml(path, &doc)?, doc.number("rate_hz", true)?))
 }
 
 /// Writes a camera `sensor.yaml` in EuRoC's layout (the same keys, order, comments and number
@@ -376,15 +376,7 @@ pub fn write_camera_yaml(
 pub fn read_imu_yaml(path: &Path) -> Result<ImuInfo> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let doc = Yaml::parse(path, &text)?;
-    if let Some((sensor_type, line)) = doc.optional_scalar("sensor_type")? {
-        if sensor_type != "imu" {
-            return Err(Error::calib(
-                path,
-                line,
-                format!("sensor_type is {sensor_type:?}, expected \"imu\""),
-            ));
-        }
-    }
+    doc.sensor_type("imu")?;
     Ok(ImuInfo {
         t_bs: doc.t_bs()?,
         rate_hz: doc.number("rate_hz", true)?,
@@ -435,7 +427,7 @@ fn parse_frames(path: &Path, text: &str) -> Result<Vec<Frame>> {
         let t_ns = csv_time(path, &row, 0, CAMERA_COLUMNS[0], prev)?;
         let name = row.fields[1];
         if name.is_empty() {
-            return Err(Error::calib(path, row.line, "filename: empty"));
+            return Err(Error::parse(path, row.line, "filename: empty"));
         }
         frames.push(Frame {
             t_ns,
@@ -491,7 +483,7 @@ fn parse_objects(path: &Path, text: &str) -> Result<Vec<ObjectTruth>> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     serde_json::from_str::<ObjectsFile>(text)
         .map(|f| f.objects)
-        .map_err(|e| Error::calib(path, e.line(), e.to_string()))
+        .map_err(|e| Error::parse(path, e.line(), e.to_string()))
 }
 
 /// A left frame and the right frame captured nearest to it (see [`pair_frames`]).

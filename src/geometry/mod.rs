@@ -1,6 +1,14 @@
-//! Point clouds and their file I/O.
+//! Geometry shared by the stages and the formats: camera models, the rectified stereo pair,
+//! rectification maths, rigid transforms and point clouds.
 
-pub mod io;
+pub mod camera;
+pub mod rectification;
+pub mod rigid;
+pub mod stereo;
+
+pub use camera::PinholeCamera;
+pub use rectification::{Rectification, StereoCalibration};
+pub use stereo::RectifiedStereo;
 
 /// A point cloud: positions as `f32` triples, as PCL and PLY store them. Units are the data's
 /// (aerograsp itself works in metres; frames are named where clouds are produced).

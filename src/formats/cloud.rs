@@ -21,7 +21,7 @@ use std::io::Write as _;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use super::PointCloud;
+use crate::geometry::PointCloud;
 use crate::{Error, Result};
 
 /// The point-cloud file formats, chosen by file extension.

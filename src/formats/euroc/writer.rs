@@ -4,16 +4,16 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::calib::PinholeCamera;
 use crate::fallback::GrayImage;
+use crate::geometry::PinholeCamera;
 use crate::{Error, Result};
 
-use super::text::fmt_f64;
 use super::{
     cam_name, read_camera_yaml, read_imu_yaml, write_camera_yaml, write_imu_yaml, GroundTruth,
     ImuInfo, ImuSample, ObjectTruth, Orientation, CAMERA_CSV_HEADER, GROUND_TRUTH_CSV_HEADER,
     IMU_CSV_HEADER, ORIENTATION_CSV_HEADER,
 };
+use crate::formats::text::fmt_f64;
 
 /// A buffered CSV file whose rows are sorted by time.
 struct Csv {
@@ -237,7 +237,7 @@ impl RecordingWriter {
         }
         stream.csv.check_time(t_ns, true)?;
         let file = format!("{t_ns}.png");
-        crate::io::save_gray(img, &stream.data_dir.join(&file))?;
+        crate::formats::image::save_gray(img, &stream.data_dir.join(&file))?;
         stream.csv.write_line(&format!("{t_ns},{file}"))?;
         stream.csv.last_t = Some(t_ns);
         Ok(())

@@ -1,0 +1,73 @@
+//! File formats, apart from the computation: they are used by the CLI, the simulator and
+//! dataset replay, never by [`crate::compute`] or [`crate::stages`].
+//!
+//! - [`yaml`]: the one YAML reader (sensor calibrations);
+//! - [`middlebury`], [`kalibr`]: stereo calibrations, and [`Calibration`], either of them;
+//! - [`image`], [`pfm`]: images and float maps;
+//! - [`cloud`]: PLY and PCD point clouds;
+//! - [`euroc`]: EuRoC MAV recordings.
+
+pub mod cloud;
+pub mod euroc;
+pub mod image;
+pub mod kalibr;
+pub mod middlebury;
+pub mod pfm;
+pub(crate) mod text;
+pub mod yaml;
+
+use std::path::Path;
+
+use crate::geometry::{RectifiedStereo, StereoCalibration};
+use crate::{Error, Result};
+
+/// A finite number, or an error naming the file, the line and `what`.
+pub(crate) fn parse_f64(path: &Path, line: usize, what: &str, text: &str) -> Result<f64> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(Error::calib(
+            path,
+            line,
+            format!("{what}: {text:?} is not a finite number"),
+        )),
+        Err(_) => Err(Error::calib(
+            path,
+            line,
+            format!("{what}: {text:?} is not a number"),
+        )),
+    }
+}
+
+/// A positive integer, or an error naming the file, the line and `what`.
+pub(crate) fn parse_u32_positive(path: &Path, line: usize, what: &str, text: &str) -> Result<u32> {
+    match text.trim().parse::<u32>() {
+        Ok(v) if v > 0 => Ok(v),
+        _ => Err(Error::calib(
+            path,
+            line,
+            format!("{what}: {text:?} is not a positive integer"),
+        )),
+    }
+}
+
+/// A stereo calibration as the pipeline receives it.
+#[expect(clippy::large_enum_variant, reason = "loaded once per run")]
+#[derive(Clone, Debug, PartialEq)]
+pub enum Calibration {
+    /// The images are already rectified (Middlebury `calib.txt`).
+    Rectified(RectifiedStereo),
+    /// Raw cameras that still need rectification (two EuRoC / Kalibr `sensor.yaml` files).
+    Stereo(StereoCalibration),
+}
+
+impl Calibration {
+    /// Loads a calibration: with `right_calib`, `calib` and `right_calib` are the left and right
+    /// cameras' Kalibr `sensor.yaml` files ([`kalibr::read_kalibr_pair`]); without it,
+    /// `calib` is a Middlebury `calib.txt` ([`middlebury::read_middlebury`]).
+    pub fn load(calib: &Path, right_calib: Option<&Path>) -> Result<Calibration> {
+        match right_calib {
+            Some(right) => Ok(Calibration::Stereo(kalibr::read_kalibr_pair(calib, right)?)),
+            None => Ok(Calibration::Rectified(middlebury::read_middlebury(calib)?)),
+        }
+    }
+}
