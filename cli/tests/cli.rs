@@ -308,3 +308,60 @@ fn simulate_writes_a_recording_the_reader_reads() {
         &["mars"],
     );
 }
+
+/// The `[default: X]` that `aerograsp COMMAND --help` shows for `--option`.
+fn help_default(command: &str, option: &str) -> String {
+    let out = run(&[command, "--help"]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with(&format!("--{option} ")))
+        .unwrap_or_else(|| panic!("--{option} not in {command} --help:\n{text}"));
+    let start = line.find("[default: ").expect("a default") + "[default: ".len();
+    line[start..line.len() - 1].to_string()
+}
+
+#[test]
+fn help_shows_the_library_defaults() {
+    use aerograsp::stages::{clusters, corners, icp, outliers, plane, stereo};
+    let cp = corners::CornerParams::default();
+    let mp = stereo::MatchParams::default();
+    let pp = plane::PlaneParams::default();
+    let ip = icp::IcpParams::default();
+    let op = outliers::OutlierParams::default();
+    let kp = clusters::ClusterParams::default();
+    let cases: Vec<(&str, &str, String)> = vec![
+        ("corners", "max-corners", cp.max_corners.to_string()),
+        ("corners", "quality", cp.quality.to_string()),
+        ("corners", "min-distance", cp.min_distance.to_string()),
+        ("corners", "block-size", cp.block_size.to_string()),
+        ("match", "min-disparity", mp.min_disparity.to_string()),
+        ("match", "max-disparity", mp.max_disparity.to_string()),
+        ("match", "template", mp.template.to_string()),
+        ("match", "max-score", mp.max_score.to_string()),
+        ("match", "uniqueness", mp.uniqueness.to_string()),
+        ("match", "lr-tolerance", mp.lr_tolerance.to_string()),
+        ("match", "max-depth", mp.max_depth.to_string()),
+        ("plane", "threshold", pp.threshold.to_string()),
+        ("plane", "iterations", pp.iterations.to_string()),
+        ("plane", "seed", pp.seed.to_string()),
+        ("plane", "angle", pp.angle_tolerance_deg.to_string()),
+        (
+            "icp",
+            "max-correspondence",
+            ip.max_correspondence.to_string(),
+        ),
+        ("icp", "iterations", ip.iterations.to_string()),
+        ("icp", "epsilon", ip.epsilon.to_string()),
+        ("outliers", "mean-k", op.mean_k.to_string()),
+        ("outliers", "std-dev", op.std_dev_mul.to_string()),
+        ("cluster", "tolerance", kp.tolerance.to_string()),
+        ("cluster", "min", kp.min_size.to_string()),
+        ("cluster", "max", kp.max_size.to_string()),
+    ];
+    for (command, option, want) in cases {
+        assert_eq!(help_default(command, option), want, "{command} --{option}");
+    }
+    // The plane angle once differed (15 in the CLI, 10 in the library).
+    assert_eq!(help_default("plane", "angle"), "10");
+}

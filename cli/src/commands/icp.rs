@@ -1,0 +1,84 @@
+//! `aerograsp icp`.
+
+use std::path::PathBuf;
+
+use aerograsp::formats::cloud::read_cloud;
+use aerograsp::stages::icp::{self, IcpParams, Rejection};
+use aerograsp::Result;
+use clap::Args;
+
+use crate::common::{emit, BackendArg};
+
+/// Arguments of `icp`; defaults from [`IcpParams::default`] (no rejection unless asked).
+#[derive(Args, Debug)]
+pub struct IcpArgs {
+    /// Cloud to move, `.ply` or `.pcd`.
+    source: PathBuf,
+    /// Cloud to align to, `.ply` or `.pcd`.
+    target: PathBuf,
+    /// Largest correspondence distance, cloud units.
+    #[arg(long, default_value_t = IcpParams::default().max_correspondence)]
+    max_correspondence: f64,
+    /// Largest number of iterations.
+    #[arg(long, default_value_t = IcpParams::default().iterations)]
+    iterations: usize,
+    /// Convergence: squared translation of an iteration at most this.
+    #[arg(long, default_value_t = IcpParams::default().epsilon)]
+    epsilon: f64,
+    /// Initial guess, 16 numbers row-major.
+    #[arg(
+        long,
+        num_args = 16,
+        allow_negative_numbers = true,
+        value_delimiter = ' '
+    )]
+    init: Option<Vec<f64>>,
+    /// Reject when the fitness score exceeds this (cloud units²).
+    #[arg(long)]
+    max_fitness: Option<f64>,
+    /// Reject when the result is farther than this from the guess (cloud units).
+    #[arg(long)]
+    max_translation: Option<f64>,
+    /// Reject when the result turns more than this from the guess (degrees).
+    #[arg(long)]
+    max_rotation: Option<f64>,
+    #[command(flatten)]
+    backend: BackendArg,
+}
+
+/// Prints the transform, `fitness`, `iterations`, `converged` and `rejected REASON` if any.
+pub fn run(a: IcpArgs) -> Result<()> {
+    let src = read_cloud(&a.source)?;
+    let tgt = read_cloud(&a.target)?;
+    let init = match &a.init {
+        Some(v) => nalgebra::Matrix4::from_row_slice(v),
+        None => nalgebra::Matrix4::identity(),
+    };
+    let none = IcpParams::default().rejection;
+    let params = IcpParams {
+        max_correspondence: a.max_correspondence,
+        iterations: a.iterations,
+        epsilon: a.epsilon,
+        rejection: Rejection {
+            max_fitness: a.max_fitness.unwrap_or(none.max_fitness),
+            max_translation: a.max_translation.unwrap_or(none.max_translation),
+            max_rotation_deg: a.max_rotation.unwrap_or(none.max_rotation_deg),
+        },
+    };
+    let mut engine = a.backend.engine()?;
+    let r = icp::align(&mut engine, &src.points, &tgt.points, &init, &params)?;
+    let m: Vec<String> = (0..4)
+        .flat_map(|i| (0..4).map(move |j| (i, j)))
+        .map(|(i, j)| format!("{:.9}", r.transform[(i, j)]))
+        .collect();
+    let mut lines = vec![
+        m.join(" "),
+        format!("fitness {:.9e}", r.fitness),
+        format!("iterations {}", r.iterations),
+        format!("converged {}", r.converged),
+    ];
+    if let Some(why) = r.rejected {
+        lines.push(format!("rejected {why}"));
+    }
+    emit(lines.into_iter())
+}

@@ -1,0 +1,43 @@
+//! `aerograsp outliers`.
+
+use std::path::PathBuf;
+
+use aerograsp::formats::cloud::{read_cloud, write_cloud};
+use aerograsp::stages::outliers::{remove_outliers, OutlierParams};
+use aerograsp::Result;
+use clap::Args;
+
+use crate::common::emit;
+
+/// Arguments of `outliers`; defaults from [`OutlierParams::default`].
+#[derive(Args, Debug)]
+pub struct OutliersArgs {
+    /// Input cloud, `.ply` or `.pcd`.
+    input: PathBuf,
+    /// Output cloud, `.ply` or `.pcd`.
+    output: PathBuf,
+    /// Neighbours whose mean distance is measured per point.
+    #[arg(long, default_value_t = OutlierParams::default().mean_k)]
+    mean_k: usize,
+    /// Points farther than mean + std-dev · σ are removed.
+    #[arg(long, default_value_t = OutlierParams::default().std_dev_mul)]
+    std_dev: f64,
+}
+
+/// Writes the kept points and prints `kept N` and `removed M`.
+pub fn run(a: OutliersArgs) -> Result<()> {
+    let cloud = read_cloud(&a.input)?;
+    let params = OutlierParams {
+        mean_k: a.mean_k,
+        std_dev_mul: a.std_dev,
+    };
+    let (kept, _) = remove_outliers(&cloud, &params)?;
+    write_cloud(&kept, &a.output)?;
+    emit(
+        [
+            format!("kept {}", kept.len()),
+            format!("removed {}", cloud.len() - kept.len()),
+        ]
+        .into_iter(),
+    )
+}
