@@ -3,7 +3,7 @@
 //!
 //! Numbers are compared exactly (`==`, and bit for bit where stated): the writer prints every
 //! `f64` with the shortest text that parses back to the same value.
-#![allow(
+#![expect(
     clippy::excessive_precision,
     reason = "EuRoC's rows are quoted digit for digit"
 )]

@@ -33,11 +33,6 @@
 //! in gallivm). A kernel whose invocation loops over disparities × template² therefore returned
 //! cut-short searches at large ranges. Here an invocation loops at most `(2·half + 1)² + 15`
 //! times (a cost) or `2 · 1024` times (a row scan), whatever the parameters.
-#![allow(
-    clippy::needless_range_loop,
-    reason = "keeps the code easily comparable to shaders/epipolar_ssd.wgsl"
-)]
-
 use crate::KernelError;
 
 /// Accepted match.

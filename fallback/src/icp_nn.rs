@@ -13,11 +13,6 @@
 //! `a * b + c` may round a transformed coordinate differently, which can only change the answer
 //! when two map points are at (nearly) the same distance or one sits at the distance limit. The
 //! parity test proves every difference is such a near-tie and counts them.
-#![allow(
-    clippy::needless_range_loop,
-    reason = "keeps the code easily comparable to shaders/icp_nn.wgsl"
-)]
-
 use crate::KernelError;
 
 /// No correspondence within the distance.

@@ -19,7 +19,7 @@
 //! list does not depend on the device. The score differs from OpenCV's eigenvalue only by the
 //! constant factor `2 / scale²` (scale = `1 / (4 · block_size · 255)`) and the rounding of the
 //! square root, which only reorders near-ties.
-#![allow(
+#![expect(
     clippy::needless_range_loop,
     reason = "keeps the code easily comparable to shaders/shi_tomasi.wgsl"
 )]

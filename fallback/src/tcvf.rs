@@ -5,7 +5,7 @@
 //! over the intersection of their bounding boxes (a voxel outside it cannot be in all clouds);
 //! then every voxel of the smallest cloud is tested against all `k` bitsets: an occupancy AND, cost
 //! `O(n·k)` for `n` voxels of the smallest cloud (plus `O(total)` to mark). Pure integer work.
-#![allow(
+#![expect(
     clippy::needless_range_loop,
     reason = "keeps the code easily comparable to shaders/tcvf.wgsl"
 )]

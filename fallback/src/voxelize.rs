@@ -18,7 +18,7 @@
 //!
 //! WGSL rounds `f32` multiplication correctly, and a lone product cannot be contracted into a
 //! fused multiply-add, so `q` is the same on every GPU and on the CPU.
-#![allow(
+#![expect(
     clippy::needless_range_loop,
     reason = "keeps the code easily comparable to shaders/voxelize.wgsl"
 )]

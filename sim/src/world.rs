@@ -711,7 +711,10 @@ impl World {
     /// `pixel_angle` is the angular size of a pixel (1 / focal, radians). Without `shade` only
     /// `t` is computed.
     #[inline]
-    #[allow(clippy::too_many_arguments)]
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the renderer's inner loop passes the ray, its column, both candidate lists, the pixel angle and the shading switch per call"
+    )]
     pub fn cast(
         &self,
         o: &Vector3<f64>,

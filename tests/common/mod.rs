@@ -1,5 +1,8 @@
 //! Helpers shared by the integration tests.
-#![allow(dead_code, reason = "each test binary uses a different subset")]
+#![allow(
+    dead_code,
+    reason = "each test binary uses a different subset (an expect would fail in the binaries that use all of it)"
+)]
 
 use std::path::PathBuf;
 

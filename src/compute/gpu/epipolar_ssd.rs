@@ -5,7 +5,7 @@
 //! (`points × disparities × 4` bytes) fit one storage binding and its points one dispatch
 //! dimension; usually the whole frame is one chunk.
 
-use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext};
+use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext, Kernel};
 use crate::fallback::epipolar_ssd::{self as es, SsdMatch, SsdParams, SsdPoint};
 use crate::fallback::GrayImage;
 use crate::{Error, Result};
@@ -19,6 +19,7 @@ const ENTRIES: [&str; 4] = [
 ];
 const MATCH_BYTES: u64 = std::mem::size_of::<SsdMatch>() as u64;
 
+#[derive(Debug)]
 struct Buffers {
     pixels: usize,
     /// Points per chunk.
@@ -36,28 +37,18 @@ struct Buffers {
 
 /// GPU epipolar matcher: the four passes of [`aerograsp_fallback::epipolar_ssd`], the same
 /// results as [`aerograsp_fallback::epipolar_ssd::epipolar_ssd`].
+#[derive(Debug)]
 pub struct GpuEpipolarSsd {
-    ctx: GpuContext,
-    pipelines: Vec<wgpu::ComputePipeline>,
+    k: Kernel,
     buffers: Option<Buffers>,
     raw: Vec<SsdMatch>,
-}
-
-impl std::fmt::Debug for GpuEpipolarSsd {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuEpipolarSsd")
-            .field("adapter", &self.ctx.adapter_name())
-            .finish()
-    }
 }
 
 impl GpuEpipolarSsd {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let pipelines = ctx.pipeline(KERNEL, shaders::EPIPOLAR_SSD, &ENTRIES)?;
         Ok(Self {
-            ctx: ctx.clone(),
-            pipelines,
+            k: Kernel::new(ctx, KERNEL, shaders::EPIPOLAR_SSD, &ENTRIES)?,
             buffers: None,
             raw: Vec::new(),
         })
@@ -66,15 +57,15 @@ impl GpuEpipolarSsd {
     /// Points per chunk for `points` points and rows of `disparities` costs: as many as one
     /// binding and one dispatch dimension hold.
     fn chunk_size(&self, points: usize, disparities: usize) -> Result<usize> {
-        let l = self.ctx.limits();
+        let l = self.k.ctx.limits();
         let row = disparities as u64 * 4;
         let fit = (l.max_alloc() / row)
             .min(l.max_alloc() / MATCH_BYTES)
             .min(u64::from(l.max_groups));
         if fit == 0 {
-            return Err(self.ctx.limit_error(KERNEL, "one cost row", row));
+            return Err(self.k.ctx.limit_error(KERNEL, "one cost row", row));
         }
-        self.ctx.check_groups(
+        self.k.ctx.check_groups(
             KERNEL,
             "workgroups per cost row",
             groups(disparities as u32, 64),
@@ -83,7 +74,7 @@ impl GpuEpipolarSsd {
     }
 
     fn alloc(&self, pixels: usize, chunk: usize, disparities: usize) -> Result<Buffers> {
-        let ctx = &self.ctx;
+        let ctx = &self.k.ctx;
         let image_bytes = pixels.div_ceil(4) as u64 * 4;
         ctx.check_binding(KERNEL, "an image", image_bytes)?;
         let params = ctx.uniform("ssd params", &<SsdParams as bytemuck::Zeroable>::zeroed());
@@ -93,11 +84,9 @@ impl GpuEpipolarSsd {
         let matches = ctx.storage("matches", chunk as u64 * MATCH_BYTES);
         let costs = ctx.storage("costs", chunk as u64 * disparities as u64 * 4);
         let staging = ctx.staging("matches staging", chunk as u64 * MATCH_BYTES);
-        let p = &self.pipelines;
         let groups = [
-            ctx.bind(
-                ENTRIES[0],
-                &p[0],
+            self.k.bind(
+                0,
                 &[
                     (0, &params),
                     (1, &left),
@@ -106,14 +95,10 @@ impl GpuEpipolarSsd {
                     (5, &costs),
                 ],
             ),
-            ctx.bind(
-                ENTRIES[1],
-                &p[1],
-                &[(0, &params), (3, &pts), (4, &matches), (5, &costs)],
-            ),
-            ctx.bind(
-                ENTRIES[2],
-                &p[2],
+            self.k
+                .bind(1, &[(0, &params), (3, &pts), (4, &matches), (5, &costs)]),
+            self.k.bind(
+                2,
                 &[
                     (0, &params),
                     (1, &left),
@@ -123,11 +108,8 @@ impl GpuEpipolarSsd {
                     (5, &costs),
                 ],
             ),
-            ctx.bind(
-                ENTRIES[3],
-                &p[3],
-                &[(0, &params), (3, &pts), (4, &matches), (5, &costs)],
-            ),
+            self.k
+                .bind(3, &[(0, &params), (3, &pts), (4, &matches), (5, &costs)]),
         ];
         Ok(Buffers {
             pixels,
@@ -181,7 +163,7 @@ impl GpuEpipolarSsd {
             let cap = chunk
                 .next_power_of_two()
                 .min(self.chunk_size(usize::MAX, disparities)?);
-            let ctx = self.ctx.clone();
+            let ctx = self.k.ctx.clone();
             self.buffers = Some(ctx.scoped("epipolar_ssd buffers", || {
                 self.alloc(pixels, cap.max(chunk), disparities)
             })??);
@@ -190,7 +172,7 @@ impl GpuEpipolarSsd {
             .buffers
             .as_ref()
             .ok_or_else(|| Error::Gpu("buffers missing".into()))?;
-        let q = self.ctx.queue();
+        let q = self.k.ctx.queue();
         q.write_buffer(&b.left, 0, bytemuck::cast_slice(&pack_bytes(left.data())));
         q.write_buffer(&b.right, 0, bytemuck::cast_slice(&pack_bytes(right.data())));
         let row_groups = groups(disparities as u32, 64);
@@ -203,18 +185,20 @@ impl GpuEpipolarSsd {
             };
             q.write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
             q.write_buffer(&b.pts, 0, bytemuck::cast_slice(part));
-            let per_point = self.ctx.groups_1d(n)?;
+            let per_point = self.k.ctx.groups_1d(n)?;
             let sizes = [[row_groups, n, 1], per_point, [row_groups, n, 1], per_point];
             let passes: Vec<_> = self
-                .pipelines
+                .k
+                .entries
                 .iter()
                 .zip(&b.groups)
                 .zip(sizes)
                 .take(if kp.lr_check != 0 { 4 } else { 2 })
                 .map(|((pl, g), s)| (pl, g, s))
                 .collect();
-            self.ctx.dispatch(KERNEL, &passes)?;
+            self.k.dispatch(&passes)?;
             let bytes = self
+                .k
                 .ctx
                 .read(&b.matches, &b.staging, u64::from(n) * MATCH_BYTES)?;
             self.raw

@@ -2,13 +2,14 @@
 //! and the source cloud are uploaded once per [`GpuIcpNn::set_clouds`]; each ICP iteration then
 //! uploads only the 3x4 transform and reads back the correspondences.
 
-use crate::compute::gpu::{shaders, GpuContext};
+use crate::compute::gpu::{shaders, GpuContext, Kernel};
 use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NnState, NO_MATCH};
 use crate::{Error, Result};
 
 const KERNEL: &str = "icp_nn";
 const STATE_BYTES: u64 = std::mem::size_of::<NnState>() as u64;
 
+#[derive(Debug)]
 struct Buffers {
     num_source: usize,
     num_map: usize,
@@ -21,40 +22,29 @@ struct Buffers {
 
 /// GPU correspondence search. Same output as [`aerograsp_fallback::icp_nn::icp_nn`] up to the
 /// near-ties described there.
+#[derive(Debug)]
 pub struct GpuIcpNn {
-    ctx: GpuContext,
-    pipelines: Vec<wgpu::ComputePipeline>,
+    k: Kernel,
     buffers: Option<Buffers>,
-}
-
-impl std::fmt::Debug for GpuIcpNn {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuIcpNn")
-            .field("adapter", &self.ctx.adapter_name())
-            .finish()
-    }
 }
 
 impl GpuIcpNn {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let pipelines = ctx.pipeline(KERNEL, shaders::ICP_NN, &["begin", "resume"])?;
         Ok(Self {
-            ctx: ctx.clone(),
-            pipelines,
+            k: Kernel::new(ctx, KERNEL, shaders::ICP_NN, &["begin", "resume"])?,
             buffers: None,
         })
     }
 
     /// Uploads the map grid and the source cloud for the iterations that follow.
     pub fn set_clouds(&mut self, grid: &MapGrid, source: &[[f32; 3]]) -> Result<()> {
-        let ctx = self.ctx.clone();
+        let ctx = self.k.ctx.clone();
         let n = source.len() as u64;
         ctx.check_binding(KERNEL, "source points", n * 12)?;
         ctx.check_binding(KERNEL, "search states", n * STATE_BYTES)?;
         ctx.check_binding(KERNEL, "map points", grid.points.len() as u64 * 16)?;
         ctx.check_binding(KERNEL, "grid cells", grid.cell_start.len() as u64 * 4)?;
-        let pl = &self.pipelines;
         let b = ctx.scoped("icp_nn buffers", || {
             let params = ctx.uniform(
                 "icp_nn params",
@@ -74,14 +64,10 @@ impl GpuIcpNn {
             ctx.queue()
                 .write_buffer(&starts, 0, bytemuck::cast_slice(&grid.cell_start));
             let groups = [
-                ctx.bind(
-                    "icp_nn begin",
-                    &pl[0],
-                    &[(0, &params), (1, &src), (3, &starts), (5, &states)],
-                ),
-                ctx.bind(
-                    "icp_nn resume",
-                    &pl[1],
+                self.k
+                    .bind(0, &[(0, &params), (1, &src), (3, &starts), (5, &states)]),
+                self.k.bind(
+                    1,
                     &[
                         (0, &params),
                         (1, &src),
@@ -124,7 +110,7 @@ impl GpuIcpNn {
         if b.num_source == 0 {
             return Ok(());
         }
-        let ctx = &self.ctx;
+        let ctx = &self.k.ctx;
         let p = IcpNnParams {
             budget: p.budget.max(1),
             ..*p
@@ -133,8 +119,8 @@ impl GpuIcpNn {
             .write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
         let size = ctx.groups_1d(p.num_source)?;
         let (begin, resume) = (
-            (&self.pipelines[0], &b.groups[0], size),
-            (&self.pipelines[1], &b.groups[1], size),
+            (&self.k.entries[0], &b.groups[0], size),
+            (&self.k.entries[1], &b.groups[1], size),
         );
         // A search takes at most one step per cell of its shells and per map point: that many
         // budgets bound the rounds, so a driver fault cannot turn into an endless loop.

@@ -84,6 +84,58 @@ impl GpuLimits {
     }
 }
 
+/// The part every kernel's host object shares: the context and the compiled entry points of
+/// `shaders/NAME.wgsl`, in the order the host runs them.
+#[derive(Clone)]
+pub(crate) struct Kernel {
+    pub(crate) ctx: GpuContext,
+    pub(crate) name: &'static str,
+    names: Vec<&'static str>,
+    pub(crate) entries: Vec<wgpu::ComputePipeline>,
+}
+
+impl std::fmt::Debug for Kernel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "kernel {} on {}", self.name, self.ctx.adapter_name())
+    }
+}
+
+impl Kernel {
+    /// Compiles the entry points `names` of `source`, the WGSL of kernel `name`.
+    pub(crate) fn new(
+        ctx: &GpuContext,
+        name: &'static str,
+        source: &str,
+        names: &[&'static str],
+    ) -> Result<Self> {
+        let entries = ctx.pipeline(name, source, names)?;
+        if entries.len() != names.len() {
+            return Err(Error::Gpu(format!("{name}: pipelines missing")));
+        }
+        Ok(Self {
+            ctx: ctx.clone(),
+            name,
+            names: names.to_vec(),
+            entries,
+        })
+    }
+
+    /// A bind group for entry point `entry` from `(binding, buffer)` pairs: exactly the bindings
+    /// that entry point uses.
+    pub(crate) fn bind(&self, entry: usize, bindings: &[(u32, &wgpu::Buffer)]) -> wgpu::BindGroup {
+        self.ctx
+            .bind(self.names[entry], &self.entries[entry], bindings)
+    }
+
+    /// Submits `passes` in one command buffer, labelled with the kernel's name.
+    pub(crate) fn dispatch(
+        &self,
+        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+    ) -> Result<()> {
+        self.ctx.dispatch(self.name, passes)
+    }
+}
+
 /// Smallest storage buffer: one element of the largest array element type of any shader.
 pub(crate) const MIN_STORAGE: u64 = 64;
 

@@ -2,28 +2,20 @@
 //! [`GpuRectify`] holds one remap table on the device (a calibration gives one per camera), so a
 //! stream of frames uploads only the images.
 
-use crate::compute::gpu::{pack_bytes, shaders, GpuContext};
+use crate::compute::gpu::{pack_bytes, shaders, GpuContext, Kernel};
 use crate::fallback::rectify::RemapParams;
 use crate::fallback::{GrayImage, KernelError};
 use crate::{Error, Result};
 
 /// GPU remap through a fixed table. Same results as [`aerograsp_fallback::rectify::rectify`].
+#[derive(Debug)]
 pub struct GpuRectify {
-    ctx: GpuContext,
-    pipeline: wgpu::ComputePipeline,
+    k: Kernel,
     params: RemapParams,
     src: wgpu::Buffer,
     dst: wgpu::Buffer,
     staging: wgpu::Buffer,
     group: wgpu::BindGroup,
-}
-
-impl std::fmt::Debug for GpuRectify {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuRectify")
-            .field("params", &self.params)
-            .finish()
-    }
 }
 
 impl GpuRectify {
@@ -38,10 +30,7 @@ impl GpuRectify {
             }
             .into());
         }
-        let mut p = ctx.pipeline("rectify", shaders::RECTIFY, &["main"])?;
-        let pipeline = p
-            .pop()
-            .ok_or_else(|| Error::Gpu("rectify pipeline missing".into()))?;
+        let k = Kernel::new(ctx, "rectify", shaders::RECTIFY, &["main"])?;
         crate::fallback::image::check_size(params.src_width, params.src_height)?;
         crate::fallback::image::check_size(params.dst_width, params.dst_height)?;
         let src_bytes = (params.src_width as u64 * params.src_height as u64).div_ceil(4) * 4;
@@ -60,9 +49,8 @@ impl GpuRectify {
                 .write_buffer(&table_y, 0, bytemuck::cast_slice(&ys));
             let dst = ctx.storage("remap dst", dst_bytes);
             let staging = ctx.staging("remap staging", dst_bytes);
-            let group = ctx.bind(
-                "rectify",
-                &pipeline,
+            let group = k.bind(
+                0,
                 &[
                     (0, &uniform),
                     (1, &src),
@@ -74,8 +62,7 @@ impl GpuRectify {
             (src, dst, staging, group)
         })?;
         Ok(Self {
-            ctx: ctx.clone(),
-            pipeline,
+            k,
             params: *params,
             src,
             dst,
@@ -96,14 +83,17 @@ impl GpuRectify {
         let dst_len = p.dst_width as usize * p.dst_height as usize;
         let words = u32::try_from(dst_len.div_ceil(4))
             .map_err(|_| Error::param("image", "too large".to_string()))?;
-        self.ctx
-            .queue()
-            .write_buffer(&self.src, 0, bytemuck::cast_slice(&pack_bytes(src.data())));
-        self.ctx.dispatch(
-            "rectify",
-            &[(&self.pipeline, &self.group, self.ctx.groups_1d(words)?)],
-        )?;
-        let mut bytes = self.ctx.read(&self.dst, &self.staging, dst_len as u64)?;
+        self.k.ctx.queue().write_buffer(
+            &self.src,
+            0,
+            bytemuck::cast_slice(&pack_bytes(src.data())),
+        );
+        self.k.dispatch(&[(
+            &self.k.entries[0],
+            &self.group,
+            self.k.ctx.groups_1d(words)?,
+        )])?;
+        let mut bytes = self.k.ctx.read(&self.dst, &self.staging, dst_len as u64)?;
         bytes.truncate(dst_len);
         Ok(GrayImage::new(p.dst_width, p.dst_height, bytes)?)
     }

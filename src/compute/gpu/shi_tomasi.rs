@@ -1,7 +1,7 @@
 //! Host side of `shaders/shi_tomasi.wgsl`: the four passes of
 //! [`aerograsp_fallback::shi_tomasi`] on the GPU, with buffers kept between frames of one size.
 
-use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext};
+use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext, Kernel};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams};
 use crate::{Error, Result};
 
@@ -14,11 +14,13 @@ const ENTRIES: [&str; 4] = [
 ];
 
 /// One band of rows: its parameters and bind groups.
+#[derive(Debug)]
 struct Band {
     params: ShiTomasiParams,
     groups: [wgpu::BindGroup; 4],
 }
 
+#[derive(Debug)]
 struct Buffers {
     width: u32,
     height: u32,
@@ -41,18 +43,10 @@ struct Buffers {
 /// Images whose per-pixel buffers do not fit one storage binding are processed in bands of
 /// rows (each with the gradient rows its windows reach); the result does not depend on the
 /// split.
+#[derive(Debug)]
 pub struct GpuShiTomasi {
-    ctx: GpuContext,
-    pipelines: Vec<wgpu::ComputePipeline>,
+    k: Kernel,
     buffers: Option<Buffers>,
-}
-
-impl std::fmt::Debug for GpuShiTomasi {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuShiTomasi")
-            .field("adapter", &self.ctx.adapter_name())
-            .finish()
-    }
 }
 
 /// Bands `(y0, y1)` of at most `rows` rows covering `0..height`.
@@ -65,10 +59,8 @@ fn split_rows(height: u32, rows: u32) -> Vec<(u32, u32)> {
 impl GpuShiTomasi {
     /// Compiles the kernel's pipelines.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let pipelines = ctx.pipeline(KERNEL, shaders::SHI_TOMASI, &ENTRIES)?;
         Ok(Self {
-            ctx: ctx.clone(),
-            pipelines,
+            k: Kernel::new(ctx, KERNEL, shaders::SHI_TOMASI, &ENTRIES)?,
             buffers: None,
         })
     }
@@ -76,7 +68,7 @@ impl GpuShiTomasi {
     /// The bands of a `width` x `height` image with windows of `block_size`: as many rows as the
     /// gradient, window-sum and candidate buffers of one band allow in one binding.
     fn plan(&self, width: u32, height: u32, block_size: u32) -> Result<Vec<(u32, u32)>> {
-        let ctx = &self.ctx;
+        let ctx = &self.k.ctx;
         let n = u64::from(width) * u64::from(height);
         ctx.check_binding(KERNEL, "image", n.div_ceil(4) * 4)?;
         ctx.check_binding(KERNEL, "score map", n * 4)?;
@@ -102,8 +94,7 @@ impl GpuShiTomasi {
     }
 
     fn alloc(&self, p: &ShiTomasiParams, bands: &[(u32, u32)]) -> Buffers {
-        let ctx = &self.ctx;
-        let pl = &self.pipelines;
+        let ctx = &self.k.ctx;
         let (width, height) = (p.width, p.height);
         let w = u64::from(width);
         let n = w * u64::from(height);
@@ -134,16 +125,14 @@ impl GpuShiTomasi {
             };
             let u = ctx.uniform("shi_tomasi params", &params);
             let groups = [
-                ctx.bind(ENTRIES[0], &pl[0], &[(0, &u), (1, &img), (2, &cov)]),
-                ctx.bind(ENTRIES[1], &pl[1], &[(0, &u), (2, &cov), (3, &vsum)]),
-                ctx.bind(
-                    ENTRIES[2],
-                    &pl[2],
+                self.k.bind(0, &[(0, &u), (1, &img), (2, &cov)]),
+                self.k.bind(1, &[(0, &u), (2, &cov), (3, &vsum)]),
+                self.k.bind(
+                    2,
                     &[(0, &u), (3, &vsum), (4, &mask), (5, &scores), (6, &state)],
                 ),
-                ctx.bind(
-                    ENTRIES[3],
-                    &pl[3],
+                self.k.bind(
+                    3,
                     &[
                         (0, &u),
                         (4, &mask),
@@ -195,7 +184,7 @@ impl GpuShiTomasi {
                 ),
             ));
         }
-        let ctx = self.ctx.clone();
+        let ctx = self.k.ctx.clone();
         let same =
             |b: &Buffers| (b.width, b.height, b.block_size) == (p.width, p.height, p.block_size);
         if !matches!(&self.buffers, Some(b) if same(b)) {
@@ -226,7 +215,7 @@ impl GpuShiTomasi {
         q.write_buffer(&b.state, 0, bytemuck::cast_slice(&[0u32, 0u32]));
         // Scores and the maximum for every band, then the candidates band by band.
         let wg = |rows: u32| [groups(p.width, 16), groups(rows, 16), 1];
-        let pl = &self.pipelines;
+        let pl = &self.k.entries;
         let mut passes = Vec::new();
         for band in &b.bands {
             let bp = &band.params;
@@ -269,8 +258,8 @@ impl GpuShiTomasi {
             .as_ref()
             .ok_or_else(|| Error::Gpu("no detection has run yet".into()))?;
         let n = u64::from(b.width) * u64::from(b.height);
-        let staging = self.ctx.staging("read back", n * elem);
-        let bytes = self.ctx.read(pick(b), &staging, n * elem)?;
+        let staging = self.k.ctx.staging("read back", n * elem);
+        let bytes = self.k.ctx.read(pick(b), &staging, n * elem)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 

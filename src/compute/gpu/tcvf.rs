@@ -1,6 +1,6 @@
 //! Host side of `shaders/tcvf.wgsl`: [`aerograsp_fallback::tcvf`] on the GPU.
 
-use crate::compute::gpu::{shaders, GpuContext};
+use crate::compute::gpu::{shaders, GpuContext, Kernel};
 use crate::fallback::tcvf::{self as tc, TcvfParams};
 use crate::{Error, Result};
 
@@ -8,28 +8,18 @@ const ENTRIES: [&str; 3] = ["clear", "mark", "test_all"];
 
 /// GPU TCVF. Same output as [`aerograsp_fallback::tcvf::tcvf`]. Buffers are sized per call and
 /// kept while they are large enough.
+#[derive(Debug)]
 pub struct GpuTcvf {
-    ctx: GpuContext,
-    pipelines: Vec<wgpu::ComputePipeline>,
+    k: Kernel,
     /// (voxel capacity, bitset words, buffers: params, voxels, bits, passing, staging).
     buffers: Option<(usize, usize, [wgpu::Buffer; 5])>,
-}
-
-impl std::fmt::Debug for GpuTcvf {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuTcvf")
-            .field("adapter", &self.ctx.adapter_name())
-            .finish()
-    }
 }
 
 impl GpuTcvf {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let pipelines = ctx.pipeline("tcvf", shaders::TCVF, &ENTRIES)?;
         Ok(Self {
-            ctx: ctx.clone(),
-            pipelines,
+            k: Kernel::new(ctx, "tcvf", shaders::TCVF, &ENTRIES)?,
             buffers: None,
         })
     }
@@ -41,7 +31,7 @@ impl GpuTcvf {
         };
         let voxels = tc::concat(clouds);
         let words = p.words_per_cloud as usize * p.num_clouds as usize;
-        let ctx = self.ctx.clone();
+        let ctx = self.k.ctx.clone();
         ctx.check_binding("tcvf", "voxels", voxels.len() as u64 * 16)?;
         ctx.check_binding("tcvf", "bitsets", words as u64 * 4)?;
         ctx.check_binding("tcvf", "passing list", 4 + u64::from(p.smallest_len) * 4)?;
@@ -70,19 +60,12 @@ impl GpuTcvf {
         let q = ctx.queue();
         q.write_buffer(params, 0, bytemuck::bytes_of::<TcvfParams>(&p));
         q.write_buffer(vbuf, 0, bytemuck::cast_slice(&voxels));
-        let pl = &self.pipelines;
+        let pl = &self.k.entries;
         let groups = [
-            ctx.bind(
-                "tcvf clear",
-                &pl[0],
-                &[(0, params), (2, bits), (3, passing)],
-            ),
-            ctx.bind("tcvf mark", &pl[1], &[(0, params), (1, vbuf), (2, bits)]),
-            ctx.bind(
-                "tcvf test",
-                &pl[2],
-                &[(0, params), (1, vbuf), (2, bits), (3, passing)],
-            ),
+            self.k.bind(0, &[(0, params), (2, bits), (3, passing)]),
+            self.k.bind(1, &[(0, params), (1, vbuf), (2, bits)]),
+            self.k
+                .bind(2, &[(0, params), (1, vbuf), (2, bits), (3, passing)]),
         ];
         let sizes = [
             ctx.groups_1d(words as u32)?,
@@ -95,7 +78,7 @@ impl GpuTcvf {
             .zip(sizes)
             .map(|((a, b), s)| (a, b, s))
             .collect();
-        ctx.dispatch("tcvf", &passes)?;
+        self.k.dispatch(&passes)?;
         let bytes = ctx.read(passing, staging, 4 + u64::from(p.smallest_len) * 4)?;
         let all: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
         let count = all.first().copied().unwrap_or(0) as usize;

@@ -1,13 +1,14 @@
 //! Host side of `shaders/voxelize.wgsl`: [`aerograsp_fallback::voxelize`] on the GPU, with
 //! buffers kept while the cloud size does not grow.
 
-use crate::compute::gpu::{shaders, GpuContext};
+use crate::compute::gpu::{shaders, GpuContext, Kernel};
 use crate::fallback::voxelize::{self as vx, Voxel, VoxelSlot, VoxelState};
 use crate::{Error, Result};
 
 const KERNEL: &str = "voxelize";
 const ENTRIES: [&str; 4] = ["clear", "quantize", "insert", "compact"];
 
+#[derive(Debug)]
 struct Buffers {
     points_cap: usize,
     params: wgpu::Buffer,
@@ -19,34 +20,23 @@ struct Buffers {
 }
 
 /// GPU voxeliser. Same output as [`aerograsp_fallback::voxelize::voxelize`].
+#[derive(Debug)]
 pub struct GpuVoxelize {
-    ctx: GpuContext,
-    pipelines: Vec<wgpu::ComputePipeline>,
+    k: Kernel,
     buffers: Option<Buffers>,
-}
-
-impl std::fmt::Debug for GpuVoxelize {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuVoxelize")
-            .field("adapter", &self.ctx.adapter_name())
-            .finish()
-    }
 }
 
 impl GpuVoxelize {
     /// Compiles the kernel.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let pipelines = ctx.pipeline(KERNEL, shaders::VOXELIZE, &ENTRIES)?;
         Ok(Self {
-            ctx: ctx.clone(),
-            pipelines,
+            k: Kernel::new(ctx, KERNEL, shaders::VOXELIZE, &ENTRIES)?,
             buffers: None,
         })
     }
 
     fn alloc(&self, cap: usize) -> Result<Buffers> {
-        let ctx = &self.ctx;
-        let p = &self.pipelines;
+        let ctx = &self.k.ctx;
         let half = vx::table_capacity(cap) as u64 / 2;
         let slot_size = std::mem::size_of::<VoxelSlot>() as u64;
         let n = cap as u64;
@@ -70,19 +60,12 @@ impl GpuVoxelize {
         let records = ctx.storage("voxel records", n * slot_size);
         let staging = ctx.staging("voxel staging", n * slot_size);
         let groups = [
-            ctx.bind(
-                "clear",
-                &p[0],
-                &[(0, &params), (4, &table_lo), (6, &table_hi)],
-            ),
-            ctx.bind(
-                "quantize",
-                &p[1],
-                &[(0, &params), (1, &points), (2, &qpoints), (3, &state)],
-            ),
-            ctx.bind(
-                "insert",
-                &p[2],
+            self.k
+                .bind(0, &[(0, &params), (4, &table_lo), (6, &table_hi)]),
+            self.k
+                .bind(1, &[(0, &params), (1, &points), (2, &qpoints), (3, &state)]),
+            self.k.bind(
+                2,
                 &[
                     (0, &params),
                     (2, &qpoints),
@@ -91,9 +74,8 @@ impl GpuVoxelize {
                     (6, &table_hi),
                 ],
             ),
-            ctx.bind(
-                "compact",
-                &p[3],
+            self.k.bind(
+                3,
                 &[
                     (0, &params),
                     (3, &state),
@@ -122,37 +104,38 @@ impl GpuVoxelize {
         }
         if !matches!(&self.buffers, Some(b) if b.points_cap >= points.len()) {
             let cap = points.len().next_power_of_two();
-            let ctx = self.ctx.clone();
+            let ctx = self.k.ctx.clone();
             self.buffers = Some(ctx.scoped("voxelize buffers", || self.alloc(cap))??);
         }
         let b = self
             .buffers
             .as_ref()
             .ok_or_else(|| Error::Gpu("buffers missing".into()))?;
-        let q = self.ctx.queue();
+        let q = self.k.ctx.queue();
         q.write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
         q.write_buffer(&b.points, 0, bytemuck::cast_slice(points));
         q.write_buffer(&b.state, 0, bytemuck::bytes_of(&VoxelState::initial()));
-        let over_table = self.ctx.groups_1d(p.table_mask + 1)?;
-        let over_points = self.ctx.groups_1d(p.num_points)?;
+        let over_table = self.k.ctx.groups_1d(p.table_mask + 1)?;
+        let over_points = self.k.ctx.groups_1d(p.num_points)?;
         let sizes = [over_table, over_points, over_points, over_table];
         let passes: Vec<_> = self
-            .pipelines
+            .k
+            .entries
             .iter()
             .zip(&b.groups)
             .zip(sizes)
             .map(|((pl, g), s)| (pl, g, s))
             .collect();
-        self.ctx.dispatch("voxelize", &passes)?;
+        self.k.dispatch(&passes)?;
         let state_bytes = std::mem::size_of::<VoxelState>() as u64;
         let state: VoxelState =
-            bytemuck::pod_read_unaligned(&self.ctx.read(&b.state, &b.staging, state_bytes)?);
+            bytemuck::pod_read_unaligned(&self.k.ctx.read(&b.state, &b.staging, state_bytes)?);
         if let Some(e) = vx::state_error(&state) {
             return Err(vx::refusal(leaf, e).into());
         }
         let size = u64::from(state.voxels) * std::mem::size_of::<VoxelSlot>() as u64;
         let mut records: Vec<VoxelSlot> =
-            bytemuck::pod_collect_to_vec(&self.ctx.read(&b.records, &b.staging, size)?);
+            bytemuck::pod_collect_to_vec(&self.k.ctx.read(&b.records, &b.staging, size)?);
         Ok(vx::finish(&mut records, &state, leaf))
     }
 }
