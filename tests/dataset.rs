@@ -701,7 +701,20 @@ fn malformed_rows_give_errors_naming_file_and_line() {
             files.push(("imu0/data.csv", EUROC_IMU_HEADER));
         }
         let dir = hand_written(&format!("malformed-{i}"), &files);
-        let err = read_recording(&dir).unwrap_err().to_string();
+        let err = read_recording(&dir).unwrap_err();
+        // Data files (CSV, JSON) are parse errors; sensor.yaml files are calibration errors.
+        if file.ends_with(".yaml") {
+            assert!(
+                matches!(err, aerograsp::Error::Calibration { .. }),
+                "{file}: {err:?}"
+            );
+        } else {
+            assert!(
+                matches!(err, aerograsp::Error::Parse { .. }),
+                "{file}: {err:?}"
+            );
+        }
+        let err = err.to_string();
         let prefix = format!("{}:{line}: ", dir.join("mav0").join(file).display());
         assert!(
             err.starts_with(&prefix),
