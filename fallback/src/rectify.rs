@@ -66,6 +66,22 @@ pub fn sample(params: &RemapParams, src: &[u8], sx: i32, sy: i32) -> u8 {
     ((acc + (1 << (shift - 1))) >> shift) as u8
 }
 
+/// Checks a remap's sizes ([`crate::image::check_size`]) and that `map` holds two `i32` per
+/// destination pixel.
+pub fn check_table(params: &RemapParams, map: &[i32]) -> Result<(), KernelError> {
+    crate::image::check_size(params.src_width, params.src_height)?;
+    crate::image::check_size(params.dst_width, params.dst_height)?;
+    let dst_len = params.dst_width as usize * params.dst_height as usize;
+    if map.len() != 2 * dst_len {
+        return Err(KernelError::BadLength {
+            what: "remap table",
+            expected: 2 * dst_len,
+            got: map.len(),
+        });
+    }
+    Ok(())
+}
+
 /// Remaps `src` (`src_width * src_height` bytes, row-major) into `dst`
 /// (`dst_width * dst_height` bytes) through `map`, which holds two `i32` per destination pixel,
 /// row-major: the source x then the source y, in pixels with [`REMAP_FRAC_BITS`] fractional bits.
@@ -79,8 +95,7 @@ pub fn rectify(
     map: &[i32],
     dst: &mut [u8],
 ) -> Result<(), KernelError> {
-    crate::image::check_size(params.src_width, params.src_height)?;
-    crate::image::check_size(params.dst_width, params.dst_height)?;
+    check_table(params, map)?;
     let src_len = params.src_width as usize * params.src_height as usize;
     let dst_len = params.dst_width as usize * params.dst_height as usize;
     if src.len() != src_len {
@@ -95,13 +110,6 @@ pub fn rectify(
             what: "remap destination",
             expected: dst_len,
             got: dst.len(),
-        });
-    }
-    if map.len() != 2 * dst_len {
-        return Err(KernelError::BadLength {
-            what: "remap table",
-            expected: 2 * dst_len,
-            got: map.len(),
         });
     }
     // Same order as the shader: one destination pixel after the other, row-major.

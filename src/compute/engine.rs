@@ -11,7 +11,7 @@ use crate::fallback::icp_nn::{self as nn, IcpNnParams, MapGrid};
 use crate::fallback::rectify::{self as remap, RemapParams};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams, ShiTomasiScratch};
 use crate::fallback::voxelize::{self as vx, Voxel};
-use crate::fallback::{tcvf, GrayImage, KernelError};
+use crate::fallback::{tcvf, GrayImage};
 use crate::{Error, Result};
 
 #[cfg(feature = "gpu")]
@@ -272,15 +272,7 @@ impl Engine {
                 &g.ctx, p, map,
             )?))));
         }
-        let dst = p.dst_width as usize * p.dst_height as usize;
-        if map.len() != 2 * dst {
-            return Err(KernelError::BadLength {
-                what: "remap table",
-                expected: 2 * dst,
-                got: map.len(),
-            }
-            .into());
-        }
+        remap::check_table(p, map)?;
         Ok(Remap(RemapInner::Cpu {
             params: *p,
             map: map.to_vec(),

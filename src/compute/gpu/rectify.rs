@@ -4,7 +4,7 @@
 
 use crate::compute::gpu::{pack_bytes, shaders, GpuContext, Kernel};
 use crate::fallback::rectify::RemapParams;
-use crate::fallback::{GrayImage, KernelError};
+use crate::fallback::GrayImage;
 use crate::{Error, Result};
 
 /// GPU remap through a fixed table. Same results as [`aerograsp_fallback::rectify::rectify`].
@@ -21,18 +21,9 @@ pub struct GpuRectify {
 impl GpuRectify {
     /// Compiles the kernel and uploads `map` (two fixed-point `i32` per destination pixel).
     pub fn new(ctx: &GpuContext, params: &RemapParams, map: &[i32]) -> Result<Self> {
+        crate::fallback::rectify::check_table(params, map)?;
         let dst_len = params.dst_width as usize * params.dst_height as usize;
-        if map.len() != 2 * dst_len {
-            return Err(KernelError::BadLength {
-                what: "remap table",
-                expected: 2 * dst_len,
-                got: map.len(),
-            }
-            .into());
-        }
         let k = Kernel::new(ctx, "rectify", shaders::RECTIFY, &["main"])?;
-        crate::fallback::image::check_size(params.src_width, params.src_height)?;
-        crate::fallback::image::check_size(params.dst_width, params.dst_height)?;
         let src_bytes = (params.src_width as u64 * params.src_height as u64).div_ceil(4) * 4;
         let dst_bytes = (dst_len as u64).div_ceil(4) * 4;
         ctx.check_binding("rectify", "source image", src_bytes)?;
