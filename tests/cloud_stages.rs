@@ -562,20 +562,24 @@ fn plane_matches_pcl_on_scene() {
             ..PlaneParams::default()
         };
         let m = ransac_plane(&cloud, &p).unwrap().with_sign_of(n_pcl);
+        // README: normal within 0.01° of PCL's, inliers within 0.25 %, offset within 0.25 mm
+        // (PCL's d is -0.82 mm, so a plane through the origin fails).
         let ang = angle_deg(m.normal, n_pcl);
-        assert!(ang < 1.0, "seed {seed}: normal off PCL's by {ang}°");
+        assert!(ang < 0.01, "seed {seed}: normal off PCL's by {ang}°");
         assert!(
-            (m.d - d_pcl).abs() < 1e-3,
+            (m.d - d_pcl).abs() < 2.5e-4,
             "seed {seed}: d {} vs {d_pcl}",
             m.d
         );
         let diff = m.inliers.len().abs_diff(inl_pcl.len());
         assert!(
-            diff * 100 <= inl_pcl.len(),
+            diff * 400 <= inl_pcl.len(),
             "seed {seed}: {} inliers vs PCL's {}",
             m.inliers.len(),
             inl_pcl.len()
         );
+        // The inlier sets differ only at the threshold's edge: at most 0.25 % of PCL's.
+        assert!(symmetric_difference(&m.inliers, &inl_pcl) * 400 <= inl_pcl.len());
         eprintln!(
             "plane seed {seed}: angle {ang:.5}°, d {:.7} vs {d_pcl:.7}, inliers {} vs {} (symmetric difference {})",
             m.d,

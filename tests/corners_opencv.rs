@@ -42,6 +42,12 @@ fn sets() -> Vec<(&'static str, CornerParams)> {
     ]
 }
 
+/// Fraction of `a` at exactly a pixel of `b`.
+fn exact(a: &[(i64, i64)], b: &[(i64, i64)]) -> f64 {
+    let set: std::collections::HashSet<_> = b.iter().collect();
+    a.iter().filter(|p| set.contains(p)).count() as f64 / a.len().max(1) as f64
+}
+
 /// Fraction of `a` that has a point of `b` within 1 px (Chebyshev and Euclidean agree at 1 px
 /// for integer points only up to diagonals, so Euclidean distance <= 1 is used).
 fn covered(a: &[(i64, i64)], b: &[(i64, i64)]) -> f64 {
@@ -65,7 +71,7 @@ fn ours(img: &GrayImage, mask: Option<&GrayImage>, p: &CornerParams) -> Vec<(i64
 }
 
 #[test]
-fn overlap_with_opencv_is_at_least_95_percent_both_ways() {
+fn the_same_corners_as_opencv_in_every_case() {
     let mut worst = 1.0f64;
     for name in IMAGES {
         let img = common::gray(&format!("corners/{name}.png"));
@@ -74,16 +80,12 @@ fn overlap_with_opencv_is_at_least_95_percent_both_ways() {
             let cv = common::read_xy(&format!("corners/{name}__{set}.csv"));
             let us = ours(&img, None, &p);
             let (a, b) = (covered(&cv, &us), covered(&us, &cv));
-            println!("{name:>17} {set:>7}: opencv {:>5} ours {:>5}  opencv found {:.4}  ours found {:.4}", cv.len(), us.len(), a, b);
+            let same = exact(&cv, &us);
+            println!("{name:>17} {set:>7}: opencv {:>5} ours {:>5}  opencv found {:.4}  ours found {:.4}  same pixel {same:.4}", cv.len(), us.len(), a, b);
             worst = worst.min(a).min(b);
-            assert!(a >= 0.95 && b >= 0.95, "{name} {set}: {a:.4} {b:.4}");
-            let diff = cv.len().abs_diff(us.len()) as f64 / cv.len() as f64;
-            assert!(
-                diff <= 0.05,
-                "{name} {set}: counts {} vs {}",
-                cv.len(),
-                us.len()
-            );
+            // README: 100 % found within 1 px both ways, equal counts.
+            assert_eq!((a, b), (1.0, 1.0), "{name} {set}");
+            assert_eq!(cv.len(), us.len(), "{name} {set}: counts");
         }
     }
     println!("worst overlap {worst:.4}");
@@ -106,7 +108,8 @@ fn overlap_with_opencv_under_a_mask() {
         cv.len(),
         us.len()
     );
-    assert!(a >= 0.95 && b >= 0.95);
+    assert_eq!((a, b), (1.0, 1.0));
+    assert_eq!(cv.len(), us.len(), "counts");
     assert!(us
         .iter()
         .all(|&(x, y)| (100..500).contains(&x) && (50..400).contains(&y)));

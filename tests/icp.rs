@@ -25,7 +25,7 @@ const CLOUDS: [(&str, f64, f64); 2] = [
 ];
 
 #[test]
-fn recovers_known_transforms_within_1mm_and_a_tenth_of_a_degree() {
+fn recovers_known_transforms_within_a_ten_thousandth_of_a_millimetre_and_degree() {
     for (file, mm_per_unit, max_corr) in CLOUDS {
         let map = common::ply_xyz(file);
         let unit = 1.0 / mm_per_unit; // 1 mm in cloud units
@@ -46,8 +46,10 @@ fn recovers_known_transforms_within_1mm_and_a_tenth_of_a_degree() {
             let r = align_cpu(&source, &map, &Matrix4::identity(), &params).unwrap();
             let err = r.transform * truth.try_inverse().unwrap();
             let (dt, dr) = (translation(&err) / unit, rotation_deg(&err));
-            println!("{file} {deg}° about {axis:?}: error {dt:.4} mm {dr:.5}°, fitness {:.3e}, {} iterations, converged {}", r.fitness, r.iterations, r.converged);
-            assert!(dt < 1.0 && dr < 0.1, "{file}: {dt} mm {dr}°");
+            println!("{file} {deg}° about {axis:?}: error {dt:.3e} mm {dr:.3e}°, fitness {:.3e}, {} iterations, converged {}", r.fitness, r.iterations, r.converged);
+            // README: the measured error is below 1e-4 mm and 1e-4°.
+            assert!(dt < 1e-4 && dr < 1e-4, "{file}: {dt} mm {dr}°");
+            assert!(r.converged, "{file}: not converged in {} iterations", r.iterations);
             assert!(r.rejected.is_none());
         }
     }
@@ -117,4 +119,75 @@ fn results_outside_the_thresholds_are_rejected_with_the_reason() {
     let near_guess = common::rigid([0.0, 0.0, 1.0], 7.0, [0.025, 0.0, 0.0]);
     let g = align_cpu(&source, &map, &near_guess, &t).unwrap();
     assert!(g.rejected.is_none(), "{:?}", g.rejected);
+}
+
+/// `key:` followed by a 4x4 matrix, or `key: value`, from an ICP oracle file.
+fn oracle(rel: &str) -> std::collections::HashMap<String, Vec<f64>> {
+    let text = std::fs::read_to_string(common::data(rel)).unwrap();
+    let mut out = std::collections::HashMap::new();
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    while let Some(l) = lines.next() {
+        let (key, value) = l.split_once(':').unwrap();
+        let value = value.trim();
+        let numbers: Vec<f64> = if value.is_empty() {
+            (0..4)
+                .flat_map(|_| {
+                    let row = lines.next().unwrap();
+                    row.split_whitespace()
+                        .map(|v| v.parse::<f64>().unwrap())
+                        .collect::<Vec<_>>()
+                })
+                .collect()
+        } else {
+            vec![value.parse().unwrap()]
+        };
+        out.insert(key.to_string(), numbers);
+    }
+    out
+}
+
+/// The peers' ICP on the same clouds (tests/data/clouds/icp_*.txt: PCL's `pcl_icp` and Open3D's
+/// `registration_icp`, point-to-point, 50 iterations): our result is the expected transform as
+/// closely as theirs, within 1e-4 mm and 1e-4°, and the peers' own results agree with it.
+#[test]
+fn matches_pcl_and_open3d_on_their_oracle_runs() {
+    use aerograsp::formats::cloud::read_cloud;
+    for (name, target, unit, max_corr) in [
+        ("bunny", "clouds/bunny.ply", 1e-3, 0.05),
+        ("parasaurolophus", "clouds/parasaurolophus_6700.ply", 1.0, 50.0),
+    ] {
+        let o = oracle(&format!("clouds/icp_{name}.txt"));
+        let m = |k: &str| Matrix4::from_row_slice(&o[k]);
+        let expected = m("T_expected");
+        // The oracle prints 9 significant digits.
+        assert!((expected * m("T_true") - Matrix4::identity()).abs().max() < 1e-6);
+        let source = read_cloud(&common::data(&format!("clouds/icp_{name}_source.pcd")))
+            .unwrap()
+            .points;
+        let map = common::ply_xyz(target);
+        let params = IcpParams {
+            max_correspondence: max_corr,
+            iterations: 50,
+            epsilon: 1e-14 * unit * unit,
+            rejection: Rejection::NONE,
+        };
+        let r = align_cpu(&source, &map, &Matrix4::identity(), &params).unwrap();
+        // Rotation error through a quaternion (2·atan2(|v|, w)): well conditioned for small
+        // angles, unlike acos of the trace on matrices printed to 9 digits.
+        let err = |t: &Matrix4<f64>| {
+            let d = t * expected.try_inverse().unwrap();
+            let r = nalgebra::Rotation3::from_matrix(&d.fixed_view::<3, 3>(0, 0).into_owned());
+            let q = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
+            (translation(&d) / unit, q.angle().to_degrees())
+        };
+        let ours = err(&r.transform);
+        let pcl = err(&m("pcl_T"));
+        let open3d = err(&m("open3d_T"));
+        println!("{name}: ours {ours:?}, PCL {pcl:?}, Open3D {open3d:?} (units mm, degrees)");
+        assert!(r.converged, "{name}");
+        assert!(ours.0 < 1e-4 && ours.1 < 1e-4, "{name}: {ours:?}");
+        // The oracles are what they say: the peers found the same transform.
+        assert!(pcl.0 < 1e-3 && pcl.1 < 1e-4 && open3d.0 < 1e-3 && open3d.1 < 1e-4);
+        assert_eq!(r.correspondences, source.len());
+    }
 }

@@ -1,6 +1,8 @@
 //! Voxelisation against PCL's `VoxelGrid` (oracle outputs made with Debian's pcl-tools, see
-//! tests/data/clouds/README.md): equal voxel counts within 0.1 %, and centroids within
-//! leaf / 1000 (our coordinates are quantised to leaf / 1024).
+//! tests/data/clouds/README.md): equal voxel counts, the same voxels, and centroids within
+//! leaf / 2000. Our coordinates are quantised to leaf / 1024 and corrected by half a quantum, so a
+//! centroid is off by at most leaf / 2048 plus the f32 rounding of the inputs and of PCL's own
+//! float32 sums.
 
 mod common;
 
@@ -52,9 +54,9 @@ fn voxel_grid_matches_pcl() {
                 }
             }
             println!("{cloud} leaf {leaf}: PCL {count} ours {} ({:.3} %), matched {matched}, worst centroid error {:.2e} (leaf/{:.0})", ours.len(), 100.0 * diff, worst, leaf / worst);
-            assert!(diff <= 0.001, "{cloud} {leaf}: {} vs {count}", ours.len());
-            assert!(matched as f64 >= 0.999 * count as f64);
-            assert!(worst <= leaf / 1000.0, "{worst}");
+            assert_eq!(ours.len(), count, "{cloud} {leaf}");
+            assert_eq!(matched, count, "{cloud} {leaf}: every PCL voxel is one of ours");
+            assert!(worst <= leaf / 2000.0, "{cloud} {leaf}: {worst}");
         }
     }
 }
