@@ -77,8 +77,12 @@ fn corners_prints_csv_strongest_first_and_matches_the_library() {
     let lib = aerograsp::stages::corners::detect(&mut engine, &img, None, &p).unwrap();
     let xy: Vec<(u32, u32)> = rows.iter().map(|r| (r.0, r.1)).collect();
     assert_eq!(xy, lib.iter().map(|c| (c.x, c.y)).collect::<Vec<_>>());
-    // OpenCV's eigenvalue units for 8-bit input: positive and below 1.
-    assert!(rows[0].2 > 0.0 && rows[0].2 < 1.0);
+    // The score column is OpenCV's eigenvalue (tests/opencv_oracles.rs checks it against
+    // cornerMinEigenVal), printed to 10 significant digits.
+    for (r, c) in rows.iter().zip(&lib) {
+        let want = p.eigenvalue(c.score);
+        assert!((r.2 - want).abs() <= 1e-9 * want, "{r:?} vs {want}");
+    }
 }
 
 #[test]
@@ -107,12 +111,36 @@ fn match_prints_triangulated_csv_on_middlebury() {
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();
-    assert!(rows.len() > 600);
+    assert!(rows.len() > 1000, "{} matches", rows.len());
+    // Independent facts: the ground-truth disparity map and the camera of calib.txt.
+    let gt = aerograsp::formats::pfm::read_pfm(&common::data("motorcycle/disp0.pfm")).unwrap();
+    let calib =
+        aerograsp::formats::middlebury::read_middlebury(&common::data("motorcycle/calib.txt"))
+            .unwrap();
+    let (mut known, mut within) = (0, 0);
     for r in &rows {
-        let z = 994.978 * 0.193001 / (r[2] + 31.086);
-        assert!((r[6] - z).abs() < 1e-5, "{r:?}");
-        assert!(r[3] <= 0.01);
+        let (x, y, d) = (r[0], r[1], r[2]);
+        assert!(r[3] <= 0.01, "score {r:?}");
+        // The point projects back to its pixel through the left camera.
+        let (px, py) = (
+            calib.focal * r[4] / r[6] + calib.cx_left,
+            calib.focal * r[5] / r[6] + calib.cy,
+        );
+        assert!((px - x).abs() < 1e-3 && (py - y).abs() < 1e-3, "{r:?}");
+        let g = f64::from(gt.data[(y as u32 * gt.width + x as u32) as usize]);
+        if g.is_finite() {
+            known += 1;
+            if (d - g).abs() <= 1.0 {
+                within += 1;
+                // Its depth is the ground truth's within the 1 px disparity error.
+                let z_gt = calib.focal * calib.baseline / (g + calib.doffs());
+                let dz = calib.focal * calib.baseline / (g - 1.0 + calib.doffs()) - z_gt;
+                assert!((r[6] - z_gt).abs() <= dz, "{r:?}: Z {} vs {z_gt}", r[6]);
+            }
+        }
     }
+    // With the 11 px template and score 0.01 at 0..=70: about 87 % within 1 px.
+    assert!(within * 100 >= 85 * known, "{within} of {known}");
 }
 
 #[test]
@@ -153,7 +181,35 @@ fn match_rectifies_a_kalibr_pair() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(String::from_utf8_lossy(&out.stdout).starts_with("x,y,disparity,score,X,Y,Z\n"));
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(text.starts_with("x,y,disparity,score,X,Y,Z\n"));
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    // The warped crop still gives matches (140 today), each in front of the rectified camera and
+    // projecting back to its pixel through it.
+    assert!(rows.len() > 100, "{} matches", rows.len());
+    let rect = aerograsp::formats::kalibr::read_kalibr_pair(
+        &common::data("euroc/cam0_sensor.yaml"),
+        &common::data("euroc/cam1_sensor.yaml"),
+    )
+    .unwrap()
+    .rectify()
+    .unwrap()
+    .rectified;
+    for r in &rows {
+        assert!(r[6] > 0.0, "{r:?}");
+        let (px, py) = (
+            rect.focal * r[4] / r[6] + rect.cx_left,
+            rect.focal * r[5] / r[6] + rect.cy,
+        );
+        assert!(
+            (px - r[0]).abs() < 1e-3 && (py - r[1]).abs() < 1e-3,
+            "{r:?}"
+        );
+    }
 }
 
 #[test]
@@ -256,7 +312,17 @@ fn demo_runs_on_built_in_data() {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("within 1 px"), "{text}");
+    // The README's figures for the demo, exactly (the run is deterministic).
+    for line in [
+        "corners: 1858 (max 2000, quality 0.01, min distance 5 px, block 5)",
+        "matches: 722 (template 7, disparities 0..=70, max score 0.0015, left-right check ±0)",
+        "ground truth known at 681 matches; within 1 px: 653 (95.9 %); median |error| 0.120 px",
+    ] {
+        assert!(
+            text.lines().any(|l| l == line),
+            "missing {line:?} in\n{text}"
+        );
+    }
 }
 
 #[test]

@@ -102,10 +102,13 @@ fn icp_prints_the_transform_and_recovers_pcls_case() {
     assert_eq!(m.len(), 16);
     let got = nalgebra::Matrix4::from_row_slice(&m);
     let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
+    // Printed with 9 decimals: within 1e-4 mm and, through a quaternion, 1e-4 degrees.
     let err = got * truth;
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(
+        &err.fixed_view::<3, 3>(0, 0).into_owned(),
+    ));
     assert!(
-        aerograsp::geometry::rigid::translation(&err) < 1e-3
-            && aerograsp::geometry::rigid::rotation_deg(&err) < 0.1,
+        aerograsp::geometry::rigid::translation(&err) < 1e-7 && q.angle().to_degrees() < 1e-4,
         "{got}"
     );
     assert!(lines[1].starts_with("fitness "));
@@ -155,7 +158,7 @@ fn plane_then_cluster_finds_the_three_bunnies() {
     let pcl: usize = oracle_value("clouds/scene_plane.txt", "inliers")
         .parse()
         .unwrap();
-    assert!(n.abs_diff(pcl) as f64 <= 0.01 * pcl as f64, "{n} vs {pcl}");
+    assert!(n.abs_diff(pcl) * 400 <= pcl, "{n} vs {pcl}: more than 0.25 %");
     assert_eq!(
         aerograsp::formats::cloud::read_cloud(&inl).unwrap().len(),
         n
@@ -187,6 +190,143 @@ fn plane_then_cluster_finds_the_three_bunnies() {
         );
     }
     assert!(rows.windows(2).all(|w| w[0][1] >= w[1][1]));
+    // PCL's three bunnies (scene_clusters_tol0.035.txt), from PCL's own plane removal: ours
+    // removed 12 more floor points, so each cluster may be up to 12 points smaller, and every
+    // off-plane point is in a cluster.
+    let pcl = [
+        (1648, [0.298821064, 0.000149320657, 0.0739659813]),
+        (1643, [-0.301153647, -0.299848212, 0.0741582051]),
+        (1642, [-0.101179586, 0.35013364, 0.0741967727]),
+    ];
+    let off_len = aerograsp::formats::cloud::read_cloud(&off).unwrap().len();
+    assert_eq!(rows.iter().map(|r| r[1] as usize).sum::<usize>(), off_len);
+    for (r, (size, c)) in rows.iter().zip(pcl) {
+        assert!(
+            r[1] as usize <= size && r[1] as usize + 12 >= size,
+            "{r:?} vs {size}"
+        );
+        for k in 0..3 {
+            assert!((r[2 + k] - c[k]).abs() < 1e-3, "{r:?} vs {c:?}");
+        }
+    }
+}
+
+#[test]
+fn plane_with_an_expected_normal_finds_the_plane_near_it() {
+    // The scene's largest plane is the floor (normal z); expecting x within 10 degrees finds
+    // another plane (a bunny's flank) whose normal is within 10 degrees of x.
+    let floor = stdout(&run(&[
+        "plane",
+        &data("clouds/scene.ply"),
+        "--normal",
+        "0,0.1,1",
+    ]));
+    let side = stdout(&run(&[
+        "plane",
+        &data("clouds/scene.ply"),
+        "--normal",
+        "1,0,0",
+        "--angle",
+        "10",
+    ]));
+    let normal = |text: &str| -> [f64; 3] {
+        let v: Vec<f64> = text
+            .lines()
+            .next()
+            .unwrap()
+            .split(' ')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        [v[0], v[1], v[2]]
+    };
+    let inliers = |text: &str| -> usize {
+        text.lines()
+            .nth(1)
+            .unwrap()
+            .strip_prefix("inliers ")
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let angle = |n: [f64; 3], e: [f64; 3]| {
+        let (dot, len) = (
+            n[0] * e[0] + n[1] * e[1] + n[2] * e[2],
+            (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt(),
+        );
+        (dot.abs() / len).acos().to_degrees()
+    };
+    assert!(angle(normal(&floor), [0.0, 0.1, 1.0]) < 10.0);
+    assert!(angle(normal(&floor), [0.0, 0.0, 1.0]) < 0.05);
+    assert!(angle(normal(&side), [1.0, 0.0, 0.0]) <= 10.0, "{side}");
+    assert!(inliers(&side) < inliers(&floor) / 5, "{side} vs {floor}");
+    // An angle no sampled plane meets is an error that says so, not a silent plane.
+    let none = run(&[
+        "plane",
+        &data("clouds/scene.ply"),
+        "--normal",
+        "1,0,0",
+        "--angle",
+        "0",
+    ]);
+    assert!(!none.status.success());
+    let err = String::from_utf8_lossy(&none.stderr);
+    assert!(err.contains("within the angle tolerance"), "{err}");
+}
+
+#[test]
+fn icp_starts_from_init_and_rejects_by_fitness_and_rotation() {
+    let base = [
+        "icp",
+        &data("clouds/icp_bunny_source.pcd"),
+        &data("clouds/bunny.ply"),
+        "--max-correspondence",
+        "0.05",
+        "--backend",
+        "cpu",
+    ];
+    let with = |extra: &[&str]| {
+        let mut args = base.to_vec();
+        args.extend_from_slice(extra);
+        stdout(&run(&args))
+    };
+    // From the exact answer as the guess, ICP stops at once and moves nowhere.
+    let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
+    let guess = truth.try_inverse().unwrap();
+    let init: Vec<String> = (0..4)
+        .flat_map(|i| (0..4).map(move |j| (i, j)))
+        .map(|(i, j)| format!("{:.12}", guess[(i, j)]))
+        .collect();
+    let mut init_args = vec!["--init"];
+    init_args.extend(init.iter().map(String::as_str));
+    let text = with(&init_args);
+    let iterations: usize = text
+        .lines()
+        .nth(2)
+        .unwrap()
+        .strip_prefix("iterations ")
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(iterations <= 2, "{text}");
+    // A fitness limit below what is reached, and a rotation limit below the 10 degrees moved.
+    let text = with(&["--max-fitness", "1e-30"]);
+    assert!(
+        text.lines().last().unwrap().starts_with("rejected fitness"),
+        "{text}"
+    );
+    let text = with(&["--max-rotation", "5"]);
+    assert!(
+        text.lines()
+            .last()
+            .unwrap()
+            .starts_with("rejected rotation"),
+        "{text}"
+    );
+    // Relative to a guess of the right motion, the same limit accepts.
+    let mut args = vec!["--max-rotation", "5"];
+    args.extend_from_slice(&init_args);
+    let text = with(&args);
+    assert_eq!(text.lines().count(), 4, "{text}");
 }
 
 #[test]
