@@ -390,3 +390,143 @@ fn custom_skins_and_floor_replace_the_built_in_ones() {
     assert!(err.contains("skins") && err.contains("empty"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Mean squared horizontal gradient: falls when an image is blurred.
+fn sharpness(img: &aerograsp::fallback::GrayImage) -> f64 {
+    let (w, h) = (img.width(), img.height());
+    let mut sum = 0.0;
+    for y in 0..h {
+        for x in 1..w {
+            let d = f64::from(img.get(x, y)) - f64::from(img.get(x - 1, y));
+            sum += d * d;
+        }
+    }
+    sum / f64::from((w - 1) * h)
+}
+
+/// The camera effects the README lists, each observed: the right camera lags the left by a
+/// varying offset below one frame period; flight scenarios read out with a rolling shutter and
+/// blur moving images; focus hunting blurs some frames; hand-held ones have a global shutter.
+#[test]
+fn camera_effects_are_there_and_change_the_images() {
+    let params = SimParams {
+        seed: 3,
+        seconds: 6.0,
+        fps: 10.0,
+        ..SimParams::new(Scenario::Street2)
+    };
+    let sim = Simulator::new(&params).unwrap();
+    let period = 1.0 / params.fps;
+    let n = sim.frame_count();
+    let offsets: Vec<f64> = (0..n)
+        .map(|i| sim.frame(1, i).unwrap().t - sim.frame(0, i).unwrap().t)
+        .collect();
+    assert!(
+        offsets.iter().all(|&o| (0.0..period).contains(&o)),
+        "{offsets:?}"
+    );
+    let (lo, hi) = offsets
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &o| (a.min(o), b.max(o)));
+    assert!(hi - lo > period / 4.0, "offsets barely vary: {lo}..{hi}");
+
+    // Rolling shutter and motion blur in flight: the rendered frame differs from a global,
+    // instantaneous exposure at the same time, and is less sharp.
+    let spec = sim.frame(0, n / 2).unwrap();
+    assert!(spec.options.readout_s > 0.0 && spec.options.exposure_s > 0.0);
+    let ideal = RenderOptions {
+        noise_sigma: 0.0,
+        ..RenderOptions::ideal()
+    };
+    let as_flown = RenderOptions {
+        noise_sigma: 0.0,
+        focus_sigma_px: 0.0,
+        ..spec.options
+    };
+    let a = sim.render(0, spec.t, &ideal);
+    let b = sim.render(0, spec.t, &as_flown);
+    let changed = a
+        .data()
+        .iter()
+        .zip(b.data())
+        .filter(|(p, q)| p != q)
+        .count();
+    assert!(
+        changed * 10 > a.data().len(),
+        "only {changed} pixels changed"
+    );
+    assert!(sharpness(&b) < sharpness(&a), "motion blur did not blur");
+    let shutter_only = RenderOptions {
+        readout_s: spec.options.readout_s,
+        ..ideal
+    };
+    assert_ne!(
+        sim.render(0, spec.t, &shutter_only),
+        a,
+        "rolling shutter changed nothing"
+    );
+
+    // Focus hunting: some frames of either camera are defocused, and they are less sharp.
+    let focus = (0..n)
+        .flat_map(|i| [sim.frame(0, i).unwrap(), sim.frame(1, i).unwrap()])
+        .find(|f| f.options.focus_sigma_px > 0.0)
+        .expect("a defocused frame in 6 s");
+    let blurred = RenderOptions {
+        focus_sigma_px: focus.options.focus_sigma_px,
+        ..ideal
+    };
+    assert!(
+        sharpness(&sim.render(0, focus.t, &blurred)) < sharpness(&sim.render(0, focus.t, &ideal))
+    );
+
+    // Hand-held scenarios have a global shutter.
+    let lab = Simulator::new(&SimParams::new(Scenario::Laboratory)).unwrap();
+    assert!((0..lab.frame_count()).all(|i| lab.frame(0, i).unwrap().options.readout_s == 0.0));
+}
+
+/// The IMU's errors are those `sensor.yaml` states: white noise of the written density (the
+/// difference of consecutive samples has variance 2σ², the motion being smooth at 200 Hz), and
+/// constant, non-zero biases of Appendix A's size in the ground truth.
+#[test]
+fn imu_noise_and_bias_are_what_sensor_yaml_says() {
+    let params = SimParams {
+        seed: 11,
+        seconds: 10.0,
+        fps: 2.0,
+        ..SimParams::new(Scenario::Street1)
+    };
+    let sim = Simulator::new(&params).unwrap();
+    let info = sim.imu_info();
+    let (imu, gt, _) = sim.inertial();
+    let sigma = |density: f64| density * info.rate_hz.sqrt();
+    for (name, pick, want) in [
+        ("gyro", 0usize, sigma(info.gyroscope_noise_density)),
+        ("accel", 1, sigma(info.accelerometer_noise_density)),
+    ] {
+        for axis in 0..3 {
+            let v: Vec<f64> = imu
+                .iter()
+                .map(|s| {
+                    if pick == 0 {
+                        s.gyro[axis]
+                    } else {
+                        s.accel[axis]
+                    }
+                })
+                .collect();
+            let d2: f64 =
+                v.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+            let got = (d2 / 2.0).sqrt();
+            assert!(
+                (got - want).abs() < 0.1 * want,
+                "{name} axis {axis}: noise {got} vs {want}"
+            );
+        }
+    }
+    let (g, a) = (gt[0].gyro_bias, gt[0].accel_bias);
+    assert!(gt.iter().all(|s| s.gyro_bias == g && s.accel_bias == a));
+    assert!(g.iter().all(|v| v.abs() <= 0.005) && g.iter().any(|&v| v != 0.0));
+    for (v, centre) in a.iter().zip([-0.14, 0.051, 0.069]) {
+        assert!((v - centre).abs() <= 0.02, "accel bias {a:?}");
+    }
+}
