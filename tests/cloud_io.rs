@@ -13,6 +13,47 @@ use aerograsp::geometry::PointCloud;
 use aerograsp::Error;
 use proptest::prelude::*;
 
+/// Counts the bytes each thread has allocated and its peak, so that a test can bound what a
+/// reader allocates for a damaged file.
+struct CountingAlloc;
+
+thread_local! {
+    static LIVE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    static PEAK: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+// SAFETY: delegates to the system allocator; the counters are plain thread-local cells
+// (const-initialised, no destructor), reached with try_with so that teardown cannot fail.
+unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        let p = unsafe { std::alloc::System.alloc(layout) };
+        if !p.is_null() {
+            let _ = LIVE.try_with(|live| {
+                let v = live.get() + layout.size();
+                live.set(v);
+                let _ = PEAK.try_with(|peak| peak.set(peak.get().max(v)));
+            });
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, p: *mut u8, layout: std::alloc::Layout) {
+        unsafe { std::alloc::System.dealloc(p, layout) };
+        let _ = LIVE.try_with(|live| live.set(live.get().saturating_sub(layout.size())));
+    }
+}
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+/// The most bytes this thread held at once while `f` ran, beyond what it held before.
+fn peak_allocation<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    let before = LIVE.with(|l| l.get());
+    PEAK.with(|p| p.set(before));
+    let out = f();
+    (out, PEAK.with(|p| p.get()) - before)
+}
+
 fn data(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/clouds")
@@ -889,6 +930,25 @@ fn failed_write_keeps_the_existing_target_and_leaves_no_temporary() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A write whose final rename fails (the target is a non-empty directory: this holds for root
+/// too, which ignores permissions) reports the file, leaves the target as it was and leaves no
+/// temporary file behind.
+#[test]
+fn a_failed_rename_keeps_the_target_and_leaves_no_temporary() {
+    let dir = scratch_dir();
+    let target = dir.join("taken.ply");
+    std::fs::create_dir(&target).unwrap();
+    std::fs::write(target.join("inside"), b"precious").unwrap();
+    let cloud = PointCloud::new(vec![[1.0, 2.0, 3.0]]);
+    for (_, writer) in WRITERS {
+        let err = writer(&cloud, &target).unwrap_err();
+        assert!(err.to_string().contains("taken.ply"), "{err}");
+        assert_eq!(std::fs::read(target.join("inside")).unwrap(), b"precious");
+        assert_eq!(names_in(&dir), ["taken.ply"]);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[cfg(unix)]
 #[test]
 fn write_into_a_read_only_directory_keeps_the_existing_file() {
@@ -896,7 +956,8 @@ fn write_into_a_read_only_directory_keeps_the_existing_file() {
     let dir = scratch_dir();
     let target = write_file(&dir, "old.pcd", b"precious");
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o555)).unwrap();
-    // Root ignores directory permissions: then there is nothing to test.
+    // Root ignores directory permissions: then `a_failed_rename_keeps_the_target_and_leaves_no_
+    // temporary` covers the same guarantee.
     let probe = dir.join("probe");
     let enforced = std::fs::write(&probe, b"").is_err();
     let _ = std::fs::remove_file(&probe);
@@ -949,13 +1010,34 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 1000, failure_persistence: None, ..ProptestConfig::default() })]
 
     /// Truncated files and flipped bytes (counts, types, list lengths, LZF control bytes) give
-    /// errors or clouds, never panics or huge allocations.
+    /// errors or clouds, never panics or huge allocations: a reader never holds more than
+    /// 64 bytes per input byte plus 64 KiB, whatever counts the damaged header declares.
     #[test]
     fn damaged_files_never_panic(
         which in 0usize..7, cut in any::<prop::sample::Index>(),
         flips in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..4),
+        declared in prop_oneof![Just(None), any::<u32>().prop_map(|n| Some(u64::from(n))), Just(Some(u64::MAX))],
     ) {
-        let mut bytes = match which {
+        // Some files declare a count far beyond their size (the header's 2 or 3 replaced).
+        let claim = |text: String| match declared {
+            Some(n) => text
+                .replace("element vertex 2", &format!("element vertex {n}"))
+                .replace("element vertex 3", &format!("element vertex {n}"))
+                .replace("WIDTH 2", &format!("WIDTH {n}"))
+                .replace("POINTS 2", &format!("POINTS {n}"))
+                .replace("WIDTH 7", &format!("WIDTH {n}"))
+                .replace("POINTS 7", &format!("POINTS {n}")),
+            None => text,
+        };
+        let with_claim = |b: Vec<u8>| {
+            // Only the header is text; the binary body stays as it is.
+            let split = b.windows(5).position(|w| w == b"DATA " || w == b"end_h").unwrap_or(0);
+            let end = b[split..].iter().position(|&c| c == b'\n').map_or(b.len(), |i| split + i + 1);
+            let mut out = claim(String::from_utf8_lossy(&b[..end]).into_owned()).into_bytes();
+            out.extend_from_slice(&b[end..]);
+            out
+        };
+        let mut bytes = with_claim(match which {
             0 => binary_ply(false),
             1 => binary_ply(true),
             2 => cat(PLY_HEAD, b"1 2 3\n4 5 6\n"),
@@ -963,13 +1045,16 @@ proptest! {
             4 => cat(PCD_HEAD, b"DATA ascii\n1 2 3\n4 5 6\n"),
             5 => cat(PCD_HEAD, &[b"DATA binary\n".as_slice(), &[0x41; 24]].concat()),
             _ => PLY_WITH_FACES.as_bytes().to_vec(),
-        };
+        });
         for (at, v) in flips {
             let i = at.index(bytes.len());
             bytes[i] = v;
         }
         bytes.truncate(cut.index(bytes.len() + 1));
         let path = Path::new("damaged");
-        let _ = if matches!(which, 0..=2 | 6) { parse_ply(&bytes, path) } else { parse_pcd(&bytes, path) };
+        let (_, peak) = peak_allocation(|| {
+            if matches!(which, 0..=2 | 6) { parse_ply(&bytes, path) } else { parse_pcd(&bytes, path) }
+        });
+        prop_assert!(peak <= 64 * bytes.len() + (64 << 10), "{} bytes in, {peak} allocated", bytes.len());
     }
 }

@@ -203,6 +203,25 @@ fn within_angle(n: [f64; 3], axis: Option<([f64; 3], f64)>) -> bool {
     }
 }
 
+/// Three distinct indices below `n` (at least 3), uniform over the ordered triples: the second
+/// skips the first, the third skips both.
+fn sample_triple(rng: &mut SplitMix64, n: usize) -> [usize; 3] {
+    let i0 = rng.below(n);
+    let mut i1 = rng.below(n - 1);
+    if i1 >= i0 {
+        i1 += 1;
+    }
+    let (lo, hi) = (i0.min(i1), i0.max(i1));
+    let mut i2 = rng.below(n - 2);
+    if i2 >= lo {
+        i2 += 1;
+    }
+    if i2 >= hi {
+        i2 += 1;
+    }
+    [i0, i1, i2]
+}
+
 /// Finds the plane with the most inliers in `cloud` by RANSAC, then refines it by least squares.
 ///
 /// Each of `p.iterations` iterations samples three distinct points (uniformly, among the points
@@ -243,19 +262,7 @@ pub fn ransac_plane(cloud: &PointCloud, p: &PlaneParams) -> Result<PlaneModel> {
     let mut rng = SplitMix64(p.seed);
     let mut best: Option<([f64; 3], f64, usize)> = None;
     for _ in 0..p.iterations {
-        let i0 = rng.below(n);
-        let mut i1 = rng.below(n - 1);
-        if i1 >= i0 {
-            i1 += 1;
-        }
-        let (lo, hi) = (i0.min(i1), i0.max(i1));
-        let mut i2 = rng.below(n - 2);
-        if i2 >= lo {
-            i2 += 1;
-        }
-        if i2 >= hi {
-            i2 += 1;
-        }
+        let [i0, i1, i2] = sample_triple(&mut rng, n);
         let Some((normal, d)) = plane_through(pts[finite[i0]], pts[finite[i1]], pts[finite[i2]])
         else {
             continue;
@@ -385,13 +392,25 @@ mod tests {
 
     #[test]
     fn sampler_draws_distinct_uniform_triples() {
+        // Every ordered triple of distinct indices of 5 (60 of them) about equally often, and
+        // never a repeated index.
         let mut rng = SplitMix64(3);
-        let mut hist = [0usize; 5];
-        for _ in 0..10_000 {
-            let v = rng.below(5);
-            hist[v] += 1;
+        let mut hist = std::collections::HashMap::new();
+        for _ in 0..60_000 {
+            let t = sample_triple(&mut rng, 5);
+            assert!(t[0] != t[1] && t[1] != t[2] && t[0] != t[2], "{t:?}");
+            assert!(t.iter().all(|&i| i < 5));
+            *hist.entry(t).or_insert(0usize) += 1;
         }
-        assert!(hist.iter().all(|&h| (1800..2200).contains(&h)), "{hist:?}");
+        assert_eq!(hist.len(), 60);
+        assert!(hist.values().all(|&h| (850..1150).contains(&h)), "{hist:?}");
+        // The smallest cloud: the only triple of 3, in every order.
+        let mut rng = SplitMix64(9);
+        for _ in 0..100 {
+            let mut t = sample_triple(&mut rng, 3);
+            t.sort_unstable();
+            assert_eq!(t, [0, 1, 2]);
+        }
     }
 
     #[test]
