@@ -49,7 +49,11 @@ fn recovers_known_transforms_within_a_ten_thousandth_of_a_millimetre_and_degree(
             println!("{file} {deg}° about {axis:?}: error {dt:.3e} mm {dr:.3e}°, fitness {:.3e}, {} iterations, converged {}", r.fitness, r.iterations, r.converged);
             // README: the measured error is below 1e-4 mm and 1e-4°.
             assert!(dt < 1e-4 && dr < 1e-4, "{file}: {dt} mm {dr}°");
-            assert!(r.converged, "{file}: not converged in {} iterations", r.iterations);
+            assert!(
+                r.converged,
+                "{file}: not converged in {} iterations",
+                r.iterations
+            );
             assert!(r.rejected.is_none());
         }
     }
@@ -154,7 +158,12 @@ fn matches_pcl_and_open3d_on_their_oracle_runs() {
     use aerograsp::formats::cloud::read_cloud;
     for (name, target, unit, max_corr) in [
         ("bunny", "clouds/bunny.ply", 1e-3, 0.05),
-        ("parasaurolophus", "clouds/parasaurolophus_6700.ply", 1.0, 50.0),
+        (
+            "parasaurolophus",
+            "clouds/parasaurolophus_6700.ply",
+            1.0,
+            50.0,
+        ),
     ] {
         let o = oracle(&format!("clouds/icp_{name}.txt"));
         let m = |k: &str| Matrix4::from_row_slice(&o[k]);

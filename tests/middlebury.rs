@@ -37,10 +37,20 @@ fn motorcycle_matches_are_within_one_pixel_of_ground_truth() {
         &calib,
     )
     .unwrap();
+    // Independent of the triangulation code: every point projects back to its pixel through the
+    // left camera of calib.txt, and where the disparity is within 1 px of the ground truth the
+    // depth is the ground truth's within what 1 px of disparity means at that depth.
     for m in &matches {
-        // Depth from the calibration: Z = f · B / (d + doffs).
-        let z = calib.focal * calib.baseline / (m.disparity + calib.doffs());
-        assert!((m.point[2] - z).abs() < 1e-9);
+        let (x, y) = (
+            calib.focal * m.point[0] / m.point[2] + calib.cx_left,
+            calib.focal * m.point[1] / m.point[2] + calib.cy,
+        );
+        assert!((x - f64::from(m.x)).abs() < 1e-9 && (y - f64::from(m.y)).abs() < 1e-9);
+        let g = f64::from(gt.data[(m.y * gt.width + m.x) as usize]);
+        if g.is_finite() && (m.disparity - g).abs() <= 1.0 {
+            let depth = |d: f64| calib.focal * calib.baseline / (d + calib.doffs());
+            assert!((m.point[2] - depth(g)).abs() <= depth(g - 1.0) - depth(g));
+        }
     }
     let s = score_against(&matches, &gt);
     let (known, good) = (s.known, s.within_1px);
@@ -53,6 +63,26 @@ fn motorcycle_matches_are_within_one_pixel_of_ground_truth() {
         good,
         100.0 * frac
     );
-    assert!(matches.len() >= 600, "{} matches", matches.len());
-    assert!(frac >= 0.95, "{:.4}", frac);
+    // The README's figures, exactly: the run is deterministic.
+    assert_eq!((matches.len(), known, good), (722, 681, 653));
+    assert!((s.median_error - 0.120).abs() < 5e-4, "{}", s.median_error);
+
+    // With the CLI's template, score and left-right tolerance (disparities 0..=70, this pair's
+    // range): 1386 matches, 87.6 % of those with ground truth within 1 px.
+    let defaults = aerograsp::stages::stereo::MatchParams {
+        min_disparity: 0,
+        max_disparity: 70,
+        ..Default::default()
+    };
+    let matches =
+        stereo::match_corners(&mut engine, &left, &right, &corners, &defaults, &calib).unwrap();
+    let s = score_against(&matches, &gt);
+    println!(
+        "match defaults: {} matches, {} of {} within 1 px",
+        matches.len(),
+        s.within_1px,
+        s.known
+    );
+    assert_eq!(matches.len(), 1386);
+    assert!((s.fraction() - 0.876).abs() < 5e-4, "{}", s.fraction());
 }

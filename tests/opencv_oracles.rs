@@ -47,7 +47,9 @@ fn corner_score_is_opencvs_minimum_eigenvalue() {
                 block_size: bs,
                 ..Default::default()
             };
-            let kp = params.kernel_params(img.width(), img.height(), false).unwrap();
+            let kp = params
+                .kernel_params(img.width(), img.height(), false)
+                .unwrap();
             let mut scratch = ShiTomasiScratch::default();
             st::candidates(&kp, img.data(), &[], &mut scratch).unwrap();
             let mut cov = vec![[0i32; 4]; kp.len()];
@@ -57,7 +59,13 @@ fn corner_score_is_opencvs_minimum_eigenvalue() {
             let cases: Vec<(u32, u32, f64)> = oracle
                 .iter()
                 .filter(|r| r[0] == name && r[1] == bs.to_string())
-                .map(|r| (r[2].parse().unwrap(), r[3].parse().unwrap(), r[4].parse().unwrap()))
+                .map(|r| {
+                    (
+                        r[2].parse().unwrap(),
+                        r[3].parse().unwrap(),
+                        r[4].parse().unwrap(),
+                    )
+                })
                 .collect();
             assert!(cases.len() > 1500, "{name} {bs}");
             for &(x, y, cv) in &cases {
@@ -69,7 +77,11 @@ fn corner_score_is_opencvs_minimum_eigenvalue() {
                         let yy = aerograsp::fallback::image::reflect101(y as i32 - anchor + dy, h);
                         let xx = aerograsp::fallback::image::reflect101(x as i32 - anchor + dx, w);
                         let g = cov[(yy * w + xx) as usize];
-                        (a, b, c) = (a + f64::from(g[0]), b + f64::from(g[1]), c + f64::from(g[2]));
+                        (a, b, c) = (
+                            a + f64::from(g[0]),
+                            b + f64::from(g[1]),
+                            c + f64::from(g[2]),
+                        );
                     }
                 }
                 let (a, b, c) = (a * s * s, b * s * s, c * s * s);
@@ -136,7 +148,11 @@ fn ssd_costs_are_opencvs_tm_sqdiff() {
             let m = e
                 .epipolar_ssd(&p, &left, &right, &[es::SsdPoint { x, y }])
                 .unwrap()[0];
-            assert_eq!((m.disparity, m.cost), (best, cv[best as usize]), "({x}, {y})");
+            assert_eq!(
+                (m.disparity, m.cost),
+                (best, cv[best as usize]),
+                "({x}, {y})"
+            );
         }
     }
 }

@@ -622,41 +622,43 @@ fn cpu_remap_identity_on_motorcycle_is_exact() {
     assert_eq!(dst, img);
 }
 
+/// The left remap table of the EuRoC pair against OpenCV's (tests/data/opencv/euroc_left_map.csv:
+/// `stereoRectify(CALIB_ZERO_DISPARITY, alpha 0)` + `initUndistortRectifyMap`, float maps on a
+/// 7 px grid): every position inside the image is OpenCV's rounded to 1/32 px.
 #[test]
-fn cpu_remap_with_euroc_table_runs_and_matches_sampling() {
-    // The EuRoC tables applied to the motorcycle image's top-left 752 x 480 crop: every output
-    // pixel is the kernel's bilinear formula at the table position.
-    let img = motorcycle_gray();
+fn euroc_remap_table_is_opencvs_map_in_fixed_point() {
     let rect = euroc_pair().rectify().unwrap();
-    let params = rect.remap_params();
-    let (w, h) = (params.src_width, params.src_height);
-    // The motorcycle image is 741 wide; pad it to 752 with zeros.
-    let mut src = vec![0u8; (w * h) as usize];
-    for y in 0..h.min(img.height()) {
-        for x in 0..w.min(img.width()) {
-            src[(y * w + x) as usize] = img.get(x, y);
-        }
-    }
-    let mut dst = vec![0u8; (w * h) as usize];
-    rectify(&params, &src, &rect.left_map, &mut dst).unwrap();
-    let px = |x: i32, y: i32| -> u32 {
-        if x < 0 || y < 0 || x >= w as i32 || y >= h as i32 {
-            0
-        } else {
-            src[(y as u32 * w + x as u32) as usize] as u32
-        }
-    };
-    for i in (0..(w * h) as usize).step_by(997) {
+    let w = rect.remap_params().dst_width as usize;
+    let text = std::fs::read_to_string(data("opencv/euroc_left_map.csv")).unwrap();
+    let mut checked = 0;
+    let mut worst = 0f64;
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        let i = v[1] as usize * w + v[0] as usize;
         let (sx, sy) = (rect.left_map[2 * i], rect.left_map[2 * i + 1]);
-        let (x0, y0, fx, fy) = (sx >> 5, sy >> 5, (sx & 31) as u32, (sy & 31) as u32);
-        let want = ((32 - fx) * (32 - fy) * px(x0, y0)
-            + fx * (32 - fy) * px(x0 + 1, y0)
-            + (32 - fx) * fy * px(x0, y0 + 1)
-            + fx * fy * px(x0 + 1, y0 + 1)
-            + 512)
-            >> 10;
-        assert_eq!(dst[i] as u32, want, "pixel {i}");
+        if sx == REMAP_OUTSIDE {
+            // Outside: OpenCV's position lies at or beyond one pixel outside the raw image.
+            assert!(
+                v[2] < -0.9 || v[3] < -0.9 || v[2] > 752.9 || v[3] > 480.9,
+                "{line}"
+            );
+            continue;
+        }
+        for (ours, cv) in [(sx, v[2]), (sy, v[3])] {
+            let e = (f64::from(ours) / 32.0 - cv).abs();
+            worst = worst.max(e);
+            assert!(
+                e <= 1.0 / 64.0 + 1e-3,
+                "({}, {}): ours {} vs {cv}",
+                v[0],
+                v[1],
+                f64::from(ours) / 32.0
+            );
+        }
+        checked += 1;
     }
+    println!("{checked} positions, worst {worst:.5} px from OpenCV's");
+    assert!(checked > 6000);
 }
 
 // ------------------------------------------------------------------------------------------

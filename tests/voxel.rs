@@ -55,7 +55,10 @@ fn voxel_grid_matches_pcl() {
             }
             println!("{cloud} leaf {leaf}: PCL {count} ours {} ({:.3} %), matched {matched}, worst centroid error {:.2e} (leaf/{:.0})", ours.len(), 100.0 * diff, worst, leaf / worst);
             assert_eq!(ours.len(), count, "{cloud} {leaf}");
-            assert_eq!(matched, count, "{cloud} {leaf}: every PCL voxel is one of ours");
+            assert_eq!(
+                matched, count,
+                "{cloud} {leaf}: every PCL voxel is one of ours"
+            );
             assert!(worst <= leaf / 2000.0, "{cloud} {leaf}: {worst}");
         }
     }

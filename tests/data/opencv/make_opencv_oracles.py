@@ -84,9 +84,42 @@ def remap():
                 w.writerow([u, v, int(fx[v, u]), int(fy[v, u]), int(out[v, u])])
 
 
+def sensor(path):
+    """K, D, T_BS of a EuRoC camera sensor.yaml (the few keys this needs)."""
+    text = open(path).read()
+    def nums(key):
+        start = text.index(key + ":")
+        body = text[text.index("[", start) + 1:text.index("]", start)]
+        return [float(v) for v in body.replace("\n", " ").split(",")]
+    fu, fv, cu, cv = nums("intrinsics")
+    K = np.array([[fu, 0, cu], [0, fv, cv], [0, 0, 1]], dtype=np.float64)
+    D = np.array(nums("distortion_coefficients"), dtype=np.float64)
+    T = np.array(nums("  data"), dtype=np.float64).reshape(4, 4)
+    return K, D, T
+
+
+def rectified_euroc():
+    """OpenCV's left rectification map of the EuRoC pair: stereoRectify(CALIB_ZERO_DISPARITY,
+    alpha 0) of the EuRoC calibration and initUndistortRectifyMap, float maps on a 7 px grid."""
+    K0, D0, T0 = sensor(os.path.join("tests", "data", "euroc", "cam0_sensor.yaml"))
+    K1, D1, T1 = sensor(os.path.join("tests", "data", "euroc", "cam1_sensor.yaml"))
+    T = np.linalg.inv(T1) @ T0
+    R, t = T[:3, :3].copy(), T[:3, 3].reshape(3, 1).copy()
+    size = (752, 480)
+    R1, R2, P1, P2, _, _, _ = cv2.stereoRectify(K0, D0, K1, D1, size, R, t, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+    mapx, mapy = cv2.initUndistortRectifyMap(K0, D0, R1, P1, size, cv2.CV_32FC1)
+    with open(os.path.join(OUT, "euroc_left_map.csv"), "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["u", "v", "map_x", "map_y"])
+        for v in range(0, 480, 7):
+            for u in range(0, 752, 7):
+                w.writerow([u, v, repr(float(mapx[v, u])), repr(float(mapy[v, u]))])
+
+
 if __name__ == "__main__":
     os.makedirs(OUT, exist_ok=True)
     min_eigen()
     ssd()
     remap()
+    rectified_euroc()
     print("OpenCV", cv2.__version__)
