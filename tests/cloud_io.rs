@@ -537,31 +537,15 @@ fn pcd_binary_compressed() {
     assert_eq!(cloud.points[298], [3.0, 4.0, 5.0]);
 }
 
-/// `DATA binary_compressed` as PCL 1.13 writes it (`pcl_convert_pcd_ascii_binary in out 2`): the
-/// first 24 bunny points as a 6x4 organised cloud with points 5 and 11 set to NaN and a constant
-/// `rgb`, LZF with back-references, the file zero-padded to 4096 bytes as PCL does.
-const PCL_COMPRESSED_HEADER: &str = "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n\
-    FIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 6\nHEIGHT 4\n\
-    VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 24\nDATA binary_compressed\n";
-const PCL_COMPRESSED_DATA: [&str; 7] = [
-    "2a010000800100001f3f3117bd0f7a3bbdff2b91bd094a59bb38a7adbc0000c07f18f60a3d50351a3d0b6979d4bc98fb",
-    "e43c6fad80bd40171fb07d373db36d07bd177ea5bdd06690bdd5560f3c7841243dad6f1b3db3a8b9bd1ff65eacbd866d",
-    "90bd15c5abbd35e7473b8192023e7174053e166e193e5d88053e03b840023e4047122e74e53d3b36e23dd591e33ddeae",
-    "f73d0ebb1f60171f5ea8c23d2ec9313e49830b3ea4dffe3dd95f063e4c8bda3dd218cd3d6b7e0c3e1f61a5e23d90f61f",
-    "3e58c51b3e7c9bfe3d1f60353bfb0d493b37331f3d3ed7ad3c038bf5153c405f1251eadc3c275b6e3c17491b3dd56fb0",
-    "3c9aee7560d71f6ef60d3c52e94cbbfbc14a3dedba573d1d226e3c2e390f3c848407bc02d3a93c13ef80e13ccbce6c3c",
-    "6c8ce73c4a29083dff0000ffe051030100ff",
-];
-
+/// `DATA binary_compressed` as PCL 1.13 writes it: `bunny24_pcl_compressed.pcd`, made by
+/// `tests/data/clouds/make_pcl_compressed.sh` with `pcl_convert_pcd_ascii_binary in out 2` from
+/// the first 24 bunny points as a 6x4 organised cloud with points 5 and 11 set to NaN and a
+/// constant `rgb`: LZF with back-references, the file zero-padded to 4096 bytes as PCL does.
 #[test]
 fn pcd_binary_compressed_written_by_pcl() {
-    let mut bytes = PCL_COMPRESSED_HEADER.as_bytes().to_vec();
-    let hex: String = PCL_COMPRESSED_DATA.concat();
-    for i in (0..hex.len()).step_by(2) {
-        bytes.push(u8::from_str_radix(&hex[i..i + 2], 16).unwrap());
-    }
-    bytes.resize(4096, 0);
-    let cloud = parse_pcd(&bytes, Path::new("pcl.pcd")).unwrap();
+    let cloud = read_cloud(&data("bunny24_pcl_compressed.pcd")).unwrap();
+    let bytes = std::fs::read(data("bunny24_pcl_compressed.pcd")).unwrap();
+    assert_eq!(bytes.len(), 4096);
     let bunny = read_cloud(&data("bunny.ply")).unwrap();
     let expected: Vec<[f32; 3]> = (0..24)
         .filter(|&i| i != 5 && i != 11)
@@ -988,7 +972,7 @@ fn any_non_nan() -> impl Strategy<Value = f32> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
 
     #[test]
     fn random_clouds_round_trip_through_every_writer(
@@ -1007,7 +991,7 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 1000, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 1000, ..ProptestConfig::default() })]
 
     /// Truncated files and flipped bytes (counts, types, list lengths, LZF control bytes) give
     /// errors or clouds, never panics or huge allocations: a reader never holds more than

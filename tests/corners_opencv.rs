@@ -128,3 +128,41 @@ fn gray_conversion_matches_opencv_bit_for_bit() {
         .count();
     assert_eq!(diff, 0, "{diff} pixels differ");
 }
+
+/// Equal scores are ordered by pixel index, the higher first (OpenCV's comparator on
+/// addresses): two identical bright squares give eight corners of one score, ordered from the
+/// last pixel to the first.
+#[test]
+fn equal_scores_put_the_higher_pixel_index_first() {
+    let mut img = GrayImage::zeros(64, 48);
+    for (x0, y0) in [(10usize, 8usize), (40, 30)] {
+        for y in y0..y0 + 6 {
+            for x in x0..x0 + 6 {
+                img.data_mut()[y * 64 + x] = 200;
+            }
+        }
+    }
+    let p = CornerParams {
+        max_corners: 0,
+        min_distance: 0.0,
+        ..Default::default()
+    };
+    let mut engine = Engine::new(Backend::Cpu).unwrap();
+    let list = corners::detect(&mut engine, &img, None, &p).unwrap();
+    assert_eq!(list.len(), 8, "{list:?}");
+    for pair in list.windows(2) {
+        let idx = |c: &aerograsp::fallback::shi_tomasi::Corner| c.y * 64 + c.x;
+        assert!(
+            pair[0].score > pair[1].score
+                || (pair[0].score == pair[1].score && idx(&pair[0]) > idx(&pair[1])),
+            "{pair:?}"
+        );
+    }
+    // All eight corners (4 per square) have one score: the order is the index order, reversed,
+    // so the second square's corners come first.
+    assert!(list.iter().all(|c| c.score == list[0].score));
+    assert!(
+        list[..4].iter().all(|c| c.y >= 30) && list[4..].iter().all(|c| c.y < 30),
+        "{list:?}"
+    );
+}

@@ -35,7 +35,9 @@ fn sorted(mut v: Vec<st::Candidate>) -> Vec<st::Candidate> {
 }
 
 /// Cases per property: `PROPTEST_CASES` when set (the deep run in the README uses 10,000),
-/// else `default`, the small number CI runs.
+/// else `default`, the small number CI runs. Failures are persisted under
+/// `proptest-regressions/` (commit them: they are replayed first), and `PROPTEST_RNG_SEED`
+/// (which `.ci/run` sets and prints) replays a whole run.
 fn cases(default: u32) -> u32 {
     std::env::var("PROPTEST_CASES")
         .ok()
@@ -46,7 +48,6 @@ fn cases(default: u32) -> u32 {
 fn config(default: u32) -> ProptestConfig {
     ProptestConfig {
         cases: cases(default),
-        failure_persistence: None,
         ..ProptestConfig::default()
     }
 }

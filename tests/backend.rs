@@ -1,0 +1,58 @@
+//! Which backend an `Engine` runs on, as the README describes `--backend` and
+//! `AEROGRASP_BACKEND`.
+
+mod common;
+
+use aerograsp::{Backend, Engine};
+
+#[test]
+fn cpu_is_always_the_cpu() {
+    let e = Engine::new(Backend::Cpu).unwrap();
+    assert!(!e.is_gpu() && !e.is_software_gpu());
+    assert_eq!(e.description(), "cpu");
+    assert!(e.self_test_time().is_none() && e.warning().is_none());
+}
+
+/// `auto` takes a hardware GPU when there is one and never a software adapter such as lavapipe,
+/// which is slower than the CPU port.
+#[cfg(feature = "gpu")]
+#[test]
+fn auto_takes_hardware_only() {
+    let hardware = aerograsp::compute::gpu::GpuContext::new(true).is_ok();
+    let e = Engine::new(Backend::Auto).unwrap();
+    assert_eq!(e.is_gpu(), hardware, "{}", e.description());
+    assert!(!e.is_software_gpu(), "auto took {}", e.description());
+    // Where the only adapter is a software one (CI), `gpu` takes it.
+    if let (false, Some(ctx)) = (hardware, common::gpu()) {
+        assert!(ctx.is_software());
+        let g = Engine::new(Backend::Gpu).unwrap();
+        assert!(g.is_gpu() && g.is_software_gpu());
+        assert!(g.self_test_time().is_some());
+    }
+}
+
+#[cfg(not(feature = "gpu"))]
+#[test]
+fn gpu_without_the_feature_is_an_error_that_says_so() {
+    let err = Engine::new(Backend::Gpu).unwrap_err().to_string();
+    assert!(err.contains("without the `gpu` feature"), "{err}");
+    assert!(!Engine::new(Backend::Auto).unwrap().is_gpu());
+}
+
+#[test]
+fn backend_names_parse_and_print() {
+    for (text, b) in [
+        ("auto", Backend::Auto),
+        ("CPU", Backend::Cpu),
+        (" gpu ", Backend::Gpu),
+    ] {
+        let parsed: Backend = text.parse().unwrap();
+        assert_eq!(parsed, b);
+        assert_eq!(parsed.to_string(), text.trim().to_lowercase());
+    }
+    let err = "vulkan".parse::<Backend>().unwrap_err().to_string();
+    assert!(
+        err.contains("'vulkan' is not one of auto, cpu, gpu"),
+        "{err}"
+    );
+}
