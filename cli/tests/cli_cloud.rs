@@ -158,7 +158,10 @@ fn plane_then_cluster_finds_the_three_bunnies() {
     let pcl: usize = oracle_value("clouds/scene_plane.txt", "inliers")
         .parse()
         .unwrap();
-    assert!(n.abs_diff(pcl) * 400 <= pcl, "{n} vs {pcl}: more than 0.25 %");
+    assert!(
+        n.abs_diff(pcl) * 400 <= pcl,
+        "{n} vs {pcl}: more than 0.25 %"
+    );
     assert_eq!(
         aerograsp::formats::cloud::read_cloud(&inl).unwrap().len(),
         n
