@@ -11,6 +11,7 @@ pub mod compute;
 pub mod error;
 pub mod formats;
 pub mod geometry;
+pub mod pipeline;
 pub mod stages;
 
 pub use aerograsp_fallback as fallback;

@@ -1,0 +1,208 @@
+//! Candidate objects (paper Sections 2.7–2.9): Euclidean clusters of the map above the floor,
+//! tracked across frames, with the grasp data of eqs. (5)–(7) and their convex hull in the
+//! current left image.
+
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use serde::Serialize;
+
+/// A candidate object.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Candidate {
+    /// Stable across frames while the cluster's centroid stays within the tracking radius.
+    pub id: u32,
+    /// Map points in the cluster.
+    pub points: usize,
+    /// Mean of the points, eq. (5), world frame, metres.
+    pub centroid: [f64; 3],
+    /// Sample covariance of the points, eq. (6), m².
+    pub covariance: [[f64; 3]; 3],
+    /// Eigenvalues of the covariance, eq. (7), largest first, m².
+    pub eigenvalues: [f64; 3],
+    /// Unit eigenvectors, one per eigenvalue, in the same order.
+    pub eigenvectors: [[f64; 3]; 3],
+    /// The dominant axis: the eigenvector of the largest eigenvalue, its sign chosen so that its
+    /// largest component is positive.
+    pub axis: [f64; 3],
+    /// Time it was first seen, seconds from the start.
+    pub first_seen: f64,
+    /// Time it was last seen, seconds.
+    pub last_seen: f64,
+    /// Its points' convex hull in the current left image, pixels, counter-clockwise; empty when
+    /// fewer than three of its points are in front of the camera and inside the image.
+    pub hull: Vec<[f64; 2]>,
+}
+
+/// Centroid, covariance, eigenvalues (descending) and eigenvectors of `points` (eqs. 5–7);
+/// `None` for fewer than two points.
+pub fn grasp_data(
+    points: &[[f32; 3]],
+) -> Option<([f64; 3], [[f64; 3]; 3], [f64; 3], [[f64; 3]; 3])> {
+    let n = points.len();
+    if n < 2 {
+        return None;
+    }
+    let v = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+    let c = points.iter().map(v).sum::<Vector3<f64>>() / n as f64;
+    let mut cov = Matrix3::zeros();
+    for p in points {
+        let d = v(p) - c;
+        cov += d * d.transpose();
+    }
+    cov /= (n - 1) as f64;
+    let eig = SymmetricEigen::new(cov);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let values = order.map(|i| eig.eigenvalues[i].max(0.0));
+    let vectors = order.map(|i| {
+        let e = eig.eigenvectors.column(i);
+        canonical([e[0], e[1], e[2]])
+    });
+    let m = |r: usize| [cov[(r, 0)], cov[(r, 1)], cov[(r, 2)]];
+    Some(([c.x, c.y, c.z], [m(0), m(1), m(2)], values, vectors))
+}
+
+/// `v` with the sign that makes its largest component (by magnitude) positive.
+fn canonical(v: [f64; 3]) -> [f64; 3] {
+    let i = (0..3)
+        .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+        .unwrap_or(0);
+    if v[i] < 0.0 {
+        v.map(|x| -x)
+    } else {
+        v
+    }
+}
+
+/// The convex hull of `points` (Andrew's monotone chain), counter-clockwise without repeated
+/// or collinear points; fewer than three distinct points give what there is.
+pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut p: Vec<[f64; 2]> = points.iter().copied().filter(|q| q.iter().all(|v| v.is_finite())).collect();
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * p.len());
+    for &q in &p {
+        while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(q);
+    }
+    let lower = hull.len() + 1;
+    for &q in p.iter().rev().skip(1) {
+        while hull.len() >= lower && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(q);
+    }
+    hull.pop();
+    hull
+}
+
+/// Assigns ids to each frame's clusters: a cluster takes the id of the nearest candidate of the
+/// previous frame within the radius (nearest pairs first), else a new one.
+#[derive(Clone, Debug, Default)]
+pub struct Tracker {
+    next_id: u32,
+    previous: Vec<Candidate>,
+}
+
+impl Tracker {
+    /// The candidates of this frame from its clusters (lists of map points), at time `t`.
+    pub fn update(&mut self, clusters: &[Vec<[f32; 3]>], t: f64, radius: f64) -> Vec<Candidate> {
+        let mut fresh: Vec<Candidate> = clusters
+            .iter()
+            .filter_map(|pts| {
+                let (centroid, covariance, eigenvalues, eigenvectors) = grasp_data(pts)?;
+                Some(Candidate {
+                    id: u32::MAX,
+                    points: pts.len(),
+                    centroid,
+                    covariance,
+                    eigenvalues,
+                    eigenvectors,
+                    axis: eigenvectors[0],
+                    first_seen: t,
+                    last_seen: t,
+                    hull: Vec::new(),
+                })
+            })
+            .collect();
+        let dist = |a: &[f64; 3], b: &[f64; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (i, c) in fresh.iter().enumerate() {
+            for (j, old) in self.previous.iter().enumerate() {
+                let d = dist(&c.centroid, &old.centroid);
+                if d <= radius {
+                    pairs.push((d, i, j));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut taken = vec![false; self.previous.len()];
+        for (_, i, j) in pairs {
+            if fresh[i].id == u32::MAX && !taken[j] {
+                fresh[i].id = self.previous[j].id;
+                fresh[i].first_seen = self.previous[j].first_seen;
+                taken[j] = true;
+            }
+        }
+        for c in &mut fresh {
+            if c.id == u32::MAX {
+                c.id = self.next_id;
+                self.next_id += 1;
+            }
+        }
+        fresh.sort_by_key(|c| c.id);
+        self.previous = fresh.clone();
+        fresh
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grasp_data_of_a_rod_is_its_axis() {
+        // A rod along (1, 1, 0)/√2 with a little thickness.
+        let pts: Vec<[f32; 3]> = (0..200)
+            .map(|i| {
+                let s = i as f32 * 0.001;
+                let j = ((i * 37) % 7) as f32 * 0.0002;
+                [s + j, s - j, 0.5 + j]
+            })
+            .collect();
+        let (c, _, values, vectors) = grasp_data(&pts).unwrap();
+        assert!((c[0] - 0.0995).abs() < 1e-3 && (c[2] - 0.5006).abs() < 1e-3, "{c:?}");
+        assert!(values[0] > 100.0 * values[1] && values[1] >= values[2]);
+        let a = vectors[0];
+        assert!((a[0] - 0.5f64.sqrt()).abs() < 1e-3 && (a[1] - 0.5f64.sqrt()).abs() < 1e-3, "{a:?}");
+        assert!(grasp_data(&pts[..1]).is_none());
+    }
+
+    #[test]
+    fn hull_of_a_square_with_inner_points() {
+        let mut pts = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0], [1.0, 1.0], [1.0, 0.0]];
+        pts.push([0.5, 1.5]);
+        let h = convex_hull(&pts);
+        assert_eq!(h, vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]);
+        assert_eq!(convex_hull(&[[1.0, 1.0], [1.0, 1.0]]).len(), 1);
+    }
+
+    #[test]
+    fn tracker_keeps_ids_within_the_radius() {
+        let cluster = |x: f32| -> Vec<[f32; 3]> { (0..20).map(|i| [x + i as f32 * 0.001, 0.0, 0.0]).collect() };
+        let mut t = Tracker::default();
+        let a = t.update(&[cluster(0.0), cluster(1.0)], 0.0, 0.05);
+        assert_eq!(a.iter().map(|c| c.id).collect::<Vec<_>>(), [0, 1]);
+        // Moved by 2 cm: same ids; a new one far away gets id 2.
+        let b = t.update(&[cluster(1.02), cluster(0.02), cluster(3.0)], 1.0, 0.05);
+        assert_eq!(b.iter().map(|c| (c.id, c.first_seen)).collect::<Vec<_>>(), [(0, 0.0), (1, 0.0), (2, 1.0)]);
+        assert!((b[0].centroid[0] - 0.0295).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,593 @@
+//! The pipeline's configuration: every parameter of the paper's Appendix A (with the paper's
+//! value as default, or the middle of its range), and every threshold the loop adds, read from
+//! TOML. Unknown keys and out-of-range values are errors naming the key.
+
+use serde::{Deserialize, Serialize};
+
+use crate::stages::corners::CornerParams;
+use crate::stages::stereo::MatchParams;
+use crate::{Error, Result};
+
+/// Camera and image parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    /// Usable part of the left image, `[x0, y0, x1, y1]` pixels (Appendix A: ~30, ~30, ~610, ~450).
+    pub roi: [u32; 4],
+    /// A pair is blurry when its edge width exceeds the median of the recent sharp frames by this
+    /// factor (Appendix A's blur threshold, 1.1–1.5).
+    pub blur_threshold: f64,
+    /// Sharp frames whose median edge width is the blur reference.
+    pub blur_window: usize,
+    /// Pairs whose right image is further than this from the left one are not matched, seconds.
+    pub max_stereo_offset_s: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            roi: [30, 30, 610, 450],
+            blur_threshold: 1.3,
+            blur_window: 15,
+            max_stereo_offset_s: 0.06,
+        }
+    }
+}
+
+/// Corner detection (Section 2.3).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CornersConfig {
+    /// Strongest corners kept.
+    pub max_corners: usize,
+    /// Minimal score as a fraction of the best, (0, 1].
+    pub quality: f64,
+    /// Minimal distance between corners, pixels.
+    pub min_distance: f64,
+    /// Gradient window, pixels.
+    pub block_size: u32,
+}
+
+impl Default for CornersConfig {
+    fn default() -> Self {
+        let c = CornerParams::default();
+        Self {
+            max_corners: c.max_corners,
+            quality: c.quality,
+            min_distance: c.min_distance,
+            block_size: c.block_size,
+        }
+    }
+}
+
+/// Template matching along the epipolar line (Section 2.3, Appendix A).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MatchingConfig {
+    /// Template side, odd, pixels (Appendix A: 7–15).
+    pub template: u32,
+    /// Smallest disparity, pixels (Appendix A: ~50).
+    pub min_disparity: i32,
+    /// Largest disparity, pixels (Appendix A: ~300).
+    pub max_disparity: i32,
+    /// Largest normalised SSD score (Appendix A: 0.004–0.05).
+    pub max_score: f64,
+    /// Uniqueness margin, percent.
+    pub uniqueness: u32,
+    /// Left–right consistency check.
+    pub lr_check: bool,
+    /// Tolerance of the left–right check, pixels.
+    pub lr_tolerance: u32,
+    /// Nearest depth kept, metres (Appendix A: ~0.3).
+    pub min_depth: f64,
+    /// Farthest depth kept, metres (Appendix A: ~2).
+    pub max_depth: f64,
+}
+
+impl Default for MatchingConfig {
+    fn default() -> Self {
+        let m = MatchParams::default();
+        Self {
+            template: m.template,
+            min_disparity: m.min_disparity,
+            max_disparity: m.max_disparity,
+            max_score: m.max_score,
+            uniqueness: m.uniqueness,
+            lr_check: m.lr_check,
+            lr_tolerance: m.lr_tolerance,
+            min_depth: 0.3,
+            max_depth: 2.0,
+        }
+    }
+}
+
+/// Map generation (Section 2.5, Appendix A).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapConfig {
+    /// Voxel side, metres (Appendix A: 0.005–0.03; the paper's experiments: 0.005).
+    pub voxel: f64,
+    /// Neighbours of the statistical outlier removal (Appendix A: 10–20).
+    pub outlier_mean_k: usize,
+    /// Standard-deviation multiplier of the outlier removal (Appendix A: 0.05–0.1).
+    pub outlier_std_dev: f64,
+    /// TCVF history size (Appendix A: 2–4; the paper's experiments: 3).
+    pub history: usize,
+    /// The work zone: points farther than this from the first body position (horizontally) or
+    /// more than this below or above it are dropped, metres.
+    pub work_zone: f64,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        Self {
+            voxel: 0.005,
+            outlier_mean_k: 20,
+            outlier_std_dev: 0.1,
+            history: 3,
+            work_zone: 3.0,
+        }
+    }
+}
+
+/// ICP alignment and its rejection (Section 2.6, Appendix A).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IcpConfig {
+    /// Convergence: largest squared translation of an iteration, m² (Appendix A's max epsilon).
+    pub max_epsilon: f64,
+    /// Iterations (Appendix A: 10–50).
+    pub max_iterations: usize,
+    /// Largest correspondence distance, metres (Appendix A: 0.1–0.2).
+    pub max_correspondence: f64,
+    /// Reject above this fitness score, m² (Appendix A: 0.05–0.1).
+    pub max_fitness: f64,
+    /// Reject when the result is farther than this from the EKF's guess, metres (Appendix A:
+    /// 0.05–0.15).
+    pub max_translation: f64,
+    /// Reject when the result turns more than this from the guess, degrees (Appendix A: 10–20).
+    pub max_rotation_deg: f64,
+    /// Smallest map, points, before clouds are aligned to it.
+    pub min_map_points: usize,
+}
+
+impl Default for IcpConfig {
+    fn default() -> Self {
+        Self {
+            max_epsilon: 0.001,
+            max_iterations: 30,
+            max_correspondence: 0.1,
+            max_fitness: 0.05,
+            max_translation: 0.1,
+            max_rotation_deg: 15.0,
+            min_map_points: 200,
+        }
+    }
+}
+
+/// The EKF (Section 2.6, Appendix A).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EkfConfig {
+    /// Initial accelerometer bias, m/s², body frame (Appendix A: −0.14, 0.051, 6.935; the last
+    /// read as hundredths).
+    pub accel_bias: [f64; 3],
+    /// Gyroscope noise, rad/s (Appendix A: 0.05), used when the gyro is integrated.
+    pub gyro_noise: f64,
+    /// Accelerometer noise, m/s² per sample.
+    pub accel_noise: f64,
+    /// Process noise of the acceleration (jerk), m/s³ per √s.
+    pub jerk_noise: f64,
+    /// Process noise of the bias, m/s² per √s.
+    pub bias_noise: f64,
+    /// Standard deviation of an ICP position, metres.
+    pub icp_noise: f64,
+}
+
+impl Default for EkfConfig {
+    fn default() -> Self {
+        Self {
+            accel_bias: [-0.14, 0.051, 0.069],
+            gyro_noise: 0.05,
+            accel_noise: 0.05,
+            jerk_noise: 5.0,
+            bias_noise: 0.01,
+            icp_noise: 0.01,
+        }
+    }
+}
+
+/// Floor detection and learning (Section 2.4, Fig. 4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FloorConfig {
+    /// RANSAC inlier distance, metres.
+    pub threshold: f64,
+    /// RANSAC iterations.
+    pub iterations: usize,
+    /// The floor's normal is within this of gravity, degrees.
+    pub gravity_tolerance_deg: f64,
+    /// The floor is textured (cases 2 and 3) when at least this fraction of the map lies on it;
+    /// below, it is uniform (case 1).
+    pub textured_fraction: f64,
+    /// Gaussian components of the appearance model.
+    pub components: usize,
+    /// The model is learnable when it rejects at least this fraction of the object pixels while
+    /// keeping 95 % of the floor's.
+    pub min_object_rejection: f64,
+}
+
+impl Default for FloorConfig {
+    fn default() -> Self {
+        Self {
+            threshold: 0.01,
+            iterations: 500,
+            gravity_tolerance_deg: 10.0,
+            textured_fraction: 0.4,
+            components: 3,
+            min_object_rejection: 0.5,
+        }
+    }
+}
+
+/// Candidate objects (Sections 2.7 and 2.9).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CandidatesConfig {
+    /// Euclidean cluster tolerance, metres (Appendix A's cluster affiliation distance: 0.035).
+    pub tolerance: f64,
+    /// Smallest cluster, points.
+    pub min_points: usize,
+    /// Largest cluster, points.
+    pub max_points: usize,
+    /// Points closer than this above the floor plane belong to the floor, metres.
+    pub floor_margin: f64,
+    /// A cluster keeps a candidate's id when its centroid is within this of it, metres.
+    pub track_radius: f64,
+}
+
+impl Default for CandidatesConfig {
+    fn default() -> Self {
+        Self {
+            tolerance: 0.035,
+            min_points: 15,
+            max_points: 5000,
+            floor_margin: 0.012,
+            track_radius: 0.05,
+        }
+    }
+}
+
+/// What `aerograsp run` writes besides the results.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    /// An overlay image every this many frames (0: none).
+    pub overlay_every: usize,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        Self { overlay_every: 10 }
+    }
+}
+
+/// The whole configuration.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Camera and image parameters.
+    pub camera: CameraConfig,
+    /// Corner detection.
+    pub corners: CornersConfig,
+    /// Template matching.
+    pub matching: MatchingConfig,
+    /// Map generation.
+    pub map: MapConfig,
+    /// ICP alignment.
+    pub icp: IcpConfig,
+    /// The EKF.
+    pub ekf: EkfConfig,
+    /// Floor detection and learning.
+    pub floor: FloorConfig,
+    /// Candidate objects.
+    pub candidates: CandidatesConfig,
+    /// Outputs of `aerograsp run`.
+    pub output: OutputConfig,
+}
+
+/// The default configuration as TOML, with a comment per key: what `aerograsp config --default`
+/// prints. `Config::from_toml(DEFAULT_TOML)` is `Config::default()` (tested).
+pub const DEFAULT_TOML: &str = r#"# aerograsp pipeline configuration. Every key is optional; the values below are the defaults
+# (the paper's Appendix A values, or the middle of its ranges).
+
+[camera]
+roi = [30, 30, 610, 450]       # usable part of the left image: x0, y0, x1, y1, pixels (Appendix A)
+blur_threshold = 1.3           # blurry when the edge width exceeds the recent median by this (Appendix A: 1.1-1.5)
+blur_window = 15               # sharp frames whose median edge width is the blur reference
+max_stereo_offset_s = 0.06     # pairs further apart than this are not matched, seconds
+
+[corners]
+max_corners = 2000             # strongest corners kept
+quality = 0.01                 # minimal score as a fraction of the best
+min_distance = 5.0             # minimal distance between corners, pixels
+block_size = 5                 # gradient window, pixels
+
+[matching]
+template = 11                  # template side, pixels (Appendix A: 7-15)
+min_disparity = 50             # pixels (Appendix A: ~50)
+max_disparity = 300            # pixels (Appendix A: ~300)
+max_score = 0.01               # largest normalised SSD score (Appendix A: 0.004-0.05)
+uniqueness = 10                # uniqueness margin, percent
+lr_check = true                # left-right consistency check
+lr_tolerance = 1               # pixels
+min_depth = 0.3                # metres (Appendix A: ~0.3)
+max_depth = 2.0                # metres (Appendix A: ~2)
+
+[map]
+voxel = 0.005                  # voxel side, metres (Appendix A: 0.005-0.03)
+outlier_mean_k = 20            # outlier removal neighbours (Appendix A: 10-20)
+outlier_std_dev = 0.1          # outlier removal std-dev multiplier (Appendix A: 0.05-0.1)
+history = 3                    # TCVF history size (Appendix A: 2-4)
+work_zone = 3.0                # half-extent of the mapped zone around the start, metres
+
+[icp]
+max_epsilon = 0.001            # convergence: squared translation of an iteration, m^2 (Appendix A)
+max_iterations = 30            # (Appendix A: 10-50)
+max_correspondence = 0.1       # metres (Appendix A: 0.1-0.2)
+max_fitness = 0.05             # reject above this fitness, m^2 (Appendix A: 0.05-0.1)
+max_translation = 0.1          # reject farther than this from the guess, metres (Appendix A: 0.05-0.15)
+max_rotation_deg = 15.0        # reject turning more than this from the guess (Appendix A: 10-20)
+min_map_points = 200           # smallest map aligned to, points
+
+[ekf]
+accel_bias = [-0.14, 0.051, 0.069]  # initial accelerometer bias, m/s^2 (Appendix A)
+gyro_noise = 0.05              # rad/s (Appendix A)
+accel_noise = 0.05             # m/s^2 per sample
+jerk_noise = 5.0               # process noise of the acceleration, m/s^3 per sqrt(s)
+bias_noise = 0.01              # process noise of the bias, m/s^2 per sqrt(s)
+icp_noise = 0.01               # standard deviation of an ICP position, metres
+
+[floor]
+threshold = 0.01               # RANSAC inlier distance, metres
+iterations = 500               # RANSAC iterations
+gravity_tolerance_deg = 10.0   # the floor's normal is within this of gravity
+textured_fraction = 0.4        # below this fraction of the map on the floor, the floor is uniform
+components = 3                 # Gaussian components of the floor appearance model
+min_object_rejection = 0.5     # learnable when the model rejects this fraction of object pixels
+
+[candidates]
+tolerance = 0.035              # cluster tolerance, metres (Appendix A: 0.035)
+min_points = 15                # smallest cluster, points
+max_points = 5000              # largest cluster, points
+floor_margin = 0.012           # points this close above the floor plane are floor, metres
+track_radius = 0.05            # a cluster keeps an id within this of its centroid, metres
+
+[output]
+overlay_every = 10             # an overlay image every this many frames (0: none)
+"#;
+
+fn check(key: &'static str, ok: bool, what: &str) -> Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::param(key, what.to_string()))
+    }
+}
+
+fn finite_pos(key: &'static str, v: f64) -> Result<()> {
+    check(key, v.is_finite() && v > 0.0, &format!("{v} is not a finite number > 0"))
+}
+
+impl Config {
+    /// Parses TOML text; `source` names it in errors.
+    pub fn from_toml(text: &str) -> Result<Config> {
+        let c: Config = toml::from_str(text)
+            .map_err(|e| Error::param("config", one_line(&e.to_string())))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Checks every value's range; the error names the key (`section.key`).
+    pub fn validate(&self) -> Result<()> {
+        let c = &self.camera;
+        check(
+            "camera.roi",
+            c.roi[0] < c.roi[2] && c.roi[1] < c.roi[3],
+            &format!("{:?} is empty (x0 < x1 and y0 < y1 needed)", c.roi),
+        )?;
+        check(
+            "camera.blur_threshold",
+            c.blur_threshold.is_finite() && c.blur_threshold >= 1.0,
+            &format!("{} is not >= 1", c.blur_threshold),
+        )?;
+        check("camera.blur_window", c.blur_window >= 1, "must be at least 1")?;
+        finite_pos("camera.max_stereo_offset_s", c.max_stereo_offset_s)?;
+        let k = &self.corners;
+        check(
+            "corners.quality",
+            k.quality > 0.0 && k.quality <= 1.0,
+            &format!("{} is not in (0, 1]", k.quality),
+        )?;
+        check(
+            "corners.min_distance",
+            k.min_distance.is_finite() && k.min_distance >= 0.0,
+            &format!("{} is not >= 0", k.min_distance),
+        )?;
+        check(
+            "corners.block_size",
+            (1..=31).contains(&k.block_size),
+            &format!("{} is not in 1..=31", k.block_size),
+        )?;
+        let m = &self.matching;
+        check(
+            "matching.template",
+            m.template % 2 == 1 && m.template <= 15,
+            &format!("{} is not an odd size in 1..=15", m.template),
+        )?;
+        check(
+            "matching.max_disparity",
+            m.max_disparity >= m.min_disparity && m.max_disparity - m.min_disparity < 1024,
+            &format!(
+                "{}..={} is not a range of 1..=1024 disparities",
+                m.min_disparity, m.max_disparity
+            ),
+        )?;
+        check(
+            "matching.max_score",
+            m.max_score.is_finite() && m.max_score >= 0.0,
+            &format!("{} is not >= 0", m.max_score),
+        )?;
+        check("matching.uniqueness", m.uniqueness <= 100, "is not in 0..=100")?;
+        check(
+            "matching.max_depth",
+            m.min_depth >= 0.0 && m.max_depth > m.min_depth,
+            &format!("[{}, {}] is empty", m.min_depth, m.max_depth),
+        )?;
+        let p = &self.map;
+        finite_pos("map.voxel", p.voxel)?;
+        check("map.outlier_mean_k", p.outlier_mean_k >= 1, "must be at least 1")?;
+        finite_pos("map.outlier_std_dev", p.outlier_std_dev)?;
+        check(
+            "map.history",
+            (1..=32).contains(&p.history),
+            &format!("{} is not in 1..=32", p.history),
+        )?;
+        finite_pos("map.work_zone", p.work_zone)?;
+        let i = &self.icp;
+        finite_pos("icp.max_epsilon", i.max_epsilon)?;
+        check("icp.max_iterations", i.max_iterations >= 1, "must be at least 1")?;
+        finite_pos("icp.max_correspondence", i.max_correspondence)?;
+        finite_pos("icp.max_fitness", i.max_fitness)?;
+        finite_pos("icp.max_translation", i.max_translation)?;
+        finite_pos("icp.max_rotation_deg", i.max_rotation_deg)?;
+        let e = &self.ekf;
+        check(
+            "ekf.accel_bias",
+            e.accel_bias.iter().all(|v| v.is_finite()),
+            "has a non-finite value",
+        )?;
+        for (key, v) in [
+            ("ekf.gyro_noise", e.gyro_noise),
+            ("ekf.accel_noise", e.accel_noise),
+            ("ekf.jerk_noise", e.jerk_noise),
+            ("ekf.bias_noise", e.bias_noise),
+            ("ekf.icp_noise", e.icp_noise),
+        ] {
+            finite_pos(key, v)?;
+        }
+        let f = &self.floor;
+        finite_pos("floor.threshold", f.threshold)?;
+        check("floor.iterations", f.iterations >= 1, "must be at least 1")?;
+        check(
+            "floor.gravity_tolerance_deg",
+            f.gravity_tolerance_deg > 0.0 && f.gravity_tolerance_deg < 90.0,
+            &format!("{} is not in (0, 90)", f.gravity_tolerance_deg),
+        )?;
+        check(
+            "floor.textured_fraction",
+            f.textured_fraction > 0.0 && f.textured_fraction < 1.0,
+            &format!("{} is not in (0, 1)", f.textured_fraction),
+        )?;
+        check(
+            "floor.components",
+            (1..=8).contains(&f.components),
+            &format!("{} is not in 1..=8", f.components),
+        )?;
+        check(
+            "floor.min_object_rejection",
+            f.min_object_rejection > 0.0 && f.min_object_rejection <= 1.0,
+            &format!("{} is not in (0, 1]", f.min_object_rejection),
+        )?;
+        let d = &self.candidates;
+        finite_pos("candidates.tolerance", d.tolerance)?;
+        check(
+            "candidates.max_points",
+            d.min_points >= 1 && d.max_points >= d.min_points,
+            &format!("{}..={} is empty", d.min_points, d.max_points),
+        )?;
+        check(
+            "candidates.floor_margin",
+            d.floor_margin.is_finite() && d.floor_margin >= 0.0,
+            &format!("{} is not >= 0", d.floor_margin),
+        )?;
+        finite_pos("candidates.track_radius", d.track_radius)?;
+        Ok(())
+    }
+
+    /// The corner detector's parameters.
+    pub fn corner_params(&self) -> CornerParams {
+        let k = &self.corners;
+        let r = self.camera.roi;
+        CornerParams {
+            max_corners: k.max_corners,
+            quality: k.quality,
+            min_distance: k.min_distance,
+            block_size: k.block_size,
+            roi: Some(crate::stages::corners::Roi {
+                x: r[0],
+                y: r[1],
+                width: r[2] - r[0],
+                height: r[3] - r[1],
+            }),
+        }
+    }
+
+    /// The matcher's parameters.
+    pub fn match_params(&self) -> MatchParams {
+        let m = &self.matching;
+        MatchParams {
+            template: m.template,
+            min_disparity: m.min_disparity,
+            max_disparity: m.max_disparity,
+            max_score: m.max_score,
+            uniqueness: m.uniqueness,
+            lr_check: m.lr_check,
+            lr_tolerance: m.lr_tolerance,
+            min_depth: m.min_depth,
+            max_depth: m.max_depth,
+        }
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_file_is_the_default_config() {
+        assert_eq!(Config::from_toml(DEFAULT_TOML).unwrap(), Config::default());
+        assert_eq!(Config::from_toml("").unwrap(), Config::default());
+        Config::default().validate().unwrap();
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_key() {
+        let err = Config::from_toml("[map]\nvoxl = 0.01\n").unwrap_err().to_string();
+        assert!(err.contains("voxl"), "{err}");
+        let err = Config::from_toml("[map]\nvoxel = -1.0\n").unwrap_err().to_string();
+        assert!(err.contains("map.voxel"), "{err}");
+        let err = Config::from_toml("[matching]\ntemplate = 8\n").unwrap_err().to_string();
+        assert!(err.contains("matching.template"), "{err}");
+        let err = Config::from_toml("[nope]\n").unwrap_err().to_string();
+        assert!(err.contains("nope"), "{err}");
+        let err = Config::from_toml("[icp]\nmax_iterations = \"many\"\n").unwrap_err().to_string();
+        assert!(err.contains("max_iterations"), "{err}");
+    }
+
+    #[test]
+    fn a_partial_file_keeps_the_other_defaults() {
+        let c = Config::from_toml("[map]\nhistory = 4\n").unwrap();
+        assert_eq!(c.map.history, 4);
+        assert_eq!(c.map.voxel, MapConfig::default().voxel);
+        assert_eq!(c.icp, IcpConfig::default());
+    }
+}

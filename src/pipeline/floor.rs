@@ -1,0 +1,254 @@
+//! Floor detection and learning (paper Section 2.4 and Fig. 4).
+//!
+//! The floor's shape is known (a plane): RANSAC finds it in the map, its normal within a
+//! tolerance of gravity. Its appearance is learned as a Gaussian mixture (as the paper cites)
+//! over two features per pixel: the grey level and the local contrast (standard deviation of a
+//! 5x5 window). Floor pixels are where the floor plane's map points project into the left image,
+//! object pixels where the other map points do. The model is kept when it accepts 95 % of the
+//! floor pixels while rejecting at least the configured fraction of the object pixels.
+//!
+//! The pipeline then tells the paper's three cases apart by itself:
+//! 1. **uniform**: the floor carries less than the configured fraction of the map's points (few
+//!    features on it): nothing to mask;
+//! 2. **learnable**: a textured floor whose model passes the check: masked in the left image
+//!    before corner detection;
+//! 3. **unlearnable**: a textured floor whose model fails: removed in 3D only.
+//!
+//! In every case the floor plane's points are left out of the candidate search.
+
+use serde::Serialize;
+
+use crate::fallback::GrayImage;
+
+/// The paper's floor cases, and the state before the decision.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FloorCase {
+    /// Not decided yet: no floor plane found, or too few pixels to learn from.
+    Undecided,
+    /// Case 1: few features on the floor.
+    Uniform,
+    /// Case 2: a textured floor whose appearance was learned; masked in the images.
+    Learnable,
+    /// Case 3: a textured floor that cannot be learned; removed in 3D only.
+    Unlearnable,
+}
+
+/// Grey level and 5x5 standard deviation at pixel (x, y) (clamped at the border).
+pub fn features(img: &GrayImage, x: u32, y: u32) -> [f64; 2] {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let (mut s, mut s2) = (0.0, 0.0);
+    for dy in -2..=2i64 {
+        for dx in -2..=2i64 {
+            let xx = (i64::from(x) + dx).clamp(0, w - 1) as u32;
+            let yy = (i64::from(y) + dy).clamp(0, h - 1) as u32;
+            let v = f64::from(img.get(xx, yy));
+            s += v;
+            s2 += v * v;
+        }
+    }
+    let mean = s / 25.0;
+    [f64::from(img.get(x, y)), (s2 / 25.0 - mean * mean).max(0.0).sqrt()]
+}
+
+/// A mixture of Gaussians with diagonal covariances over 2-D features.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gmm {
+    weights: Vec<f64>,
+    means: Vec<[f64; 2]>,
+    vars: Vec<[f64; 2]>,
+}
+
+const MIN_VAR: f64 = 4.0;
+
+impl Gmm {
+    /// Fits `k` components to `data` by EM (30 iterations) from a deterministic start: the means
+    /// at evenly spaced quantiles of the grey level. `None` for fewer than `4k` samples.
+    pub fn fit(data: &[[f64; 2]], k: usize) -> Option<Gmm> {
+        let n = data.len();
+        if k == 0 || n < 4 * k {
+            return None;
+        }
+        let mut sorted: Vec<[f64; 2]> = data.to_vec();
+        sorted.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+        let mut g = Gmm {
+            weights: vec![1.0 / k as f64; k],
+            means: (0..k).map(|j| sorted[(2 * j + 1) * n / (2 * k)]).collect(),
+            vars: vec![[100.0, 100.0]; k],
+        };
+        let mut resp = vec![0.0; n * k];
+        for _ in 0..30 {
+            for (i, x) in data.iter().enumerate() {
+                let l: Vec<f64> = (0..k).map(|j| g.weights[j] * g.density(j, x)).collect();
+                let s: f64 = l.iter().sum::<f64>().max(1e-300);
+                for j in 0..k {
+                    resp[i * k + j] = l[j] / s;
+                }
+            }
+            for j in 0..k {
+                let nj: f64 = (0..n).map(|i| resp[i * k + j]).sum();
+                if nj < 1e-9 {
+                    continue;
+                }
+                let mut m = [0.0; 2];
+                for (i, x) in data.iter().enumerate() {
+                    for d in 0..2 {
+                        m[d] += resp[i * k + j] * x[d];
+                    }
+                }
+                m = m.map(|v| v / nj);
+                let mut v = [0.0; 2];
+                for (i, x) in data.iter().enumerate() {
+                    for d in 0..2 {
+                        v[d] += resp[i * k + j] * (x[d] - m[d]).powi(2);
+                    }
+                }
+                g.means[j] = m;
+                g.vars[j] = v.map(|s| (s / nj).max(MIN_VAR));
+                g.weights[j] = nj / n as f64;
+            }
+        }
+        Some(g)
+    }
+
+    fn density(&self, j: usize, x: &[f64; 2]) -> f64 {
+        let (m, v) = (self.means[j], self.vars[j]);
+        let e = (x[0] - m[0]).powi(2) / v[0] + (x[1] - m[1]).powi(2) / v[1];
+        (-0.5 * e).exp() / (2.0 * std::f64::consts::PI * (v[0] * v[1]).sqrt())
+    }
+
+    /// Log-likelihood of `x`.
+    pub fn log_likelihood(&self, x: &[f64; 2]) -> f64 {
+        let p: f64 = (0..self.weights.len())
+            .map(|j| self.weights[j] * self.density(j, x))
+            .sum();
+        p.max(1e-300).ln()
+    }
+}
+
+/// A learned floor appearance: the mixture and the log-likelihood above which a pixel is floor.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FloorModel {
+    gmm: Gmm,
+    threshold: f64,
+}
+
+/// The outcome of learning: a model, or why there is none.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Learned {
+    /// The model accepts the floor and rejects this fraction of the object pixels.
+    Model(FloorModel, f64),
+    /// It rejects only this fraction of the object pixels: the floor cannot be learned.
+    Unlearnable(f64),
+    /// Too few floor or object pixels to decide.
+    TooFewPixels,
+}
+
+impl FloorModel {
+    /// Learns from the features of floor and object pixels: keeps the model when it accepts
+    /// 95 % of the floor and rejects at least `min_rejection` of the objects.
+    pub fn learn(floor: &[[f64; 2]], objects: &[[f64; 2]], k: usize, min_rejection: f64) -> Learned {
+        if floor.len() < 200 || objects.len() < 50 {
+            return Learned::TooFewPixels;
+        }
+        let Some(gmm) = Gmm::fit(floor, k) else {
+            return Learned::TooFewPixels;
+        };
+        let mut ll: Vec<f64> = floor.iter().map(|x| gmm.log_likelihood(x)).collect();
+        ll.sort_by(f64::total_cmp);
+        let threshold = ll[ll.len() / 20];
+        let rejected = objects
+            .iter()
+            .filter(|x| gmm.log_likelihood(x) < threshold)
+            .count() as f64
+            / objects.len() as f64;
+        if rejected >= min_rejection {
+            Learned::Model(FloorModel { gmm, threshold }, rejected)
+        } else {
+            Learned::Unlearnable(rejected)
+        }
+    }
+
+    /// True when the pixel's features look like the floor.
+    pub fn is_floor(&self, f: &[f64; 2]) -> bool {
+        self.gmm.log_likelihood(f) >= self.threshold
+    }
+
+    /// The mask of `img` for corner detection: 0 on the floor, 255 elsewhere, decided on a
+    /// 4-pixel grid and widened by 8 pixels around everything that is not floor (object borders
+    /// keep their corners).
+    pub fn mask(&self, img: &GrayImage) -> GrayImage {
+        let (w, h) = (img.width(), img.height());
+        let (gw, gh) = (w.div_ceil(4), h.div_ceil(4));
+        let keep: Vec<bool> = (0..gh)
+            .flat_map(|gy| (0..gw).map(move |gx| (gx, gy)))
+            .map(|(gx, gy)| !self.is_floor(&features(img, (gx * 4 + 2).min(w - 1), (gy * 4 + 2).min(h - 1))))
+            .collect();
+        // Widen by two grid cells.
+        let mut wide = vec![false; keep.len()];
+        for gy in 0..gh as i64 {
+            for gx in 0..gw as i64 {
+                if keep[(gy * gw as i64 + gx) as usize] {
+                    for dy in -2..=2 {
+                        for dx in -2..=2 {
+                            let (x, y) = (gx + dx, gy + dy);
+                            if x >= 0 && y >= 0 && x < gw as i64 && y < gh as i64 {
+                                wide[(y * gw as i64 + x) as usize] = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut out = GrayImage::zeros(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                if wide[((y / 4) * gw + x / 4) as usize] {
+                    out.data_mut()[(y * w + x) as usize] = 255;
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A gravel-like texture is learned against flat, bright objects; a floor that looks like
+    /// the objects is not.
+    #[test]
+    fn texture_is_learnable_and_lookalikes_are_not() {
+        let mut seed = 5u64;
+        let mut r = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f64 / (1u64 << 24) as f64
+        };
+        let floor: Vec<[f64; 2]> = (0..1000).map(|_| [80.0 + 40.0 * r(), 20.0 + 10.0 * r()]).collect();
+        let objects: Vec<[f64; 2]> = (0..200).map(|_| [200.0 + 20.0 * r(), 3.0 * r()]).collect();
+        match FloorModel::learn(&floor, &objects, 3, 0.5) {
+            Learned::Model(m, rejected) => {
+                assert!(rejected > 0.95, "{rejected}");
+                assert!(m.is_floor(&[100.0, 25.0]) && !m.is_floor(&[210.0, 1.0]));
+            }
+            other => panic!("{other:?}"),
+        }
+        let lookalike: Vec<[f64; 2]> = floor[..200].to_vec();
+        assert!(matches!(FloorModel::learn(&floor, &lookalike, 3, 0.5), Learned::Unlearnable(_)));
+        assert_eq!(FloorModel::learn(&floor[..10], &objects, 3, 0.5), Learned::TooFewPixels);
+    }
+
+    #[test]
+    fn features_are_level_and_contrast() {
+        let mut img = GrayImage::zeros(9, 9);
+        img.data_mut().iter_mut().for_each(|p| *p = 100);
+        assert_eq!(features(&img, 4, 4), [100.0, 0.0]);
+        img.data_mut()[4 * 9 + 4] = 200;
+        let f = features(&img, 4, 4);
+        assert_eq!(f[0], 200.0);
+        assert!(f[1] > 19.0 && f[1] < 20.0, "{f:?}");
+    }
+}

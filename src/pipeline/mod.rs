@@ -1,0 +1,669 @@
+//! The on-board loop of paper Fig. 2, for a flight stack to embed: push IMU samples as they
+//! arrive and stereo pairs as they are captured; each pair returns a [`FrameReport`] with the
+//! pose, the stages' outcomes and the current candidate objects with their grasp data.
+//!
+//! Per pair (Fig. 2): the EKF predicts from the IMU; the blur check may skip the vision stages;
+//! otherwise the floor is masked (once learned), Shi–Tomasi corners of the left image are
+//! matched along the epipolar line of the rectified right image and triangulated, the cloud is
+//! cleaned of outliers and voxelised, aligned to the map by ICP from the EKF's guess (rejected
+//! by fitness, translation and rotation from the guess), the accepted pose corrects the EKF, and
+//! the cloud enters the map through TCVF (Algorithm 1). The map's floor plane is found by RANSAC
+//! with its normal near gravity and its appearance learned (Fig. 4); the rest of the map is
+//! clustered into candidates, tracked across frames, each with its centroid, covariance,
+//! eigen-decomposition and dominant axis (eqs. 5–7) and its convex hull in the left image.
+//!
+//! Frames: the world frame is gravity-aligned (z up), its origin the body's first position and
+//! its yaw the IMU's. Clouds are in metres. The pipeline has no global state and is `Send`.
+
+pub mod blur;
+pub mod candidates;
+pub mod config;
+pub mod ekf;
+pub mod floor;
+
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Matrix4, Rotation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use crate::fallback::GrayImage;
+use crate::geometry::{PinholeCamera, PointCloud, RectifiedStereo, StereoCalibration};
+use crate::stages::clusters::{euclidean_clusters, ClusterParams};
+use crate::stages::icp::{self, IcpParams, Rejection};
+use crate::stages::local_map::LocalMap;
+use crate::stages::outliers::{remove_outliers, OutlierParams};
+use crate::stages::plane::{ransac_plane, PlaneParams};
+use crate::stages::rectify::Rectifier;
+use crate::stages::{corners, stereo};
+use crate::{Backend, Engine, Error, Result};
+
+pub use blur::BlurReport;
+pub use candidates::Candidate;
+pub use config::Config;
+pub use floor::FloorCase;
+
+/// One IMU sample: body-frame angular velocity and specific force, and optionally the IMU's own
+/// attitude estimate (world ← body, `w, x, y, z`; EuRoC `orientation.csv`). Without it the gyro
+/// is integrated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImuSample {
+    /// Time, nanoseconds.
+    pub t_ns: i64,
+    /// Angular velocity, body frame, rad/s.
+    pub gyro: [f64; 3],
+    /// Specific force, body frame, m/s².
+    pub accel: [f64; 3],
+    /// Attitude, world ← body, `w, x, y, z`.
+    pub orientation: Option<[f64; 4]>,
+}
+
+/// The pose estimate of a frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Pose {
+    /// Body position, world frame, metres.
+    pub position: [f64; 3],
+    /// Body orientation, world ← body, `w, x, y, z`.
+    pub orientation: [f64; 4],
+    /// Covariance of the position, m².
+    pub position_covariance: [[f64; 3]; 3],
+}
+
+/// What ICP did with a frame's cloud.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum IcpOutcome {
+    /// Not run: the frame was blurry, the cloud too small, or the map still filling.
+    NotRun {
+        /// Why.
+        reason: String,
+    },
+    /// Accepted: its pose corrected the EKF.
+    Accepted {
+        /// PCL's fitness score, m².
+        fitness: f64,
+        /// Iterations run.
+        iterations: usize,
+    },
+    /// Rejected, with the typed reason in words; the EKF's prediction stands.
+    Rejected {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The floor's state in a frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FloorReport {
+    /// The case the pipeline has decided on.
+    pub case: FloorCase,
+    /// Whether the left image was masked before corner detection.
+    pub masked: bool,
+    /// The floor plane `normal · x + d = 0` in the world frame, when found.
+    pub plane: Option<([f64; 3], f64)>,
+}
+
+/// Time spent per stage, milliseconds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Timings {
+    /// The blur check.
+    pub blur: f64,
+    /// Rectification.
+    pub rectify: f64,
+    /// Floor masking.
+    pub floor_mask: f64,
+    /// Corner detection.
+    pub corners: f64,
+    /// Matching and triangulation.
+    pub matching: f64,
+    /// Outlier removal and voxelisation.
+    pub filter: f64,
+    /// ICP.
+    pub icp: f64,
+    /// TCVF into the map.
+    pub map: f64,
+    /// Floor plane and learning.
+    pub floor: f64,
+    /// Clusters, tracking and hulls.
+    pub candidates: f64,
+    /// The whole frame.
+    pub total: f64,
+}
+
+/// Everything the pipeline decided for one stereo pair.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameReport {
+    /// Index of the pair.
+    pub frame: usize,
+    /// Time of the left image, seconds from the first IMU sample.
+    pub t: f64,
+    /// Time of the left image, nanoseconds.
+    pub t_ns: i64,
+    /// The pose after this frame.
+    pub pose: Pose,
+    /// The blur check.
+    pub blur: BlurReport,
+    /// The floor.
+    pub floor: FloorReport,
+    /// Corners detected in the left image.
+    pub corners: usize,
+    /// Triangulated matches.
+    pub matches: usize,
+    /// Points of the cleaned, voxelised cloud.
+    pub cloud: usize,
+    /// ICP's outcome.
+    pub icp: IcpOutcome,
+    /// Voxels in the map.
+    pub map_points: usize,
+    /// The current candidates.
+    pub candidates: Vec<Candidate>,
+    /// Time per stage, milliseconds (differs between runs; everything else does not).
+    pub timings: Timings,
+}
+
+/// The camera rig: rectification and the rectified left camera's place on the body.
+struct Rig {
+    rectifier: Rectifier,
+    rectified: RectifiedStereo,
+    /// Body ← rectified left camera.
+    body_from_cam: Matrix4<f64>,
+    left: PinholeCamera,
+    /// Raw left camera ← rectified left camera.
+    raw_from_rect: Matrix3<f64>,
+}
+
+/// The pipeline. `Send`: run it on its own thread.
+pub struct Pipeline {
+    config: Config,
+    engine: Engine,
+    rig: Rig,
+    ekf: ekf::Ekf,
+    blur: blur::BlurCheck,
+    map: LocalMap,
+    tracker: candidates::Tracker,
+    orientation: UnitQuaternion<f64>,
+    t0_ns: Option<i64>,
+    t_last_ns: i64,
+    frames: usize,
+    floor_case: FloorCase,
+    floor_model: Option<floor::FloorModel>,
+    floor_plane: Option<([f64; 3], f64)>,
+    candidates: Vec<Candidate>,
+}
+
+fn rigid(r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix4<f64> {
+    let mut m = Matrix4::identity();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
+    m.fixed_view_mut::<3, 1>(0, 3).copy_from(t);
+    m
+}
+
+fn transform(m: &Matrix4<f64>, p: &[f32; 3]) -> [f32; 3] {
+    let q = m.transform_point(&nalgebra::Point3::new(
+        f64::from(p[0]),
+        f64::from(p[1]),
+        f64::from(p[2]),
+    ));
+    [q.x as f32, q.y as f32, q.z as f32]
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl Pipeline {
+    /// A pipeline for the stereo rig `calibration` (two raw cameras with their poses on the
+    /// body, as EuRoC / Kalibr files give them), with `config` (validated) on `backend`.
+    pub fn new(config: Config, backend: Backend, calibration: &StereoCalibration) -> Result<Self> {
+        config.validate()?;
+        let engine = Engine::new(backend)?;
+        let rect = calibration.rectify()?;
+        let rectifier = Rectifier::new(&engine, &rect)?;
+        let raw_from_rect = rect.r_left.transpose();
+        let body_from_cam = calibration.left.t_bs * rigid(&raw_from_rect, &Vector3::zeros());
+        let map = LocalMap::new(config.map.voxel, config.map.history)?;
+        let e = &config.ekf;
+        Ok(Self {
+            ekf: ekf::Ekf::new(e.accel_bias, e.jerk_noise, e.bias_noise, e.accel_noise),
+            blur: blur::BlurCheck::new(config.camera.blur_threshold, config.camera.blur_window),
+            map,
+            tracker: candidates::Tracker::default(),
+            orientation: UnitQuaternion::identity(),
+            t0_ns: None,
+            t_last_ns: 0,
+            frames: 0,
+            floor_case: FloorCase::Undecided,
+            floor_model: None,
+            floor_plane: None,
+            candidates: Vec::new(),
+            rig: Rig {
+                rectifier,
+                rectified: rect.rectified,
+                body_from_cam,
+                left: calibration.left.clone(),
+                raw_from_rect,
+            },
+            engine,
+            config,
+        })
+    }
+
+    /// The engine's backend, for the record (`cpu` or `gpu: ADAPTER`).
+    pub fn backend_description(&self) -> String {
+        self.engine.description()
+    }
+
+    /// The current candidates.
+    pub fn candidates(&self) -> &[Candidate] {
+        &self.candidates
+    }
+
+    /// The map's points, world frame, metres.
+    pub fn map_points(&self) -> Vec<[f32; 3]> {
+        self.map.points()
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Feeds one IMU sample (in time order): the EKF predicts to its time and takes its
+    /// accelerometer reading; the orientation follows the sample's attitude or its gyro.
+    pub fn push_imu(&mut self, s: ImuSample) -> Result<()> {
+        if s.gyro.iter().chain(&s.accel).any(|v| !v.is_finite()) {
+            return Err(Error::param("imu", format!("non-finite sample at {} ns", s.t_ns)));
+        }
+        let first = self.t0_ns.is_none();
+        if first {
+            self.t0_ns = Some(s.t_ns);
+            self.t_last_ns = s.t_ns;
+        }
+        let dt = (s.t_ns - self.t_last_ns) as f64 * 1e-9;
+        match s.orientation {
+            Some([w, x, y, z]) => {
+                let q = nalgebra::Quaternion::new(w, x, y, z);
+                if q.norm() < 1e-6 || !q.coords.iter().all(|v| v.is_finite()) {
+                    return Err(Error::param("imu", format!("bad orientation at {} ns", s.t_ns)));
+                }
+                self.orientation = UnitQuaternion::from_quaternion(q);
+            }
+            None if first => {
+                // Roll and pitch from gravity; yaw 0.
+                let f = Vector3::from(s.accel);
+                if f.norm() > 1e-6 {
+                    let up = f.normalize();
+                    self.orientation = UnitQuaternion::rotation_between(&up, &Vector3::z())
+                        .unwrap_or_else(UnitQuaternion::identity);
+                }
+            }
+            None if dt > 0.0 => {
+                self.orientation *= UnitQuaternion::from_scaled_axis(Vector3::from(s.gyro) * dt);
+            }
+            None => {}
+        }
+        if dt > 0.0 {
+            self.ekf.predict(dt);
+            self.t_last_ns = s.t_ns;
+        }
+        self.ekf
+            .update_accel(s.accel, self.orientation.to_rotation_matrix().matrix());
+        Ok(())
+    }
+
+    fn pose(&self) -> Pose {
+        let p = self.ekf.position();
+        let q = self.orientation;
+        let c = self.ekf.position_covariance();
+        Pose {
+            position: [p.x, p.y, p.z],
+            orientation: [q.w, q.i, q.j, q.k],
+            position_covariance: [0, 1, 2].map(|r| [c[(r, 0)], c[(r, 1)], c[(r, 2)]]),
+        }
+    }
+
+    /// World ← body at the current estimate.
+    fn world_from_body(&self) -> Matrix4<f64> {
+        rigid(
+            self.orientation.to_rotation_matrix().matrix(),
+            &self.ekf.position(),
+        )
+    }
+
+    /// Processes one stereo pair (8-bit grey, raw, as captured) whose left image was taken at
+    /// `t_left_ns` and right at `t_right_ns`.
+    pub fn push_stereo(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+        t_left_ns: i64,
+        t_right_ns: i64,
+    ) -> Result<FrameReport> {
+        let t_all = Instant::now();
+        let mut timings = Timings::default();
+        let t0 = *self.t0_ns.get_or_insert(t_left_ns);
+        if t_left_ns > self.t_last_ns {
+            self.ekf.predict((t_left_ns - self.t_last_ns) as f64 * 1e-9);
+            self.t_last_ns = t_left_ns;
+        }
+        let frame = self.frames;
+        self.frames += 1;
+        let t = (t_left_ns - t0) as f64 * 1e-9;
+
+        let tt = Instant::now();
+        let blur = self.blur.check(left);
+        timings.blur = ms(tt);
+        let offset = (t_right_ns - t_left_ns).abs() as f64 * 1e-9;
+        let mut report = FrameReport {
+            frame,
+            t,
+            t_ns: t_left_ns,
+            pose: self.pose(),
+            blur,
+            floor: FloorReport {
+                case: self.floor_case,
+                masked: false,
+                plane: self.floor_plane,
+            },
+            corners: 0,
+            matches: 0,
+            cloud: 0,
+            icp: IcpOutcome::NotRun {
+                reason: "blurry".into(),
+            },
+            map_points: self.map.len(),
+            candidates: self.candidates.clone(),
+            timings: Timings::default(),
+        };
+        if blur.blurry || offset > self.config.camera.max_stereo_offset_s {
+            if !blur.blurry {
+                report.icp = IcpOutcome::NotRun {
+                    reason: format!("stereo offset {offset:.3} s"),
+                };
+            }
+            timings.total = ms(t_all);
+            report.timings = timings;
+            return Ok(report);
+        }
+
+        // Rectify, mask the floor, corners, matching and triangulation.
+        let tt = Instant::now();
+        let (l, r) = self.rig.rectifier.rectify_pair(left, right)?;
+        timings.rectify = ms(tt);
+        let tt = Instant::now();
+        let mask = match (&self.floor_model, self.floor_case) {
+            (Some(m), FloorCase::Learnable) => Some(m.mask(&l)),
+            _ => None,
+        };
+        report.floor.masked = mask.is_some();
+        timings.floor_mask = ms(tt);
+        let tt = Instant::now();
+        let found = corners::detect(
+            &mut self.engine,
+            &l,
+            mask.as_ref(),
+            &self.config.corner_params(),
+        )?;
+        report.corners = found.len();
+        timings.corners = ms(tt);
+        let tt = Instant::now();
+        let matches = stereo::match_corners(
+            &mut self.engine,
+            &l,
+            &r,
+            &found,
+            &self.config.match_params(),
+            &self.rig.rectified,
+        )?;
+        report.matches = matches.len();
+        timings.matching = ms(tt);
+
+        // Clean and voxelise, in the rectified left camera frame.
+        let tt = Instant::now();
+        let raw = PointCloud::new(
+            matches
+                .iter()
+                .map(|m| m.point.map(|v| v as f32))
+                .collect(),
+        );
+        let cleaned = if raw.len() > self.config.map.outlier_mean_k {
+            remove_outliers(
+                &raw,
+                &OutlierParams {
+                    mean_k: self.config.map.outlier_mean_k,
+                    std_dev_mul: self.config.map.outlier_std_dev,
+                },
+            )?
+            .0
+        } else {
+            raw
+        };
+        let cloud: Vec<[f32; 3]> = self
+            .engine
+            .voxelize(&cleaned.points, self.config.map.voxel)?
+            .iter()
+            .map(|v| v.centroid.map(|c| c as f32))
+            .collect();
+        report.cloud = cloud.len();
+        timings.filter = ms(tt);
+
+        // Align to the map from the EKF's guess.
+        let tt = Instant::now();
+        let guess = self.world_from_body() * self.rig.body_from_cam;
+        let mut world_from_cam = guess;
+        let map_pts = self.map.points();
+        report.icp = if cloud.len() < 20 {
+            IcpOutcome::NotRun {
+                reason: format!("{} points in the cloud", cloud.len()),
+            }
+        } else if map_pts.len() < self.config.icp.min_map_points {
+            IcpOutcome::NotRun {
+                reason: format!("map of {} points still filling", map_pts.len()),
+            }
+        } else {
+            let c = &self.config.icp;
+            let params = IcpParams {
+                max_correspondence: c.max_correspondence,
+                iterations: c.max_iterations,
+                epsilon: c.max_epsilon * c.max_epsilon,
+                rejection: Rejection {
+                    max_fitness: c.max_fitness,
+                    max_translation: c.max_translation,
+                    max_rotation_deg: c.max_rotation_deg,
+                },
+            };
+            let r = icp::align(&mut self.engine, &cloud, &map_pts, &guess, &params)?;
+            match r.rejected {
+                Some(why) => IcpOutcome::Rejected {
+                    reason: why.to_string(),
+                },
+                None => {
+                    world_from_cam = r.transform;
+                    let body = world_from_cam * self.rig.body_from_cam.try_inverse().unwrap_or_else(Matrix4::identity);
+                    let p = Vector3::new(body[(0, 3)], body[(1, 3)], body[(2, 3)]);
+                    self.ekf.update_position(&p, self.config.ekf.icp_noise);
+                    IcpOutcome::Accepted {
+                        fitness: r.fitness,
+                        iterations: r.iterations,
+                    }
+                }
+            }
+        };
+        timings.icp = ms(tt);
+
+        // Into the map, within the work zone.
+        let tt = Instant::now();
+        let zone = self.config.map.work_zone as f32;
+        let world: Vec<[f32; 3]> = cloud
+            .iter()
+            .map(|p| transform(&world_from_cam, p))
+            .filter(|p| p.iter().all(|v| v.abs() <= zone))
+            .collect();
+        self.map.integrate(&mut self.engine, &world)?;
+        report.map_points = self.map.len();
+        timings.map = ms(tt);
+
+        // The floor, then the candidates.
+        let tt = Instant::now();
+        let map_cloud = PointCloud::new(self.map.points());
+        let on_floor = self.update_floor(&map_cloud, &l, &world_from_cam)?;
+        timings.floor = ms(tt);
+        let tt = Instant::now();
+        self.candidates = self.find_candidates(&map_cloud, &on_floor, t, &world_from_cam)?;
+        timings.candidates = ms(tt);
+
+        report.pose = self.pose();
+        report.floor.case = self.floor_case;
+        report.floor.plane = self.floor_plane;
+        report.candidates = self.candidates.clone();
+        timings.total = ms(t_all);
+        report.timings = timings;
+        Ok(report)
+    }
+
+    /// Rectified-camera pixel of world point `p`, or `None` behind the camera or outside.
+    fn project_rect(&self, cam_from_world: &Matrix4<f64>, p: &[f32; 3]) -> Option<[f64; 2]> {
+        let q = transform(cam_from_world, p);
+        let r = &self.rig.rectified;
+        if q[2] <= 0.05 {
+            return None;
+        }
+        let (z, x, y) = (f64::from(q[2]), f64::from(q[0]), f64::from(q[1]));
+        let u = r.focal * x / z + r.cx_left;
+        let v = r.focal * y / z + r.cy;
+        (u >= 0.0 && v >= 0.0 && u < f64::from(r.width) && v < f64::from(r.height)).then_some([u, v])
+    }
+
+    /// Finds the floor plane and, once, decides the floor case; returns which map points are on
+    /// the floor (or below it).
+    fn update_floor(
+        &mut self,
+        map: &PointCloud,
+        left_rect: &GrayImage,
+        world_from_cam: &Matrix4<f64>,
+    ) -> Result<Vec<bool>> {
+        let mut on_floor = vec![false; map.len()];
+        if map.len() < 50 {
+            return Ok(on_floor);
+        }
+        let f = &self.config.floor;
+        let p = PlaneParams {
+            threshold: f.threshold,
+            iterations: f.iterations,
+            seed: 1,
+            expected_normal: Some([0.0, 0.0, 1.0]),
+            angle_tolerance_deg: f.gravity_tolerance_deg,
+        };
+        let Ok(plane) = ransac_plane(map, &p) else {
+            return Ok(on_floor);
+        };
+        let plane = plane.with_sign_of([0.0, 0.0, 1.0]);
+        self.floor_plane = Some((plane.normal, plane.d));
+        let margin = self.config.candidates.floor_margin;
+        for (i, q) in map.points.iter().enumerate() {
+            on_floor[i] = plane.signed_distance(*q) <= margin;
+        }
+        if self.floor_case != FloorCase::Undecided {
+            return Ok(on_floor);
+        }
+        let fraction = plane.inliers.len() as f64 / map.len() as f64;
+        if fraction < f.textured_fraction {
+            self.floor_case = FloorCase::Uniform;
+            return Ok(on_floor);
+        }
+        // Learn the floor's look from where the map projects into this frame.
+        let cam_from_world = world_from_cam.try_inverse().unwrap_or_else(Matrix4::identity);
+        let (mut floor_px, mut object_px) = (Vec::new(), Vec::new());
+        for (i, q) in map.points.iter().enumerate() {
+            if let Some([u, v]) = self.project_rect(&cam_from_world, q) {
+                let feat = floor::features(left_rect, u as u32, v as u32);
+                if on_floor[i] {
+                    floor_px.push(feat);
+                } else if plane.signed_distance(*q) > 2.0 * margin {
+                    object_px.push(feat);
+                }
+            }
+        }
+        match floor::FloorModel::learn(&floor_px, &object_px, f.components, f.min_object_rejection) {
+            floor::Learned::Model(m, _) => {
+                self.floor_model = Some(m);
+                self.floor_case = FloorCase::Learnable;
+            }
+            floor::Learned::Unlearnable(_) => self.floor_case = FloorCase::Unlearnable,
+            floor::Learned::TooFewPixels => {}
+        }
+        Ok(on_floor)
+    }
+
+    fn find_candidates(
+        &mut self,
+        map: &PointCloud,
+        on_floor: &[bool],
+        t: f64,
+        world_from_cam: &Matrix4<f64>,
+    ) -> Result<Vec<Candidate>> {
+        let above = PointCloud::new(
+            map.points
+                .iter()
+                .zip(on_floor)
+                .filter(|(_, f)| !**f)
+                .map(|(p, _)| *p)
+                .collect(),
+        );
+        let c = &self.config.candidates;
+        let clusters = if above.len() >= c.min_points {
+            euclidean_clusters(
+                &above,
+                &ClusterParams {
+                    tolerance: c.tolerance,
+                    min_size: c.min_points,
+                    max_size: c.max_points,
+                },
+            )?
+        } else {
+            Vec::new()
+        };
+        let point_lists: Vec<Vec<[f32; 3]>> = clusters
+            .iter()
+            .map(|idx| idx.iter().map(|&i| above.points[i]).collect())
+            .collect();
+        let mut out = self.tracker.update(&point_lists, t, c.track_radius);
+        // Hulls in the raw left image.
+        let raw_from_world = (world_from_cam * rigid(&self.rig.raw_from_rect.transpose(), &Vector3::zeros()))
+            .try_inverse()
+            .unwrap_or_else(Matrix4::identity);
+        let (w, h) = (f64::from(self.rig.left.width), f64::from(self.rig.left.height));
+        for (cand, pts) in out.iter_mut().zip(&point_lists) {
+            let px: Vec<[f64; 2]> = pts
+                .iter()
+                .filter_map(|p| {
+                    let q = transform(&raw_from_world, p);
+                    self.rig
+                        .left
+                        .project(&Vector3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2])))
+                })
+                .filter(|[u, v]| *u >= 0.0 && *v >= 0.0 && *u < w && *v < h)
+                .collect();
+            if px.len() >= 3 {
+                cand.hull = candidates::convex_hull(&px);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Rotation angle between two orientations, radians.
+pub fn angle_between(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
+    (a.transpose() * b).angle()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_send<T: Send>() {}
+
+    #[test]
+    fn the_pipeline_can_run_on_its_own_thread() {
+        assert_send::<Pipeline>();
+    }
+}
