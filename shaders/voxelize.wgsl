@@ -187,7 +187,8 @@ fn insert(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let rx = (q.x >> OFFSET_BITS) - atomicLoad(&state.min_x);
     let ry = (q.y >> OFFSET_BITS) - atomicLoad(&state.min_y);
     let rz = (q.z >> OFFSET_BITS) - atomicLoad(&state.min_z);
-    if (rx < 0 || ry < 0 || rz < 0 || rx >= (1 << KEY_BITS_X) || ry >= (1 << KEY_BITS_Y) || rz >= (1 << KEY_BITS_Z)) {
+    if (rx < 0 || ry < 0 || rz < 0 || rx >= (1 << KEY_BITS_X) || ry >= (1 << KEY_BITS_Y) || rz >= (1 << KEY_BITS_Z) - 1) {
+        // z stops one voxel short of its 10 bits: the all-ones key is EMPTY.
         atomicOr(&state.error, ERROR_EXTENT);
         return;
     }

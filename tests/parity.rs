@@ -440,6 +440,34 @@ fn real_images_engine_cpu_equals_gpu() {
     assert_eq!(a, b);
 }
 
+/// The voxel key's extent edges on both backends: the largest accepted cloud keeps its far
+/// corner voxel (whose packed key is one below the table's empty marker), one voxel more on any
+/// axis is the same refusal.
+#[test]
+fn voxelize_extent_edges_cpu_equals_gpu() {
+    let edges: [[f32; 3]; 5] = [
+        [2047.5, 2047.5, 1022.5],
+        [2048.5, 0.5, 0.5],
+        [0.5, 2048.5, 0.5],
+        [0.5, 0.5, 1023.5],
+        [2047.5, 2047.5, 1023.5],
+    ];
+    for (i, far) in edges.iter().enumerate() {
+        let pts = [[0.5f32; 3], *far];
+        let cpu = conform(|e| e.voxelize(&pts, 1.0)).unwrap();
+        match cpu {
+            Ok(v) => {
+                assert_eq!(i, 0, "{far:?} accepted");
+                assert_eq!(v.len(), 2);
+            }
+            Err(e) => {
+                assert!(i > 0, "{far:?}: {e}");
+                assert!(e.contains("2048 x 2048 x 1023"), "{e}");
+            }
+        }
+    }
+}
+
 /// The whole ICP through the public [`Engine`] on both backends, on the real bunny: on a
 /// software adapter (no fused multiply-add) the results are identical; on any GPU they agree
 /// within 1e-6 (near-tie correspondences can only move the fit by rounding-level amounts).

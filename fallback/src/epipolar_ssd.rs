@@ -530,4 +530,643 @@ mod tests {
         let m2 = SsdMatch { cost_prev: 50, ..m };
         assert!(subpixel_offset(&m2) > 0.0);
     }
+
+    /// SplitMix64.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+    }
+
+    /// The SSD of the template of `a` at (xa, y) against `b` at (xb, y), or `None` when either
+    /// template leaves its image: a plain double loop.
+    fn naive_ssd(p: &SsdParams, a: &[u8], b: &[u8], xa: i64, xb: i64, y: i64) -> Option<u64> {
+        let (w, h, r) = (p.width as i64, p.height as i64, p.half as i64);
+        let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < w && y < h;
+        let mut sum = 0u64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                if !inside(xa + dx, y + dy) || !inside(xb + dx, y + dy) {
+                    return None;
+                }
+                let u = a[((y + dy) * w + xa + dx) as usize] as i64;
+                let v = b[((y + dy) * w + xb + dx) as usize] as i64;
+                sum += ((u - v) * (u - v)) as u64;
+            }
+        }
+        Some(sum)
+    }
+
+    /// The lowest cost, ties to the lower disparity, of a brute-force search.
+    fn naive_best(costs: &[(i64, u64)]) -> Option<(i64, u64)> {
+        let mut best: Option<(i64, u64)> = None;
+        for &(d, c) in costs {
+            if best.is_none_or(|b| c < b.1) {
+                best = Some((d, c));
+            }
+        }
+        best
+    }
+
+    /// The whole matcher written as plainly as possible, from the module docs.
+    fn naive_match(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint) -> SsdMatch {
+        let (x, y) = (pt.x as i64, pt.y as i64);
+        let mut m = OUT_OF_IMAGE;
+        let mut costs = Vec::new();
+        for d in p.min_disparity as i64..=p.max_disparity as i64 {
+            if let Some(c) = naive_ssd(p, left, right, x, x - d, y) {
+                costs.push((d, c));
+            }
+        }
+        let Some((best_d, best)) = naive_best(&costs) else {
+            return m;
+        };
+        let cost_at = |d: i64| {
+            costs
+                .iter()
+                .find(|c| c.0 == d)
+                .map_or(NO_COST, |c| c.1 as u32)
+        };
+        m.disparity = best_d as i32;
+        m.cost = best as u32;
+        m.cost_prev = cost_at(best_d - 1);
+        m.cost_next = cost_at(best_d + 1);
+        m.second = costs
+            .iter()
+            .filter(|c| (c.0 - best_d).abs() >= 2)
+            .map(|c| c.1 as u32)
+            .min()
+            .unwrap_or(NO_COST);
+        m.lr_disparity = m.disparity;
+        if best > u64::from(p.max_ssd) {
+            m.status = STATUS_SCORE;
+            return m;
+        }
+        if m.second != NO_COST
+            && u64::from(m.second) * 100 <= best * (100 + u64::from(p.uniqueness))
+        {
+            m.status = STATUS_AMBIGUOUS;
+            return m;
+        }
+        if p.lr_check == 0 {
+            m.status = STATUS_OK;
+            return m;
+        }
+        let xr = x - best_d;
+        let mut back = Vec::new();
+        for d in p.min_disparity as i64..=p.max_disparity as i64 {
+            if let Some(c) = naive_ssd(p, right, left, xr, xr + d, y) {
+                back.push((d, c));
+            }
+        }
+        let (lr, _) = naive_best(&back).expect("d = best_d fits");
+        m.lr_disparity = lr as i32;
+        m.status = if (lr - best_d).abs() > i64::from(p.lr_tolerance) {
+            STATUS_LEFT_RIGHT
+        } else {
+            STATUS_OK
+        };
+        m
+    }
+
+    #[test]
+    fn matcher_equals_the_brute_force_reference() {
+        let mut rng = Rng(0x5eed);
+        let mut statuses = [0usize; 5];
+        let mut out = Vec::new();
+        for case in 0..400 {
+            let w = 3 + rng.below(40) as u32;
+            let h = 1 + rng.below(12) as u32;
+            let half = rng.below(4) as u32;
+            let min_disparity = rng.below(16) as i32 - 8;
+            let span = 1 + rng.below(if case % 4 == 0 { 3 } else { 30 }) as i32;
+            // Few grey levels make ties between disparities and equal costs common.
+            let levels = [2, 3, 4, 256][case % 4];
+            let left: Vec<u8> = (0..w * h).map(|_| rng.below(levels) as u8).collect();
+            let shift = rng.below(12) as usize;
+            let right: Vec<u8> = (0..(w * h) as usize)
+                .map(|i| {
+                    if rng.below(8) == 0 {
+                        rng.below(levels) as u8
+                    } else {
+                        left[(i + shift).min(left.len() - 1)]
+                    }
+                })
+                .collect();
+            let points: Vec<SsdPoint> = (0..12)
+                .map(|_| SsdPoint {
+                    x: rng.below(u64::from(w)) as u32,
+                    y: rng.below(u64::from(h)) as u32,
+                })
+                .collect();
+            let mut p = SsdParams {
+                width: w,
+                height: h,
+                half,
+                num_points: points.len() as u32,
+                min_disparity,
+                max_disparity: min_disparity + span - 1,
+                max_ssd: u32::MAX - 1,
+                uniqueness: [0, 10, 100, rng.below(101) as u32][case % 4],
+                lr_check: (case % 3 != 0) as u32,
+                lr_tolerance: rng.below(3) as u32,
+                _pad: [0; 2],
+            };
+            // A max_ssd at, just below or above an actual best cost, to test `>`.
+            let probe = naive_match(&p, &left, &right, points[0]);
+            if probe.cost != NO_COST {
+                p.max_ssd = (i64::from(probe.cost) + rng.below(3) as i64 - 1).max(0) as u32;
+            }
+            epipolar_ssd(&p, &left, &right, &points, &mut out).unwrap();
+            assert_eq!(out.len(), points.len());
+            for (pt, got) in points.iter().zip(&out) {
+                let want = naive_match(&p, &left, &right, *pt);
+                assert_eq!(*got, want, "case {case} {p:?} {pt:?}");
+                statuses[got.status as usize] += 1;
+            }
+        }
+        // Every status is exercised.
+        assert!(statuses.iter().all(|&n| n > 20), "{statuses:?}");
+    }
+
+    #[test]
+    fn equal_costs_take_the_lower_disparity() {
+        // A flat row: every disparity costs 0; the best is the lowest, the second exists.
+        let p = SsdParams {
+            uniqueness: 0,
+            lr_check: 0,
+            min_disparity: -3,
+            max_disparity: 4,
+            ..params(32, 5)
+        };
+        let img = vec![9u8; 32 * 5];
+        let m = match_point(&p, &img, &img, SsdPoint { x: 15, y: 2 }, &mut Vec::new());
+        assert_eq!(m.disparity, -3);
+        assert_eq!(
+            (m.cost, m.cost_prev, m.cost_next, m.second),
+            (0, NO_COST, 0, 0)
+        );
+        assert_eq!(m.status, STATUS_AMBIGUOUS);
+        let row = [5, 3, 7, 3, 3, 9, 1, 1];
+        assert_eq!(best_of(&p, &row, -3, 4), (3, 1));
+        assert_eq!(best_of(&p, &row, -3, 2), (-2, 3));
+        assert_eq!(best_of(&p, &row, -1, 2), (0, 3));
+        assert_eq!(best_of(&p, &row, 2, 2), (2, 9));
+        assert_eq!(neighbours(&p, &row, -3, 4, 0), [7, 3, 1]);
+        assert_eq!(neighbours(&p, &row, -3, 4, -3), [NO_COST, 3, 1]);
+        assert_eq!(neighbours(&p, &row, -3, 4, 4), [1, NO_COST, 3]);
+        assert_eq!(neighbours(&p, &row, 0, 1, 0), [NO_COST, 3, NO_COST]);
+        assert_eq!(neighbours(&p, &row, -1, 1, 0), [7, 3, NO_COST]);
+    }
+
+    /// A forward cost row over disparities 0..row.len() for a point whose template fits
+    /// everywhere: select_forward's decisions alone.
+    fn select(row: &[u32], max_ssd: u32, uniqueness: u32, lr_check: u32) -> SsdMatch {
+        let p = SsdParams {
+            width: 100,
+            height: 9,
+            half: 1,
+            min_disparity: 0,
+            max_disparity: row.len() as i32 - 1,
+            max_ssd,
+            uniqueness,
+            lr_check,
+            ..params(100, 9)
+        };
+        select_forward(&p, SsdPoint { x: 50, y: 4 }, row)
+    }
+
+    #[test]
+    fn select_forward_score_and_uniqueness_limits() {
+        let m = select(&[50, 20, 10, 30, 40], 10, 100, 0);
+        assert_eq!(
+            m,
+            SsdMatch {
+                disparity: 2,
+                status: STATUS_OK,
+                cost: 10,
+                cost_prev: 20,
+                cost_next: 30,
+                second: 40,
+                lr_disparity: 2,
+                _pad: 0
+            }
+        );
+        // Score: cost 10 is accepted at max_ssd 10, refused at 9.
+        assert_eq!(select(&[50, 20, 10, 30, 50], 10, 0, 0).status, STATUS_OK);
+        assert_eq!(select(&[50, 20, 10, 30, 50], 9, 0, 0).status, STATUS_SCORE);
+        // Uniqueness: second · 100 <= cost · (100 + u) is ambiguous; equality included.
+        assert_eq!(
+            select(&[50, 20, 10, 30, 11], 99, 10, 0).status,
+            STATUS_AMBIGUOUS
+        );
+        assert_eq!(select(&[50, 20, 10, 30, 12], 99, 10, 0).status, STATUS_OK);
+        assert_eq!(
+            select(&[50, 20, 10, 30, 20], 99, 100, 0).status,
+            STATUS_AMBIGUOUS
+        );
+        assert_eq!(select(&[50, 20, 10, 30, 21], 99, 100, 0).status, STATUS_OK);
+        assert_eq!(
+            select(&[10, 20, 10, 30, 21], 99, 0, 0).status,
+            STATUS_AMBIGUOUS
+        );
+        assert_eq!(select(&[11, 20, 10, 30, 21], 99, 0, 0).status, STATUS_OK);
+        // Neighbours do not count as second best.
+        assert_eq!(select(&[90, 10, 10, 90, 90], 99, 0, 0).status, STATUS_OK);
+        // No second best at all (three disparities, best in the middle): accepted.
+        let m = select(&[7, 5, 7], 99, 100, 0);
+        assert_eq!((m.status, m.second), (STATUS_OK, NO_COST));
+        // A cost of 0 with a second best of 0 is ambiguous.
+        assert_eq!(select(&[0, 5, 5, 0], 99, 0, 0).status, STATUS_AMBIGUOUS);
+        // With the left-right check on, a passing match is pending.
+        assert_eq!(
+            select(&[50, 20, 10, 30, 50], 10, 0, 1).status,
+            STATUS_PENDING
+        );
+        assert_eq!(select(&[50, 20, 10, 30, 50], 9, 0, 1).status, STATUS_SCORE);
+    }
+
+    #[test]
+    fn select_forward_out_of_image() {
+        let p = SsdParams {
+            min_disparity: 5,
+            max_disparity: 9,
+            ..params(20, 9)
+        };
+        let row = [0u32; 5];
+        // Fits the left image, but x - d - half < 0 for every d.
+        for x in [2, 3, 4, 5, 6] {
+            assert_eq!(
+                select_forward(&p, SsdPoint { x, y: 4 }, &row),
+                OUT_OF_IMAGE,
+                "{x}"
+            );
+        }
+        // x = 7: only d = 5 fits.
+        let m = select_forward(&p, SsdPoint { x: 7, y: 4 }, &row);
+        assert_eq!((m.disparity, m.status), (5, STATUS_PENDING));
+        // The left template leaves the image.
+        assert!(template_fits(&p, SsdPoint { x: 2, y: 2 }));
+        assert!(template_fits(&p, SsdPoint { x: 17, y: 6 }));
+        assert!(!template_fits(&p, SsdPoint { x: 18, y: 6 }));
+        assert!(!template_fits(&p, SsdPoint { x: 17, y: 7 }));
+        assert!(!template_fits(&p, SsdPoint { x: 1, y: 2 }));
+        assert!(!template_fits(&p, SsdPoint { x: 2, y: 1 }));
+        assert_eq!(
+            select_forward(&p, SsdPoint { x: 18, y: 4 }, &row),
+            OUT_OF_IMAGE
+        );
+        let mut r = vec![1u32; 5];
+        costs_forward(&p, &[0; 180], &[0; 180], SsdPoint { x: 1, y: 4 }, &mut r);
+        assert_eq!(r, vec![NO_COST; 5]);
+    }
+
+    #[test]
+    fn valid_range_is_where_the_template_fits() {
+        let p = SsdParams {
+            min_disparity: -10,
+            max_disparity: 10,
+            ..params(20, 9)
+        };
+        // Forward: x - d in [2, 17].
+        assert_eq!(valid_range(&p, 5, 1), (-10, 3));
+        assert_eq!(valid_range(&p, 15, 1), (-2, 10));
+        // Backward: x + d in [2, 17].
+        assert_eq!(valid_range(&p, 5, -1), (-3, 10));
+        assert_eq!(valid_range(&p, 15, -1), (-10, 2));
+        assert_eq!(num_disparities(&p), 21);
+        let p = SsdParams {
+            min_disparity: -3,
+            max_disparity: -3,
+            ..p
+        };
+        assert_eq!(num_disparities(&p), 1);
+    }
+
+    #[test]
+    fn select_backward_decisions() {
+        let p = SsdParams {
+            min_disparity: 0,
+            max_disparity: 4,
+            lr_tolerance: 1,
+            ..params(40, 9)
+        };
+        let pt = SsdPoint { x: 20, y: 4 };
+        let pending = SsdMatch {
+            disparity: 2,
+            status: STATUS_PENDING,
+            ..OUT_OF_IMAGE
+        };
+        let run = |row: &[u32], m: SsdMatch, p: &SsdParams| {
+            let mut m = m;
+            select_backward(p, pt, &mut m, row);
+            m
+        };
+        let m = run(&[9, 9, 9, 3, 9], pending, &p);
+        assert_eq!((m.status, m.lr_disparity), (STATUS_OK, 3));
+        let m = run(&[9, 9, 9, 9, 3], pending, &p);
+        assert_eq!((m.status, m.lr_disparity), (STATUS_LEFT_RIGHT, 4));
+        let m = run(&[3, 9, 9, 9, 9], pending, &p);
+        assert_eq!((m.status, m.lr_disparity), (STATUS_LEFT_RIGHT, 0));
+        let m = run(&[9, 3, 9, 9, 9], pending, &p);
+        assert_eq!((m.status, m.lr_disparity), (STATUS_OK, 1));
+        let strict = SsdParams {
+            lr_tolerance: 0,
+            ..p
+        };
+        let m = run(&[9, 3, 9, 9, 9], pending, &strict);
+        assert_eq!((m.status, m.lr_disparity), (STATUS_LEFT_RIGHT, 1));
+        let m = run(&[9, 9, 3, 9, 9], pending, &strict);
+        assert_eq!((m.status, m.lr_disparity), (STATUS_OK, 2));
+        // Not pending: untouched.
+        for status in [
+            STATUS_OK,
+            STATUS_SCORE,
+            STATUS_AMBIGUOUS,
+            STATUS_OUT_OF_IMAGE,
+        ] {
+            let m = SsdMatch { status, ..pending };
+            assert_eq!(run(&[0, 0, 0, 0, 0], m, &p), m);
+        }
+        // A right template that fits nowhere in the left image fails the check.
+        let far = SsdMatch {
+            disparity: 30,
+            ..pending
+        };
+        let m = run(&[0, 0, 0, 0, 0], far, &p);
+        assert_eq!((m.status, m.lr_disparity), (STATUS_LEFT_RIGHT, 0));
+        // costs_backward leaves a match that is not pending without costs.
+        let mut row = vec![0u32; 5];
+        let img = vec![1u8; 40 * 9];
+        costs_backward(
+            &p,
+            &img,
+            &img,
+            pt,
+            &SsdMatch {
+                status: STATUS_OK,
+                ..pending
+            },
+            &mut row,
+        );
+        assert_eq!(row, vec![NO_COST; 5]);
+        costs_backward(&p, &img, &img, pt, &pending, &mut row);
+        assert_eq!(row, vec![0; 5]);
+    }
+
+    #[test]
+    fn validate_limits() {
+        let ok = SsdParams {
+            min_disparity: 0,
+            max_disparity: 0,
+            ..params(64, 16)
+        };
+        assert_eq!(ok.validate(), Ok(()));
+        let range_err = |p: SsdParams| match p.validate() {
+            Err(KernelError::OutOfRange { name, value, .. }) => (name, value),
+            other => panic!("{other:?} for {p:?}"),
+        };
+        assert_eq!(SsdParams { half: 7, ..ok }.validate(), Ok(()));
+        assert_eq!(range_err(SsdParams { half: 8, ..ok }), ("half", 8));
+        assert_eq!(
+            SsdParams {
+                uniqueness: 100,
+                ..ok
+            }
+            .validate(),
+            Ok(())
+        );
+        assert_eq!(
+            range_err(SsdParams {
+                uniqueness: 101,
+                ..ok
+            }),
+            ("uniqueness", 101)
+        );
+        for d in [-16383, 16383] {
+            let p = SsdParams {
+                min_disparity: d,
+                max_disparity: d,
+                ..ok
+            };
+            assert_eq!(p.validate(), Ok(()), "{d}");
+        }
+        for d in [-16384, 16384, i32::MIN, i32::MAX] {
+            let p = SsdParams {
+                min_disparity: d,
+                max_disparity: d,
+                ..ok
+            };
+            assert_eq!(range_err(p), ("min_disparity", i64::from(d)));
+        }
+        let span = |min: i32, max: i32| SsdParams {
+            min_disparity: min,
+            max_disparity: max,
+            ..ok
+        };
+        assert_eq!(span(-5, 1018).validate(), Ok(()));
+        assert_eq!(range_err(span(-5, 1019)), ("disparities", 1025));
+        assert_eq!(range_err(span(-5, -6)), ("disparities", 0));
+        assert_eq!(range_err(span(16383, -16383)), ("disparities", -32765));
+        assert_eq!(range_err(span(0, i32::MAX)), ("disparities", 1 << 31));
+        assert_eq!(range_err(SsdParams { width: 0, ..ok }), ("width", 0));
+        assert_eq!(
+            range_err(SsdParams {
+                height: 16385,
+                ..ok
+            }),
+            ("height", 16385)
+        );
+    }
+
+    #[test]
+    fn epipolar_ssd_checks_lengths() {
+        let p = SsdParams {
+            num_points: 2,
+            ..params(8, 5)
+        };
+        let img = vec![0u8; 40];
+        let pts = [SsdPoint { x: 3, y: 2 }; 2];
+        let mut out = vec![OUT_OF_IMAGE; 5];
+        let bad = |what, expected, got| {
+            Err(KernelError::BadLength {
+                what,
+                expected,
+                got,
+            })
+        };
+        assert_eq!(
+            epipolar_ssd(&p, &img[..31], &img, &pts, &mut out),
+            bad("left image", 40, 31)
+        );
+        assert_eq!(
+            epipolar_ssd(&p, &img, &img[..30], &pts, &mut out),
+            bad("right image", 40, 30)
+        );
+        assert_eq!(
+            epipolar_ssd(&p, &img, &img, &pts[..1], &mut out),
+            bad("points", 2, 1)
+        );
+        assert_eq!(out.len(), 5);
+        assert!(epipolar_ssd(&SsdParams { half: 9, ..p }, &img, &img, &pts, &mut out).is_err());
+        assert_eq!(epipolar_ssd(&p, &img, &img, &pts, &mut out), Ok(()));
+        assert_eq!(out.len(), 2);
+        // (3, 2) fits the template (half 2) and disparities 0..=1 keep it in the right image.
+        assert_eq!(out[0].status, STATUS_OK);
+        assert_eq!(out[0], naive_match(&p, &img, &img, pts[0]));
+    }
+
+    #[test]
+    fn subpixel_offset_values() {
+        let m = SsdMatch {
+            disparity: 5,
+            status: STATUS_OK,
+            cost: 10,
+            cost_prev: 30,
+            cost_next: 50,
+            second: 100,
+            lr_disparity: 5,
+            _pad: 0,
+        };
+        // (a - c) / (2 (a - 2b + c)) = -20 / 120.
+        assert_eq!(subpixel_offset(&m), -20.0 / 120.0);
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: 50,
+                cost_next: 30,
+                ..m
+            }),
+            20.0 / 120.0
+        );
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: 100,
+                cost: 0,
+                cost_next: 0,
+                ..m
+            }),
+            0.5
+        );
+        // Clamped: the costs are not those of a minimum.
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: 100,
+                cost: 10,
+                cost_next: 0,
+                ..m
+            }),
+            0.5
+        );
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: 0,
+                cost: 10,
+                cost_next: 100,
+                ..m
+            }),
+            -0.5
+        );
+        // Flat or concave: 0.
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: 10,
+                cost_next: 10,
+                ..m
+            }),
+            0.0
+        );
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: 4,
+                cost: 10,
+                cost_next: 6,
+                ..m
+            }),
+            0.0
+        );
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: 3,
+                cost: 10,
+                cost_next: 6,
+                ..m
+            }),
+            0.0
+        );
+        // A missing neighbour: 0.
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_prev: NO_COST,
+                ..m
+            }),
+            0.0
+        );
+        assert_eq!(
+            subpixel_offset(&SsdMatch {
+                cost_next: NO_COST,
+                ..m
+            }),
+            0.0
+        );
+        // Large costs stay exact in i64.
+        let big = SsdMatch {
+            cost_prev: NO_COST - 1,
+            cost: 0,
+            cost_next: NO_COST - 3,
+            ..m
+        };
+        let (a, c) = (f64::from(NO_COST - 1), f64::from(NO_COST - 3));
+        assert_eq!(subpixel_offset(&big), (a - c) / (2.0 * (a + c)));
+    }
+
+    #[test]
+    fn max_ssd_for_score_values() {
+        // 0.01 · 11² · 255² = 78680.25
+        assert_eq!(max_ssd_for_score(0.01, 5), 78680);
+        assert_eq!(max_ssd_for_score(1.0, 0), 65025);
+        assert_eq!(max_ssd_for_score(1.0, 7), 225 * 65025);
+        assert_eq!(max_ssd_for_score(0.0, 3), 0);
+        assert_eq!(max_ssd_for_score(-0.5, 3), 0);
+        assert_eq!(max_ssd_for_score(f64::NAN, 3), 0);
+        assert_eq!(max_ssd_for_score(f64::INFINITY, 3), u32::MAX - 1);
+        assert_eq!(max_ssd_for_score(1e9, 7), u32::MAX - 1);
+        // floor(score · 65025) = 2^32 - 1 exactly saturates too; 2^32 - 2 does not.
+        assert_eq!(max_ssd_for_score(4294967295.5 / 65025.0, 0), u32::MAX - 1);
+        assert_eq!(max_ssd_for_score(4294967294.5 / 65025.0, 0), u32::MAX - 1);
+        assert_eq!(max_ssd_for_score(4294967293.5 / 65025.0, 0), u32::MAX - 2);
+        assert_eq!(max_ssd_for_score(100.5 / 65025.0, 0), 100);
+    }
+
+    #[test]
+    fn ssd_sums_the_whole_template() {
+        let p = SsdParams {
+            half: 1,
+            ..params(5, 4)
+        };
+        #[rustfmt::skip]
+        let a = [
+            0, 1, 2, 3, 4,
+            5, 6, 7, 8, 9,
+            10, 11, 12, 13, 14,
+            15, 16, 17, 18, 19u8,
+        ];
+        let b = [0u8; 20];
+        // Template at (2, 1): rows 0..=2, columns 1..=3.
+        let want: u32 = [1, 2, 3, 6, 7, 8, 11, 12, 13].iter().map(|v| v * v).sum();
+        assert_eq!(ssd(&p, &a, &b, 2, 2, 1), want);
+        let want: u32 = [6, 7, 8, 11, 12, 13, 16, 17, 18]
+            .iter()
+            .map(|v| v * v)
+            .sum();
+        assert_eq!(ssd(&p, &b, &a, 1, 2, 2), want);
+        assert_eq!(ssd(&p, &a, &a, 1, 3, 2), 9 * 4);
+    }
 }

@@ -412,4 +412,553 @@ mod tests {
             assert!(out.iter().filter(|o| o.0 != NO_MATCH).count() > 50);
         }
     }
+
+    /// SplitMix64.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+        /// Uniform in [0, 1).
+        fn unit(&mut self) -> f32 {
+            (self.next() >> 40) as f32 / (1u64 << 24) as f32
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+    }
+
+    /// The nearest map point within the distance (inclusive), ties to the lower index.
+    fn brute_force(map: &[[f32; 3]], s: [f32; 3], max_dist2: f32) -> (u32, f32) {
+        let mut best = (NO_MATCH, 0.0);
+        for (j, m) in map.iter().enumerate() {
+            let d = dist2(s, *m);
+            if d <= max_dist2 && (best.0 == NO_MATCH || d < best.1) {
+                best = (j as u32, d);
+            }
+        }
+        best
+    }
+
+    const IDENTITY: [[f32; 4]; 3] = [
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ];
+
+    #[test]
+    fn small_maps_and_budgets_equal_brute_force() {
+        let mut rng = Rng(3);
+        let mut matched = 0;
+        for case in 0..150 {
+            let n = rng.below(60) as usize;
+            // Points on a coarse lattice make equal distances (ties) common.
+            let lattice = case % 2 == 0;
+            let coord = |rng: &mut Rng| {
+                if lattice {
+                    rng.below(6) as f32 * 0.25
+                } else {
+                    rng.unit() * 1.5
+                }
+            };
+            let map: Vec<[f32; 3]> = (0..n).map(|_| [0; 3].map(|_| coord(&mut rng))).collect();
+            let max = [0.1f32, 0.3, 0.5, 1.0, 2.0][case % 5];
+            let grid = MapGrid::new(&map, max).unwrap();
+            let src: Vec<[f32; 3]> = (0..40)
+                .map(|_| [0; 3].map(|_| coord(&mut rng) * 1.4 - 0.3))
+                .collect();
+            let t = [
+                [1.0, 0.0, 0.0, 0.125],
+                [0.0, 1.0, 0.0, -0.25],
+                [0.0, 0.0, 1.0, 0.0],
+            ];
+            let mut p = grid.params(t, src.len(), max);
+            let mut want = Vec::new();
+            for s in &src {
+                let s = transform_point(&t, *s);
+                want.push(brute_force(&map, s, max * max));
+            }
+            matched += want.iter().filter(|w| w.0 != NO_MATCH).count();
+            for budget in [DEFAULT_BUDGET, 1, 2, 7, 0] {
+                p.budget = budget;
+                let mut out = vec![(7, 7.0)];
+                icp_nn(&p, &grid, &src, &mut out);
+                assert_eq!(out, want, "case {case} budget {budget} max {max}");
+            }
+        }
+        assert!(matched > 1000, "{matched}");
+    }
+
+    #[test]
+    fn distance_limit_is_inclusive_and_ties_take_the_lower_index() {
+        // Two map points at the same distance 0.5 from the origin, and one farther.
+        let map = [
+            [0.5f32, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [-0.5, 0.0, 0.0],
+            [0.0, 0.5, 0.0],
+        ];
+        for max in [0.5f32, 0.75, 2.0] {
+            let grid = MapGrid::new(&map, max).unwrap();
+            let p = grid.params(IDENTITY, 1, max);
+            assert_eq!(
+                nearest(&p, &grid.points, &grid.cell_start, [0.0; 3]),
+                (0, 0.25),
+                "{max}"
+            );
+        }
+        // Exactly at the limit: matched; beyond: not.
+        let grid = MapGrid::new(&map, 0.25).unwrap();
+        let p = grid.params(IDENTITY, 1, 0.25);
+        assert_eq!(
+            nearest(&p, &grid.points, &grid.cell_start, [0.25, 0.0, 0.0]),
+            (0, 0.0625)
+        );
+        assert_eq!(
+            nearest(&p, &grid.points, &grid.cell_start, [-0.25, 0.0, 0.0]),
+            (2, 0.0625)
+        );
+        assert_eq!(
+            nearest(&p, &grid.points, &grid.cell_start, [0.0, 0.0, 0.0]),
+            (NO_MATCH, 0.0)
+        );
+        assert_eq!(
+            nearest(&p, &grid.points, &grid.cell_start, [0.0, 0.25, 0.0]),
+            (3, 0.0625)
+        );
+        // Ties with the higher index in a nearer cell: the lower index still wins.
+        let map = [[1.0f32, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.0, 0.0]];
+        let grid = MapGrid::new(&map, 0.6).unwrap();
+        let p = grid.params(IDENTITY, 1, 0.6);
+        assert_eq!(
+            nearest(&p, &grid.points, &grid.cell_start, [0.75, 0.0, 0.0]),
+            (0, 0.0625)
+        );
+        assert_eq!(
+            nearest(&p, &grid.points, &grid.cell_start, [0.25, 0.0, 0.0]),
+            (1, 0.0625)
+        );
+    }
+
+    #[test]
+    fn empty_map_and_far_sources() {
+        let grid = MapGrid::new(&[], 0.1).unwrap();
+        assert_eq!(grid.dims, [1, 1, 1]);
+        assert_eq!(grid.cell_start, vec![0, 0]);
+        let p = grid.params(IDENTITY, 2, 0.1);
+        let mut out = Vec::new();
+        icp_nn(&p, &grid, &[[0.0; 3], [5.0, -3.0, 1e30]], &mut out);
+        assert_eq!(out, vec![(NO_MATCH, 0.0); 2]);
+        let map = [[0.0f32; 3], [1.0, 1.0, 1.0]];
+        let grid = MapGrid::new(&map, 0.2).unwrap();
+        let p = grid.params(IDENTITY, 4, 0.2);
+        let src = [
+            [-1e30f32, 0.0, 0.0],
+            [1e30, 1e30, 1e30],
+            [-0.1, -0.1, -0.1],
+            [1.05, 1.1, 1.0],
+        ];
+        icp_nn(&p, &grid, &src, &mut out);
+        let d = dist2([-0.1, -0.1, -0.1], [0.0; 3]);
+        let e = dist2([1.05, 1.1, 1.0], [1.0; 3]);
+        assert_eq!(out, vec![(NO_MATCH, 0.0), (NO_MATCH, 0.0), (0, d), (1, e)]);
+    }
+
+    #[test]
+    fn shells_visit_every_cell_once_in_order() {
+        // A grid of 9^3 empty cells, the point in the middle: record the cell after every step.
+        let p = IcpNnParams {
+            transform: IDENTITY,
+            origin: [0.0; 3],
+            inv_cell: 1.0,
+            dims: [9, 9, 9],
+            num_source: 1,
+            max_dist2: 100.0,
+            cell: 1.0,
+            max_shell: 3,
+            budget: 1,
+        };
+        let cell_start = vec![0u32; 9 * 9 * 9 + 1];
+        let s = [4.5f32, 4.5, 4.5];
+        let mut st = begin(&p, &cell_start, s);
+        assert_eq!(
+            st,
+            NnState {
+                r: 0,
+                dx: 0,
+                dy: 0,
+                dz: 0,
+                j: 0,
+                end: 0,
+                best: NO_MATCH,
+                best_d: 100.0
+            }
+        );
+        let mut visited = vec![(0, 0, 0, 0)];
+        while !resume(&p, &[], &cell_start, s, &mut st, 1) {
+            visited.push((st.r, st.dx, st.dy, st.dz));
+        }
+        assert_eq!(st.r, SEARCH_DONE);
+        let mut want = Vec::new();
+        for r in 0..=3i32 {
+            for dx in -r..=r {
+                for dy in -r..=r {
+                    for dz in -r..=r {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) == r {
+                            want.push((r, dx, dy, dz));
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(visited, want);
+        // A budget of 0 does nothing; a finished search stays finished.
+        let mut st = begin(&p, &cell_start, s);
+        let before = st;
+        assert!(!resume(&p, &[], &cell_start, s, &mut st, 0));
+        assert_eq!(st, before);
+        let mut done = NnState {
+            r: SEARCH_DONE,
+            ..before
+        };
+        assert!(resume(&p, &[], &cell_start, s, &mut done, 5));
+        assert_eq!(done.dx, 0);
+    }
+
+    #[test]
+    fn search_stops_after_the_shell_that_proves_the_answer() {
+        // One map point per cell along x; the point sits in cell 0 at distance 0.3 of point 0.
+        let p = IcpNnParams {
+            transform: IDENTITY,
+            origin: [0.0; 3],
+            inv_cell: 1.0,
+            dims: [9, 1, 1],
+            num_source: 1,
+            max_dist2: 100.0,
+            cell: 1.0,
+            max_shell: 8,
+            budget: 1,
+        };
+        let points: Vec<[f32; 4]> = (0..9)
+            .map(|i| [i as f32 + 0.5, 0.5, 0.5, f32::from_bits(i)])
+            .collect();
+        let cell_start: Vec<u32> = (0..=9).collect();
+        let shells = |s: [f32; 3]| {
+            let mut st = begin(&p, &cell_start, s);
+            let mut last = 0;
+            while !resume(&p, &points, &cell_start, s, &mut st, 1) {
+                last = st.r;
+            }
+            (answer(&st), last)
+        };
+        // Best 0.3² < (1 · 0.999)² after shell 1: stops there.
+        assert_eq!(
+            shells([0.2, 0.5, 0.5]),
+            ((0, dist2([0.2, 0.5, 0.5], [0.5; 3])), 1)
+        );
+        // Distance 0.5 < 0.999 too.
+        assert_eq!(shells([4.0, 0.5, 0.5]).1, 1);
+        // A far-away point is only proven after max_shell.
+        let far = shells([4.5, 0.5, 5.0]);
+        assert_eq!(far.0, (4, 4.5 * 4.5));
+        assert_eq!(far.1, 5);
+        // No match at all: every shell up to max_shell.
+        let p2 = IcpNnParams {
+            max_dist2: 1.0,
+            max_shell: 2,
+            ..p
+        };
+        let mut st = begin(&p2, &cell_start, [4.5, 0.5, 9.0]);
+        let mut shells_seen = vec![];
+        while !resume(&p2, &points, &cell_start, [4.5, 0.5, 9.0], &mut st, 1) {
+            if shells_seen.last() != Some(&st.r) {
+                shells_seen.push(st.r);
+            }
+        }
+        assert_eq!(shells_seen, vec![1, 2]);
+        assert_eq!(answer(&st), (NO_MATCH, 0.0));
+    }
+
+    #[test]
+    fn shell_margin_is_a_safety_margin() {
+        // A 9x3x1 grid of unit cells; the point is in cell (0, 1, 0), just left of x = 1.
+        let p = IcpNnParams {
+            transform: IDENTITY,
+            origin: [0.0; 3],
+            inv_cell: 1.0,
+            dims: [9, 3, 1],
+            num_source: 1,
+            max_dist2: 25.0,
+            cell: 1.0,
+            max_shell: 6,
+            budget: DEFAULT_BUDGET,
+        };
+        let s = [0.9999f32, 1.5, 0.5];
+        // A in cell (0, 0, 0) (shell 1) at 1.00015 from s; B in cell (2, 1, 0) (shell 2) at
+        // 1.0001. After shell 1 the best, A, is farther than one cell: shell 2 must be searched.
+        let a = [0.9999f32, 1.5 - 1.00015, 0.5];
+        let b = [2.0f32, 1.5, 0.5];
+        let points = [
+            [a[0], a[1], a[2], f32::from_bits(0)],
+            [b[0], b[1], b[2], f32::from_bits(1)],
+        ];
+        let mut cell_start = vec![2u32; 28];
+        cell_start[0] = 0;
+        cell_start[1..=7].fill(1);
+        assert_eq!(nearest(&p, &points, &cell_start, s), (1, dist2(s, b)));
+        assert!(dist2(s, b) < dist2(s, a));
+        // A best exactly at the reach (r · cell · SHELL_MARGIN)² does not stop the search: the
+        // test is "below".
+        let reach = SHELL_MARGIN;
+        let s = [0.5f32, 0.0, 0.5];
+        let m = [0.5f32, reach, 0.5];
+        assert_eq!(dist2(s, m), reach * reach);
+        let points = [[m[0], m[1], m[2], f32::from_bits(0)]];
+        let mut cell_start = vec![1u32; 28];
+        cell_start[0] = 0;
+        let mut st = begin(&p, &cell_start, s);
+        let mut last = 0;
+        while !resume(&p, &points, &cell_start, s, &mut st, 1) {
+            last = st.r;
+        }
+        assert_eq!(last, 2);
+        assert_eq!(answer(&st), (0, reach * reach));
+        // Just below it: stops after shell 1.
+        let m = [0.5f32, 0.998, 0.5];
+        let points = [[m[0], m[1], m[2], f32::from_bits(0)]];
+        let mut st = begin(&p, &cell_start, s);
+        let mut last = 0;
+        while !resume(&p, &points, &cell_start, s, &mut st, 1) {
+            last = st.r;
+        }
+        assert_eq!(last, 1);
+    }
+
+    #[test]
+    fn grid_buckets_every_point_in_its_cell() {
+        let mut rng = Rng(11);
+        for case in 0..40 {
+            let n = 1 + rng.below(300) as usize;
+            let scale = [1.0f32, 0.01, 100.0, 3.0][case % 4];
+            let map: Vec<[f32; 3]> = (0..n)
+                .map(|_| {
+                    [
+                        rng.unit() * scale,
+                        rng.unit() * scale * 0.5,
+                        rng.unit() * scale * 0.1,
+                    ]
+                })
+                .collect();
+            let max = scale * [0.01f32, 0.1, 1.0, 5.0][case % 4];
+            let g = MapGrid::new(&map, max).unwrap();
+            assert!(
+                g.cell >= max / 16.0 && g.cell <= max * 1.5f32.powi(20),
+                "{}",
+                g.cell
+            );
+            let ncells = (g.dims[0] * g.dims[1] * g.dims[2]) as usize;
+            assert!(ncells as u64 <= MAX_CELLS);
+            assert_eq!(g.cell_start.len(), ncells + 1);
+            assert_eq!(g.cell_start[0], 0);
+            assert_eq!(g.cell_start[ncells] as usize, n);
+            let mut seen = vec![false; n];
+            for c in 0..ncells {
+                let (a, b) = (g.cell_start[c] as usize, g.cell_start[c + 1] as usize);
+                assert!(a <= b);
+                let mut prev = None;
+                for q in &g.points[a..b] {
+                    let i = q[3].to_bits() as usize;
+                    assert!(prev < Some(i), "stable order within a cell");
+                    prev = Some(i);
+                    assert!(!seen[i]);
+                    seen[i] = true;
+                    assert_eq!([q[0], q[1], q[2]], map[i]);
+                    // The cell of the point, computed directly.
+                    let k: Vec<usize> = (0..3)
+                        .map(|a| {
+                            let v = ((map[i][a] - g.origin[a]) * (1.0 / g.cell)).floor();
+                            (v.max(0.0) as usize).min(g.dims[a] as usize - 1)
+                        })
+                        .collect();
+                    let dims = g.dims.map(|d| d as usize);
+                    assert_eq!((k[0] * dims[1] + k[1]) * dims[2] + k[2], c);
+                }
+            }
+            assert!(seen.iter().all(|&s| s));
+            // The origin is the lowest corner.
+            for a in 0..3 {
+                let lo = map.iter().map(|p| p[a]).fold(f32::MAX, f32::min);
+                assert_eq!(g.origin[a], lo);
+            }
+        }
+    }
+
+    #[test]
+    fn grid_cell_size() {
+        // 8 corners of a unit cube, max 1: volume 1, spacing 0.5, cell 0.25, 5 cells per axis.
+        let cube: Vec<[f32; 3]> = (0..8)
+            .map(|i| [(i & 1) as f32, (i >> 1 & 1) as f32, (i >> 2 & 1) as f32])
+            .collect();
+        let g = MapGrid::new(&cube, 1.0).unwrap();
+        assert_eq!((g.cell, g.dims), (0.25, [5, 5, 5]));
+        assert_eq!(g.origin, [0.0; 3]);
+        // The cell of each corner.
+        let corner_cells: Vec<u32> = (0..125)
+            .filter(|&c| g.cell_start[c + 1] > g.cell_start[c])
+            .map(|c| c as u32)
+            .collect();
+        assert_eq!(corner_cells, vec![0, 4, 20, 24, 100, 104, 120, 124]);
+        // Sparse: clamped to max_dist.
+        let g = MapGrid::new(&cube, 0.1).unwrap();
+        assert_eq!((g.cell, g.dims), (0.1, [11, 11, 11]));
+        // Dense: clamped to max_dist / 16.
+        let g = MapGrid::new(&cube, 64.0).unwrap();
+        assert_eq!((g.cell, g.dims), (4.0, [1, 1, 1]));
+        // A flat extent counts as max_dist / 4: 2 points 1 apart along x, max 1: volume
+        // 1 · 0.25 · 0.25 over 2 points, spacing 0.3150, cell 0.1575.
+        let g = MapGrid::new(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], 1.0).unwrap();
+        let want = (0.5 * (1.0f64 * 0.25 * 0.25 / 2.0).cbrt()) as f32;
+        assert!((g.cell - want).abs() < 1e-6, "{} {want}", g.cell);
+        assert_eq!(g.dims, [(1.0 / g.cell).floor() as u32 + 1, 1, 1]);
+        // One point: a single cell.
+        let g = MapGrid::new(&[[3.0, 4.0, 5.0]], 0.5).unwrap();
+        assert_eq!(
+            (g.dims, g.origin, g.cell_start.clone()),
+            ([1, 1, 1], [3.0, 4.0, 5.0], vec![0, 1])
+        );
+        // A huge extent with a small distance: the cell grows by 1.5 until 2^22 cells suffice.
+        let g = MapGrid::new(&[[0.0; 3], [1000.0, 1000.0, 1000.0]], 0.01).unwrap();
+        let cells = u64::from(g.dims[0]) * u64::from(g.dims[1]) * u64::from(g.dims[2]);
+        assert!(cells <= MAX_CELLS, "{cells}");
+        let smaller = g.cell / 1.5;
+        let d = ((1000.0 / smaller).floor() as u64) + 1;
+        assert!(d * d * d > MAX_CELLS, "grown once too often: {}", g.cell);
+        assert_eq!(g.cell_start[cells as usize], 2);
+        assert_eq!(g.cell_start[cells as usize - 1], 1);
+        assert_eq!(g.cell_start[1], 1);
+    }
+
+    #[test]
+    fn grid_refuses_bad_input() {
+        for max in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            assert_eq!(
+                MapGrid::new(&[[0.0; 3]], max),
+                Err(KernelError::OutOfRange {
+                    name: "max correspondence distance",
+                    value: 0,
+                    range: "finite and > 0"
+                })
+            );
+        }
+        assert!(MapGrid::new(&[[0.0; 3]], f32::MIN_POSITIVE).is_ok());
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            for c in 0..3 {
+                let mut p = [[1.0f32; 3]; 2];
+                p[1][c] = bad;
+                assert_eq!(
+                    MapGrid::new(&p, 0.1),
+                    Err(KernelError::OutOfRange {
+                        name: "map points",
+                        value: 2,
+                        range: "finite coordinates"
+                    })
+                );
+            }
+        }
+        assert_eq!(check_points("x", MAX_POINTS), Ok(()));
+        assert_eq!(check_points("x", 0), Ok(()));
+        assert_eq!(
+            check_points("source points", MAX_POINTS + 1),
+            Err(KernelError::OutOfRange {
+                name: "source points",
+                value: MAX_POINTS as i64 + 1,
+                range: "0..=4194304"
+            })
+        );
+    }
+
+    #[test]
+    fn params_and_helpers() {
+        let g = MapGrid {
+            origin: [1.0, 2.0, 3.0],
+            cell: 0.25,
+            dims: [4, 5, 6],
+            points: vec![],
+            cell_start: vec![0; 121],
+        };
+        let t = [[2.0; 4], [3.0; 4], [4.0; 4]];
+        let p = g.params(t, 17, 0.6);
+        assert_eq!(
+            p,
+            IcpNnParams {
+                transform: t,
+                origin: [1.0, 2.0, 3.0],
+                inv_cell: 4.0,
+                dims: [4, 5, 6],
+                num_source: 17,
+                max_dist2: 0.6 * 0.6,
+                cell: 0.25,
+                max_shell: 3,
+                budget: DEFAULT_BUDGET
+            }
+        );
+        assert_eq!(g.params(t, 0, 0.5).max_shell, 3);
+        assert_eq!(g.params(t, 0, 0.49).max_shell, 2);
+        // transform_point: rows of R · p + t.
+        let t = [
+            [1.0, 2.0, 3.0, 4.0],
+            [-1.0, 0.5, 0.0, 0.25],
+            [0.0, 0.0, -2.0, -8.0],
+        ];
+        assert_eq!(
+            transform_point(&t, [1.0, 10.0, 100.0]),
+            [325.0, 4.25, -208.0]
+        );
+        assert_eq!(dist2([1.0, 2.0, 3.0], [0.0, 4.0, -1.0]), 1.0 + 4.0 + 16.0);
+        // cell_coord: floor, clamped to [-2, 1e6].
+        assert_eq!(cell_coord(1.74, 1.0, 4.0), 2);
+        assert_eq!(cell_coord(0.99, 1.0, 4.0), -1);
+        assert_eq!(cell_coord(-1e30, 0.0, 1.0), -2);
+        assert_eq!(cell_coord(1e30, 0.0, 1.0), 1_000_000);
+        assert_eq!(cell_coord(f32::NAN, 0.0, 1.0), 0);
+        // home_cell and cell_range.
+        let p = g.params(IDENTITY, 0, 0.5);
+        assert_eq!(home_cell(&p, [1.3, 2.0, 4.6]), [1, 0, 6]);
+        let cs: Vec<u32> = (0..=120).map(|i| i * 2).collect();
+        assert_eq!(cell_range(&p, &cs, [1, 2, 3], [0; 3]), (2 * 45, 2 * 46));
+        assert_eq!(cell_range(&p, &cs, [3, 4, 5], [0; 3]), (238, 240));
+        assert_eq!(cell_range(&p, &cs, [1, 2, 3], [-1, -2, -3]), (0, 2));
+        for (c, d) in [
+            ([0, 0, 0], [-1, 0, 0]),
+            ([0, 0, 0], [0, -1, 0]),
+            ([0, 0, 0], [0, 0, -1]),
+            ([3, 0, 0], [1, 0, 0]),
+            ([0, 4, 0], [0, 1, 0]),
+            ([0, 0, 5], [0, 0, 1]),
+        ] {
+            assert_eq!(cell_range(&p, &cs, c, d), (0, 0), "{c:?} {d:?}");
+        }
+        let st = NnState {
+            r: SEARCH_DONE,
+            dx: 0,
+            dy: 0,
+            dz: 0,
+            j: 0,
+            end: 0,
+            best: 5,
+            best_d: 0.5,
+        };
+        assert_eq!(answer(&st), (5, 0.5));
+        assert_eq!(
+            answer(&NnState {
+                best: NO_MATCH,
+                ..st
+            }),
+            (NO_MATCH, 0.0)
+        );
+    }
 }

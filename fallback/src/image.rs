@@ -165,4 +165,148 @@ mod tests {
         assert_eq!(rgb_to_gray(0, 0, 0), 0);
         assert_eq!(rgb_to_gray(255, 0, 0), 76);
     }
+
+    /// `round_half_up((9798 r + 19235 g + 3735 b) / 2^15)`, written with a division.
+    fn gray_reference(r: u8, g: u8, b: u8) -> u8 {
+        let num = 9798 * u64::from(r) + 19235 * u64::from(g) + 3735 * u64::from(b);
+        ((2 * num + 32768) / 65536) as u8
+    }
+
+    #[test]
+    fn rgb_to_gray_exact_values() {
+        assert_eq!(rgb_to_gray(0, 255, 0), 150);
+        assert_eq!(rgb_to_gray(0, 0, 255), 29);
+        assert_eq!(rgb_to_gray(1, 1, 1), 1);
+        assert_eq!(rgb_to_gray(0, 0, 1), 0);
+        // (9798 * 2 + 16384) >> 15 = 1: the rounding term decides.
+        assert_eq!(rgb_to_gray(2, 0, 0), 1);
+        assert_eq!(rgb_to_gray(1, 0, 0), 0);
+        for r in (0..=255u8).step_by(5) {
+            for g in (0..=255u8).step_by(3) {
+                for b in (0..=255u8).step_by(7) {
+                    assert_eq!(rgb_to_gray(r, g, b), gray_reference(r, g, b), "{r} {g} {b}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn reflect101_tables() {
+        // n = 1: everything maps to 0.
+        for i in -5..6 {
+            assert_eq!(reflect101(i, 1), 0, "{i}");
+        }
+        // n = 2: ... 0 1 | 0 1 | 0 1 ...
+        let got: Vec<i32> = (-4..6).map(|i| reflect101(i, 2)).collect();
+        assert_eq!(got, vec![0, 1, 0, 1, 0, 1, 0, 1, 0, 1]);
+        // n = 3, wide windows reflect repeatedly: period 2n - 2 = 4.
+        let got: Vec<i32> = (-6..9).map(|i| reflect101(i, 3)).collect();
+        assert_eq!(got, vec![2, 1, 0, 1, 2, 1, 0, 1, 2, 1, 0, 1, 2, 1, 0]);
+        // Reference: the periodic formula for any i.
+        for n in 2..12 {
+            let period = 2 * n - 2;
+            for i in -40..40 {
+                let m = i32::rem_euclid(i, period);
+                let want = if m < n { m } else { period - m };
+                assert_eq!(reflect101(i, n), want, "i {i} n {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn check_size_limits() {
+        assert_eq!(check_size(1, 1), Ok(()));
+        assert_eq!(check_size(MAX_SIDE, 1), Ok(()));
+        assert_eq!(check_size(1, MAX_SIDE), Ok(()));
+        for (w, h, name, value) in [
+            (0, 1, "width", 0),
+            (1, 0, "height", 0),
+            (MAX_SIDE + 1, 1, "width", 16385),
+            (1, MAX_SIDE + 1, "height", 16385),
+            (0, 0, "width", 0),
+        ] {
+            assert_eq!(
+                check_size(w, h),
+                Err(KernelError::OutOfRange {
+                    name,
+                    value,
+                    range: "1..=16384"
+                }),
+                "{w}x{h}"
+            );
+        }
+        // Exactly 2^25 pixels is accepted, one row or column more is not.
+        assert_eq!(check_size(8192, 4096), Ok(()));
+        assert_eq!(check_size(MAX_SIDE, 2048), Ok(()));
+        assert_eq!(check_size(2048, MAX_SIDE), Ok(()));
+        for (w, h) in [
+            (8193, 4096),
+            (8192, 4097),
+            (MAX_SIDE, 2049),
+            (MAX_SIDE, MAX_SIDE),
+        ] {
+            assert_eq!(
+                check_size(w, h),
+                Err(KernelError::OutOfRange {
+                    name: "pixels",
+                    value: i64::from(w) * i64::from(h),
+                    range: "1..=33554432 (2^25)"
+                }),
+                "{w}x{h}"
+            );
+        }
+    }
+
+    #[test]
+    fn gray_image_constructors_and_accessors() {
+        let img = GrayImage::new(3, 2, vec![1, 2, 3, 4, 5, 6]).unwrap();
+        assert_eq!((img.width(), img.height()), (3, 2));
+        assert_eq!(img.data(), &[1, 2, 3, 4, 5, 6]);
+        assert_eq!(img.get(0, 0), 1);
+        assert_eq!(img.get(2, 0), 3);
+        assert_eq!(img.get(0, 1), 4);
+        assert_eq!(img.get(2, 1), 6);
+        assert_eq!(format!("{img:?}"), "GrayImage(3x2)");
+        let mut m = img.clone();
+        m.data_mut()[4] = 50;
+        assert_eq!(m.get(1, 1), 50);
+        assert_ne!(m, img);
+        assert_eq!(
+            GrayImage::new(3, 2, vec![0; 5]),
+            Err(KernelError::BadLength {
+                what: "image",
+                expected: 6,
+                got: 5
+            })
+        );
+        assert_eq!(
+            GrayImage::new(3, 2, vec![0; 7]).unwrap_err(),
+            KernelError::BadLength {
+                what: "image",
+                expected: 6,
+                got: 7
+            }
+        );
+        let z = GrayImage::zeros(4, 3);
+        assert_eq!((z.width(), z.height()), (4, 3));
+        assert_eq!(z.data(), &[0; 12]);
+        assert_eq!(GrayImage::zeros(0, 5).data().len(), 0);
+    }
+
+    #[test]
+    fn from_rgb8_converts_every_pixel() {
+        let rgb = [255, 0, 0, 0, 255, 0, 0, 0, 255, 10, 20, 30];
+        let img = GrayImage::from_rgb8(2, 2, &rgb).unwrap();
+        assert_eq!((img.width(), img.height()), (2, 2));
+        assert_eq!(img.data(), &[76, 150, 29, gray_reference(10, 20, 30)]);
+        assert_eq!(
+            GrayImage::from_rgb8(2, 2, &rgb[..11]),
+            Err(KernelError::BadLength {
+                what: "rgb image",
+                expected: 12,
+                got: 11
+            })
+        );
+        assert!(GrayImage::from_rgb8(1, 1, &[0; 4]).is_err());
+    }
 }

@@ -203,6 +203,8 @@ mod tests {
 
     #[test]
     fn rectify_out_of_range_gives_zero() {
+        // REMAP_OUTSIDE is the documented -32768 px (before the left and top edges).
+        assert_eq!(REMAP_OUTSIDE >> REMAP_FRAC_BITS, -32768);
         let (w, h) = (6, 4);
         let src = vec![255u8; (w * h) as usize];
         let one = 1 << REMAP_FRAC_BITS;
@@ -267,6 +269,191 @@ mod tests {
                 expected: 12,
                 got: 10,
                 ..
+            })
+        ));
+    }
+
+    /// The bilinear formula of the module docs, written directly: floor division for the
+    /// integer part, neighbours outside the image are 0.
+    fn reference(w: u32, h: u32, src: &[u8], sx: i32, sy: i32) -> u8 {
+        let (x0, fx) = (i64::from(sx).div_euclid(32), i64::from(sx).rem_euclid(32));
+        let (y0, fy) = (i64::from(sy).div_euclid(32), i64::from(sy).rem_euclid(32));
+        let px = |x: i64, y: i64| {
+            if (0..i64::from(w)).contains(&x) && (0..i64::from(h)).contains(&y) {
+                i64::from(src[(y * i64::from(w) + x) as usize])
+            } else {
+                0
+            }
+        };
+        let acc = (32 - fx) * (32 - fy) * px(x0, y0)
+            + fx * (32 - fy) * px(x0 + 1, y0)
+            + (32 - fx) * fy * px(x0, y0 + 1)
+            + fx * fy * px(x0 + 1, y0 + 1);
+        ((acc + 512) / 1024) as u8
+    }
+
+    #[test]
+    fn rectify_equals_the_bilinear_formula() {
+        let mut seed = 0x1234_5678_9abc_def0u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for case in 0..200 {
+            let (w, h) = (1 + (next() % 12) as u32, 1 + (next() % 9) as u32);
+            let src: Vec<u8> = (0..w * h).map(|_| next() as u8).collect();
+            let (dw, dh) = (1 + (next() % 7) as u32, 1 + (next() % 5) as u32);
+            let map: Vec<i32> = (0..2 * dw * dh)
+                .map(|i| {
+                    let side = if i % 2 == 0 { w } else { h } as i64;
+                    match case % 4 {
+                        // Anywhere from two pixels before to two pixels after the image.
+                        0 | 1 => ((next() % ((side as u64 + 4) * 32)) as i64 - 64) as i32,
+                        // Whole pixels, half pixels and the extremes.
+                        2 => {
+                            [0, 16, 31, 32, -1, -16, -32, -33, REMAP_OUTSIDE][(next() % 9) as usize]
+                        }
+                        _ => next() as i32,
+                    }
+                })
+                .collect();
+            let p = RemapParams {
+                src_width: w,
+                src_height: h,
+                dst_width: dw,
+                dst_height: dh,
+            };
+            let mut dst = vec![7u8; (dw * dh) as usize];
+            rectify(&p, &src, &map, &mut dst).unwrap();
+            for i in 0..(dw * dh) as usize {
+                let want = reference(w, h, &src, map[2 * i], map[2 * i + 1]);
+                assert_eq!(
+                    dst[i],
+                    want,
+                    "case {case} at {i}: {:?}",
+                    &map[2 * i..2 * i + 2]
+                );
+                assert_eq!(sample(&p, &src, map[2 * i], map[2 * i + 1]), want);
+            }
+        }
+    }
+
+    #[test]
+    fn sample_weights_and_rounding() {
+        // 2x2 source: 0 100 / 200 255.
+        let p = params(2, 2);
+        let src = [0u8, 100, 200, 255];
+        assert_eq!(sample(&p, &src, 0, 0), 0);
+        assert_eq!(sample(&p, &src, 32, 0), 100);
+        assert_eq!(sample(&p, &src, 0, 32), 200);
+        assert_eq!(sample(&p, &src, 32, 32), 255);
+        // A quarter pixel right: (24 · 0 + 8 · 100) / 32 = 25.
+        assert_eq!(sample(&p, &src, 8, 0), 25);
+        // A quarter pixel down: (24 · 0 + 8 · 200) / 32 = 50.
+        assert_eq!(sample(&p, &src, 0, 8), 50);
+        // One 32nd: 100 / 32 = 3.125 -> 3; 200 / 32 = 6.25 -> 6; 3 · 100 / 32 = 9.375 -> 9.
+        assert_eq!(sample(&p, &src, 1, 0), 3);
+        assert_eq!(sample(&p, &src, 0, 1), 6);
+        assert_eq!(sample(&p, &src, 3, 0), 9);
+        // The centre: (256 · (0 + 100 + 200 + 255) + 512) >> 10 = 139.
+        assert_eq!(sample(&p, &src, 16, 16), 139);
+        // Half up: 255 / 2 = 127.5 -> 128; 255 · 31 / 32 = 247.03 -> 247.
+        assert_eq!(sample(&params(1, 1), &[255], 16, 0), 128);
+        assert_eq!(sample(&params(1, 1), &[255], 1, 0), 247);
+        // Mixed weights: fx = 8, fy = 24.
+        let p00 = 0; // src[0], kept in the formula for readability
+        let want = (24 * 8 * p00 + 8 * 8 * 100 + 24 * 24 * 200 + 8 * 24 * 255 + 512) >> 10;
+        assert_eq!(sample(&p, &src, 8, 24) as u32, want);
+        // Negative fractions floor: -8 is pixel -1 with fx = 24.
+        // (8 · 32 · 0 (outside) + 24 · 32 · src[0] + 512) >> 10.
+        assert_eq!(sample(&p, &src, -8, 0), 0);
+        assert_eq!(
+            sample(&p, &[255, 0, 0, 0], -8, 0),
+            ((24 * 32 * 255 + 512) >> 10) as u8
+        );
+        let one = [255u8];
+        let q = params(1, 1);
+        assert_eq!(sample(&q, &one, -8, 0), ((24 * 255 * 32 + 512) >> 10) as u8);
+        assert_eq!(sample(&q, &one, 0, -8), ((24 * 255 * 32 + 512) >> 10) as u8);
+        assert_eq!(sample(&q, &one, 8, 8), ((24 * 24 * 255 + 512) >> 10) as u8);
+        assert_eq!(sample(&q, &one, REMAP_OUTSIDE, REMAP_OUTSIDE), 0);
+        assert_eq!(sample(&q, &one, -32, 0), 0);
+        assert_eq!(sample(&q, &one, 0, -32), 0);
+        assert_eq!(sample(&q, &one, 32, 0), 0);
+        assert_eq!(sample(&q, &one, 0, 32), 0);
+    }
+
+    #[test]
+    fn check_table_sizes() {
+        let ok = params(4, 3);
+        assert_eq!(check_table(&ok, &[0; 24]), Ok(()));
+        for (p, name) in [
+            (RemapParams { src_width: 0, ..ok }, "width"),
+            (
+                RemapParams {
+                    src_height: 16385,
+                    ..ok
+                },
+                "height",
+            ),
+            (
+                RemapParams {
+                    dst_width: 16385,
+                    ..ok
+                },
+                "width",
+            ),
+            (
+                RemapParams {
+                    dst_height: 0,
+                    ..ok
+                },
+                "height",
+            ),
+        ] {
+            let map = vec![0; 2 * (p.dst_width * p.dst_height) as usize];
+            match check_table(&p, &map) {
+                Err(KernelError::OutOfRange { name: n, .. }) => assert_eq!(n, name, "{p:?}"),
+                other => panic!("{other:?} for {p:?}"),
+            }
+            let mut dst = vec![0; (p.dst_width * p.dst_height) as usize];
+            let src = vec![0; (p.src_width * p.src_height) as usize];
+            assert!(rectify(&p, &src, &map, &mut dst).is_err());
+        }
+        assert_eq!(
+            check_table(&ok, &[0; 25]),
+            Err(KernelError::BadLength {
+                what: "remap table",
+                expected: 24,
+                got: 25
+            })
+        );
+        // Source and destination sizes differ.
+        let p = RemapParams {
+            src_width: 2,
+            src_height: 1,
+            dst_width: 3,
+            dst_height: 1,
+        };
+        let mut dst = [9u8; 3];
+        rectify(&p, &[10, 20], &[0, 0, 32, 0, 16, 0], &mut dst).unwrap();
+        assert_eq!(dst, [10, 20, 15]);
+        assert!(matches!(
+            rectify(&p, &[10, 20, 30], &[0; 6], &mut dst),
+            Err(KernelError::BadLength {
+                what: "remap source",
+                expected: 2,
+                got: 3
+            })
+        ));
+        assert!(matches!(
+            rectify(&p, &[10, 20], &[0; 6], &mut [0; 4]),
+            Err(KernelError::BadLength {
+                what: "remap destination",
+                expected: 3,
+                got: 4
             })
         ));
     }

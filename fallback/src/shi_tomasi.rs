@@ -691,5 +691,513 @@ mod tests {
         // A window wider than the image reflects repeatedly: the whole image.
         assert_eq!(cov_window(3, 31, 0, 3), (0, 3));
         assert_eq!(cov_window(100, 1, 5, 5), (5, 5));
+        // One row read: lo == hi.
+        assert_eq!(cov_window(100, 1, 5, 6), (5, 6));
+        assert_eq!(cov_window(1, 5, 0, 1), (0, 1));
+    }
+
+    /// SplitMix64.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+    }
+
+    /// Pass 4 and the maximum of pass 3, as plainly as possible: every interior pixel inside the
+    /// ROI and the mask whose score is above `quality · max` and not below its 8 neighbours.
+    fn naive_select(p: &ShiTomasiParams, scores: &[u32], mask: &[u8]) -> (u32, Vec<Candidate>) {
+        let (w, h) = (p.width as usize, p.height as usize);
+        let ok = |x: usize, y: usize| {
+            let roi = (p.roi_x0 as usize..p.roi_x1 as usize).contains(&x)
+                && (p.roi_y0 as usize..p.roi_y1 as usize).contains(&y);
+            roi && (p.use_mask == 0 || mask[y * w + x] > 0)
+        };
+        let mut max = 0;
+        for y in 0..h {
+            for x in 0..w {
+                if ok(x, y) {
+                    max = max.max(scores[y * w + x]);
+                }
+            }
+        }
+        let mut out = Vec::new();
+        for y in 1..h.max(1) - 1 {
+            for x in 1..w.max(1) - 1 {
+                let v = scores[y * w + x];
+                let passes = u128::from(v) * (1 << 24) > u128::from(max) * u128::from(p.quality_fp);
+                let mut local_max = true;
+                for yy in y - 1..=y + 1 {
+                    for xx in x - 1..=x + 1 {
+                        local_max &= scores[yy * w + xx] <= v;
+                    }
+                }
+                if ok(x, y) && passes && local_max {
+                    out.push(Candidate {
+                        score: v,
+                        index: (y * w + x) as u32,
+                    });
+                }
+            }
+        }
+        (max, out)
+    }
+
+    #[test]
+    fn select_candidates_equals_the_reference() {
+        let mut rng = Rng(42);
+        let mut found = 0;
+        for case in 0..300 {
+            let (w, h) = (1 + rng.below(20) as u32, 1 + rng.below(20) as u32);
+            let levels = [2, 3, 5, 1000][case % 4];
+            let halves: Vec<u32> = (0..w * h).map(|_| rng.below(levels) as u32).collect();
+            let scores: Vec<u32> = halves.iter().map(|v| 2 * v).collect();
+            let mask: Vec<u8> = (0..w * h).map(|_| (rng.below(3) != 0) as u8 * 7).collect();
+            let x0 = rng.below(u64::from(w)) as u32;
+            let y0 = rng.below(u64::from(h)) as u32;
+            let mut p = ShiTomasiParams {
+                roi_x0: x0,
+                roi_y0: y0,
+                roi_x1: x0 + 1 + rng.below(u64::from(w - x0)) as u32,
+                roi_y1: y0 + 1 + rng.below(u64::from(h - y0)) as u32,
+                use_mask: (case % 2) as u32,
+                quality_fp: [1, 1 << 23, 1 << 24, 1 + rng.below(1 << 24) as u32][case % 4],
+                ..params(w, h, 3)
+            };
+            if case % 5 == 0 {
+                (p.roi_x0, p.roi_y0, p.roi_x1, p.roi_y1) = (0, 0, w, h);
+            }
+            let (max, want) = naive_select(&p, &scores, &mask);
+            let mut got = Vec::new();
+            select_candidates(&p, &scores, &mask, max, &mut got).unwrap();
+            assert_eq!(got, want, "case {case} {p:?}");
+            found += got.len();
+            // The maximum as pass 3 computes it, from a vsum whose scores are `scores`:
+            // block_size 1 and vsum = [v, 0, v] give score(v, 0, v) = 2v.
+            let p1 = ShiTomasiParams { block_size: 1, ..p };
+            let vsum: Vec<[i32; 4]> = halves.iter().map(|&v| [v as i32, 0, v as i32, 0]).collect();
+            let mut sc = vec![0; p.len()];
+            let got_max = box_horizontal_score(&p1, &vsum, &mask, &mut sc).unwrap();
+            assert_eq!(sc, scores);
+            assert_eq!(got_max, max, "case {case} {p:?}");
+        }
+        assert!(found > 300, "{found}");
+    }
+
+    #[test]
+    fn candidates_equal_the_reference_on_images() {
+        let mut rng = Rng(7);
+        for case in 0..60 {
+            let (w, h) = (3 + rng.below(30) as u32, 3 + rng.below(30) as u32);
+            let bs = 1 + rng.below(7) as u32;
+            let img: Vec<u8> = (0..w * h)
+                .map(|_| {
+                    if case % 2 == 0 {
+                        rng.below(2) as u8 * 200
+                    } else {
+                        rng.next() as u8
+                    }
+                })
+                .collect();
+            let mask: Vec<u8> = (0..w * h).map(|_| (rng.below(4) != 0) as u8).collect();
+            let p = ShiTomasiParams {
+                use_mask: (case % 3 == 0) as u32,
+                roi_x0: 1,
+                roi_y1: h - 1,
+                quality_fp: 1 + rng.below(1 << 22) as u32,
+                ..params(w, h, bs)
+            };
+            let (_, _, sc) = naive(&p, &img);
+            let (max, want) = naive_select(&p, &sc, &mask);
+            let mut s = ShiTomasiScratch::default();
+            assert_eq!(
+                candidates(&p, &img, &mask, &mut s).unwrap(),
+                max,
+                "case {case}"
+            );
+            assert_eq!(s.candidates(), &want[..], "case {case}");
+            assert_eq!(s.scores(), &sc[..], "case {case}");
+        }
+    }
+
+    #[test]
+    fn candidate_capacity_is_enforced() {
+        // A checkerboard of isolated peaks: 9 candidates on a 7x7 image.
+        let (w, h) = (7u32, 7u32);
+        let scores: Vec<u32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                (x % 2 == 1 && y % 2 == 1) as u32 * 10
+            })
+            .collect();
+        let mut out = Vec::new();
+        let p = ShiTomasiParams {
+            max_candidates: 9,
+            ..params(w, h, 3)
+        };
+        select_candidates(&p, &scores, &[], 10, &mut out).unwrap();
+        assert_eq!(out.len(), 9);
+        let p8 = ShiTomasiParams {
+            max_candidates: 8,
+            ..p
+        };
+        assert_eq!(
+            select_candidates(&p8, &scores, &[], 10, &mut out),
+            Err(KernelError::OutOfRange {
+                name: "candidates",
+                value: 9,
+                range: "0..=max_candidates"
+            })
+        );
+        // The output is cleared first.
+        let mut out = vec![Candidate { score: 1, index: 1 }; 3];
+        select_candidates(&p, &[0; 49], &[], 0, &mut out).unwrap();
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn validate_limits() {
+        let ok = params(8, 8, 3);
+        assert_eq!(ok.validate(), Ok(()));
+        let err = |p: ShiTomasiParams| match p.validate() {
+            Err(KernelError::OutOfRange { name, value, .. }) => (name, value),
+            other => panic!("{other:?}"),
+        };
+        for bs in [1, 31] {
+            assert_eq!(
+                ShiTomasiParams {
+                    block_size: bs,
+                    ..ok
+                }
+                .validate(),
+                Ok(())
+            );
+        }
+        assert_eq!(
+            err(ShiTomasiParams {
+                block_size: 0,
+                ..ok
+            }),
+            ("block_size", 0)
+        );
+        assert_eq!(
+            err(ShiTomasiParams {
+                block_size: 32,
+                ..ok
+            }),
+            ("block_size", 32)
+        );
+        for q in [1, 1 << 24] {
+            assert_eq!(
+                ShiTomasiParams {
+                    quality_fp: q,
+                    ..ok
+                }
+                .validate(),
+                Ok(())
+            );
+        }
+        assert_eq!(
+            err(ShiTomasiParams {
+                quality_fp: 0,
+                ..ok
+            }),
+            ("quality_fp", 0)
+        );
+        assert_eq!(
+            err(ShiTomasiParams {
+                quality_fp: (1 << 24) + 1,
+                ..ok
+            }),
+            ("quality_fp", (1 << 24) + 1)
+        );
+        assert_eq!(err(ShiTomasiParams { width: 0, ..ok }), ("width", 0));
+        assert_eq!(ok.len(), 64);
+        assert!(!ok.is_empty());
+        assert_eq!(
+            ShiTomasiParams {
+                width: 3,
+                height: 5,
+                ..ok
+            }
+            .len(),
+            15
+        );
+        assert!(ShiTomasiParams { height: 0, ..ok }.is_empty());
+    }
+
+    #[test]
+    fn every_pass_validates_and_checks_lengths() {
+        let p = params(4, 3, 3);
+        let bad = ShiTomasiParams { block_size: 0, ..p };
+        let img = vec![0u8; 12];
+        let mut cov = vec![[0; 4]; 12];
+        let mut vsum = vec![[0; 4]; 12];
+        let mut scores = vec![0u32; 12];
+        let mut out = Vec::new();
+        fn len<T>(what: &'static str, expected: usize, got: usize) -> Result<T, KernelError> {
+            Err(KernelError::BadLength {
+                what,
+                expected,
+                got,
+            })
+        }
+        assert!(gradients(&bad, &img, &mut cov).is_err());
+        assert!(box_vertical(&bad, &cov, &mut vsum).is_err());
+        assert!(box_horizontal_score(&bad, &vsum, &[], &mut scores).is_err());
+        assert!(select_candidates(&bad, &scores, &[], 0, &mut out).is_err());
+        assert!(candidates(&bad, &img, &[], &mut ShiTomasiScratch::default()).is_err());
+        assert_eq!(gradients(&p, &img[..11], &mut cov), len("image", 12, 11));
+        assert_eq!(gradients(&p, &img, &mut cov[..11]), len("cov", 12, 11));
+        assert_eq!(box_vertical(&p, &cov[..11], &mut vsum), len("cov", 12, 11));
+        assert_eq!(box_vertical(&p, &cov, &mut vsum[..10]), len("vsum", 12, 10));
+        assert_eq!(
+            box_horizontal_score(&p, &vsum[..11], &[], &mut scores),
+            len("vsum", 12, 11)
+        );
+        assert_eq!(
+            box_horizontal_score(&p, &vsum, &[], &mut scores[..11]),
+            len("scores", 12, 11)
+        );
+        assert_eq!(
+            select_candidates(&p, &scores[..11], &[], 0, &mut out),
+            len("scores", 12, 11)
+        );
+        // The mask is only checked (and read) when it is used.
+        let masked = ShiTomasiParams { use_mask: 1, ..p };
+        assert_eq!(box_horizontal_score(&p, &vsum, &[], &mut scores), Ok(0));
+        assert_eq!(select_candidates(&p, &scores, &[], 0, &mut out), Ok(()));
+        assert_eq!(
+            box_horizontal_score(&masked, &vsum, &[1; 11], &mut scores),
+            len("mask", 12, 11)
+        );
+        assert_eq!(
+            select_candidates(&masked, &scores, &[1; 13], 0, &mut out),
+            len("mask", 12, 13)
+        );
+        assert_eq!(
+            box_horizontal_score(&masked, &vsum, &[1; 12], &mut scores),
+            Ok(0)
+        );
+        assert_eq!(
+            select_candidates(&masked, &scores, &[1; 12], 0, &mut out),
+            Ok(())
+        );
+        assert_eq!(gradients(&p, &img, &mut cov), Ok(()));
+        assert_eq!(box_vertical(&p, &cov, &mut vsum), Ok(()));
+    }
+
+    #[test]
+    fn allowed_roi_and_mask_edges() {
+        let p = ShiTomasiParams {
+            roi_x0: 2,
+            roi_y0: 1,
+            roi_x1: 5,
+            roi_y1: 3,
+            ..params(6, 4, 3)
+        };
+        let grid: Vec<bool> = (0..24).map(|i| allowed(&p, &[], i % 6, i / 6)).collect();
+        let want: Vec<bool> = (0..24)
+            .map(|i| (2..5).contains(&(i % 6)) && (1..3).contains(&(i / 6)))
+            .collect();
+        assert_eq!(grid, want);
+        let mut mask = vec![1u8; 24];
+        mask[6 + 3] = 0;
+        let m = ShiTomasiParams { use_mask: 1, ..p };
+        assert!(!allowed(&m, &mask, 3, 1));
+        assert!(allowed(&m, &mask, 2, 1));
+        assert!(allowed(&m, &mask, 4, 2));
+        assert!(allowed(&p, &mask, 3, 1));
+    }
+
+    #[test]
+    fn score_and_threshold_values() {
+        // 15 - isqrt(5² + 6²) = 15 - 7.
+        assert_eq!(score(10, 3, 5), 8);
+        assert_eq!(score(5, 3, 10), 8);
+        assert_eq!(score(5, -3, 10), 8);
+        assert_eq!(score(4, 0, 4), 8);
+        assert_eq!(score(9, 0, 4), 8);
+        assert_eq!(score(4, 2, 1), 0);
+        assert_eq!(score(0, 0, 0), 0);
+        // b² > a·c (not a window sum): clamped to 0.
+        assert_eq!(score(0, 5, 0), 0);
+        assert_eq!(score(1, 100, 1), 0);
+        // Largest window sums: a + c just below 2^31.
+        let a = (1 << 30) - 1;
+        assert_eq!(score(a, 0, a), 2 * a as u32);
+        assert_eq!(score(a, a, a), 0);
+        assert_eq!(score(a, 0, 0), 0);
+        assert_eq!(score(a, -a / 2, a), a as u32 + 1);
+        // above_threshold: score · 2^24 > max · quality_fp, strictly.
+        assert!(!above_threshold(1, 2, 1 << 23));
+        assert!(above_threshold(2, 2, 1 << 23));
+        assert!(above_threshold(1, 2, (1 << 23) - 1));
+        assert!(!above_threshold(0, 0, 1 << 24));
+        assert!(above_threshold(1, 0, 1 << 24));
+        assert!(!above_threshold(u32::MAX, u32::MAX, 1 << 24));
+        assert!(above_threshold(u32::MAX, u32::MAX, (1 << 24) - 1));
+        assert!(above_threshold(u32::MAX - 255, u32::MAX, (1 << 24) - 1));
+        assert!(!above_threshold(u32::MAX - 256, u32::MAX, (1 << 24) - 1));
+        // isqrt at every perfect square and its neighbours, in a range.
+        for r in 0..3000u64 {
+            assert_eq!(isqrt(r * r), r as u32);
+            assert_eq!(isqrt_bitwise(r * r), r as u32);
+            if r > 0 {
+                assert_eq!(isqrt(r * r - 1), r as u32 - 1);
+                assert_eq!(isqrt_bitwise(r * r - 1), r as u32 - 1);
+            }
+        }
+        for r in [(1u64 << 31) - 1, 3_037_000_499 / 2, 1 << 30] {
+            assert_eq!(isqrt(r * r), r as u32);
+            assert_eq!(isqrt(r * r - 1), r as u32 - 1);
+            assert_eq!(isqrt(r * r + 2 * r), r as u32);
+            assert_eq!(isqrt_bitwise(r * r), r as u32);
+            assert_eq!(isqrt_bitwise(r * r - 1), r as u32 - 1);
+        }
+    }
+
+    /// order_and_space as plainly as possible: sort, then keep each corner at least
+    /// `min_distance` from all kept ones.
+    fn naive_order(width: u32, cands: &[Candidate], md: f64, max: usize) -> Vec<Corner> {
+        let mut c = cands.to_vec();
+        c.sort_by_key(|c| std::cmp::Reverse((c.score, c.index)));
+        let mut kept: Vec<Corner> = Vec::new();
+        for c in &c {
+            if max > 0 && kept.len() == max {
+                break;
+            }
+            let k = Corner {
+                x: c.index % width,
+                y: c.index / width,
+                score: c.score,
+            };
+            let far = |o: &Corner| {
+                let (dx, dy) = (
+                    f64::from(k.x) - f64::from(o.x),
+                    f64::from(k.y) - f64::from(o.y),
+                );
+                md.is_nan() || dx * dx + dy * dy >= md * md || md < 1.0
+            };
+            if kept.iter().all(far) {
+                kept.push(k);
+            }
+        }
+        kept
+    }
+
+    #[test]
+    fn order_and_space_equals_the_reference() {
+        let mut rng = Rng(99);
+        for case in 0..400 {
+            let (w, h) = (1 + rng.below(40) as u32, 1 + rng.below(40) as u32);
+            let n = rng.below(u64::from(w * h).min(120) + 1) as usize;
+            // Distinct indices, scores with many ties.
+            let mut idx: Vec<u32> = (0..w * h).collect();
+            for i in 0..n {
+                let j = i + rng.below((idx.len() - i) as u64) as usize;
+                idx.swap(i, j);
+            }
+            let cands: Vec<Candidate> = idx[..n]
+                .iter()
+                .map(|&index| Candidate {
+                    score: rng.below([3, 10, 1000][case % 3]) as u32,
+                    index,
+                })
+                .collect();
+            let md = [
+                0.0,
+                0.99,
+                1.0,
+                1.5,
+                2.0,
+                2.49,
+                2.5,
+                3.0,
+                4.7,
+                f64::NAN,
+                rng.below(200) as f64 / 10.0,
+                -1.0,
+            ][case % 12];
+            let max = [0, 1, 3, 1000, rng.below(20) as usize][case % 5];
+            let mut c = cands.clone();
+            let got = order_and_space(w, h, &mut c, md, max);
+            let want = naive_order(w, &cands, md, max);
+            assert_eq!(got, want, "case {case} {w}x{h} md {md} max {max}");
+        }
+    }
+
+    #[test]
+    fn order_and_space_ties_and_limits() {
+        let mut c = vec![
+            Candidate { score: 5, index: 3 },
+            Candidate { score: 9, index: 1 },
+            Candidate { score: 5, index: 8 },
+            Candidate { score: 5, index: 0 },
+        ];
+        let all = order_and_space(10, 1, &mut c, 0.0, 0);
+        let order: Vec<u32> = all.iter().map(|k| k.x).collect();
+        assert_eq!(order, vec![1, 8, 3, 0]);
+        assert_eq!(
+            all[0],
+            Corner {
+                x: 1,
+                y: 0,
+                score: 9
+            }
+        );
+        assert_eq!(order_and_space(10, 1, &mut c, 0.5, 2).len(), 2);
+        assert_eq!(order_and_space(10, 1, &mut c, f64::NAN, 3).len(), 3);
+        // Distance exactly min_distance is kept; just under is not.
+        let mut c = vec![
+            Candidate { score: 9, index: 0 },
+            Candidate { score: 8, index: 3 },
+            Candidate {
+                score: 7,
+                index: 3 * 10 + 4,
+            },
+        ];
+        let k = order_and_space(10, 10, &mut c, 3.0, 0);
+        assert_eq!(k.len(), 3);
+        let k = order_and_space(10, 10, &mut c, 3.01, 0);
+        assert_eq!(
+            k.iter().map(|k| (k.x, k.y)).collect::<Vec<_>>(),
+            vec![(0, 0), (4, 3)]
+        );
+        let k = order_and_space(10, 10, &mut c, 5.0, 0);
+        assert_eq!(k.len(), 2);
+        let k = order_and_space(10, 10, &mut c, 5.01, 0);
+        assert_eq!(k.len(), 1);
+        // max_corners stops the greedy pass.
+        let k = order_and_space(10, 10, &mut c, 1.0, 2);
+        assert_eq!(k.len(), 2);
+        assert_eq!(order_and_space(10, 10, &mut [], 3.0, 0), vec![]);
+        // Below 1 (or NaN) every candidate is kept, even two at the same pixel; from 1 on, a
+        // second candidate at a kept pixel is at distance 0 and dropped.
+        let dup = [
+            Candidate { score: 5, index: 3 },
+            Candidate { score: 4, index: 3 },
+        ];
+        for md in [0.5, 0.999, 0.0, -1.0, f64::NAN] {
+            assert_eq!(
+                order_and_space(10, 1, &mut dup.clone(), md, 0).len(),
+                2,
+                "{md}"
+            );
+        }
+        for md in [1.0, 1.5] {
+            assert_eq!(
+                order_and_space(10, 1, &mut dup.clone(), md, 0).len(),
+                1,
+                "{md}"
+            );
+        }
     }
 }

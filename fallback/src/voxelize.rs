@@ -7,7 +7,8 @@
 //!    `leaf / 1024` ([`OFFSET_BITS`]); the bounds of the voxel keys `q >> 10`; a point whose
 //!    `|p · inv_quantum|` is not below 2^30 (or is NaN) raises [`ERROR_RANGE`];
 //! 3. [`insert`]: the key relative to the minimum, packed into 32 bits (11 + 11 + 10 bits: a cloud
-//!    spans at most 2048 x 2048 x 1024 voxels, else [`ERROR_EXTENT`]), inserted into an
+//!    spans at most 2048 x 2048 x 1023 voxels, else [`ERROR_EXTENT`]; z stops one short of its
+//!    10 bits because the all-ones key is [`EMPTY`]), inserted into an
 //!    open-addressing table (linear probing), and the point's count and in-voxel offsets
 //!    `q & 1023` added to the slot;
 //! 4. [`compact`]: occupied slots appended to the output.
@@ -31,6 +32,9 @@ pub const OFFSET_BITS: u32 = 10;
 pub const KEY_BITS: [u32; 3] = [11, 11, 10];
 /// Largest number of points per call.
 pub const MAX_POINTS: u32 = 1 << 22;
+/// Voxels per axis a cloud may span: `2^KEY_BITS`, except z, one short, so that no packed key
+/// is [`EMPTY`].
+pub const KEY_LIMITS: [i32; 3] = [1 << KEY_BITS[0], 1 << KEY_BITS[1], (1 << KEY_BITS[2]) - 1];
 /// An empty table slot.
 pub const EMPTY: u32 = u32::MAX;
 /// Largest accepted `|p · inv_quantum|` (exclusive).
@@ -167,7 +171,7 @@ pub fn insert(p: &VoxelParams, q: &[[i32; 4]], table: &mut [VoxelSlot], state: &
         let mut ok = true;
         for c in 0..3 {
             let r = (q[i][c] >> OFFSET_BITS).wrapping_sub(state.min_key[c]);
-            if r < 0 || r >= (1 << KEY_BITS[c]) {
+            if r < 0 || r >= KEY_LIMITS[c] {
                 ok = false;
             }
             rel[c] = r as u32;
@@ -289,7 +293,7 @@ pub fn state_error(state: &VoxelState) -> Option<&'static str> {
     if state.error & ERROR_RANGE != 0 {
         Some("a coordinate is NaN or farther than 2^20 leaf sizes from the origin")
     } else if state.error & ERROR_EXTENT != 0 {
-        Some("the cloud spans more than 2048 x 2048 x 1024 voxels")
+        Some("the cloud spans more than 2048 x 2048 x 1023 voxels")
     } else if state.error & ERROR_PROBES != 0 {
         Some("the voxel hash table probed 4096 slots for one voxel")
     } else {
@@ -369,5 +373,475 @@ mod tests {
         assert!(voxelize(&[[1e9, 0.0, 0.0]], 0.01).is_err());
         assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.25]], 0.01).is_err());
         assert!(voxelize(&[[0.0, 0.0, 0.0], [0.0, 0.0, 10.2]], 0.01).is_ok());
+    }
+
+    use std::collections::BTreeMap;
+
+    /// SplitMix64.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+        fn unit(&mut self) -> f32 {
+            (self.next() >> 40) as f32 / (1u64 << 24) as f32
+        }
+    }
+
+    /// A voxel grid in a BTreeMap: key `floor(q / 1024)`, centroid the mean of `(q + 0.5)` times
+    /// the quantum, with `q = floor(p · inv_quantum)` as the kernel rounds it.
+    /// `((key, count), centroid)` per voxel, sorted by key.
+    type Reference = Vec<(([i64; 3], u32), [f64; 3])>;
+
+    fn reference(points: &[[f32; 3]], leaf: f64) -> Reference {
+        let inv = (1024.0 / leaf) as f32;
+        let mut grid: BTreeMap<[i64; 3], (u32, [f64; 3])> = BTreeMap::new();
+        for p in points {
+            let q = p.map(|v| (v * inv).floor() as i64);
+            let e = grid.entry(q.map(|v| v.div_euclid(1024))).or_default();
+            e.0 += 1;
+            for c in 0..3 {
+                e.1[c] += q[c] as f64 + 0.5;
+            }
+        }
+        grid.into_iter()
+            .map(|(k, (n, s))| ((k, n), s.map(|v| v / f64::from(n) * leaf / 1024.0)))
+            .collect()
+    }
+
+    fn check_against_reference(points: &[[f32; 3]], leaf: f64) -> usize {
+        let got = voxelize(points, leaf).unwrap();
+        let want = reference(points, leaf);
+        assert_eq!(got.len(), want.len(), "leaf {leaf}");
+        for (g, ((k, n), c)) in got.iter().zip(&want) {
+            assert_eq!(g.key.map(i64::from), *k);
+            assert_eq!(g.count, *n);
+            for a in 0..3 {
+                assert!(
+                    (g.centroid[a] - c[a]).abs() <= 1e-9 * leaf.max(c[a].abs()),
+                    "{g:?} {c:?}"
+                );
+            }
+        }
+        got.len()
+    }
+
+    #[test]
+    fn voxelize_equals_the_btreemap_reference() {
+        let mut rng = Rng(5);
+        for case in 0..60 {
+            let n = [1, 2, 10, 200, 1500][case % 5];
+            let leaf = [0.01, 0.05, 0.2, 1.0, 0.006][case % 5];
+            let (scale, offset) =
+                [(1.0f32, 0.0f32), (0.3, -0.15), (5.0, -10.0), (0.05, 3.0)][case % 4];
+            let mut pts: Vec<[f32; 3]> = (0..n)
+                .map(|_| [0; 3].map(|_| rng.unit() * scale + offset))
+                .collect();
+            // Points exactly on voxel boundaries, and duplicates.
+            let l = leaf as f32;
+            pts.push([offset, offset - l, offset + 2.0 * l]);
+            pts.push(pts[0]);
+            let voxels = check_against_reference(&pts, leaf);
+            assert!(voxels >= 1);
+        }
+    }
+
+    #[test]
+    fn extent_limits_per_axis() {
+        // Leaf 1: keys are floor(p). A span of 2048 (x, y) or 1023 (z) voxels fits, one more does
+        // not.
+        let span = |c: usize, v: f32| {
+            let mut far = [0.5f32; 3];
+            far[c] = v;
+            voxelize(&[[0.5; 3], far], 1.0)
+        };
+        for (c, bits) in [(0, 2048.0f32), (1, 2048.0), (2, 1023.0)] {
+            let v = span(c, bits - 0.5).unwrap();
+            assert_eq!(v.len(), 2);
+            let mut k = [0; 3];
+            k[c] = bits as i32 - 1;
+            assert_eq!(v[1].key, k);
+            assert_eq!(
+                span(c, bits + 0.5),
+                Err(KernelError::Unrepresentable {
+                    kernel: "voxelise at leaf 1".into(),
+                    reason: "the cloud spans more than 2048 x 2048 x 1023 voxels"
+                }),
+                "axis {c}"
+            );
+            // Negative side too.
+            assert!(span(c, -(bits - 1.5)).is_ok());
+            assert!(span(c, -(bits - 0.5)).is_err());
+        }
+        // Large relative keys unpack on every axis (x and y span 2048 voxels).
+        let v = voxelize(&[[-3.5, -2.5, -1.5], [2043.5, 2044.5, 1020.5]], 1.0).unwrap();
+        assert_eq!(v[0].key, [-4, -3, -2]);
+        assert_eq!(v[1].key, [2043, 2044, 1020]);
+        let q = 1.0 / 2048.0;
+        assert_eq!(v[1].centroid, [2043.5 + q, 2044.5 + q, 1020.5 + q]);
+    }
+
+    #[test]
+    fn range_limit_is_2_to_the_30_quanta() {
+        assert_eq!(quantize_coord(1073741824.0, 1.0), None);
+        assert_eq!(quantize_coord(-1073741824.0, 1.0), None);
+        assert_eq!(quantize_coord(1073741760.0, 1.0), Some(1073741760));
+        assert_eq!(quantize_coord(-1073741760.0, 1.0), Some(-1073741760));
+        assert_eq!(quantize_coord(f32::NAN, 1.0), None);
+        assert_eq!(quantize_coord(f32::INFINITY, 1.0), None);
+        assert_eq!(quantize_coord(-2.5, 2.0), Some(-5));
+        assert_eq!(quantize_coord(-2.6, 2.0), Some(-6));
+        assert_eq!(quantize_coord(2.6, 2.0), Some(5));
+        // The flag is raised by any coordinate.
+        for c in 0..3 {
+            let mut pt = [0.0f32; 3];
+            pt[c] = f32::NAN;
+            assert_eq!(
+                voxelize(&[pt], 0.01),
+                Err(KernelError::Unrepresentable {
+                    kernel: "voxelise at leaf 0.01".into(),
+                    reason: "a coordinate is NaN or farther than 2^20 leaf sizes from the origin"
+                })
+            );
+        }
+        // 2^20 leaves: out; just inside: in.
+        assert!(voxelize(&[[1048576.0, 0.0, 0.0]], 1.0).is_err());
+        assert!(voxelize(&[[1048575.0, 0.0, 0.0]], 1.0).is_ok());
+    }
+
+    #[test]
+    fn quantize_bounds_and_flags() {
+        let p = params(3, 1.0).unwrap();
+        let pts = [0.5f32, -1.0, 2047.0, -0.001, 3.0, 1.5, 10.0, -5.0, 0.0];
+        let mut q = vec![[9; 4]; 3];
+        let mut st = VoxelState::initial();
+        quantize(&p, &pts, &mut q, &mut st);
+        assert_eq!(
+            q,
+            vec![
+                [512, -1024, 2047 * 1024, 0],
+                [-2, 3072, 1536, 0],
+                [10240, -5120, 0, 0]
+            ]
+        );
+        assert_eq!(st.min_key, [-1, -5, 0]);
+        assert_eq!(st.max_key, [10, 3, 2047]);
+        assert_eq!(st.error, 0);
+        let mut st = VoxelState::initial();
+        quantize(
+            &p,
+            &[1.0, f32::NAN, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0],
+            &mut q,
+            &mut st,
+        );
+        assert_eq!(st.error, ERROR_RANGE);
+        assert_eq!(q[0], [1024, 0, 2048, 0]);
+        assert_eq!(
+            VoxelState::initial(),
+            VoxelState {
+                min_key: [i32::MAX; 3],
+                error: 0,
+                max_key: [i32::MIN; 3],
+                voxels: 0
+            }
+        );
+    }
+
+    #[test]
+    fn probe_limit_is_exact() {
+        // A table of 8192 slots whose key-0 probe sequence starts at hash(0) = 0; the first `busy`
+        // slots hold other keys.
+        let p = VoxelParams {
+            num_points: 1,
+            inv_quantum: 1.0,
+            table_mask: 8191,
+            _pad: 0,
+        };
+        assert_eq!(hash(0, p.table_mask), 0);
+        let run = |busy: usize| {
+            let mut table = vec![VoxelSlot::default(); 8192];
+            for (i, s) in table.iter_mut().take(busy).enumerate() {
+                s.key = 1 + i as u32;
+            }
+            let mut st = VoxelState::initial();
+            st.min_key = [0; 3];
+            insert(&p, &[[5, 6, 7, 0]], &mut table, &mut st);
+            (st.error, table[busy])
+        };
+        // Found at the 4096th slot visited (4095 probes of other keys): inserted.
+        assert_eq!(
+            run(4095),
+            (
+                0,
+                VoxelSlot {
+                    key: 0,
+                    count: 1,
+                    sum: [5, 6, 7]
+                }
+            )
+        );
+        // The 4097th slot would be needed: refused.
+        let (error, slot) = run(4096);
+        assert_eq!(error, ERROR_PROBES);
+        assert_eq!(slot, VoxelSlot::default());
+        // Probing wraps around the end of the table.
+        let p4 = VoxelParams { table_mask: 3, ..p };
+        let mut table = vec![VoxelSlot::default(); 4];
+        let mut st = VoxelState::initial();
+        st.min_key = [0; 3];
+        // Four distinct keys fill the table; the fifth cannot be placed.
+        let q: Vec<[i32; 4]> = (0..5).map(|i| [i << 10, 0, 0, 0]).collect();
+        insert(
+            &VoxelParams {
+                num_points: 4,
+                ..p4
+            },
+            &q,
+            &mut table,
+            &mut st,
+        );
+        assert_eq!(st.error, 0);
+        let mut keys: Vec<u32> = table.iter().map(|s| s.key).collect();
+        keys.sort();
+        assert_eq!(keys, vec![0, 1 << 21, 2 << 21, 3 << 21]);
+        insert(
+            &VoxelParams {
+                num_points: 1,
+                ..p4
+            },
+            &q[4..],
+            &mut table,
+            &mut st,
+        );
+        assert_eq!(st.error, ERROR_PROBES);
+        assert_eq!(
+            state_error(&st),
+            Some("the voxel hash table probed 4096 slots for one voxel")
+        );
+    }
+
+    #[test]
+    fn insert_accumulates_offsets_and_flags_extent() {
+        let p = VoxelParams {
+            num_points: 4,
+            inv_quantum: 1.0,
+            table_mask: 63,
+            _pad: 0,
+        };
+        let mut table = vec![VoxelSlot::default(); 64];
+        let mut st = VoxelState::initial();
+        st.min_key = [-1, 0, 2];
+        let q = [
+            [-1, 5, 2048 + 1023, 0],
+            [-1024, 1023, 2048, 0],
+            [0, 0, 3072, 0],
+            [-1025, 0, 3072, 0],
+        ];
+        insert(&p, &q, &mut table, &mut st);
+        // The last point is left of min_key: extent error, not inserted.
+        assert_eq!(st.error, ERROR_EXTENT);
+        let mut out = Vec::new();
+        compact(&table, &mut out, &mut st);
+        assert_eq!(st.voxels, 2);
+        out.sort_by_key(|s| s.key);
+        assert_eq!(
+            out,
+            vec![
+                VoxelSlot {
+                    key: 0,
+                    count: 2,
+                    sum: [1023, 5 + 1023, 1023]
+                },
+                VoxelSlot {
+                    key: (1 << 21) | 1,
+                    count: 1,
+                    sum: [0, 0, 0]
+                }
+            ]
+        );
+        let v = finish(&mut out, &st, 1024.0);
+        assert_eq!(v[0].key, [-1, 0, 2]);
+        assert_eq!(v[0].count, 2);
+        assert_eq!(v[0].centroid, [-1024.0 + 512.0, 514.5, 2048.0 + 512.0]);
+        assert_eq!(v[1].key, [0, 0, 3]);
+        assert_eq!(v[1].centroid, [0.5, 0.5, 3072.5]);
+        // Relative keys at the top of each axis' bits.
+        let mut table = vec![VoxelSlot::default(); 64];
+        let mut st = VoxelState::initial();
+        st.min_key = [0; 3];
+        // (2047, 2047, 1023) would pack to EMPTY, so z stops at 1022.
+        let top = [
+            [2047 << 10, 2047 << 10, 1022 << 10, 0],
+            [2048 << 10, 0, 0, 0],
+            [0, 2048 << 10, 0, 0],
+            [0, 0, 1023 << 10, 0],
+        ];
+        insert(
+            &VoxelParams { num_points: 1, ..p },
+            &top,
+            &mut table,
+            &mut st,
+        );
+        assert_eq!(st.error, 0);
+        for q in &top[1..] {
+            let mut st2 = st;
+            insert(
+                &VoxelParams { num_points: 1, ..p },
+                &[*q],
+                &mut table,
+                &mut st2,
+            );
+            assert_eq!(st2.error, ERROR_EXTENT, "{q:?}");
+        }
+        let mut out = Vec::new();
+        compact(&table, &mut out, &mut st);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].key, u32::MAX - 1);
+        let v = finish(&mut out, &st, 1024.0);
+        assert_eq!(v[0].key, [2047, 2047, 1022]);
+    }
+
+    /// Found by mutation testing: the relative key (2047, 2047, 1023) packs to `0xffff_ffff` =
+    /// [`EMPTY`], which `compact` would drop. The z extent stops one voxel short, so the far
+    /// corner of the largest accepted cloud is kept and the next one is refused.
+    #[test]
+    fn corner_voxel_of_the_largest_extent_is_kept() {
+        let v = voxelize(&[[0.5, 0.5, 0.5], [2047.5, 2047.5, 1022.5]], 1.0).unwrap();
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert_eq!(v[1].key, [2047, 2047, 1022]);
+        assert!(voxelize(&[[0.5, 0.5, 0.5], [2047.5, 2047.5, 1023.5]], 1.0).is_err());
+    }
+
+    #[test]
+    fn errors_in_priority_order() {
+        let mut st = VoxelState::initial();
+        assert_eq!(state_error(&st), None);
+        st.error = ERROR_PROBES;
+        assert_eq!(
+            state_error(&st),
+            Some("the voxel hash table probed 4096 slots for one voxel")
+        );
+        st.error = ERROR_PROBES | ERROR_EXTENT;
+        assert_eq!(
+            state_error(&st),
+            Some("the cloud spans more than 2048 x 2048 x 1023 voxels")
+        );
+        st.error = ERROR_PROBES | ERROR_EXTENT | ERROR_RANGE;
+        assert_eq!(
+            state_error(&st),
+            Some("a coordinate is NaN or farther than 2^20 leaf sizes from the origin")
+        );
+        st.error = ERROR_RANGE;
+        assert!(state_error(&st).unwrap().starts_with("a coordinate"));
+        assert_eq!(
+            refusal(0.5, "why"),
+            KernelError::Unrepresentable {
+                kernel: "voxelise at leaf 0.5".into(),
+                reason: "why"
+            }
+        );
+    }
+
+    #[test]
+    fn params_and_table_capacity() {
+        assert_eq!(table_capacity(0), 64);
+        assert_eq!(table_capacity(32), 64);
+        assert_eq!(table_capacity(33), 128);
+        assert_eq!(table_capacity(100), 256);
+        assert_eq!(table_capacity(1 << 22), 1 << 23);
+        assert_eq!(
+            params(1000, 0.5).unwrap(),
+            VoxelParams {
+                num_points: 1000,
+                inv_quantum: 2048.0,
+                table_mask: 2047,
+                _pad: 0
+            }
+        );
+        assert_eq!(
+            params(MAX_POINTS as usize, 1.0).unwrap().num_points,
+            MAX_POINTS
+        );
+        assert_eq!(
+            params(MAX_POINTS as usize + 1, 1.0),
+            Err(KernelError::OutOfRange {
+                name: "points",
+                value: MAX_POINTS as i64 + 1,
+                range: "0..=4194304"
+            })
+        );
+        for leaf in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert_eq!(
+                params(1, leaf),
+                Err(KernelError::OutOfRange {
+                    name: "leaf",
+                    value: 0,
+                    range: "finite and > 0"
+                })
+            );
+            assert!(voxelize(&[[0.0; 3]], leaf).is_err());
+        }
+        assert!(params(1, f64::MIN_POSITIVE).is_ok());
+        assert_eq!(voxelize(&[], 0.1), Ok(vec![]));
+    }
+
+    #[test]
+    fn hash_values_and_clear() {
+        // The mix written out in 64-bit arithmetic, truncated to 32 bits after each multiply.
+        let reference = |k: u32| {
+            let mut x = u64::from(k);
+            x ^= x >> 16;
+            x = (x * 0x7feb_352d) & 0xffff_ffff;
+            x ^= x >> 15;
+            x = (x * 0x846c_a68b) & 0xffff_ffff;
+            x ^= x >> 16;
+            x as u32
+        };
+        for k in [
+            0u32,
+            1,
+            2,
+            1023,
+            1 << 10,
+            1 << 21,
+            12345,
+            0xdead_beef,
+            u32::MAX - 1,
+        ] {
+            for mask in [63, 1023, u32::MAX] {
+                assert_eq!(hash(k, mask), reference(k) & mask, "{k:#x}");
+            }
+        }
+        assert_ne!(hash(1, u32::MAX), 1);
+        let mut table = vec![
+            VoxelSlot {
+                key: 3,
+                count: 4,
+                sum: [1, 2, 3]
+            };
+            5
+        ];
+        clear(&mut table);
+        assert_eq!(table, vec![VoxelSlot::default(); 5]);
+        assert_eq!(
+            VoxelSlot::default(),
+            VoxelSlot {
+                key: EMPTY,
+                count: 0,
+                sum: [0; 3]
+            }
+        );
+        // compact keeps slot order.
+        table[4].key = 1;
+        table[1].key = 2;
+        let mut out = vec![VoxelSlot::default(); 9];
+        let mut st = VoxelState::initial();
+        compact(&table, &mut out, &mut st);
+        assert_eq!(out.iter().map(|s| s.key).collect::<Vec<_>>(), vec![2, 1]);
+        assert_eq!(st.voxels, 2);
     }
 }
