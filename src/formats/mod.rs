@@ -5,7 +5,8 @@
 //! - [`middlebury`], [`kalibr`]: stereo calibrations, and [`Calibration`], either of them;
 //! - [`image`], [`pfm`]: images and float maps;
 //! - [`cloud`]: PLY and PCD point clouds;
-//! - [`euroc`]: EuRoC MAV recordings.
+//! - [`euroc`]: EuRoC MAV recordings;
+//! - [`results`]: what `aerograsp run` writes (objects, TUM trajectory) and `eval` reads.
 
 pub mod cloud;
 pub mod euroc;
@@ -13,10 +14,14 @@ pub mod image;
 pub mod kalibr;
 pub mod middlebury;
 pub mod pfm;
+pub mod results;
 pub(crate) mod text;
 pub mod yaml;
 
+use std::ffi::OsString;
+use std::io::Write as _;
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::geometry::{RectifiedStereo, StereoCalibration};
 use crate::{Error, Result};
@@ -70,4 +75,46 @@ impl Calibration {
             None => Ok(Calibration::Rectified(middlebury::read_middlebury(calib)?)),
         }
     }
+}
+
+/// Writes `data` to a fresh temporary file next to `path`, then renames it onto `path`: a
+/// failure leaves what `path` held before, and no temporary file.
+pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let Some(name) = path.file_name() else {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name"),
+        ));
+    };
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let mut tmp_name = OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(format!(
+        ".{}-{}.tmp",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    let tmp = dir.join(tmp_name);
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .map_err(|e| Error::io(path, e))?;
+    let written = file
+        .write_all(data)
+        .and_then(|()| file.sync_all())
+        .and_then(|()| {
+            drop(file);
+            std::fs::rename(&tmp, path)
+        });
+    if let Err(e) = written {
+        // Best effort: the temporary file is ours and holds nothing of value.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::io(path, e));
+    }
+    Ok(())
 }

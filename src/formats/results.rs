@@ -1,0 +1,236 @@
+//! What `aerograsp run` writes and `aerograsp eval` reads back:
+//!
+//! - `objects.json`: `{"frame": "world", "objects": [{"id", "centroid", "axis", "eigenvalues",
+//!   "covariance", "points", "first_seen", "last_seen"}]}`, metres and seconds, world frame;
+//! - `trajectory.txt`: the TUM format, one pose per line, `t tx ty tz qx qy qz qw` (seconds,
+//!   metres, unit quaternion world ← body), `#` comments allowed, as `evo` reads it.
+//!
+//! Readers name the file and the line of a problem; writers replace a file atomically.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::write_atomic;
+use crate::{Error, Result};
+
+/// One object of `objects.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectRecord {
+    /// The candidate's id.
+    pub id: u32,
+    /// Centroid, metres, world frame.
+    pub centroid: [f64; 3],
+    /// Unit dominant axis, world frame.
+    pub axis: [f64; 3],
+    /// Eigenvalues of the covariance, largest first, m².
+    pub eigenvalues: [f64; 3],
+    /// Covariance of the points, m².
+    pub covariance: [[f64; 3]; 3],
+    /// Map points in the object.
+    pub points: usize,
+    /// First seen, seconds from the start.
+    pub first_seen: f64,
+    /// Last seen, seconds from the start.
+    pub last_seen: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObjectsFile {
+    frame: String,
+    objects: Vec<ObjectRecord>,
+}
+
+/// Writes `objects.json` (pretty-printed, world frame).
+pub fn write_objects(path: &Path, objects: &[ObjectRecord]) -> Result<()> {
+    let file = ObjectsFile {
+        frame: "world".into(),
+        objects: objects.to_vec(),
+    };
+    let mut text = serde_json::to_string_pretty(&file)
+        .map_err(|e| Error::parse(path, 0, format!("cannot encode: {e}")))?;
+    text.push('\n');
+    write_atomic(path, text.as_bytes())
+}
+
+/// Reads `objects.json`; every number must be finite and the frame `"world"`.
+pub fn read_objects(path: &Path) -> Result<Vec<ObjectRecord>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let file: ObjectsFile = serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text))
+        .map_err(|e| Error::parse(path, e.line(), e.to_string()))?;
+    if file.frame != "world" {
+        return Err(Error::parse(
+            path,
+            0,
+            format!("frame {:?}: only \"world\" is known", file.frame),
+        ));
+    }
+    for o in &file.objects {
+        let all = o
+            .centroid
+            .iter()
+            .chain(&o.axis)
+            .chain(&o.eigenvalues)
+            .chain(o.covariance.iter().flatten())
+            .chain([&o.first_seen, &o.last_seen]);
+        if all.into_iter().any(|v| !v.is_finite()) {
+            return Err(Error::parse(
+                path,
+                0,
+                format!("object {}: a value is not finite", o.id),
+            ));
+        }
+    }
+    Ok(file.objects)
+}
+
+/// One pose of a TUM trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TumPose {
+    /// Time, seconds.
+    pub t: f64,
+    /// Position, metres.
+    pub position: [f64; 3],
+    /// Orientation world ← body, unit quaternion `[x, y, z, w]` (TUM's order).
+    pub q_xyzw: [f64; 4],
+}
+
+/// Formats a TUM trajectory: a comment line, then `t tx ty tz qx qy qz qw` per pose, with
+/// nanosecond times and sub-micrometre positions.
+pub fn format_tum(poses: &[TumPose]) -> String {
+    let mut out = String::from("# t tx ty tz qx qy qz qw\n");
+    for p in poses {
+        let [x, y, z] = p.position;
+        let [qx, qy, qz, qw] = p.q_xyzw;
+        // Infallible: writing to a String.
+        let _ = writeln!(
+            out,
+            "{:.9} {x:.9} {y:.9} {z:.9} {qx:.9} {qy:.9} {qz:.9} {qw:.9}",
+            p.t
+        );
+    }
+    out
+}
+
+/// Writes a TUM trajectory ([`format_tum`]).
+pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<()> {
+    write_atomic(path, format_tum(poses).as_bytes())
+}
+
+/// Reads a TUM trajectory: 8 finite numbers per line, separated by spaces (or commas), times
+/// strictly increasing, quaternions of non-zero norm (normalised on reading); blank lines and
+/// `#` comments are skipped.
+pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut out: Vec<TumPose> = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let n = i + 1;
+        let v: Vec<f64> = line
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|s| !s.is_empty())
+            .map(|s| match s.parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ => Err(Error::parse(
+                    path,
+                    n,
+                    format!("{s:?} is not a finite number"),
+                )),
+            })
+            .collect::<Result<_>>()?;
+        let [t, x, y, z, qx, qy, qz, qw] = v[..] else {
+            return Err(Error::parse(
+                path,
+                n,
+                format!("{} values, TUM needs 8: t tx ty tz qx qy qz qw", v.len()),
+            ));
+        };
+        let norm = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
+        if norm < 1e-6 {
+            return Err(Error::parse(path, n, "the quaternion is zero"));
+        }
+        if let Some(last) = out.last() {
+            if t <= last.t {
+                return Err(Error::parse(
+                    path,
+                    n,
+                    format!("time {t} does not follow {}", last.t),
+                ));
+            }
+        }
+        out.push(TumPose {
+            t,
+            position: [x, y, z],
+            q_xyzw: [qx, qy, qz, qw].map(|q| q / norm),
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("aerograsp-results-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d.join(name)
+    }
+
+    #[test]
+    fn tum_round_trips_and_names_the_line_of_a_problem() {
+        let poses = vec![
+            TumPose {
+                t: 0.05,
+                position: [1.0, -2.0, 0.5],
+                q_xyzw: [0.0, 0.0, 0.0, 1.0],
+            },
+            TumPose {
+                t: 0.1,
+                position: [1.125, -2.0, 0.5],
+                q_xyzw: [0.0, 0.6, 0.0, 0.8],
+            },
+        ];
+        let p = tmp("t.txt");
+        write_tum(&p, &poses).unwrap();
+        assert_eq!(read_tum(&p).unwrap(), poses);
+        std::fs::write(&p, "# c\n0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 1\n").unwrap();
+        let e = read_tum(&p).unwrap_err().to_string();
+        assert!(e.contains("t.txt:3:") && e.contains("7 values"), "{e}");
+        std::fs::write(&p, "0 0 0 0 0 0 0 1\n0 0 0 0 0 0 0 1\n").unwrap();
+        let e = read_tum(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("t.txt:2:") && e.contains("does not follow"),
+            "{e}"
+        );
+        std::fs::write(&p, "0 0 0 nan 0 0 0 1\n").unwrap();
+        assert!(read_tum(&p).unwrap_err().to_string().contains("finite"));
+    }
+
+    #[test]
+    fn objects_round_trip_and_a_cut_file_is_an_error() {
+        let o = ObjectRecord {
+            id: 3,
+            centroid: [0.5, 0.25, 0.125],
+            axis: [0.0, 0.0, 1.0],
+            eigenvalues: [3e-3, 1e-3, 1e-4],
+            covariance: [[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 3e-3]],
+            points: 120,
+            first_seen: 0.5,
+            last_seen: 4.0,
+        };
+        let p = tmp("o.json");
+        write_objects(&p, std::slice::from_ref(&o)).unwrap();
+        assert_eq!(read_objects(&p).unwrap(), vec![o]);
+        let text = std::fs::read_to_string(&p).unwrap();
+        std::fs::write(&p, &text[..text.len() / 2]).unwrap();
+        let e = read_objects(&p).unwrap_err().to_string();
+        assert!(e.contains("o.json"), "{e}");
+    }
+}
