@@ -9,6 +9,7 @@
 
 pub mod compute;
 pub mod error;
+pub mod evaluation;
 pub mod formats;
 pub mod geometry;
 pub mod pipeline;

@@ -1,0 +1,361 @@
+//! Evaluation against ground truth, as `aerograsp eval` reports it: the trajectory aligned to
+//! the ground truth by Umeyama's method (SE(3), no scale), its absolute trajectory error, and
+//! the candidate objects matched to the true ones (precision, recall, F-score, centroid and
+//! dominant-axis errors: the paper's Table 3).
+
+use nalgebra::{Matrix3, Matrix4, Vector3};
+
+/// The rigid transform `T` (rotation and translation, no scale) that minimises
+/// `Σ |T a_i − b_i|²` (Umeyama 1991, with the reflection guard); `None` for fewer than three
+/// pairs, or when the points are collinear or coincide (the rotation is then open).
+pub fn umeyama(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Matrix4<f64>> {
+    let n = a.len();
+    if n < 3 || b.len() != n {
+        return None;
+    }
+    let ma = a.iter().sum::<Vector3<f64>>() / n as f64;
+    let mb = b.iter().sum::<Vector3<f64>>() / n as f64;
+    let mut cov = Matrix3::zeros();
+    for (p, q) in a.iter().zip(b) {
+        cov += (q - mb) * (p - ma).transpose();
+    }
+    cov /= n as f64;
+    let svd = cov.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let s = &svd.singular_values;
+    // Rank below 2: the rotation about the points' line is undetermined.
+    if s[1] <= 1e-12 * s[0].max(1e-300) {
+        return None;
+    }
+    let mut d = Matrix3::identity();
+    if (u * v_t).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = u * d * v_t;
+    let t = mb - r * ma;
+    let mut m = Matrix4::identity();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
+    Some(m)
+}
+
+/// A position at a time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stamped {
+    /// Seconds.
+    pub t: f64,
+    /// Metres.
+    pub position: [f64; 3],
+}
+
+/// The ground truth's position at `t`, linearly interpolated; `None` outside its time span.
+/// `truth` must be sorted by time.
+pub fn interpolate(truth: &[Stamped], t: f64) -> Option<[f64; 3]> {
+    let i = truth.partition_point(|s| s.t < t);
+    let b = truth.get(i)?;
+    if b.t == t {
+        return Some(b.position);
+    }
+    let a = truth.get(i.checked_sub(1)?)?;
+    let w = (t - a.t) / (b.t - a.t);
+    Some([0, 1, 2].map(|k| a.position[k] + w * (b.position[k] - a.position[k])))
+}
+
+/// A trajectory aligned to the ground truth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Alignment {
+    /// Ground-truth world ← estimate world.
+    pub transform: Matrix4<f64>,
+    /// Root-mean-square position error after the alignment, metres.
+    pub ate_rmse: f64,
+    /// Poses compared (those within the ground truth's time span).
+    pub poses: usize,
+    /// Each compared pose's time and error, seconds and metres.
+    pub errors: Vec<(f64, f64)>,
+}
+
+/// Aligns `estimate` to `truth` (both sorted by time) by [`umeyama`] on the positions at the
+/// estimate's times; `None` when fewer than three poses overlap the truth or they are collinear.
+pub fn align_trajectory(estimate: &[Stamped], truth: &[Stamped]) -> Option<Alignment> {
+    let (mut a, mut b, mut times) = (Vec::new(), Vec::new(), Vec::new());
+    for e in estimate {
+        if let Some(g) = interpolate(truth, e.t) {
+            a.push(Vector3::from(e.position));
+            b.push(Vector3::from(g));
+            times.push(e.t);
+        }
+    }
+    let transform = umeyama(&a, &b)?;
+    let errors: Vec<(f64, f64)> = a
+        .iter()
+        .zip(&b)
+        .zip(&times)
+        .map(|((p, q), &t)| {
+            (
+                t,
+                (transform.transform_point(&(*p).into()).coords - q).norm(),
+            )
+        })
+        .collect();
+    let ate_rmse = (errors.iter().map(|e| e.1 * e.1).sum::<f64>() / errors.len() as f64).sqrt();
+    Some(Alignment {
+        transform,
+        ate_rmse,
+        poses: errors.len(),
+        errors,
+    })
+}
+
+/// An object for [`match_objects`]: an id, a position and a unit axis, metres, one world frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectPoint {
+    /// Identifier.
+    pub id: u32,
+    /// Centre (a candidate's centroid, a true object's position), metres.
+    pub position: [f64; 3],
+    /// Unit dominant axis.
+    pub axis: [f64; 3],
+}
+
+/// One matched pair.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectMatch {
+    /// The candidate's id.
+    pub candidate: u32,
+    /// The true object's id.
+    pub truth: u32,
+    /// Centroid error, metres.
+    pub centroid_error: f64,
+    /// Angle between the axes, radians, sign ignored (0 ..= π/2).
+    pub axis_error: f64,
+}
+
+/// How candidates compare with the true objects.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObjectScores {
+    /// The matched pairs, nearest first.
+    pub matches: Vec<ObjectMatch>,
+    /// Candidates.
+    pub candidates: usize,
+    /// True objects counted (those the camera saw).
+    pub truths: usize,
+}
+
+impl ObjectScores {
+    /// Matched candidates over all candidates (1 when there are none).
+    pub fn precision(&self) -> f64 {
+        ratio(self.matches.len(), self.candidates)
+    }
+
+    /// Matched true objects over the true objects counted (1 when there are none).
+    pub fn recall(&self) -> f64 {
+        ratio(self.matches.len(), self.truths)
+    }
+
+    /// Harmonic mean of precision and recall (0 when both are 0).
+    pub fn f_score(&self) -> f64 {
+        let (p, r) = (self.precision(), self.recall());
+        if p + r == 0.0 {
+            0.0
+        } else {
+            2.0 * p * r / (p + r)
+        }
+    }
+
+    /// Mean and population standard deviation of the centroid errors, metres.
+    pub fn centroid_error(&self) -> Option<(f64, f64)> {
+        mean_std(self.matches.iter().map(|m| m.centroid_error))
+    }
+
+    /// Mean and population standard deviation of the axis errors, radians.
+    pub fn axis_error(&self) -> Option<(f64, f64)> {
+        mean_std(self.matches.iter().map(|m| m.axis_error))
+    }
+}
+
+fn ratio(a: usize, b: usize) -> f64 {
+    if b == 0 {
+        1.0
+    } else {
+        a as f64 / b as f64
+    }
+}
+
+fn mean_std(v: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    let v: Vec<f64> = v.collect();
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let s = (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt();
+    Some((m, s))
+}
+
+/// Angle between two axes, sign ignored, radians.
+pub fn axis_angle(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    let (a, b) = (Vector3::from(*a), Vector3::from(*b));
+    let d = a.norm() * b.norm();
+    if d == 0.0 {
+        return std::f64::consts::FRAC_PI_2;
+    }
+    (a.dot(&b).abs() / d).clamp(0.0, 1.0).acos()
+}
+
+/// Matches `candidates` (already in the truth's frame) to `truths`: repeatedly the nearest
+/// candidate–truth pair among those not yet matched, while nearer than `radius`; ties by
+/// candidate then truth order. Every truth given is counted in the recall.
+pub fn match_objects(
+    candidates: &[ObjectPoint],
+    truths: &[ObjectPoint],
+    radius: f64,
+) -> ObjectScores {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, c) in candidates.iter().enumerate() {
+        for (j, g) in truths.iter().enumerate() {
+            let d = (Vector3::from(c.position) - Vector3::from(g.position)).norm();
+            if d < radius {
+                pairs.push((d, i, j));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let (mut used_c, mut used_g) = (vec![false; candidates.len()], vec![false; truths.len()]);
+    let mut matches = Vec::new();
+    for (d, i, j) in pairs {
+        if used_c[i] || used_g[j] {
+            continue;
+        }
+        used_c[i] = true;
+        used_g[j] = true;
+        matches.push(ObjectMatch {
+            candidate: candidates[i].id,
+            truth: truths[j].id,
+            centroid_error: d,
+            axis_error: axis_angle(&candidates[i].axis, &truths[j].axis),
+        });
+    }
+    ObjectScores {
+        matches,
+        candidates: candidates.len(),
+        truths: truths.len(),
+    }
+}
+
+/// `p` moved by `t`, and axis `a` turned by it.
+pub fn transform_object(t: &Matrix4<f64>, o: &ObjectPoint) -> ObjectPoint {
+    let p = t.transform_point(&Vector3::from(o.position).into());
+    let a = t.fixed_view::<3, 3>(0, 0) * Vector3::from(o.axis);
+    ObjectPoint {
+        id: o.id,
+        position: [p.x, p.y, p.z],
+        axis: [a.x, a.y, a.z],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+
+    #[test]
+    fn umeyama_recovers_a_rigid_motion_and_refuses_a_line() {
+        let r = Rotation3::from_axis_angle(
+            &nalgebra::Unit::new_normalize(Vector3::new(0.2, -1.0, 0.4)),
+            0.7,
+        );
+        let t = Vector3::new(1.0, -2.0, 0.5);
+        let a: Vec<Vector3<f64>> = (0..20)
+            .map(|i| {
+                let f = i as f64;
+                Vector3::new(f.sin() * 3.0, (f * 0.7).cos(), f * 0.1)
+            })
+            .collect();
+        let b: Vec<Vector3<f64>> = a.iter().map(|p| r * p + t).collect();
+        let m = umeyama(&a, &b).unwrap();
+        assert!((m.fixed_view::<3, 3>(0, 0) - r.matrix()).amax() < 1e-12);
+        assert!((m.fixed_view::<3, 1>(0, 3) - t).amax() < 1e-12);
+        let line: Vec<Vector3<f64>> = (0..5).map(|i| Vector3::x() * i as f64).collect();
+        assert_eq!(umeyama(&line, &line), None);
+        assert_eq!(umeyama(&a[..2], &b[..2]), None);
+    }
+
+    #[test]
+    fn a_trajectory_moved_rigidly_has_zero_error_and_interpolation_is_linear() {
+        let truth: Vec<Stamped> = (0..100)
+            .map(|i| {
+                let t = i as f64 * 0.01;
+                Stamped {
+                    t,
+                    position: [t.sin(), t * t, 0.3 * t],
+                }
+            })
+            .collect();
+        assert_eq!(interpolate(&truth, 0.005).map(|p| p[2]), Some(0.3 * 0.005));
+        assert_eq!(interpolate(&truth, 5.0), None);
+        assert_eq!(interpolate(&truth, -1.0), None);
+        let m = Rotation3::from_euler_angles(0.1, 0.2, 0.3);
+        let est: Vec<Stamped> = truth
+            .iter()
+            .map(|s| {
+                let p = m * Vector3::from(s.position) + Vector3::new(4.0, 5.0, 6.0);
+                Stamped {
+                    t: s.t,
+                    position: [p.x, p.y, p.z],
+                }
+            })
+            .collect();
+        let a = align_trajectory(&est, &truth).unwrap();
+        assert!(a.ate_rmse < 1e-9, "{}", a.ate_rmse);
+        assert_eq!(a.poses, 100);
+        // A 1 cm offset along one axis on every other pose: RMSE of 1 cm / √2 about its mean.
+        let noisy: Vec<Stamped> = est
+            .iter()
+            .enumerate()
+            .map(|(i, s)| Stamped {
+                t: s.t,
+                position: [
+                    s.position[0] + if i % 2 == 0 { 0.01 } else { 0.0 },
+                    s.position[1],
+                    s.position[2],
+                ],
+            })
+            .collect();
+        let a = align_trajectory(&noisy, &truth).unwrap();
+        assert!((a.ate_rmse - 0.005).abs() < 2e-4, "{}", a.ate_rmse);
+    }
+
+    #[test]
+    fn objects_match_nearest_first_within_the_radius() {
+        let o = |id, x: f64, axis| ObjectPoint {
+            id,
+            position: [x, 0.0, 0.0],
+            axis,
+        };
+        let truths = [o(10, 0.0, [0.0, 0.0, 1.0]), o(11, 1.0, [1.0, 0.0, 0.0])];
+        // Candidate 1 is nearer truth 10 than candidate 2 is; candidate 3 is too far from both.
+        let cands = [
+            o(2, 0.03, [0.0, 0.0, 1.0]),
+            o(1, 0.01, [0.0, 1.0, 1.0]),
+            o(3, 0.5, [0.0, 0.0, 1.0]),
+            o(4, 1.04, [-1.0, 0.0, 0.0]),
+        ];
+        let s = match_objects(&cands, &truths, 0.05);
+        assert_eq!(s.matches.len(), 2);
+        assert_eq!((s.matches[0].candidate, s.matches[0].truth), (1, 10));
+        assert!((s.matches[0].axis_error - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+        assert_eq!((s.matches[1].candidate, s.matches[1].truth), (4, 11));
+        assert!(s.matches[1].axis_error.abs() < 1e-12, "the sign is ignored");
+        assert_eq!(s.precision(), 0.5);
+        assert_eq!(s.recall(), 1.0);
+        assert!((s.f_score() - 2.0 / 3.0).abs() < 1e-12);
+        let (m, sd) = s.centroid_error().unwrap();
+        assert!((m - 0.025).abs() < 1e-12 && (sd - 0.015).abs() < 1e-12);
+        let none = match_objects(&[], &truths, 0.05);
+        assert_eq!(
+            (none.precision(), none.recall(), none.f_score()),
+            (1.0, 0.0, 0.0)
+        );
+        assert_eq!(none.centroid_error(), None);
+    }
+}
