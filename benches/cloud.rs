@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use aerograsp::geometry::PointCloud;
 use aerograsp::stages::clusters as cluster;
-use aerograsp::stages::icp::{self, IcpParams, Rejection};
+use aerograsp::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use aerograsp::stages::{outliers, plane};
 use aerograsp::{Backend, Engine};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -93,6 +93,8 @@ fn icp(c: &mut Criterion) {
         iterations: 30,
         epsilon: 0.0,
         rejection: Rejection::NONE,
+        mode: IcpMode::Rigid,
+        median_factor: None,
     };
     for (name, map) in clouds() {
         let t = motion();

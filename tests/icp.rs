@@ -4,7 +4,7 @@
 mod common;
 
 use aerograsp::geometry::rigid::{rotation_deg, translation};
-use aerograsp::stages::icp::{align, IcpParams, Rejected, Rejection};
+use aerograsp::stages::icp::{align, IcpMode, IcpParams, Rejected, Rejection};
 use aerograsp::{Backend, Engine};
 
 /// ICP on the CPU backend.
@@ -42,6 +42,8 @@ fn recovers_known_transforms_within_a_ten_thousandth_of_a_millimetre_and_degree(
                 iterations: 100,
                 epsilon: 1e-12 * unit * unit,
                 rejection: Rejection::NONE,
+                mode: IcpMode::Rigid,
+                median_factor: None,
             };
             let r = align_cpu(&source, &map, &Matrix4::identity(), &params).unwrap();
             let err = r.transform * truth.try_inverse().unwrap();
@@ -69,6 +71,8 @@ fn results_outside_the_thresholds_are_rejected_with_the_reason() {
         iterations: 100,
         epsilon: 1e-14,
         rejection: Rejection::NONE,
+        mode: IcpMode::Rigid,
+        median_factor: None,
     };
     let ok = align_cpu(&source, &map, &Matrix4::identity(), &base).unwrap();
     assert!(ok.rejected.is_none());
@@ -179,6 +183,8 @@ fn matches_pcl_and_open3d_on_their_oracle_runs() {
             iterations: 50,
             epsilon: 1e-14 * unit * unit,
             rejection: Rejection::NONE,
+            mode: IcpMode::Rigid,
+            median_factor: None,
         };
         let r = align_cpu(&source, &map, &Matrix4::identity(), &params).unwrap();
         // Rotation error through a quaternion (2·atan2(|v|, w)): well conditioned for small
@@ -199,4 +205,71 @@ fn matches_pcl_and_open3d_on_their_oracle_runs() {
         assert!(pcl.0 < 1e-3 && pcl.1 < 1e-4 && open3d.0 < 1e-3 && open3d.1 < 1e-4);
         assert_eq!(r.correspondences, source.len());
     }
+}
+
+#[test]
+fn translation_only_keeps_the_guess_rotation_and_recovers_the_offset() {
+    let map = common::ply_xyz("clouds/bunny.ply");
+    // The truth turns by 3° and moves by 2 cm; the guess has the right rotation and no move.
+    let rotation = common::rigid([0.3, 1.0, 0.2], 3.0, [0.0, 0.0, 0.0]);
+    let truth = common::rigid([0.3, 1.0, 0.2], 3.0, [0.02, -0.01, 0.005]);
+    let source = common::apply(&truth.try_inverse().unwrap(), &map);
+    let params = IcpParams {
+        max_correspondence: 0.05,
+        iterations: 100,
+        epsilon: 1e-14,
+        rejection: Rejection::NONE,
+        mode: IcpMode::TranslationOnly,
+        median_factor: None,
+    };
+    let r = align_cpu(&source, &map, &rotation, &params).unwrap();
+    let rot = r.transform.fixed_view::<3, 3>(0, 0) - rotation.fixed_view::<3, 3>(0, 0);
+    assert!(rot.amax() < 1e-12, "the rotation moved by {}", rot.amax());
+    let err = (r.transform.fixed_view::<3, 1>(0, 3) - truth.fixed_view::<3, 1>(0, 3)).norm();
+    assert!(err < 1e-4, "translation off by {err} m");
+    assert!(r.converged);
+    // From a guess with the wrong rotation the rotation still stays exactly the guess's.
+    let r = align_cpu(&source, &map, &Matrix4::identity(), &params).unwrap();
+    assert_eq!(
+        r.transform.fixed_view::<3, 3>(0, 0),
+        Matrix4::<f64>::identity().fixed_view::<3, 3>(0, 0)
+    );
+}
+
+#[test]
+fn the_translation_threshold_measures_the_camera_not_the_world_origin() {
+    // A cloud 3 m from the origin: a guess turned by 1° about the origin would move the origin
+    // by nothing but the cloud's frame by 5 cm; the threshold is on where the cloud's own origin
+    // (the camera) lands.
+    let map = common::ply_xyz("clouds/bunny.ply");
+    let far = common::rigid([0.0, 0.0, 1.0], 0.0, [3.0, 0.0, 0.0]);
+    let map_far = common::apply(&far, &map);
+    let truth = far * common::rigid([0.0, 0.0, 1.0], 0.0, [0.01, 0.0, 0.0]);
+    let source = common::apply(&truth.try_inverse().unwrap(), &map_far);
+    let params = IcpParams {
+        max_correspondence: 0.05,
+        iterations: 100,
+        epsilon: 1e-14,
+        rejection: Rejection {
+            max_translation: 0.015,
+            ..Rejection::NONE
+        },
+        mode: IcpMode::TranslationOnly,
+        median_factor: None,
+    };
+    let r = align_cpu(&source, &map_far, &far, &params).unwrap();
+    assert_eq!(r.rejected, None, "moved 1 cm, threshold 1.5 cm");
+    let tight = IcpParams {
+        rejection: Rejection {
+            max_translation: 0.005,
+            ..Rejection::NONE
+        },
+        ..params
+    };
+    let r = align_cpu(&source, &map_far, &far, &tight).unwrap();
+    assert!(
+        matches!(r.rejected, Some(Rejected::Translation { distance, .. }) if (distance - 0.01).abs() < 1e-4),
+        "{:?}",
+        r.rejected
+    );
 }

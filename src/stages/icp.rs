@@ -6,7 +6,7 @@ use nalgebra::{Matrix4, Vector3};
 
 use crate::compute::Engine;
 use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NO_MATCH};
-use crate::geometry::rigid::{rigid_fit, rotation_deg, rows_f32, translation};
+use crate::geometry::rigid::{rigid_fit, rotation_deg, rows_f32};
 use crate::{Error, Result};
 
 /// When to reject an alignment (paper Appendix A). `f64::INFINITY` disables a test.
@@ -15,7 +15,8 @@ pub struct Rejection {
     /// Largest fitness score (mean squared correspondence distance, map units²): Appendix A
     /// "ICP max fitting score", 0.05–0.1.
     pub max_fitness: f64,
-    /// Largest translation between the guess and the result, map units: 0.05–0.15 m.
+    /// Largest distance between where the guess and the result put the source's origin (the
+    /// camera), map units: 0.05–0.15 m.
     pub max_translation: f64,
     /// Largest rotation between the guess and the result, degrees: 10–20°.
     pub max_rotation_deg: f64,
@@ -54,6 +55,33 @@ pub struct IcpParams {
     pub epsilon: f64,
     /// Rejection thresholds, relative to the initial guess.
     pub rejection: Rejection,
+    /// What the alignment may change.
+    pub mode: IcpMode,
+    /// Each iteration drops the correspondences farther than this factor times their median
+    /// distance (PCL's `CorrespondenceRejectorMedianDistance`); `None` keeps them all.
+    pub median_factor: Option<f64>,
+}
+
+/// The degrees of freedom of an alignment.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum IcpMode {
+    /// Rotation and translation (PCL's point-to-point ICP, the SVD of the correspondences).
+    #[default]
+    Rigid,
+    /// Translation only, the guess's rotation kept: each step moves by the mean offset of the
+    /// correspondences. For a pipeline whose orientation comes from the IMU (the paper's
+    /// Section 2.6), where a free rotation fitted to a sparse cloud would couple into the
+    /// position through the lever arm of the points.
+    TranslationOnly,
+}
+
+/// The translation that moves the first points of `pairs` onto the second on average.
+fn translation_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Matrix4<f64>> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let d = pairs.iter().map(|(s, m)| m - s).sum::<Vector3<f64>>() / pairs.len() as f64;
+    Some(Matrix4::new_translation(&d))
 }
 
 impl Default for IcpParams {
@@ -63,6 +91,8 @@ impl Default for IcpParams {
             iterations: 30,
             epsilon: 1e-8,
             rejection: Rejection::NONE,
+            mode: IcpMode::Rigid,
+            median_factor: None,
         }
     }
 }
@@ -129,6 +159,11 @@ pub struct IcpResult {
     pub rejected: Option<Rejected>,
 }
 
+/// How far the result puts the source's origin (the camera) from where the guess put it.
+fn moved(t: &Matrix4<f64>, init: &Matrix4<f64>) -> f64 {
+    (t.fixed_view::<3, 1>(0, 3) - init.fixed_view::<3, 1>(0, 3)).norm()
+}
+
 /// Point-to-point ICP of `source` to `map` from `init` (source → map), with the `icp_nn`
 /// correspondence search on the [`Engine`]'s backend.
 pub fn align(
@@ -157,8 +192,24 @@ pub fn align(
     while iterations < params.iterations {
         search(&grid.params(rows_f32(&t), source.len(), max), &mut matches)?;
         pairs.clear();
-        for (s, &(j, _)) in source.iter().zip(&matches) {
-            if j != NO_MATCH {
+        let keep = match params.median_factor {
+            Some(f) => {
+                let mut d: Vec<f32> = matches
+                    .iter()
+                    .filter(|m| m.0 != NO_MATCH)
+                    .map(|m| m.1)
+                    .collect();
+                let mid = d.len() / 2;
+                match d.is_empty() {
+                    true => f32::INFINITY,
+                    // The distances are squared; the factor applies to the distance.
+                    false => *d.select_nth_unstable_by(mid, f32::total_cmp).1 * (f * f) as f32,
+                }
+            }
+            None => f32::INFINITY,
+        };
+        for (s, &(j, d2)) in source.iter().zip(&matches) {
+            if j != NO_MATCH && d2 <= keep {
                 let s = t
                     .transform_point(&nalgebra::Point3::new(
                         s[0] as f64,
@@ -171,7 +222,11 @@ pub fn align(
             }
         }
         iterations += 1;
-        let Some(step) = rigid_fit(&pairs) else {
+        let fit = match params.mode {
+            IcpMode::Rigid => rigid_fit(&pairs),
+            IcpMode::TranslationOnly => translation_fit(&pairs),
+        };
+        let Some(step) = fit else {
             rejected = Some(if pairs.is_empty() {
                 Rejected::NoCorrespondences
             } else {
@@ -211,9 +266,9 @@ pub fn align(
                 fitness,
                 max: r.max_fitness,
             })
-        } else if translation(&delta) > r.max_translation {
+        } else if moved(&t, init) > r.max_translation {
             Some(Rejected::Translation {
-                distance: translation(&delta),
+                distance: moved(&t, init),
                 max: r.max_translation,
             })
         } else if rotation_deg(&delta) > r.max_rotation_deg {

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use aerograsp::formats::cloud::read_cloud;
-use aerograsp::stages::icp::{self, IcpParams, Rejection};
+use aerograsp::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use aerograsp::Result;
 use clap::Args;
 
@@ -42,6 +42,13 @@ pub struct IcpArgs {
     /// Reject when the result turns more than this from the guess (degrees).
     #[arg(long)]
     max_rotation: Option<f64>,
+    /// Drop correspondences farther than this factor times their median distance, each
+    /// iteration (PCL's median-distance rejector).
+    #[arg(long)]
+    median_factor: Option<f64>,
+    /// Keep the guess's rotation and fit the translation only.
+    #[arg(long)]
+    translation_only: bool,
     #[command(flatten)]
     backend: BackendArg,
 }
@@ -64,6 +71,12 @@ pub fn run(a: IcpArgs) -> Result<()> {
             max_translation: a.max_translation.unwrap_or(none.max_translation),
             max_rotation_deg: a.max_rotation.unwrap_or(none.max_rotation_deg),
         },
+        mode: if a.translation_only {
+            IcpMode::TranslationOnly
+        } else {
+            IcpMode::Rigid
+        },
+        median_factor: a.median_factor,
     };
     let mut engine = a.backend.engine()?;
     let r = icp::align(&mut engine, &src.points, &tgt.points, &init, &params)?;
