@@ -8,7 +8,7 @@ pub mod stereo;
 
 pub use camera::PinholeCamera;
 pub use rectification::{Rectification, StereoCalibration};
-pub use stereo::RectifiedStereo;
+pub use stereo::{RectifiedStereo, RightMotion};
 
 /// A point cloud: positions as `f32` triples, as PCL and PLY store them. Units are the data's
 /// (aerograsp itself works in metres; frames are named where clouds are produced).
