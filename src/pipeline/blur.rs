@@ -58,11 +58,19 @@ fn profile_widths(len: usize, at: impl Fn(usize) -> i32) -> (u64, u64) {
         let rising = d > 0;
         let mono = |a: i32, b: i32| if rising { b >= a } else { b <= a };
         let mut lo = i;
-        while lo > 0 && i - lo < MAX_WIDTH as usize && mono(at(lo - 1), at(lo)) && at(lo - 1) != at(lo) {
+        while lo > 0
+            && i - lo < MAX_WIDTH as usize
+            && mono(at(lo - 1), at(lo))
+            && at(lo - 1) != at(lo)
+        {
             lo -= 1;
         }
         let mut hi = i;
-        while hi + 1 < len && hi - i < MAX_WIDTH as usize && mono(at(hi), at(hi + 1)) && at(hi) != at(hi + 1) {
+        while hi + 1 < len
+            && hi - i < MAX_WIDTH as usize
+            && mono(at(hi), at(hi + 1))
+            && at(hi) != at(hi + 1)
+        {
             hi += 1;
         }
         sum += (hi - lo).min(MAX_WIDTH as usize) as u64;

@@ -32,11 +32,21 @@ pub struct Candidate {
     pub hull: Vec<[f64; 2]>,
 }
 
-/// Centroid, covariance, eigenvalues (descending) and eigenvectors of `points` (eqs. 5–7);
-/// `None` for fewer than two points.
-pub fn grasp_data(
-    points: &[[f32; 3]],
-) -> Option<([f64; 3], [[f64; 3]; 3], [f64; 3], [[f64; 3]; 3])> {
+/// The grasp data of a point set (eqs. 5–7).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GraspData {
+    /// Mean of the points (eq. 5).
+    pub centroid: [f64; 3],
+    /// Sample covariance, rows (eq. 6).
+    pub covariance: [[f64; 3]; 3],
+    /// Eigenvalues of the covariance, descending, clamped at 0 (eq. 7).
+    pub eigenvalues: [f64; 3],
+    /// Unit eigenvectors in the eigenvalues' order, each with its largest component positive.
+    pub eigenvectors: [[f64; 3]; 3],
+}
+
+/// The grasp data of `points`; `None` for fewer than two points.
+pub fn grasp_data(points: &[[f32; 3]]) -> Option<GraspData> {
     let n = points.len();
     if n < 2 {
         return None;
@@ -58,7 +68,12 @@ pub fn grasp_data(
         canonical([e[0], e[1], e[2]])
     });
     let m = |r: usize| [cov[(r, 0)], cov[(r, 1)], cov[(r, 2)]];
-    Some(([c.x, c.y, c.z], [m(0), m(1), m(2)], values, vectors))
+    Some(GraspData {
+        centroid: [c.x, c.y, c.z],
+        covariance: [m(0), m(1), m(2)],
+        eigenvalues: values,
+        eigenvectors: vectors,
+    })
 }
 
 /// `v` with the sign that makes its largest component (by magnitude) positive.
@@ -76,13 +91,19 @@ fn canonical(v: [f64; 3]) -> [f64; 3] {
 /// The convex hull of `points` (Andrew's monotone chain), counter-clockwise without repeated
 /// or collinear points; fewer than three distinct points give what there is.
 pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
-    let mut p: Vec<[f64; 2]> = points.iter().copied().filter(|q| q.iter().all(|v| v.is_finite())).collect();
+    let mut p: Vec<[f64; 2]> = points
+        .iter()
+        .copied()
+        .filter(|q| q.iter().all(|v| v.is_finite()))
+        .collect();
     p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
     p.dedup();
     if p.len() < 3 {
         return p;
     }
-    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
     let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * p.len());
     for &q in &p {
         while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
@@ -101,6 +122,66 @@ pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
     hull
 }
 
+/// Merges clusters that stand on one footprint: those whose horizontal (x–y, the world frame
+/// being gravity-aligned) bounding boxes overlap once each is grown by `grow` on every side.
+/// Objects stand on the floor and are seen from above, so the rim of a can and its base, or
+/// the two textured ends of a box, are one object even when the Euclidean clustering (which
+/// needs points within its tolerance) splits them. Merging is transitive; the result keeps
+/// the order of each group's first cluster, and each group's points in cluster order.
+pub fn merge_footprints(clusters: Vec<Vec<[f32; 3]>>, grow: f64) -> Vec<Vec<[f32; 3]>> {
+    let boxes: Vec<[f64; 4]> = clusters
+        .iter()
+        .map(|c| {
+            c.iter().fold(
+                [
+                    f64::INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::NEG_INFINITY,
+                ],
+                |b, p| {
+                    let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+                    [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)]
+                },
+            )
+        })
+        .collect();
+    let n = clusters.len();
+    let mut group: Vec<usize> = (0..n).collect();
+    fn root(g: &mut [usize], mut i: usize) -> usize {
+        while g[i] != i {
+            g[i] = g[g[i]];
+            i = g[i];
+        }
+        i
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (&boxes[i], &boxes[j]);
+            let overlap = a[0] - grow <= b[2] + grow
+                && b[0] - grow <= a[2] + grow
+                && a[1] - grow <= b[3] + grow
+                && b[1] - grow <= a[3] + grow;
+            if overlap {
+                let (ri, rj) = (root(&mut group, i), root(&mut group, j));
+                group[ri.max(rj)] = ri.min(rj);
+            }
+        }
+    }
+    let mut out: Vec<Vec<[f32; 3]>> = Vec::new();
+    let mut slot = vec![usize::MAX; n];
+    for (i, c) in clusters.into_iter().enumerate() {
+        let r = root(&mut group, i);
+        if slot[r] == usize::MAX {
+            slot[r] = out.len();
+            out.push(c);
+        } else {
+            out[slot[r]].extend(c);
+        }
+    }
+    out
+}
+
 /// Assigns ids to each frame's clusters: a cluster takes the id of the nearest candidate of the
 /// previous frame within the radius (nearest pairs first), else a new one.
 #[derive(Clone, Debug, Default)]
@@ -115,7 +196,12 @@ impl Tracker {
         let mut fresh: Vec<Candidate> = clusters
             .iter()
             .filter_map(|pts| {
-                let (centroid, covariance, eigenvalues, eigenvectors) = grasp_data(pts)?;
+                let GraspData {
+                    centroid,
+                    covariance,
+                    eigenvalues,
+                    eigenvectors,
+                } = grasp_data(pts)?;
                 Some(Candidate {
                     id: u32::MAX,
                     points: pts.len(),
@@ -177,17 +263,31 @@ mod tests {
                 [s + j, s - j, 0.5 + j]
             })
             .collect();
-        let (c, _, values, vectors) = grasp_data(&pts).unwrap();
-        assert!((c[0] - 0.0995).abs() < 1e-3 && (c[2] - 0.5006).abs() < 1e-3, "{c:?}");
+        let g = grasp_data(&pts).unwrap();
+        let (c, values, vectors) = (g.centroid, g.eigenvalues, g.eigenvectors);
+        assert!(
+            (c[0] - 0.0995).abs() < 1e-3 && (c[2] - 0.5006).abs() < 1e-3,
+            "{c:?}"
+        );
         assert!(values[0] > 100.0 * values[1] && values[1] >= values[2]);
         let a = vectors[0];
-        assert!((a[0] - 0.5f64.sqrt()).abs() < 1e-3 && (a[1] - 0.5f64.sqrt()).abs() < 1e-3, "{a:?}");
+        assert!(
+            (a[0] - 0.5f64.sqrt()).abs() < 1e-3 && (a[1] - 0.5f64.sqrt()).abs() < 1e-3,
+            "{a:?}"
+        );
         assert!(grasp_data(&pts[..1]).is_none());
     }
 
     #[test]
     fn hull_of_a_square_with_inner_points() {
-        let mut pts = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0], [1.0, 1.0], [1.0, 0.0]];
+        let mut pts = vec![
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [2.0, 2.0],
+            [0.0, 2.0],
+            [1.0, 1.0],
+            [1.0, 0.0],
+        ];
         pts.push([0.5, 1.5]);
         let h = convex_hull(&pts);
         assert_eq!(h, vec![[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]);
@@ -195,14 +295,47 @@ mod tests {
     }
 
     #[test]
+    fn clusters_on_one_footprint_merge_and_neighbours_do_not() {
+        let blob = |x: f32, y: f32, z: f32| -> Vec<[f32; 3]> {
+            (0..10)
+                .map(|i| [x + (i % 3) as f32 * 0.01, y + (i / 3) as f32 * 0.01, z])
+                .collect()
+        };
+        // A can's rim above its base, a box 20 cm away, and a third cluster touching the box's
+        // grown footprint from the side.
+        let rim = blob(0.0, 0.0, 0.12);
+        let base = blob(0.01, 0.005, 0.01);
+        let other = blob(0.3, 0.0, 0.05);
+        let side = blob(0.335, 0.0, 0.02);
+        let out = merge_footprints(
+            vec![rim.clone(), other.clone(), base.clone(), side.clone()],
+            0.01,
+        );
+        assert_eq!(out.len(), 2);
+        assert_eq!(out[0], [rim, base].concat());
+        assert_eq!(out[1], [other, side].concat());
+        // Growing by nothing keeps boxes 3 cm apart separate (the blobs are 2 cm wide).
+        let out = merge_footprints(vec![blob(0.0, 0.0, 0.0), blob(0.05, 0.0, 0.0)], 0.0);
+        assert_eq!(out.len(), 2);
+        let out = merge_footprints(vec![blob(0.0, 0.0, 0.0), blob(0.05, 0.0, 0.0)], 0.016);
+        assert_eq!(out.len(), 1);
+        assert!(merge_footprints(Vec::new(), 0.1).is_empty());
+    }
+
+    #[test]
     fn tracker_keeps_ids_within_the_radius() {
-        let cluster = |x: f32| -> Vec<[f32; 3]> { (0..20).map(|i| [x + i as f32 * 0.001, 0.0, 0.0]).collect() };
+        let cluster = |x: f32| -> Vec<[f32; 3]> {
+            (0..20).map(|i| [x + i as f32 * 0.001, 0.0, 0.0]).collect()
+        };
         let mut t = Tracker::default();
         let a = t.update(&[cluster(0.0), cluster(1.0)], 0.0, 0.05);
         assert_eq!(a.iter().map(|c| c.id).collect::<Vec<_>>(), [0, 1]);
         // Moved by 2 cm: same ids; a new one far away gets id 2.
         let b = t.update(&[cluster(1.02), cluster(0.02), cluster(3.0)], 1.0, 0.05);
-        assert_eq!(b.iter().map(|c| (c.id, c.first_seen)).collect::<Vec<_>>(), [(0, 0.0), (1, 0.0), (2, 1.0)]);
+        assert_eq!(
+            b.iter().map(|c| (c.id, c.first_seen)).collect::<Vec<_>>(),
+            [(0, 0.0), (1, 0.0), (2, 1.0)]
+        );
         assert!((b[0].centroid[0] - 0.0295).abs() < 1e-6);
     }
 }

@@ -21,6 +21,9 @@ pub struct CameraConfig {
     pub blur_window: usize,
     /// Pairs whose right image is further than this from the left one are not matched, seconds.
     pub max_stereo_offset_s: f64,
+    /// Undo the rig's motion between the left and the right capture when triangulating (from
+    /// the EKF's velocity and the gyro), as unsynchronised webcams need.
+    pub compensate_offset: bool,
 }
 
 impl Default for CameraConfig {
@@ -30,6 +33,7 @@ impl Default for CameraConfig {
             blur_threshold: 1.3,
             blur_window: 15,
             max_stereo_offset_s: 0.06,
+            compensate_offset: true,
         }
     }
 }
@@ -49,12 +53,16 @@ pub struct CornersConfig {
 }
 
 impl Default for CornersConfig {
+    /// [`CornerParams::default`] with a lower quality and a shorter distance: the small,
+    /// sparsely textured objects of an inspection flight give few corners, and TCVF keeps only
+    /// those seen in every cloud of its history (measured on the simulated laboratory: 868 map
+    /// points instead of 437, candidate recall 0.75 instead of 0.31).
     fn default() -> Self {
         let c = CornerParams::default();
         Self {
             max_corners: c.max_corners,
-            quality: c.quality,
-            min_distance: c.min_distance,
+            quality: 0.001,
+            min_distance: 3.0,
             block_size: c.block_size,
         }
     }
@@ -70,7 +78,8 @@ pub struct MatchingConfig {
     pub min_disparity: i32,
     /// Largest disparity, pixels (Appendix A: ~300).
     pub max_disparity: i32,
-    /// Largest normalised SSD score (Appendix A: 0.004–0.05).
+    /// Largest normalised SSD score (Appendix A: 0.004–0.05; default 0.02, the matcher's own
+    /// default being 0.01).
     pub max_score: f64,
     /// Uniqueness margin, percent.
     pub uniqueness: u32,
@@ -91,7 +100,7 @@ impl Default for MatchingConfig {
             template: m.template,
             min_disparity: m.min_disparity,
             max_disparity: m.max_disparity,
-            max_score: m.max_score,
+            max_score: 0.02,
             uniqueness: m.uniqueness,
             lr_check: m.lr_check,
             lr_tolerance: m.lr_tolerance,
@@ -105,7 +114,10 @@ impl Default for MatchingConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MapConfig {
-    /// Voxel side, metres (Appendix A: 0.005–0.03; the paper's experiments: 0.005).
+    /// Voxel side, metres (Appendix A: 0.005–0.03; the paper's flights: 0.005). The default,
+    /// 0.01, is inside Appendix A's range: at 0.005 the simulated laboratory's map held 179
+    /// points and gave 2 candidates, at 0.01 it gives 868 and 12 (triangulation noise of a few
+    /// millimetres rarely stays in one 5 mm voxel through three clouds).
     pub voxel: f64,
     /// Neighbours of the statistical outlier removal (Appendix A: 10–20).
     pub outlier_mean_k: usize,
@@ -121,7 +133,7 @@ pub struct MapConfig {
 impl Default for MapConfig {
     fn default() -> Self {
         Self {
-            voxel: 0.005,
+            voxel: 0.01,
             outlier_mean_k: 20,
             outlier_std_dev: 0.1,
             history: 3,
@@ -147,8 +159,12 @@ pub struct IcpConfig {
     pub max_translation: f64,
     /// Reject when the result turns more than this from the guess, degrees (Appendix A: 10–20).
     pub max_rotation_deg: f64,
-    /// Smallest map, points, before clouds are aligned to it.
-    pub min_map_points: usize,
+    /// Let ICP rotate the cloud too. Off by default: the orientation comes from the IMU
+    /// (Section 2.6) and ICP fits the translation only.
+    pub free_rotation: bool,
+    /// Each iteration drops correspondences farther than this times their median distance
+    /// (0: keep all).
+    pub median_factor: f64,
 }
 
 impl Default for IcpConfig {
@@ -160,7 +176,8 @@ impl Default for IcpConfig {
             max_fitness: 0.05,
             max_translation: 0.1,
             max_rotation_deg: 15.0,
-            min_map_points: 200,
+            free_rotation: false,
+            median_factor: 2.0,
         }
     }
 }
@@ -210,6 +227,10 @@ pub struct FloorConfig {
     /// The floor is textured (cases 2 and 3) when at least this fraction of the map lies on it;
     /// below, it is uniform (case 1).
     pub textured_fraction: f64,
+    /// The floor is decided on once the map holds this many points.
+    pub min_map_points: usize,
+    /// A plane with more than this fraction of the map below it is not the floor.
+    pub max_below_fraction: f64,
     /// Gaussian components of the appearance model.
     pub components: usize,
     /// The model is learnable when it rejects at least this fraction of the object pixels while
@@ -224,6 +245,8 @@ impl Default for FloorConfig {
             iterations: 500,
             gravity_tolerance_deg: 10.0,
             textured_fraction: 0.4,
+            min_map_points: 200,
+            max_below_fraction: 0.05,
             components: 3,
             min_object_rejection: 0.5,
         }
@@ -244,6 +267,11 @@ pub struct CandidatesConfig {
     pub floor_margin: f64,
     /// A cluster keeps a candidate's id when its centroid is within this of it, metres.
     pub track_radius: f64,
+    /// Merge clusters standing on one footprint (see
+    /// [`crate::pipeline::candidates::merge_footprints`]).
+    pub merge_footprints: bool,
+    /// How far apart two footprints may be and still merge, metres.
+    pub footprint_margin: f64,
 }
 
 impl Default for CandidatesConfig {
@@ -254,6 +282,8 @@ impl Default for CandidatesConfig {
             max_points: 5000,
             floor_margin: 0.012,
             track_radius: 0.05,
+            merge_footprints: true,
+            footprint_margin: 0.02,
         }
     }
 }
@@ -306,18 +336,19 @@ roi = [30, 30, 610, 450]       # usable part of the left image: x0, y0, x1, y1, 
 blur_threshold = 1.3           # blurry when the edge width exceeds the recent median by this (Appendix A: 1.1-1.5)
 blur_window = 15               # sharp frames whose median edge width is the blur reference
 max_stereo_offset_s = 0.06     # pairs further apart than this are not matched, seconds
+compensate_offset = true       # undo the rig's motion between the left and right captures
 
 [corners]
 max_corners = 2000             # strongest corners kept
-quality = 0.01                 # minimal score as a fraction of the best
-min_distance = 5.0             # minimal distance between corners, pixels
+quality = 0.001                # minimal score as a fraction of the best
+min_distance = 3.0             # minimal distance between corners, pixels
 block_size = 5                 # gradient window, pixels
 
 [matching]
 template = 11                  # template side, pixels (Appendix A: 7-15)
 min_disparity = 50             # pixels (Appendix A: ~50)
 max_disparity = 300            # pixels (Appendix A: ~300)
-max_score = 0.01               # largest normalised SSD score (Appendix A: 0.004-0.05)
+max_score = 0.02               # largest normalised SSD score (Appendix A: 0.004-0.05)
 uniqueness = 10                # uniqueness margin, percent
 lr_check = true                # left-right consistency check
 lr_tolerance = 1               # pixels
@@ -325,7 +356,7 @@ min_depth = 0.3                # metres (Appendix A: ~0.3)
 max_depth = 2.0                # metres (Appendix A: ~2)
 
 [map]
-voxel = 0.005                  # voxel side, metres (Appendix A: 0.005-0.03)
+voxel = 0.01                   # voxel side, metres (Appendix A: 0.005-0.03; the paper's flights: 0.005)
 outlier_mean_k = 20            # outlier removal neighbours (Appendix A: 10-20)
 outlier_std_dev = 0.1          # outlier removal std-dev multiplier (Appendix A: 0.05-0.1)
 history = 3                    # TCVF history size (Appendix A: 2-4)
@@ -338,7 +369,8 @@ max_correspondence = 0.1       # metres (Appendix A: 0.1-0.2)
 max_fitness = 0.05             # reject above this fitness, m^2 (Appendix A: 0.05-0.1)
 max_translation = 0.1          # reject farther than this from the guess, metres (Appendix A: 0.05-0.15)
 max_rotation_deg = 15.0        # reject turning more than this from the guess (Appendix A: 10-20)
-min_map_points = 200           # smallest map aligned to, points
+free_rotation = false          # let ICP rotate too (off: the IMU gives the orientation)
+median_factor = 2.0            # drop correspondences beyond this times the median distance (0: none)
 
 [ekf]
 accel_bias = [-0.14, 0.051, 0.069]  # initial accelerometer bias, m/s^2 (Appendix A)
@@ -353,6 +385,8 @@ threshold = 0.01               # RANSAC inlier distance, metres
 iterations = 500               # RANSAC iterations
 gravity_tolerance_deg = 10.0   # the floor's normal is within this of gravity
 textured_fraction = 0.4        # below this fraction of the map on the floor, the floor is uniform
+min_map_points = 200           # the floor is decided on once the map holds this many points
+max_below_fraction = 0.05      # a plane with more of the map below it is not the floor
 components = 3                 # Gaussian components of the floor appearance model
 min_object_rejection = 0.5     # learnable when the model rejects this fraction of object pixels
 
@@ -362,6 +396,8 @@ min_points = 15                # smallest cluster, points
 max_points = 5000              # largest cluster, points
 floor_margin = 0.012           # points this close above the floor plane are floor, metres
 track_radius = 0.05            # a cluster keeps an id within this of its centroid, metres
+merge_footprints = true        # merge clusters standing on one footprint (a can's rim and base)
+footprint_margin = 0.02        # footprints this close still merge, metres
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)
@@ -376,14 +412,18 @@ fn check(key: &'static str, ok: bool, what: &str) -> Result<()> {
 }
 
 fn finite_pos(key: &'static str, v: f64) -> Result<()> {
-    check(key, v.is_finite() && v > 0.0, &format!("{v} is not a finite number > 0"))
+    check(
+        key,
+        v.is_finite() && v > 0.0,
+        &format!("{v} is not a finite number > 0"),
+    )
 }
 
 impl Config {
     /// Parses TOML text; `source` names it in errors.
     pub fn from_toml(text: &str) -> Result<Config> {
-        let c: Config = toml::from_str(text)
-            .map_err(|e| Error::param("config", one_line(&e.to_string())))?;
+        let c: Config =
+            toml::from_str(text).map_err(|e| Error::param("config", one_line(&e.to_string())))?;
         c.validate()?;
         Ok(c)
     }
@@ -401,7 +441,11 @@ impl Config {
             c.blur_threshold.is_finite() && c.blur_threshold >= 1.0,
             &format!("{} is not >= 1", c.blur_threshold),
         )?;
-        check("camera.blur_window", c.blur_window >= 1, "must be at least 1")?;
+        check(
+            "camera.blur_window",
+            c.blur_window >= 1,
+            "must be at least 1",
+        )?;
         finite_pos("camera.max_stereo_offset_s", c.max_stereo_offset_s)?;
         let k = &self.corners;
         check(
@@ -438,7 +482,11 @@ impl Config {
             m.max_score.is_finite() && m.max_score >= 0.0,
             &format!("{} is not >= 0", m.max_score),
         )?;
-        check("matching.uniqueness", m.uniqueness <= 100, "is not in 0..=100")?;
+        check(
+            "matching.uniqueness",
+            m.uniqueness <= 100,
+            "is not in 0..=100",
+        )?;
         check(
             "matching.max_depth",
             m.min_depth >= 0.0 && m.max_depth > m.min_depth,
@@ -446,7 +494,11 @@ impl Config {
         )?;
         let p = &self.map;
         finite_pos("map.voxel", p.voxel)?;
-        check("map.outlier_mean_k", p.outlier_mean_k >= 1, "must be at least 1")?;
+        check(
+            "map.outlier_mean_k",
+            p.outlier_mean_k >= 1,
+            "must be at least 1",
+        )?;
         finite_pos("map.outlier_std_dev", p.outlier_std_dev)?;
         check(
             "map.history",
@@ -456,11 +508,20 @@ impl Config {
         finite_pos("map.work_zone", p.work_zone)?;
         let i = &self.icp;
         finite_pos("icp.max_epsilon", i.max_epsilon)?;
-        check("icp.max_iterations", i.max_iterations >= 1, "must be at least 1")?;
+        check(
+            "icp.max_iterations",
+            i.max_iterations >= 1,
+            "must be at least 1",
+        )?;
         finite_pos("icp.max_correspondence", i.max_correspondence)?;
         finite_pos("icp.max_fitness", i.max_fitness)?;
         finite_pos("icp.max_translation", i.max_translation)?;
         finite_pos("icp.max_rotation_deg", i.max_rotation_deg)?;
+        check(
+            "icp.median_factor",
+            i.median_factor.is_finite() && i.median_factor >= 0.0,
+            &format!("{} is not >= 0", i.median_factor),
+        )?;
         let e = &self.ekf;
         check(
             "ekf.accel_bias",
@@ -490,6 +551,11 @@ impl Config {
             &format!("{} is not in (0, 1)", f.textured_fraction),
         )?;
         check(
+            "floor.max_below_fraction",
+            (0.0..1.0).contains(&f.max_below_fraction),
+            &format!("{} is not in [0, 1)", f.max_below_fraction),
+        )?;
+        check(
             "floor.components",
             (1..=8).contains(&f.components),
             &format!("{} is not in 1..=8", f.components),
@@ -512,6 +578,11 @@ impl Config {
             &format!("{} is not >= 0", d.floor_margin),
         )?;
         finite_pos("candidates.track_radius", d.track_radius)?;
+        check(
+            "candidates.footprint_margin",
+            d.footprint_margin.is_finite() && d.footprint_margin >= 0.0,
+            &format!("{} is not >= 0", d.footprint_margin),
+        )?;
         Ok(())
     }
 
@@ -571,15 +642,23 @@ mod tests {
 
     #[test]
     fn unknown_keys_and_bad_values_name_the_key() {
-        let err = Config::from_toml("[map]\nvoxl = 0.01\n").unwrap_err().to_string();
+        let err = Config::from_toml("[map]\nvoxl = 0.01\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("voxl"), "{err}");
-        let err = Config::from_toml("[map]\nvoxel = -1.0\n").unwrap_err().to_string();
+        let err = Config::from_toml("[map]\nvoxel = -1.0\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("map.voxel"), "{err}");
-        let err = Config::from_toml("[matching]\ntemplate = 8\n").unwrap_err().to_string();
+        let err = Config::from_toml("[matching]\ntemplate = 8\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("matching.template"), "{err}");
         let err = Config::from_toml("[nope]\n").unwrap_err().to_string();
         assert!(err.contains("nope"), "{err}");
-        let err = Config::from_toml("[icp]\nmax_iterations = \"many\"\n").unwrap_err().to_string();
+        let err = Config::from_toml("[icp]\nmax_iterations = \"many\"\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("max_iterations"), "{err}");
     }
 

@@ -131,7 +131,8 @@ impl Ekf {
     pub fn update_accel(&mut self, f: [f64; 3], r: &Matrix3<f64>) -> bool {
         let z = r * Vector3::from(f) + Vector3::from(GRAVITY);
         let mut h = SMatrix::<f64, 3, 12>::zeros();
-        h.fixed_view_mut::<3, 3>(0, 6).copy_from(&Matrix3::identity());
+        h.fixed_view_mut::<3, 3>(0, 6)
+            .copy_from(&Matrix3::identity());
         h.fixed_view_mut::<3, 3>(0, 9).copy_from(r);
         let noise = self.accel_noise * self.accel_noise;
         self.update(z, h, Matrix3::identity() * noise)
@@ -140,7 +141,8 @@ impl Ekf {
     /// An observed position (world frame, metres) with standard deviation `sigma` per axis.
     pub fn update_position(&mut self, position: &Vector3<f64>, sigma: f64) -> bool {
         let mut h = SMatrix::<f64, 3, 12>::zeros();
-        h.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+        h.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&Matrix3::identity());
         self.update(*position, h, Matrix3::identity() * (sigma * sigma))
     }
 }
@@ -167,25 +169,49 @@ mod tests {
             ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 52) as f64 - 1.0
         };
         let (w, radius) = (0.5f64, 0.5f64);
-        let pos = |t: f64| Vector3::new(radius * (w * t).cos() - radius, radius * (w * t).sin(), 0.0);
-        let acc = |t: f64| Vector3::new(-radius * w * w * (w * t).cos(), -radius * w * w * (w * t).sin(), 0.0);
+        let pos =
+            |t: f64| Vector3::new(radius * (w * t).cos() - radius, radius * (w * t).sin(), 0.0);
+        let acc = |t: f64| {
+            Vector3::new(
+                -radius * w * w * (w * t).cos(),
+                -radius * w * w * (w * t).sin(),
+                0.0,
+            )
+        };
         // Start with the true velocity known roughly.
-        ekf.x.fixed_rows_mut::<3>(3).copy_from(&Vector3::new(0.0, radius * w, 0.0));
+        ekf.x
+            .fixed_rows_mut::<3>(3)
+            .copy_from(&Vector3::new(0.0, radius * w, 0.0));
         let dt = 0.005;
         for k in 1..=12_000 {
             let t = k as f64 * dt;
             ekf.predict(dt);
             let a = acc(t);
             let f = a - Vector3::from(GRAVITY) + Vector3::from(bias);
-            ekf.update_accel([f.x + 0.05 * noise(), f.y + 0.05 * noise(), f.z + 0.05 * noise()], &r);
+            ekf.update_accel(
+                [
+                    f.x + 0.05 * noise(),
+                    f.y + 0.05 * noise(),
+                    f.z + 0.05 * noise(),
+                ],
+                &r,
+            );
             if k % 20 == 0 {
                 let p = pos(t) + Vector3::new(noise(), noise(), noise()) * 0.005;
                 ekf.update_position(&p, 0.01);
             }
         }
         let t = 12_000.0 * dt;
-        assert!((ekf.position() - pos(t)).norm() < 0.01, "{}", ekf.position() - pos(t));
-        assert!((ekf.bias() - Vector3::from(bias)).norm() < 0.02, "{}", ekf.bias());
+        assert!(
+            (ekf.position() - pos(t)).norm() < 0.01,
+            "{}",
+            ekf.position() - pos(t)
+        );
+        assert!(
+            (ekf.bias() - Vector3::from(bias)).norm() < 0.02,
+            "{}",
+            ekf.bias()
+        );
         assert!(ekf.position_covariance().trace() < 1e-3);
     }
 

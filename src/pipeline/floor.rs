@@ -2,8 +2,8 @@
 //!
 //! The floor's shape is known (a plane): RANSAC finds it in the map, its normal within a
 //! tolerance of gravity. Its appearance is learned as a Gaussian mixture (as the paper cites)
-//! over two features per pixel: the grey level and the local contrast (standard deviation of a
-//! 5x5 window). Floor pixels are where the floor plane's map points project into the left image,
+//! over two features per pixel: the mean grey level and the mean gradient magnitude of the 9x9
+//! window around it. Floor pixels are where the floor plane's map points project into the left image,
 //! object pixels where the other map points do. The model is kept when it accepts 95 % of the
 //! floor pixels while rejecting at least the configured fraction of the object pixels.
 //!
@@ -34,21 +34,30 @@ pub enum FloorCase {
     Unlearnable,
 }
 
-/// Grey level and 5x5 standard deviation at pixel (x, y) (clamped at the border).
+/// Half-side of the feature window: 9x9 pixels.
+const HALF: i64 = 4;
+
+/// The two features of pixel (x, y): the mean grey level and the mean gradient magnitude
+/// (`|gx| + |gy|`, central differences) over the 9x9 window around it (clamped at the border).
+/// A stationary texture such as gravel has a steady mean and a high, steady gradient energy;
+/// an object's print has smooth areas between its edges, so even at its corners the window's
+/// gradient energy and mean differ from the floor's.
 pub fn features(img: &GrayImage, x: u32, y: u32) -> [f64; 2] {
     let (w, h) = (img.width() as i64, img.height() as i64);
-    let (mut s, mut s2) = (0.0, 0.0);
-    for dy in -2..=2i64 {
-        for dx in -2..=2i64 {
-            let xx = (i64::from(x) + dx).clamp(0, w - 1) as u32;
-            let yy = (i64::from(y) + dy).clamp(0, h - 1) as u32;
-            let v = f64::from(img.get(xx, yy));
-            s += v;
-            s2 += v * v;
+    let at =
+        |x: i64, y: i64| f64::from(img.get(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32));
+    let (mut s, mut g) = (0.0, 0.0);
+    for dy in -HALF..=HALF {
+        for dx in -HALF..=HALF {
+            let (xx, yy) = (i64::from(x) + dx, i64::from(y) + dy);
+            s += at(xx, yy);
+            g += 0.5
+                * ((at(xx + 1, yy) - at(xx - 1, yy)).abs()
+                    + (at(xx, yy + 1) - at(xx, yy - 1)).abs());
         }
     }
-    let mean = s / 25.0;
-    [f64::from(img.get(x, y)), (s2 / 25.0 - mean * mean).max(0.0).sqrt()]
+    let n = ((2 * HALF + 1) * (2 * HALF + 1)) as f64;
+    [s / n, g / n]
 }
 
 /// A mixture of Gaussians with diagonal covariances over 2-D features.
@@ -147,7 +156,12 @@ pub enum Learned {
 impl FloorModel {
     /// Learns from the features of floor and object pixels: keeps the model when it accepts
     /// 95 % of the floor and rejects at least `min_rejection` of the objects.
-    pub fn learn(floor: &[[f64; 2]], objects: &[[f64; 2]], k: usize, min_rejection: f64) -> Learned {
+    pub fn learn(
+        floor: &[[f64; 2]],
+        objects: &[[f64; 2]],
+        k: usize,
+        min_rejection: f64,
+    ) -> Learned {
         if floor.len() < 200 || objects.len() < 50 {
             return Learned::TooFewPixels;
         }
@@ -175,20 +189,42 @@ impl FloorModel {
     }
 
     /// The mask of `img` for corner detection: 0 on the floor, 255 elsewhere, decided on a
-    /// 4-pixel grid and widened by 8 pixels around everything that is not floor (object borders
-    /// keep their corners).
+    /// 4-pixel grid, cleaned by a 3x3 majority vote and widened by 8 pixels around everything
+    /// that is not floor (object borders keep their corners).
     pub fn mask(&self, img: &GrayImage) -> GrayImage {
         let (w, h) = (img.width(), img.height());
         let (gw, gh) = (w.div_ceil(4), h.div_ceil(4));
         let keep: Vec<bool> = (0..gh)
             .flat_map(|gy| (0..gw).map(move |gx| (gx, gy)))
-            .map(|(gx, gy)| !self.is_floor(&features(img, (gx * 4 + 2).min(w - 1), (gy * 4 + 2).min(h - 1))))
+            .map(|(gx, gy)| {
+                !self.is_floor(&features(
+                    img,
+                    (gx * 4 + 2).min(w - 1),
+                    (gy * 4 + 2).min(h - 1),
+                ))
+            })
+            .collect();
+        // A 3x3 majority removes the scattered floor cells the model misses (5 % by design),
+        // which the widening would otherwise spread over the whole image.
+        let (gwi, ghi) = (gw as i64, gh as i64);
+        let cell = |v: &[bool], x: i64, y: i64| {
+            x >= 0 && y >= 0 && x < gwi && y < ghi && v[(y * gwi + x) as usize]
+        };
+        let solid: Vec<bool> = (0..ghi)
+            .flat_map(|gy| (0..gwi).map(move |gx| (gx, gy)))
+            .map(|(gx, gy)| {
+                let n = (-1..=1)
+                    .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+                    .filter(|&(dx, dy)| cell(&keep, gx + dx, gy + dy))
+                    .count();
+                n >= 5
+            })
             .collect();
         // Widen by two grid cells.
         let mut wide = vec![false; keep.len()];
         for gy in 0..gh as i64 {
             for gx in 0..gw as i64 {
-                if keep[(gy * gw as i64 + gx) as usize] {
+                if solid[(gy * gw as i64 + gx) as usize] {
                     for dy in -2..=2 {
                         for dx in -2..=2 {
                             let (x, y) = (gx + dx, gy + dy);
@@ -227,7 +263,9 @@ mod tests {
             seed ^= seed << 17;
             (seed >> 40) as f64 / (1u64 << 24) as f64
         };
-        let floor: Vec<[f64; 2]> = (0..1000).map(|_| [80.0 + 40.0 * r(), 20.0 + 10.0 * r()]).collect();
+        let floor: Vec<[f64; 2]> = (0..1000)
+            .map(|_| [80.0 + 40.0 * r(), 20.0 + 10.0 * r()])
+            .collect();
         let objects: Vec<[f64; 2]> = (0..200).map(|_| [200.0 + 20.0 * r(), 3.0 * r()]).collect();
         match FloorModel::learn(&floor, &objects, 3, 0.5) {
             Learned::Model(m, rejected) => {
@@ -237,8 +275,14 @@ mod tests {
             other => panic!("{other:?}"),
         }
         let lookalike: Vec<[f64; 2]> = floor[..200].to_vec();
-        assert!(matches!(FloorModel::learn(&floor, &lookalike, 3, 0.5), Learned::Unlearnable(_)));
-        assert_eq!(FloorModel::learn(&floor[..10], &objects, 3, 0.5), Learned::TooFewPixels);
+        assert!(matches!(
+            FloorModel::learn(&floor, &lookalike, 3, 0.5),
+            Learned::Unlearnable(_)
+        ));
+        assert_eq!(
+            FloorModel::learn(&floor[..10], &objects, 3, 0.5),
+            Learned::TooFewPixels
+        );
     }
 
     #[test]
@@ -247,8 +291,15 @@ mod tests {
         img.data_mut().iter_mut().for_each(|p| *p = 100);
         assert_eq!(features(&img, 4, 4), [100.0, 0.0]);
         img.data_mut()[4 * 9 + 4] = 200;
+        // One bright pixel in 81: the mean rises by 100/81; its four neighbours each see a
+        // central difference of 100 (half of it counted), 200/81 on average.
         let f = features(&img, 4, 4);
-        assert_eq!(f[0], 200.0);
-        assert!(f[1] > 19.0 && f[1] < 20.0, "{f:?}");
+        assert!((f[0] - (8000.0 + 200.0) / 81.0).abs() < 1e-12, "{f:?}");
+        assert!((f[1] - 200.0 / 81.0).abs() < 1e-12, "{f:?}");
+        // The window of the corner pixel reaches (4, 4), its far corner: the mean holds it once,
+        // and of the gradients only those at (3, 4) and (4, 3) see it (50 each).
+        let g = features(&img, 0, 0);
+        assert!((g[0] - 8200.0 / 81.0).abs() < 1e-12, "{g:?}");
+        assert!((g[1] - 100.0 / 81.0).abs() < 1e-12, "{g:?}");
     }
 }

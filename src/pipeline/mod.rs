@@ -27,12 +27,12 @@ use nalgebra::{Matrix3, Matrix4, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::fallback::GrayImage;
-use crate::geometry::{PinholeCamera, PointCloud, RectifiedStereo, StereoCalibration};
+use crate::geometry::{PinholeCamera, PointCloud, RectifiedStereo, RightMotion, StereoCalibration};
 use crate::stages::clusters::{euclidean_clusters, ClusterParams};
-use crate::stages::icp::{self, IcpParams, Rejection};
+use crate::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use crate::stages::local_map::LocalMap;
 use crate::stages::outliers::{remove_outliers, OutlierParams};
-use crate::stages::plane::{ransac_plane, PlaneParams};
+use crate::stages::plane::{ransac_plane, PlaneModel, PlaneParams};
 use crate::stages::rectify::Rectifier;
 use crate::stages::{corners, stereo};
 use crate::{Backend, Engine, Error, Result};
@@ -66,6 +66,8 @@ pub struct Pose {
     pub orientation: [f64; 4],
     /// Covariance of the position, m².
     pub position_covariance: [[f64; 3]; 3],
+    /// Body velocity, world frame, m/s.
+    pub velocity: [f64; 3],
 }
 
 /// What ICP did with a frame's cloud.
@@ -83,6 +85,8 @@ pub enum IcpOutcome {
         fitness: f64,
         /// Iterations run.
         iterations: usize,
+        /// The body position ICP found (the EKF's observation), world frame, metres.
+        position: [f64; 3],
     },
     /// Rejected, with the typed reason in words; the EKF's prediction stands.
     Rejected {
@@ -100,6 +104,9 @@ pub struct FloorReport {
     pub masked: bool,
     /// The floor plane `normal · x + d = 0` in the world frame, when found.
     pub plane: Option<([f64; 3], f64)>,
+    /// Once the floor's look was learned: the fraction of object pixels its model rejects
+    /// (learnable when at least `floor.min_object_rejection`).
+    pub object_rejection: Option<f64>,
 }
 
 /// Time spent per stage, milliseconds.
@@ -187,7 +194,18 @@ pub struct Pipeline {
     floor_case: FloorCase,
     floor_model: Option<floor::FloorModel>,
     floor_plane: Option<([f64; 3], f64)>,
+    floor_rejection: Option<f64>,
+    /// Object pixels' features gathered from the frames while the floor case is undecided
+    /// (few object points reach one frame's cloud on a textured floor).
+    object_samples: Vec<[f64; 2]>,
+    /// The previous frame's uncleaned points above the floor, while the case is undecided.
+    previous_high: Vec<[f32; 3]>,
     candidates: Vec<Candidate>,
+    /// The last cloud that entered the history, world frame: the ICP target while the map is
+    /// smaller than `icp.min_map_points` (the sequential alignment of Section 2.6).
+    previous: Vec<[f32; 3]>,
+    /// The latest angular velocity, body frame, rad/s.
+    gyro: Vector3<f64>,
 }
 
 fn rigid(r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix4<f64> {
@@ -206,6 +224,17 @@ fn transform(m: &Matrix4<f64>, p: &[f32; 3]) -> [f32; 3] {
     [q.x as f32, q.y as f32, q.z as f32]
 }
 
+/// Signed distance of `p` to the plane `(n, d)` (`n · p + d`).
+fn plane_distance(plane: &([f64; 3], f64), p: &[f32; 3]) -> f64 {
+    let (n, d) = plane;
+    n[0] * f64::from(p[0]) + n[1] * f64::from(p[1]) + n[2] * f64::from(p[2]) + d
+}
+
+/// Most object pixels gathered over the frames for floor learning.
+const MAX_OBJECT_SAMPLES: usize = 20_000;
+/// Fewest points of a cloud, or of what it is aligned to, for ICP to run.
+const MIN_CLOUD: usize = 20;
+
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
@@ -215,7 +244,16 @@ impl Pipeline {
     /// body, as EuRoC / Kalibr files give them), with `config` (validated) on `backend`.
     pub fn new(config: Config, backend: Backend, calibration: &StereoCalibration) -> Result<Self> {
         config.validate()?;
-        let engine = Engine::new(backend)?;
+        Self::with_engine(config, Engine::new(backend)?, calibration)
+    }
+
+    /// [`Self::new`] on an engine made beforehand (to report its self-test, say).
+    pub fn with_engine(
+        config: Config,
+        engine: Engine,
+        calibration: &StereoCalibration,
+    ) -> Result<Self> {
+        config.validate()?;
         let rect = calibration.rectify()?;
         let rectifier = Rectifier::new(&engine, &rect)?;
         let raw_from_rect = rect.r_left.transpose();
@@ -234,7 +272,12 @@ impl Pipeline {
             floor_case: FloorCase::Undecided,
             floor_model: None,
             floor_plane: None,
+            floor_rejection: None,
+            object_samples: Vec::new(),
+            previous_high: Vec::new(),
             candidates: Vec::new(),
+            previous: Vec::new(),
+            gyro: Vector3::zeros(),
             rig: Rig {
                 rectifier,
                 rectified: rect.rectified,
@@ -271,7 +314,10 @@ impl Pipeline {
     /// accelerometer reading; the orientation follows the sample's attitude or its gyro.
     pub fn push_imu(&mut self, s: ImuSample) -> Result<()> {
         if s.gyro.iter().chain(&s.accel).any(|v| !v.is_finite()) {
-            return Err(Error::param("imu", format!("non-finite sample at {} ns", s.t_ns)));
+            return Err(Error::param(
+                "imu",
+                format!("non-finite sample at {} ns", s.t_ns),
+            ));
         }
         let first = self.t0_ns.is_none();
         if first {
@@ -279,11 +325,15 @@ impl Pipeline {
             self.t_last_ns = s.t_ns;
         }
         let dt = (s.t_ns - self.t_last_ns) as f64 * 1e-9;
+        self.gyro = Vector3::from(s.gyro);
         match s.orientation {
             Some([w, x, y, z]) => {
                 let q = nalgebra::Quaternion::new(w, x, y, z);
                 if q.norm() < 1e-6 || !q.coords.iter().all(|v| v.is_finite()) {
-                    return Err(Error::param("imu", format!("bad orientation at {} ns", s.t_ns)));
+                    return Err(Error::param(
+                        "imu",
+                        format!("bad orientation at {} ns", s.t_ns),
+                    ));
                 }
                 self.orientation = UnitQuaternion::from_quaternion(q);
             }
@@ -318,6 +368,7 @@ impl Pipeline {
             position: [p.x, p.y, p.z],
             orientation: [q.w, q.i, q.j, q.k],
             position_covariance: [0, 1, 2].map(|r| [c[(r, 0)], c[(r, 1)], c[(r, 2)]]),
+            velocity: self.ekf.velocity().into(),
         }
     }
 
@@ -363,6 +414,7 @@ impl Pipeline {
                 case: self.floor_case,
                 masked: false,
                 plane: self.floor_plane,
+                object_rejection: self.floor_rejection,
             },
             corners: 0,
             matches: 0,
@@ -414,17 +466,42 @@ impl Pipeline {
             &self.config.match_params(),
             &self.rig.rectified,
         )?;
-        report.matches = matches.len();
+        let motion = if self.config.camera.compensate_offset {
+            self.right_motion((t_right_ns - t_left_ns) as f64 * 1e-9)
+        } else {
+            RightMotion::NONE
+        };
+        let (near, far) = (
+            self.config.matching.min_depth,
+            self.config.matching.max_depth,
+        );
+        let points: Vec<[f32; 3]> = matches
+            .iter()
+            .filter_map(|m| {
+                self.rig.rectified.triangulate_moving(
+                    f64::from(m.x),
+                    f64::from(m.y),
+                    m.disparity,
+                    &motion,
+                )
+            })
+            .filter(|p| p[2] >= near && p[2] <= far)
+            .map(|p| p.map(|v| v as f32))
+            .collect();
+        report.matches = points.len();
         timings.matching = ms(tt);
 
-        // Clean and voxelise, in the rectified left camera frame.
+        // Clean, in the rectified left camera frame (voxelised in the world frame, by the map).
         let tt = Instant::now();
-        let raw = PointCloud::new(
-            matches
-                .iter()
-                .map(|m| m.point.map(|v| v as f32))
-                .collect(),
-        );
+        let raw = PointCloud::new(points);
+        // Until the floor case is decided, the uncleaned points are kept for learning: on a
+        // textured floor the outlier filter, tuned to the floor's dense points, strips most of
+        // the few on the objects.
+        let uncleaned = if self.floor_case == FloorCase::Undecided {
+            raw.points.clone()
+        } else {
+            Vec::new()
+        };
         let cleaned = if raw.len() > self.config.map.outlier_mean_k {
             remove_outliers(
                 &raw,
@@ -437,12 +514,7 @@ impl Pipeline {
         } else {
             raw
         };
-        let cloud: Vec<[f32; 3]> = self
-            .engine
-            .voxelize(&cleaned.points, self.config.map.voxel)?
-            .iter()
-            .map(|v| v.centroid.map(|c| c as f32))
-            .collect();
+        let cloud = cleaned.points;
         report.cloud = cloud.len();
         timings.filter = ms(tt);
 
@@ -451,13 +523,36 @@ impl Pipeline {
         let guess = self.world_from_body() * self.rig.body_from_cam;
         let mut world_from_cam = guess;
         let map_pts = self.map.points();
-        report.icp = if cloud.len() < 20 {
-            IcpOutcome::NotRun {
-                reason: format!("{} points in the cloud", cloud.len()),
+        // The previous cloud and the map: the first keeps consecutive clouds consistent (as
+        // TCVF needs), the second keeps the trajectory from drifting.
+        let mut target = std::mem::take(&mut self.previous);
+        target.extend(map_pts);
+        // On a textured floor (cases 2 and 3, and as soon as its plane is found) the floor's
+        // points are left out of the alignment:
+        // a plane holds ICP in only one direction, and its dense points let the cloud slide
+        // along it. The objects fix the rest.
+        let mut source: Vec<[f32; 3]> = cloud.clone();
+        if let (Some(plane), false) = (self.floor_plane, self.floor_case == FloorCase::Uniform) {
+            let off = 2.0 * self.config.floor.threshold;
+            let above = |p: &[f32; 3]| plane_distance(&plane, p) > off;
+            let src: Vec<[f32; 3]> = cloud
+                .iter()
+                .filter(|p| above(&transform(&guess, p)))
+                .copied()
+                .collect();
+            let tgt: Vec<[f32; 3]> = target.iter().filter(|p| above(p)).copied().collect();
+            if src.len() >= MIN_CLOUD && tgt.len() >= MIN_CLOUD {
+                source = src;
+                target = tgt;
             }
-        } else if map_pts.len() < self.config.icp.min_map_points {
+        }
+        report.icp = if source.len() < MIN_CLOUD {
             IcpOutcome::NotRun {
-                reason: format!("map of {} points still filling", map_pts.len()),
+                reason: format!("{} points in the cloud", source.len()),
+            }
+        } else if target.len() < MIN_CLOUD {
+            IcpOutcome::NotRun {
+                reason: format!("{} points to align to", target.len()),
             }
         } else {
             let c = &self.config.icp;
@@ -470,20 +565,32 @@ impl Pipeline {
                     max_translation: c.max_translation,
                     max_rotation_deg: c.max_rotation_deg,
                 },
+                mode: if c.free_rotation {
+                    IcpMode::Rigid
+                } else {
+                    IcpMode::TranslationOnly
+                },
+                median_factor: (c.median_factor > 0.0).then_some(c.median_factor),
             };
-            let r = icp::align(&mut self.engine, &cloud, &map_pts, &guess, &params)?;
+            let r = icp::align(&mut self.engine, &source, &target, &guess, &params)?;
             match r.rejected {
                 Some(why) => IcpOutcome::Rejected {
                     reason: why.to_string(),
                 },
                 None => {
                     world_from_cam = r.transform;
-                    let body = world_from_cam * self.rig.body_from_cam.try_inverse().unwrap_or_else(Matrix4::identity);
+                    let body = world_from_cam
+                        * self
+                            .rig
+                            .body_from_cam
+                            .try_inverse()
+                            .unwrap_or_else(Matrix4::identity);
                     let p = Vector3::new(body[(0, 3)], body[(1, 3)], body[(2, 3)]);
                     self.ekf.update_position(&p, self.config.ekf.icp_noise);
                     IcpOutcome::Accepted {
                         fitness: r.fitness,
                         iterations: r.iterations,
+                        position: [p.x, p.y, p.z],
                     }
                 }
             }
@@ -499,13 +606,18 @@ impl Pipeline {
             .filter(|p| p.iter().all(|v| v.abs() <= zone))
             .collect();
         self.map.integrate(&mut self.engine, &world)?;
+        self.previous = world.clone();
         report.map_points = self.map.len();
         timings.map = ms(tt);
 
         // The floor, then the candidates.
         let tt = Instant::now();
         let map_cloud = PointCloud::new(self.map.points());
-        let on_floor = self.update_floor(&map_cloud, &l, &world_from_cam)?;
+        let uncleaned: Vec<[f32; 3]> = uncleaned
+            .iter()
+            .map(|p| transform(&world_from_cam, p))
+            .collect();
+        let on_floor = self.update_floor(&map_cloud, &world, &uncleaned, &l, &world_from_cam)?;
         timings.floor = ms(tt);
         let tt = Instant::now();
         self.candidates = self.find_candidates(&map_cloud, &on_floor, t, &world_from_cam)?;
@@ -514,10 +626,34 @@ impl Pipeline {
         report.pose = self.pose();
         report.floor.case = self.floor_case;
         report.floor.plane = self.floor_plane;
+        report.floor.object_rejection = self.floor_rejection;
         report.candidates = self.candidates.clone();
         timings.total = ms(t_all);
         report.timings = timings;
         Ok(report)
+    }
+
+    /// How the right camera moves in `dt` seconds at the current velocity and angular velocity
+    /// (the unsynchronised pair of Section 2.5), in the rectified left camera frame.
+    fn right_motion(&self, dt: f64) -> RightMotion {
+        let r_wb = *self.orientation.to_rotation_matrix().matrix();
+        let body_from_cam = &self.rig.body_from_cam;
+        let r_bc: Matrix3<f64> = body_from_cam.fixed_view::<3, 3>(0, 0).into_owned();
+        let r_cw = (r_wb * r_bc).transpose();
+        // The right camera's centre on the body, and its velocity in the world.
+        let right_body = body_from_cam
+            .transform_point(&nalgebra::Point3::new(
+                self.rig.rectified.baseline,
+                0.0,
+                0.0,
+            ))
+            .coords;
+        let v = self.ekf.velocity() + r_wb * self.gyro.cross(&right_body);
+        let omega_cam = r_bc.transpose() * self.gyro;
+        RightMotion {
+            rotation: *Rotation3::from_scaled_axis(omega_cam * dt).matrix(),
+            translation: r_cw * v * dt,
+        }
     }
 
     /// Rectified-camera pixel of world point `p`, or `None` behind the camera or outside.
@@ -530,7 +666,8 @@ impl Pipeline {
         let (z, x, y) = (f64::from(q[2]), f64::from(q[0]), f64::from(q[1]));
         let u = r.focal * x / z + r.cx_left;
         let v = r.focal * y / z + r.cy;
-        (u >= 0.0 && v >= 0.0 && u < f64::from(r.width) && v < f64::from(r.height)).then_some([u, v])
+        (u >= 0.0 && v >= 0.0 && u < f64::from(r.width) && v < f64::from(r.height))
+            .then_some([u, v])
     }
 
     /// Finds the floor plane and, once, decides the floor case; returns which map points are on
@@ -538,60 +675,152 @@ impl Pipeline {
     fn update_floor(
         &mut self,
         map: &PointCloud,
+        frame: &[[f32; 3]],
+        uncleaned: &[[f32; 3]],
         left_rect: &GrayImage,
         world_from_cam: &Matrix4<f64>,
     ) -> Result<Vec<bool>> {
-        let mut on_floor = vec![false; map.len()];
-        if map.len() < 50 {
-            return Ok(on_floor);
-        }
         let f = &self.config.floor;
-        let p = PlaneParams {
-            threshold: f.threshold,
-            iterations: f.iterations,
-            seed: 1,
-            expected_normal: Some([0.0, 0.0, 1.0]),
-            angle_tolerance_deg: f.gravity_tolerance_deg,
-        };
-        let Ok(plane) = ransac_plane(map, &p) else {
-            return Ok(on_floor);
-        };
-        let plane = plane.with_sign_of([0.0, 0.0, 1.0]);
-        self.floor_plane = Some((plane.normal, plane.d));
         let margin = self.config.candidates.floor_margin;
-        for (i, q) in map.points.iter().enumerate() {
-            on_floor[i] = plane.signed_distance(*q) <= margin;
-        }
-        if self.floor_case != FloorCase::Undecided {
-            return Ok(on_floor);
-        }
-        let fraction = plane.inliers.len() as f64 / map.len() as f64;
-        if fraction < f.textured_fraction {
-            self.floor_case = FloorCase::Uniform;
-            return Ok(on_floor);
-        }
-        // Learn the floor's look from where the map projects into this frame.
-        let cam_from_world = world_from_cam.try_inverse().unwrap_or_else(Matrix4::identity);
-        let (mut floor_px, mut object_px) = (Vec::new(), Vec::new());
-        for (i, q) in map.points.iter().enumerate() {
-            if let Some([u, v]) = self.project_rect(&cam_from_world, q) {
-                let feat = floor::features(left_rect, u as u32, v as u32);
-                if on_floor[i] {
-                    floor_px.push(feat);
-                } else if plane.signed_distance(*q) > 2.0 * margin {
-                    object_px.push(feat);
+        let mut on_floor = vec![false; map.len()];
+        if map.len() >= f.min_map_points {
+            let p = PlaneParams {
+                threshold: f.threshold,
+                iterations: f.iterations,
+                seed: 1,
+                expected_normal: Some([0.0, 0.0, 1.0]),
+                angle_tolerance_deg: f.gravity_tolerance_deg,
+            };
+            if let Ok(plane) = ransac_plane(map, &p) {
+                let plane = plane.with_sign_of([0.0, 0.0, 1.0]);
+                // The floor holds a good part of the map and has (almost) nothing below it;
+                // a plane through the tops of objects of one height has.
+                let fraction = plane.inliers.len() as f64 / map.len() as f64;
+                let below = map
+                    .points
+                    .iter()
+                    .filter(|q| plane.signed_distance(**q) < -2.0 * f.threshold)
+                    .count() as f64
+                    / map.len() as f64;
+                let is_floor = fraction >= f.textured_fraction && below <= f.max_below_fraction;
+                if is_floor {
+                    self.floor_plane = Some((plane.normal, plane.d));
+                }
+                if self.floor_case == FloorCase::Undecided {
+                    self.floor_case = if is_floor {
+                        self.learn_floor(
+                            frame,
+                            uncleaned,
+                            &map.points,
+                            &plane,
+                            left_rect,
+                            world_from_cam,
+                        )
+                    } else {
+                        FloorCase::Uniform
+                    };
                 }
             }
         }
-        match floor::FloorModel::learn(&floor_px, &object_px, f.components, f.min_object_rejection) {
-            floor::Learned::Model(m, _) => {
-                self.floor_model = Some(m);
-                self.floor_case = FloorCase::Learnable;
+        // Cases 2 and 3 remove the floor plane's points from the map before clustering; case 1
+        // processes the whole map.
+        if let (Some((n, d)), FloorCase::Learnable | FloorCase::Unlearnable) =
+            (self.floor_plane, self.floor_case)
+        {
+            for (i, q) in map.points.iter().enumerate() {
+                on_floor[i] = plane_distance(&(n, d), q) <= margin;
             }
-            floor::Learned::Unlearnable(_) => self.floor_case = FloorCase::Unlearnable,
-            floor::Learned::TooFewPixels => {}
         }
         Ok(on_floor)
+    }
+
+    /// Learns the floor's look (Fig. 4) from features on a small grid around where points
+    /// project into this frame's left image: this frame's cleaned points (`frame`, world frame)
+    /// on the floor plane, and the points well above it of the map (which TCVF filtered) and of
+    /// this frame before outlier removal (`uncleaned`) when grouped (a bad match stands alone).
+    /// `Learnable` when the model tells them apart, `Unlearnable` when not, `Undecided` while
+    /// too few pixels are seen.
+    fn learn_floor(
+        &mut self,
+        frame: &[[f32; 3]],
+        uncleaned: &[[f32; 3]],
+        map: &[[f32; 3]],
+        plane: &PlaneModel,
+        left_rect: &GrayImage,
+        world_from_cam: &Matrix4<f64>,
+    ) -> FloorCase {
+        let f = &self.config.floor;
+        let margin = self.config.candidates.floor_margin;
+        let Some(cam_from_world) = world_from_cam.try_inverse() else {
+            return FloorCase::Undecided;
+        };
+        let (w, h) = (left_rect.width() as f64, left_rect.height() as f64);
+        let (mut floor_px, mut object_px) = (Vec::new(), Vec::new());
+        let floor_points = frame
+            .iter()
+            .filter(|q| plane.signed_distance(**q).abs() <= f.threshold);
+        // Object points: the map's above the floor, and this frame's uncleaned ones above it that
+        // have at least three others within 2 cm (a bad match stands alone).
+        let high: Vec<&[f32; 3]> = uncleaned
+            .iter()
+            .filter(|q| plane.signed_distance(**q) > 2.0 * margin)
+            .collect();
+        let close = |a: &[f32; 3], b: &[f32; 3]| {
+            (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f32>() < 0.02 * 0.02
+        };
+        // Grouped, and seen in the previous frame too (a bad match does not repeat).
+        let previous = std::mem::take(&mut self.previous_high);
+        let grouped: Vec<&[f32; 3]> = high
+            .iter()
+            .filter(|a| high.iter().filter(|b| close(a, b)).count() > 3)
+            .filter(|a| previous.iter().any(|b| close(a, b)))
+            .copied()
+            .collect();
+        self.previous_high = high.iter().map(|p| **p).collect();
+        let map_objects = map
+            .iter()
+            .filter(|q| plane.signed_distance(**q) > 2.0 * margin);
+        // Floor pixels on a 5x5 grid 4 pixels apart around each floor point (the floor is
+        // everywhere, not only at its corners); object pixels closer, to stay on the object.
+        let wide: Vec<(f64, f64)> = (-2..=2)
+            .flat_map(|j| (-2..=2).map(move |i| (4.0 * f64::from(i), 4.0 * f64::from(j))))
+            .collect();
+        let near = [(0.0, 0.0), (-2.0, 0.0), (2.0, 0.0), (0.0, -2.0), (0.0, 2.0)];
+        let mut frame_px = Vec::new();
+        for (list, points, grid) in [
+            (&mut floor_px, floor_points.collect::<Vec<_>>(), &wide[..]),
+            (&mut object_px, map_objects.collect(), &near[..]),
+            (&mut frame_px, grouped, &near[..]),
+        ] {
+            for q in points {
+                let Some([u, v]) = self.project_rect(&cam_from_world, q) else {
+                    continue;
+                };
+                for &(dx, dy) in grid {
+                    let (x, y) = (u + dx, v + dy);
+                    if x >= 0.0 && y >= 0.0 && x < w && y < h {
+                        list.push(floor::features(left_rect, x as u32, y as u32));
+                    }
+                }
+            }
+        }
+        if self.object_samples.len() < MAX_OBJECT_SAMPLES {
+            self.object_samples.extend(frame_px);
+        }
+        object_px.extend_from_slice(&self.object_samples);
+        match floor::FloorModel::learn(&floor_px, &object_px, f.components, f.min_object_rejection)
+        {
+            floor::Learned::Model(m, r) => {
+                self.floor_rejection = Some(r);
+                self.floor_model = Some(m);
+                FloorCase::Learnable
+            }
+            floor::Learned::Unlearnable(r) => {
+                self.floor_rejection = Some(r);
+                FloorCase::Unlearnable
+            }
+            floor::Learned::TooFewPixels => FloorCase::Undecided,
+        }
     }
 
     fn find_candidates(
@@ -622,24 +851,34 @@ impl Pipeline {
         } else {
             Vec::new()
         };
-        let point_lists: Vec<Vec<[f32; 3]>> = clusters
+        let mut point_lists: Vec<Vec<[f32; 3]>> = clusters
             .iter()
             .map(|idx| idx.iter().map(|&i| above.points[i]).collect())
             .collect();
+        if c.merge_footprints {
+            point_lists = candidates::merge_footprints(point_lists, c.footprint_margin);
+            point_lists.retain(|p| p.len() <= c.max_points);
+        }
         let mut out = self.tracker.update(&point_lists, t, c.track_radius);
         // Hulls in the raw left image.
-        let raw_from_world = (world_from_cam * rigid(&self.rig.raw_from_rect.transpose(), &Vector3::zeros()))
-            .try_inverse()
-            .unwrap_or_else(Matrix4::identity);
-        let (w, h) = (f64::from(self.rig.left.width), f64::from(self.rig.left.height));
+        let raw_from_world = (world_from_cam
+            * rigid(&self.rig.raw_from_rect.transpose(), &Vector3::zeros()))
+        .try_inverse()
+        .unwrap_or_else(Matrix4::identity);
+        let (w, h) = (
+            f64::from(self.rig.left.width),
+            f64::from(self.rig.left.height),
+        );
         for (cand, pts) in out.iter_mut().zip(&point_lists) {
             let px: Vec<[f64; 2]> = pts
                 .iter()
                 .filter_map(|p| {
                     let q = transform(&raw_from_world, p);
-                    self.rig
-                        .left
-                        .project(&Vector3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2])))
+                    self.rig.left.project(&Vector3::new(
+                        f64::from(q[0]),
+                        f64::from(q[1]),
+                        f64::from(q[2]),
+                    ))
                 })
                 .filter(|[u, v]| *u >= 0.0 && *v >= 0.0 && *u < w && *v < h)
                 .collect();
