@@ -4,6 +4,8 @@
 mod commands;
 mod common;
 mod demo_data;
+mod overlay;
+mod plot;
 
 use std::process::ExitCode;
 
@@ -46,6 +48,19 @@ enum Command {
     /// Renders one of the paper's four test scenarios as a EuRoC-layout recording (stereo images,
     /// IMU, ground truth of the drone and the objects) and prints a summary.
     Simulate(simulate::SimulateArgs),
+    /// Replays a EuRoC-layout stereo + IMU recording through the whole loop of the paper's
+    /// Fig. 2 and writes OUT/objects.json (candidates with grasp data, world frame),
+    /// OUT/trajectory.txt (TUM), OUT/frames.jsonl (one report per pair), OUT/timings.csv,
+    /// OUT/map.ply and OUT/overlays/NNNNNN.png; prints a one-line summary.
+    Run(run::RunArgs),
+    /// Compares a run's outputs with the recording's ground truth: aligns the trajectory
+    /// (Umeyama, SE(3)), matches the candidates to the true objects the left camera saw, and
+    /// prints ATE RMSE, precision / recall / F-score and centroid and axis errors (the paper's
+    /// Table 3); writes OUT/eval.json and OUT/errors.png.
+    Eval(eval::EvalArgs),
+    /// The pipeline's configuration: `--default` prints the defaults (the paper's Appendix A)
+    /// with a comment per key; `--check FILE` validates a file.
+    Config(config::ConfigArgs),
     /// Runs corners, matching and triangulation on the built-in Middlebury "Motorcycle" pair and
     /// prints a summary with the accuracy against its ground truth.
     Demo(demo::DemoArgs),
@@ -62,6 +77,9 @@ fn main() -> ExitCode {
         Command::Cluster(a) => cluster::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Config(a) => config::run(a),
+        Command::Eval(a) => eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

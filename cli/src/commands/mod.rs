@@ -1,11 +1,14 @@
 //! One module per command: its arguments and its `run`.
 
 pub mod cluster;
+pub mod config;
 pub mod corners;
 pub mod demo;
+pub mod eval;
 pub mod icp;
 pub mod matching;
 pub mod outliers;
 pub mod plane;
+pub mod run;
 pub mod simulate;
 pub mod voxel;

@@ -1,0 +1,358 @@
+//! `aerograsp eval`: a run's outputs against the recording's ground truth.
+
+use std::path::{Path, PathBuf};
+
+use aerograsp::evaluation::{
+    align_trajectory, match_objects, transform_object, ObjectPoint, ObjectScores, Stamped,
+};
+use aerograsp::formats::euroc::{read_recording, GroundTruth};
+use aerograsp::formats::results::{read_objects, read_tum};
+use aerograsp::formats::write_atomic;
+use aerograsp::pipeline::Config;
+use aerograsp::{Error, Result};
+use clap::Args;
+use nalgebra::{Matrix4, Quaternion, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use crate::commands::run::load_config;
+use crate::common::emit;
+
+/// Arguments of `eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// The recording that was run, with its ground truth (`state_groundtruth_estimate0`,
+    /// `objects0`).
+    dataset: PathBuf,
+    /// The output folder of `aerograsp run`; eval.json and errors.png are written into it.
+    out: PathBuf,
+    /// A candidate matches a true object within this distance, metres.
+    #[arg(long, default_value_t = 0.05)]
+    radius: f64,
+    /// The configuration the run used (its depth range and image ROI decide which objects the
+    /// camera saw). Default: the defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+/// Mean and standard deviation.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Population standard deviation.
+    pub std: f64,
+}
+
+/// One matched object in `eval.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct MatchRecord {
+    /// The candidate's id.
+    pub candidate: u32,
+    /// The true object's id.
+    pub truth: u32,
+    /// Its name in the recording.
+    pub name: String,
+    /// Centroid error, metres.
+    pub centroid_error: f64,
+    /// Axis error, radians.
+    pub axis_error: f64,
+}
+
+/// What `eval` measures (and writes to `eval.json`).
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// RMSE of the positions after the SE(3) alignment, metres.
+    pub ate_rmse: f64,
+    /// Poses compared.
+    pub poses: usize,
+    /// Candidates in objects.json.
+    pub candidates: usize,
+    /// True objects the left camera saw.
+    pub visible_objects: usize,
+    /// True objects in the recording.
+    pub objects: usize,
+    /// Matched candidates.
+    pub matched: usize,
+    /// Matched / candidates.
+    pub precision: f64,
+    /// Matched / visible objects.
+    pub recall: f64,
+    /// Harmonic mean of precision and recall.
+    pub f_score: f64,
+    /// Centroid error of the matches, metres.
+    pub centroid_error: Option<MeanStd>,
+    /// Dominant-axis angle error of the matches, radians, sign ignored.
+    pub axis_error: Option<MeanStd>,
+    /// The matches.
+    pub matches: Vec<MatchRecord>,
+    /// The matching radius, metres.
+    pub radius: f64,
+    /// The SE(3) alignment, ground-truth world ← run's world, row-major.
+    pub alignment: [[f64; 4]; 4],
+}
+
+impl EvalReport {
+    /// The table `eval` prints.
+    pub fn table(&self) -> Vec<String> {
+        let ms = |m: Option<MeanStd>, unit: &str, scale: f64| match m {
+            Some(m) => format!("{:.4} ± {:.4} {unit}", m.mean * scale, m.std * scale),
+            None => "-".into(),
+        };
+        vec![
+            format!(
+                "trajectory ATE RMSE    {:.4} m over {} poses",
+                self.ate_rmse, self.poses
+            ),
+            format!(
+                "candidates             {} ({} matched within {} m)",
+                self.candidates, self.matched, self.radius
+            ),
+            format!(
+                "objects seen           {} of {}",
+                self.visible_objects, self.objects
+            ),
+            format!(
+                "precision / recall / F {:.3} / {:.3} / {:.3}",
+                self.precision, self.recall, self.f_score
+            ),
+            format!(
+                "centroid error         {}",
+                ms(self.centroid_error, "m", 1.0)
+            ),
+            format!("axis error             {}", ms(self.axis_error, "rad", 1.0)),
+        ]
+    }
+}
+
+fn mean_std(v: Option<(f64, f64)>) -> Option<MeanStd> {
+    v.map(|(mean, std)| MeanStd { mean, std })
+}
+
+/// The ground-truth body pose nearest in time to `t_ns`.
+fn truth_pose(gt: &[GroundTruth], t_ns: i64) -> Option<Matrix4<f64>> {
+    let i = gt.partition_point(|g| g.t_ns < t_ns);
+    let g = [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| gt.get(k))
+        .min_by_key(|g| (g.t_ns - t_ns).unsigned_abs())?;
+    let [w, x, y, z] = g.q_wxyz;
+    let mut m = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).to_homogeneous();
+    m.fixed_view_mut::<3, 1>(0, 3)
+        .copy_from(&Vector3::from(g.position));
+    Some(m)
+}
+
+fn parse_error(path: &Path, line: usize, what: &str) -> Error {
+    Error::parse(path, line, what.to_string())
+}
+
+/// Per frame of frames.jsonl: time (s), blurry, and the candidates (id, centroid, axis).
+type FrameCandidates = (f64, i64, bool, Vec<ObjectPoint>);
+
+fn read_frames(path: &Path) -> Result<Vec<FrameCandidates>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| Error::parse(path, i + 1, e.to_string()))?;
+        let num = |v: &serde_json::Value| v.as_f64().filter(|x| x.is_finite());
+        let vec3 = |v: &serde_json::Value| -> Option<[f64; 3]> {
+            let a = v.as_array()?;
+            match a.as_slice() {
+                [x, y, z] => Some([num(x)?, num(y)?, num(z)?]),
+                _ => None,
+            }
+        };
+        let t = num(&v["t"]).ok_or_else(|| parse_error(path, i + 1, "no time \"t\""))?;
+        let t_ns = v["t_ns"]
+            .as_i64()
+            .ok_or_else(|| parse_error(path, i + 1, "no \"t_ns\""))?;
+        let blurry = v["blur"]["blurry"]
+            .as_bool()
+            .ok_or_else(|| parse_error(path, i + 1, "no \"blur.blurry\""))?;
+        let cands = v["candidates"]
+            .as_array()
+            .ok_or_else(|| parse_error(path, i + 1, "no \"candidates\""))?
+            .iter()
+            .map(|c| {
+                Some(ObjectPoint {
+                    id: u32::try_from(c["id"].as_u64()?).ok()?,
+                    position: vec3(&c["centroid"])?,
+                    axis: vec3(&c["axis"])?,
+                })
+            })
+            .collect::<Option<Vec<_>>>()
+            .ok_or_else(|| parse_error(path, i + 1, "a candidate without id, centroid or axis"))?;
+        out.push((t, t_ns, blurry, cands));
+    }
+    Ok(out)
+}
+
+/// Evaluates the run in `out` against `dataset` and writes `eval.json` and `errors.png`.
+pub fn evaluate(dataset: &Path, out: &Path, radius: f64, config: &Config) -> Result<EvalReport> {
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(Error::param("radius", format!("{radius} is not > 0")));
+    }
+    let rec = read_recording(dataset)?;
+    if rec.ground_truth.is_empty() {
+        return Err(Error::param(
+            "dataset",
+            format!(
+                "{}: no mav0/state_groundtruth_estimate0/data.csv to compare with",
+                dataset.display()
+            ),
+        ));
+    }
+    let traj_path = out.join("trajectory.txt");
+    let trajectory = read_tum(&traj_path)?;
+    let objects = read_objects(&out.join("objects.json"))?;
+    let frames = read_frames(&out.join("frames.jsonl"))?;
+
+    let truth: Vec<Stamped> = rec
+        .ground_truth
+        .iter()
+        .map(|g| Stamped {
+            t: g.t_ns as f64 * 1e-9,
+            position: g.position,
+        })
+        .collect();
+    let estimate: Vec<Stamped> = trajectory
+        .iter()
+        .map(|p| Stamped {
+            t: p.t,
+            position: p.position,
+        })
+        .collect();
+    let alignment = align_trajectory(&estimate, &truth).ok_or_else(|| {
+        Error::param(
+            "trajectory",
+            format!(
+                "{}: fewer than three poses within the ground truth's time span, or all on one \
+                 line: cannot align",
+                traj_path.display()
+            ),
+        )
+    })?;
+
+    // The objects the left camera saw: centre in the ROI and the depth range in at least
+    // `history` sharp frames (TCVF needs as many).
+    let cam = &rec.cam0.sensor;
+    let roi = config.camera.roi;
+    let m = &config.matching;
+    let mut seen = vec![0usize; rec.objects.len()];
+    for (_, t_ns, blurry, _) in &frames {
+        if *blurry {
+            continue;
+        }
+        let Some(body) = truth_pose(&rec.ground_truth, *t_ns) else {
+            continue;
+        };
+        let Some(cam_from_world) = (body * cam.t_bs).try_inverse() else {
+            continue;
+        };
+        for (k, o) in rec.objects.iter().enumerate() {
+            let c = cam_from_world.transform_point(&Vector3::from(o.position).into());
+            if c.z < m.min_depth || c.z > m.max_depth {
+                continue;
+            }
+            if let Some([u, v]) = cam.project(&c.coords) {
+                if u >= f64::from(roi[0])
+                    && v >= f64::from(roi[1])
+                    && u < f64::from(roi[2])
+                    && v < f64::from(roi[3])
+                {
+                    seen[k] += 1;
+                }
+            }
+        }
+    }
+    let truths: Vec<ObjectPoint> = rec
+        .objects
+        .iter()
+        .zip(&seen)
+        .filter(|(_, &n)| n >= config.map.history)
+        .map(|(o, _)| ObjectPoint {
+            id: o.id,
+            position: o.position,
+            axis: o.dominant_axis,
+        })
+        .collect();
+    let t = &alignment.transform;
+    let cands: Vec<ObjectPoint> = objects
+        .iter()
+        .map(|o| {
+            transform_object(
+                t,
+                &ObjectPoint {
+                    id: o.id,
+                    position: o.centroid,
+                    axis: o.axis,
+                },
+            )
+        })
+        .collect();
+    let scores: ObjectScores = match_objects(&cands, &truths, radius);
+    let name = |id: u32| {
+        rec.objects
+            .iter()
+            .find(|o| o.id == id)
+            .map(|o| o.name.clone())
+            .unwrap_or_default()
+    };
+    let report = EvalReport {
+        ate_rmse: alignment.ate_rmse,
+        poses: alignment.poses,
+        candidates: scores.candidates,
+        visible_objects: truths.len(),
+        objects: rec.objects.len(),
+        matched: scores.matches.len(),
+        precision: scores.precision(),
+        recall: scores.recall(),
+        f_score: scores.f_score(),
+        centroid_error: mean_std(scores.centroid_error()),
+        axis_error: mean_std(scores.axis_error()),
+        matches: scores
+            .matches
+            .iter()
+            .map(|m| MatchRecord {
+                candidate: m.candidate,
+                truth: m.truth,
+                name: name(m.truth),
+                centroid_error: m.centroid_error,
+                axis_error: m.axis_error,
+            })
+            .collect(),
+        radius,
+        alignment: [0, 1, 2, 3].map(|r| [0, 1, 2, 3].map(|c| alignment.transform[(r, c)])),
+    };
+    let mut json = serde_json::to_string_pretty(&report)
+        .map_err(|e| Error::param("eval.json", format!("cannot encode: {e}")))?;
+    json.push('\n');
+    write_atomic(&out.join("eval.json"), json.as_bytes())?;
+
+    // Errors over time per true object (the paper's Fig. 14).
+    let mut series: Vec<crate::plot::ErrorSeries> =
+        truths.iter().map(|g| (g.id, Vec::new())).collect();
+    for (time, _, _, frame_cands) in &frames {
+        let moved: Vec<ObjectPoint> = frame_cands.iter().map(|c| transform_object(t, c)).collect();
+        for m in match_objects(&moved, &truths, radius).matches {
+            if let Some((_, s)) = series.iter_mut().find(|(id, _)| *id == m.truth) {
+                s.push((*time, m.centroid_error, m.axis_error));
+            }
+        }
+    }
+    series.retain(|(_, s)| !s.is_empty());
+    crate::plot::errors_png(&out.join("errors.png"), &series, radius)?;
+    Ok(report)
+}
+
+/// Evaluates and prints the table.
+pub fn run(a: EvalArgs) -> Result<()> {
+    let config = load_config(a.config.as_deref())?;
+    let r = evaluate(&a.dataset, &a.out, a.radius, &config)?;
+    emit(r.table().into_iter())
+}

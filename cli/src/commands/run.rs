@@ -1,0 +1,301 @@
+//! `aerograsp run`: replays a EuRoC-layout recording through the pipeline.
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use aerograsp::formats::cloud::write_cloud;
+use aerograsp::formats::euroc::{pair_frames, read_recording, Recording};
+use aerograsp::formats::results::{write_objects, write_tum, ObjectRecord, TumPose};
+use aerograsp::geometry::{PointCloud, StereoCalibration};
+use aerograsp::pipeline::{Config, FrameReport, IcpOutcome, ImuSample, Pipeline};
+use aerograsp::{Engine, Error, Result};
+use clap::Args;
+use nalgebra::{Matrix3, Vector3};
+
+use crate::common::{emit, BackendArg};
+use crate::overlay;
+
+/// Arguments of `run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// The recording: the folder that holds `mav0/` (EuRoC layout, ours or a real one).
+    dataset: PathBuf,
+    /// Output folder (created): objects.json, trajectory.txt, frames.jsonl, timings.csv,
+    /// map.ply and overlays/.
+    #[arg(long)]
+    out: PathBuf,
+    /// Pipeline configuration (TOML; see `aerograsp config --default`). Default: the paper's.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Process only the first N stereo pairs.
+    #[arg(long)]
+    frames: Option<usize>,
+    #[command(flatten)]
+    backend: BackendArg,
+}
+
+/// Reads a configuration file, or the defaults.
+pub fn load_config(path: Option<&Path>) -> Result<Config> {
+    match path {
+        None => Ok(Config::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+            Config::from_toml(&text)
+                .map_err(|e| Error::param("config", format!("{}: {e}", p.display())))
+        }
+    }
+}
+
+/// What a replay did.
+#[derive(Debug)]
+pub struct RunSummary {
+    /// Stereo pairs processed.
+    pub frames: usize,
+    /// Pairs found blurry.
+    pub blurry: usize,
+    /// Pairs whose ICP alignment was accepted.
+    pub accepted: usize,
+    /// Pairs whose ICP alignment was rejected.
+    pub rejected: usize,
+    /// Final candidates.
+    pub objects: usize,
+    /// Map points at the end.
+    pub map_points: usize,
+    /// Seconds spent in the pipeline (not reading images nor writing outputs).
+    pub pipeline_seconds: f64,
+    /// The engine's description.
+    pub backend: String,
+}
+
+impl RunSummary {
+    /// Pipeline frames per second.
+    pub fn fps(&self) -> f64 {
+        self.frames as f64 / self.pipeline_seconds.max(1e-9)
+    }
+
+    /// The one-line summary `run` prints.
+    pub fn line(&self) -> String {
+        format!(
+            "frames {} (blurry {}, icp accepted {}, rejected {}), objects {}, map {} points, \
+             {:.1} frames/s on {}",
+            self.frames,
+            self.blurry,
+            self.accepted,
+            self.rejected,
+            self.objects,
+            self.map_points,
+            self.fps(),
+            self.backend
+        )
+    }
+}
+
+/// The IMU samples of `rec` in the body frame, each with the IMU's attitude nearest in time
+/// (within 10 ms) when the recording has `orientation.csv`.
+fn imu_samples(rec: &Recording) -> Result<Vec<ImuSample>> {
+    let Some((info, samples)) = &rec.imu else {
+        return Err(Error::param(
+            "dataset",
+            format!(
+                "{}: no mav0/imu0/data.csv; the pipeline needs the IMU",
+                rec.root.display()
+            ),
+        ));
+    };
+    let r_bs: Matrix3<f64> = info.t_bs.fixed_view::<3, 3>(0, 0).into_owned();
+    let ori = &rec.orientation;
+    let mut j = 0;
+    let mut out = Vec::with_capacity(samples.len());
+    for s in samples {
+        while j + 1 < ori.len() && ori[j + 1].t_ns <= s.t_ns {
+            j += 1;
+        }
+        let near = [j, j + 1]
+            .into_iter()
+            .filter_map(|k| ori.get(k))
+            .min_by_key(|o| (o.t_ns - s.t_ns).unsigned_abs())
+            .filter(|o| (o.t_ns - s.t_ns).unsigned_abs() <= 10_000_000);
+        let body = |v: [f64; 3]| {
+            let b = r_bs * Vector3::from(v);
+            [b.x, b.y, b.z]
+        };
+        out.push(ImuSample {
+            t_ns: s.t_ns,
+            gyro: body(s.gyro),
+            accel: body(s.accel),
+            orientation: near.map(|o| o.q_wxyz),
+        });
+    }
+    Ok(out)
+}
+
+/// A report as `frames.jsonl` holds it: everything but the timings (which go to
+/// `timings.csv`), so that equal inputs give byte-identical files on every backend.
+fn report_line(r: &FrameReport) -> Result<String> {
+    let mut v = serde_json::to_value(r)
+        .map_err(|e| Error::param("frames.jsonl", format!("cannot encode: {e}")))?;
+    if let Some(m) = v.as_object_mut() {
+        m.remove("timings");
+    }
+    Ok(v.to_string())
+}
+
+const TIMINGS_HEADER: &str =
+    "frame,blur,rectify,floor_mask,corners,matching,filter,icp,map,floor,candidates,total";
+
+fn timings_line(r: &FrameReport) -> String {
+    let t = &r.timings;
+    format!(
+        "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+        r.frame,
+        t.blur,
+        t.rectify,
+        t.floor_mask,
+        t.corners,
+        t.matching,
+        t.filter,
+        t.icp,
+        t.map,
+        t.floor,
+        t.candidates,
+        t.total
+    )
+}
+
+fn tum(r: &FrameReport) -> TumPose {
+    let [w, x, y, z] = r.pose.orientation;
+    TumPose {
+        t: r.t_ns as f64 * 1e-9,
+        position: r.pose.position,
+        q_xyzw: [x, y, z, w],
+    }
+}
+
+/// Replays `dataset` through a pipeline on `engine` and writes the outputs into `out`.
+pub fn replay(
+    dataset: &Path,
+    out: &Path,
+    config: Config,
+    engine: Engine,
+    max_frames: Option<usize>,
+    progress: bool,
+) -> Result<RunSummary> {
+    let rec = read_recording(dataset)?;
+    let imu = imu_samples(&rec)?;
+    let calibration = StereoCalibration {
+        left: rec.cam0.sensor.clone(),
+        right: rec.cam1.sensor.clone(),
+    };
+    let mut pairs = pair_frames(&rec.cam0.frames, &rec.cam1.frames);
+    if let Some(n) = max_frames {
+        pairs.truncate(n);
+    }
+    let overlay_every = config.output.overlay_every;
+    let mut pipeline = Pipeline::with_engine(config, engine, &calibration)?;
+    let backend = pipeline.backend_description();
+
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let overlays = out.join("overlays");
+    if overlay_every > 0 {
+        std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
+    }
+    let frames_path = out.join("frames.jsonl");
+    let timings_path = out.join("timings.csv");
+    let create = |p: &Path| {
+        std::fs::File::create(p)
+            .map(std::io::BufWriter::new)
+            .map_err(|e| Error::io(p, e))
+    };
+    let mut frames_file = create(&frames_path)?;
+    let mut timings_file = create(&timings_path)?;
+    writeln!(timings_file, "{TIMINGS_HEADER}").map_err(|e| Error::io(&timings_path, e))?;
+
+    let bar = if progress {
+        indicatif::ProgressBar::new(pairs.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut summary = RunSummary {
+        frames: 0,
+        blurry: 0,
+        accepted: 0,
+        rejected: 0,
+        objects: 0,
+        map_points: 0,
+        pipeline_seconds: 0.0,
+        backend,
+    };
+    let mut trajectory = Vec::with_capacity(pairs.len());
+    let mut next_imu = 0;
+    for pair in &pairs {
+        let t_left = rec.cam0.frames[pair.left].t_ns;
+        let t_right = rec.cam1.frames[pair.right].t_ns;
+        let left = rec.load_frame(0, pair.left)?;
+        let right = rec.load_frame(1, pair.right)?;
+        let start = Instant::now();
+        while next_imu < imu.len() && imu[next_imu].t_ns <= t_left {
+            pipeline.push_imu(imu[next_imu])?;
+            next_imu += 1;
+        }
+        let report = pipeline.push_stereo(&left, &right, t_left, t_right)?;
+        summary.pipeline_seconds += start.elapsed().as_secs_f64();
+        summary.frames += 1;
+        summary.blurry += usize::from(report.blur.blurry);
+        match report.icp {
+            IcpOutcome::Accepted { .. } => summary.accepted += 1,
+            IcpOutcome::Rejected { .. } => summary.rejected += 1,
+            IcpOutcome::NotRun { .. } => {}
+        }
+        writeln!(frames_file, "{}", report_line(&report)?)
+            .map_err(|e| Error::io(&frames_path, e))?;
+        writeln!(timings_file, "{}", timings_line(&report))
+            .map_err(|e| Error::io(&timings_path, e))?;
+        trajectory.push(tum(&report));
+        if overlay_every > 0 && report.frame % overlay_every == 0 {
+            let img = overlay::draw(&left, &report, &calibration.left);
+            let path = overlays.join(format!("{:06}.png", report.frame));
+            img.save(&path)
+                .map_err(|e| Error::io(&path, std::io::Error::other(e.to_string())))?;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    frames_file
+        .flush()
+        .map_err(|e| Error::io(&frames_path, e))?;
+    timings_file
+        .flush()
+        .map_err(|e| Error::io(&timings_path, e))?;
+
+    let objects: Vec<ObjectRecord> = pipeline
+        .candidates()
+        .iter()
+        .map(|c| ObjectRecord {
+            id: c.id,
+            centroid: c.centroid,
+            axis: c.axis,
+            eigenvalues: c.eigenvalues,
+            covariance: c.covariance,
+            points: c.points,
+            first_seen: c.first_seen,
+            last_seen: c.last_seen,
+        })
+        .collect();
+    summary.objects = objects.len();
+    write_objects(&out.join("objects.json"), &objects)?;
+    write_tum(&out.join("trajectory.txt"), &trajectory)?;
+    let map = PointCloud::new(pipeline.map_points());
+    summary.map_points = map.len();
+    write_cloud(&map, &out.join("map.ply"))?;
+    Ok(summary)
+}
+
+/// Runs the recording and prints the summary.
+pub fn run(a: RunArgs) -> Result<()> {
+    let config = load_config(a.config.as_deref())?;
+    let engine = a.backend.engine()?;
+    let progress = std::io::stderr().is_terminal();
+    let s = replay(&a.dataset, &a.out, config, engine, a.frames, progress)?;
+    emit(std::iter::once(s.line()))
+}

@@ -1,0 +1,108 @@
+//! `errors.png` of `aerograsp eval`: each object's centroid and axis errors over time (the
+//! paper's Fig. 14), drawn with plotters. Labels use a system TrueType font (DejaVu or Liberation)
+//! when one is installed; without one the curves and grid are drawn unlabelled.
+
+use std::path::Path;
+
+use aerograsp::{Error, Result};
+use plotters::prelude::*;
+use plotters::style::{register_font, FontStyle};
+
+const FONTS: [&str; 4] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/liberation/LiberationSans-Regular.ttf",
+];
+
+/// Registers the first system font found as "sans-serif"; false when there is none.
+fn font() -> bool {
+    FONTS.iter().any(|p| {
+        std::fs::read(p)
+            .ok()
+            .map(|bytes| {
+                register_font(
+                    "sans-serif",
+                    FontStyle::Normal,
+                    Box::leak(bytes.into_boxed_slice()),
+                )
+                .is_ok()
+            })
+            .unwrap_or(false)
+    })
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::io(path, std::io::Error::other(e.to_string()))
+}
+
+/// One true object's errors over time: its id, and per matched frame (time s, centroid error
+/// m, axis error rad).
+pub type ErrorSeries = (u32, Vec<(f64, f64, f64)>);
+
+/// Draws `series` into `path`.
+pub fn errors_png(path: &Path, series: &[ErrorSeries], radius: f64) -> Result<()> {
+    let labels = font();
+    let t_max = series
+        .iter()
+        .flat_map(|(_, s)| s.iter().map(|p| p.0))
+        .fold(1.0_f64, f64::max);
+    let a_max = series
+        .iter()
+        .flat_map(|(_, s)| s.iter().map(|p| p.2))
+        .fold(0.1_f64, f64::max)
+        .min(std::f64::consts::FRAC_PI_2);
+    {
+        let root = BitMapBackend::new(path, (900, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let panels = root.split_evenly((2, 1));
+        for (k, panel) in panels.iter().enumerate() {
+            let (y_max, caption) = if k == 0 {
+                (radius, "centroid error [m]")
+            } else {
+                (a_max, "dominant-axis error [rad]")
+            };
+            let mut b = ChartBuilder::on(panel);
+            b.margin(10);
+            if labels {
+                b.caption(caption, ("sans-serif", 18))
+                    .x_label_area_size(30)
+                    .y_label_area_size(55);
+            }
+            let mut chart = b
+                .build_cartesian_2d(0.0..t_max, 0.0..y_max)
+                .map_err(|e| err(path, e))?;
+            let mut mesh = chart.configure_mesh();
+            if labels {
+                mesh.x_desc("time [s]");
+            } else {
+                mesh.disable_x_axis().disable_y_axis();
+            }
+            mesh.draw().map_err(|e| err(path, e))?;
+            for (i, (id, s)) in series.iter().enumerate() {
+                let colour = Palette99::pick(i).to_rgba();
+                let pts = s
+                    .iter()
+                    .map(|p| (p.0, if k == 0 { p.1 } else { p.2.min(y_max) }));
+                let drawn = chart
+                    .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+                    .map_err(|e| err(path, e))?;
+                if labels {
+                    drawn
+                        .label(format!("object {id}"))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour));
+                }
+            }
+            if labels && !series.is_empty() {
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(|e| err(path, e))?;
+            }
+        }
+        root.present().map_err(|e| err(path, e))?;
+    }
+    Ok(())
+}
