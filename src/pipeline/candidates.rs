@@ -12,9 +12,10 @@ pub struct Candidate {
     pub id: u32,
     /// Map points in the cluster.
     pub points: usize,
-    /// Mean of the points, eq. (5), world frame, metres.
+    /// Centroid, eq. (5), world frame, metres: of the solid the points bound on the floor
+    /// ([`prism_data`]) or of the points themselves (config `candidates.shape`).
     pub centroid: [f64; 3],
-    /// Sample covariance of the points, eq. (6), m².
+    /// Covariance, eq. (6), m², of the same.
     pub covariance: [[f64; 3]; 3],
     /// Eigenvalues of the covariance, eq. (7), largest first, m².
     pub eigenvalues: [f64; 3],
@@ -59,6 +60,14 @@ pub fn grasp_data(points: &[[f32; 3]]) -> Option<GraspData> {
         cov += d * d.transpose();
     }
     cov /= (n - 1) as f64;
+    let m = |r: usize| [cov[(r, 0)], cov[(r, 1)], cov[(r, 2)]];
+    Some(from_moments([c.x, c.y, c.z], [m(0), m(1), m(2)]))
+}
+
+/// The grasp data of a centroid and covariance: eigenvalues descending, eigenvectors
+/// canonical.
+fn from_moments(centroid: [f64; 3], covariance: [[f64; 3]; 3]) -> GraspData {
+    let cov = Matrix3::from_fn(|r, c| covariance[r][c]);
     let eig = SymmetricEigen::new(cov);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
@@ -67,13 +76,96 @@ pub fn grasp_data(points: &[[f32; 3]]) -> Option<GraspData> {
         let e = eig.eigenvectors.column(i);
         canonical([e[0], e[1], e[2]])
     });
-    let m = |r: usize| [cov[(r, 0)], cov[(r, 1)], cov[(r, 2)]];
-    Some(GraspData {
-        centroid: [c.x, c.y, c.z],
-        covariance: [m(0), m(1), m(2)],
+    GraspData {
+        centroid,
+        covariance,
         eigenvalues: values,
         eigenvectors: vectors,
-    })
+    }
+}
+
+/// The grasp data of the solid a cluster bounds on its support plane `(n, d)` (points `p` with
+/// `n · p + d = 0`, `n` pointing up): the prism whose base is the convex hull of the points
+/// projected onto the plane and whose height is the highest point's. Eqs. (5)–(7) applied to
+/// the solid (uniform density) rather than to the points, which lie only on the surfaces the
+/// cameras saw (mostly the top): their mean sits high and towards the camera, and the top of a
+/// can or a standing box is flat, so its points' dominant axis lies in the plane. `None` when
+/// the cluster has fewer than three points, no extent on the plane, or nothing above it.
+pub fn prism_data(points: &[[f32; 3]], plane: &([f64; 3], f64)) -> Option<GraspData> {
+    let n = Vector3::from(plane.0);
+    let norm = n.norm();
+    if points.len() < 3 || norm.is_nan() || norm <= 0.0 {
+        return None;
+    }
+    let n = n / norm;
+    let d = plane.1 / norm;
+    let e = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = n.cross(&e).normalize();
+    let v = n.cross(&u);
+    let origin = -d * n;
+    let v3 = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+    let mut top = f64::NEG_INFINITY;
+    let flat: Vec<[f64; 2]> = points
+        .iter()
+        .map(|p| {
+            let q = v3(p) - origin;
+            top = top.max(q.dot(&n));
+            [q.dot(&u), q.dot(&v)]
+        })
+        .collect();
+    if top.is_nan() || top <= 0.0 {
+        return None;
+    }
+    let hull = convex_hull(&flat);
+    if hull.len() < 3 {
+        return None;
+    }
+    // Area moments of the hull (shoelace sums), about its first vertex for precision.
+    let [x0, y0] = hull[0];
+    let (mut a2, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for i in 0..hull.len() {
+        let (xa, ya) = (hull[i][0] - x0, hull[i][1] - y0);
+        let j = (i + 1) % hull.len();
+        let (xb, yb) = (hull[j][0] - x0, hull[j][1] - y0);
+        let c = xa * yb - xb * ya;
+        a2 += c;
+        sx += (xa + xb) * c;
+        sy += (ya + yb) * c;
+        sxx += (xa * xa + xa * xb + xb * xb) * c;
+        syy += (ya * ya + ya * yb + yb * yb) * c;
+        sxy += (xa * yb + 2.0 * xa * ya + 2.0 * xb * yb + xb * ya) * c;
+    }
+    let area = a2 / 2.0;
+    if area.is_nan() || area <= 1e-12 {
+        return None;
+    }
+    let (cx, cy) = (sx / (6.0 * area), sy / (6.0 * area));
+    let var_x = sxx / (12.0 * area) - cx * cx;
+    let var_y = syy / (12.0 * area) - cy * cy;
+    let cov_xy = sxy / (24.0 * area) - cx * cy;
+    let centroid = origin + (cx + x0) * u + (cy + y0) * v + 0.5 * top * n;
+    let r = Matrix3::from_columns(&[u, v, n]);
+    let local = Matrix3::new(
+        var_x,
+        cov_xy,
+        0.0,
+        cov_xy,
+        var_y,
+        0.0,
+        0.0,
+        0.0,
+        top * top / 12.0,
+    );
+    let cov = r * local * r.transpose();
+    let m = |row: usize| [cov[(row, 0)], cov[(row, 1)], cov[(row, 2)]];
+    Some(from_moments(
+        [centroid.x, centroid.y, centroid.z],
+        [m(0), m(1), m(2)],
+    ))
 }
 
 /// `v` with the sign that makes its largest component (by magnitude) positive.
@@ -191,8 +283,15 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    /// The candidates of this frame from its clusters (lists of map points), at time `t`.
-    pub fn update(&mut self, clusters: &[Vec<[f32; 3]>], t: f64, radius: f64) -> Vec<Candidate> {
+    /// The candidates of this frame from its clusters (lists of map points), at time `t`, with
+    /// the grasp data that `grasp` gives each cluster (one it gives none is dropped).
+    pub fn update(
+        &mut self,
+        clusters: &[Vec<[f32; 3]>],
+        t: f64,
+        radius: f64,
+        grasp: impl Fn(&[[f32; 3]]) -> Option<GraspData>,
+    ) -> Vec<Candidate> {
         let mut fresh: Vec<Candidate> = clusters
             .iter()
             .filter_map(|pts| {
@@ -201,7 +300,7 @@ impl Tracker {
                     covariance,
                     eigenvalues,
                     eigenvectors,
-                } = grasp_data(pts)?;
+                } = grasp(pts)?;
                 Some(Candidate {
                     id: u32::MAX,
                     points: pts.len(),
@@ -252,6 +351,77 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Points only on the top face and one side of a 0.2 x 0.1 x 0.05 box standing on the
+    /// floor z = 0.3, centred at (1, 2): the prism is the box itself, so the centroid is its
+    /// centre and the covariance that of a uniform box, (a^2, b^2, h^2) / 12; the points' own
+    /// mean sits on the top and their covariance says nothing of the height.
+    #[test]
+    fn the_prism_of_a_box_seen_from_above_is_the_box() {
+        let (a, b, h, floor) = (0.2f32, 0.1f32, 0.05f32, 0.3f32);
+        let mut pts = Vec::new();
+        for i in 0..=20 {
+            for j in 0..=10 {
+                let (x, y) = (i as f32 / 20.0 - 0.5, j as f32 / 10.0 - 0.5);
+                pts.push([1.0 + a * x, 2.0 + b * y, floor + h]);
+            }
+            // The side y = -b/2, down to the floor.
+            for k in 0..5 {
+                pts.push([
+                    1.0 + a * (i as f32 / 20.0 - 0.5),
+                    2.0 - b / 2.0,
+                    floor + h * k as f32 / 5.0,
+                ]);
+            }
+        }
+        let g = prism_data(&pts, &([0.0, 0.0, 1.0], -f64::from(floor))).unwrap();
+        let want = [1.0, 2.0, f64::from(floor + h / 2.0)];
+        for k in 0..3 {
+            assert!((g.centroid[k] - want[k]).abs() < 1e-6, "{:?}", g.centroid);
+        }
+        let var = [a, b, h].map(|s| f64::from(s * s) / 12.0);
+        for r in 0..3 {
+            for c in 0..3 {
+                let w = if r == c { var[r] } else { 0.0 };
+                assert!((g.covariance[r][c] - w).abs() < 1e-8, "{:?}", g.covariance);
+            }
+        }
+        assert_eq!(g.eigenvectors[0].map(|v| v.round()), [1.0, 0.0, 0.0]);
+        // The points' own data: the mean near the top, the height nearly invisible.
+        let p = grasp_data(&pts).unwrap();
+        assert!(
+            p.centroid[2] > f64::from(floor + 0.8 * h),
+            "{:?}",
+            p.centroid
+        );
+        // A can (diameter 0.066, height 0.122) seen as its rim: the prism's dominant axis is
+        // vertical, the rim's lies in the floor.
+        let rim: Vec<[f32; 3]> = (0..36)
+            .map(|i| {
+                let t = i as f32 * std::f32::consts::PI / 18.0;
+                [0.033 * t.cos(), 0.033 * t.sin(), 0.122]
+            })
+            .collect();
+        let can = prism_data(&rim, &([0.0, 0.0, 1.0], 0.0)).unwrap();
+        assert_eq!(can.eigenvectors[0].map(|v| v.round()), [0.0, 0.0, 1.0]);
+        assert!((can.centroid[2] - 0.061).abs() < 1e-6);
+        assert!(grasp_data(&rim).unwrap().eigenvectors[0][2].abs() < 0.1);
+        // A tilted floor: the same box on the plane x = 0 (normal +x) has its height along x.
+        let turned: Vec<[f32; 3]> = pts.iter().map(|p| [p[2], p[1], -p[0]]).collect();
+        let t = prism_data(&turned, &([1.0, 0.0, 0.0], -f64::from(floor))).unwrap();
+        assert!((t.centroid[0] - want[2]).abs() < 1e-6, "{:?}", t.centroid);
+        assert!(
+            (t.covariance[0][0] - var[2]).abs() < 1e-8,
+            "{:?}",
+            t.covariance
+        );
+        // Nothing above the plane, too few points, or no footprint: none.
+        assert!(prism_data(&pts, &([0.0, 0.0, 1.0], -1.0)).is_none());
+        assert!(prism_data(&pts[..2], &([0.0, 0.0, 1.0], 0.0)).is_none());
+        let line: Vec<[f32; 3]> = (0..5).map(|i| [i as f32, 0.0, 1.0]).collect();
+        assert!(prism_data(&line, &([0.0, 0.0, 1.0], 0.0)).is_none());
+        assert!(prism_data(&pts, &([0.0, 0.0, 0.0], 0.0)).is_none());
+    }
 
     #[test]
     fn grasp_data_of_a_rod_is_its_axis() {
@@ -328,10 +498,15 @@ mod tests {
             (0..20).map(|i| [x + i as f32 * 0.001, 0.0, 0.0]).collect()
         };
         let mut t = Tracker::default();
-        let a = t.update(&[cluster(0.0), cluster(1.0)], 0.0, 0.05);
+        let a = t.update(&[cluster(0.0), cluster(1.0)], 0.0, 0.05, grasp_data);
         assert_eq!(a.iter().map(|c| c.id).collect::<Vec<_>>(), [0, 1]);
         // Moved by 2 cm: same ids; a new one far away gets id 2.
-        let b = t.update(&[cluster(1.02), cluster(0.02), cluster(3.0)], 1.0, 0.05);
+        let b = t.update(
+            &[cluster(1.02), cluster(0.02), cluster(3.0)],
+            1.0,
+            0.05,
+            grasp_data,
+        );
         assert_eq!(
             b.iter().map(|c| (c.id, c.first_seen)).collect::<Vec<_>>(),
             [(0, 0.0), (1, 0.0), (2, 1.0)]

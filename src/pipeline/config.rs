@@ -55,13 +55,14 @@ pub struct CornersConfig {
 impl Default for CornersConfig {
     /// [`CornerParams::default`] with a lower quality and a shorter distance: the small,
     /// sparsely textured objects of an inspection flight give few corners, and TCVF keeps only
-    /// those seen in every cloud of its history (measured on the simulated laboratory: 868 map
-    /// points instead of 437, candidate recall 0.75 instead of 0.31).
+    /// those seen in every cloud of its history (measured on the simulated laboratory, 15 s:
+    /// quality 0.01 and distance 5 gave 437 map points and recall 0.31; 0.001 and 3, 868 and
+    /// 0.75; 0.0003 with a history of 2, 2705 and 1.0).
     fn default() -> Self {
         let c = CornerParams::default();
         Self {
             max_corners: c.max_corners,
-            quality: 0.001,
+            quality: 0.0003,
             min_distance: 3.0,
             block_size: c.block_size,
         }
@@ -123,7 +124,9 @@ pub struct MapConfig {
     pub outlier_mean_k: usize,
     /// Standard-deviation multiplier of the outlier removal (Appendix A: 0.05–0.1).
     pub outlier_std_dev: f64,
-    /// TCVF history size (Appendix A: 2–4; the paper's experiments: 3).
+    /// TCVF history size (Appendix A: 2–4; the paper's experiments: 3). Default 2: with 3 the
+    /// sparse object points of the simulated laboratory left a third of the objects below the
+    /// cluster size (recall 0.88 against 1.0 at 2, same precision).
     pub history: usize,
     /// The work zone: points farther than this from the first body position (horizontally) or
     /// more than this below or above it are dropped, metres.
@@ -136,7 +139,7 @@ impl Default for MapConfig {
             voxel: 0.01,
             outlier_mean_k: 20,
             outlier_std_dev: 0.1,
-            history: 3,
+            history: 2,
             work_zone: 3.0,
         }
     }
@@ -272,18 +275,34 @@ pub struct CandidatesConfig {
     pub merge_footprints: bool,
     /// How far apart two footprints may be and still merge, metres.
     pub footprint_margin: f64,
+    /// What the grasp data (eqs. 5–7) are computed on.
+    pub shape: Shape,
+}
+
+/// What a candidate's grasp data are computed on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Shape {
+    /// The solid the points bound on the floor: their footprint's convex hull raised to the
+    /// highest point ([`crate::pipeline::candidates::prism_data`]). Measured on the simulated
+    /// laboratory: centroid and axis errors well below the points' (see the README).
+    #[default]
+    Prism,
+    /// The cluster's points, as the paper's eqs. (5)–(7) literally read.
+    Points,
 }
 
 impl Default for CandidatesConfig {
     fn default() -> Self {
         Self {
             tolerance: 0.035,
-            min_points: 15,
+            min_points: 10,
             max_points: 5000,
             floor_margin: 0.012,
             track_radius: 0.05,
             merge_footprints: true,
             footprint_margin: 0.02,
+            shape: Shape::Prism,
         }
     }
 }
@@ -340,7 +359,7 @@ compensate_offset = true       # undo the rig's motion between the left and righ
 
 [corners]
 max_corners = 2000             # strongest corners kept
-quality = 0.001                # minimal score as a fraction of the best
+quality = 0.0003               # minimal score as a fraction of the best
 min_distance = 3.0             # minimal distance between corners, pixels
 block_size = 5                 # gradient window, pixels
 
@@ -359,7 +378,7 @@ max_depth = 2.0                # metres (Appendix A: ~2)
 voxel = 0.01                   # voxel side, metres (Appendix A: 0.005-0.03; the paper's flights: 0.005)
 outlier_mean_k = 20            # outlier removal neighbours (Appendix A: 10-20)
 outlier_std_dev = 0.1          # outlier removal std-dev multiplier (Appendix A: 0.05-0.1)
-history = 3                    # TCVF history size (Appendix A: 2-4)
+history = 2                    # TCVF history size (Appendix A: 2-4)
 work_zone = 3.0                # half-extent of the mapped zone around the start, metres
 
 [icp]
@@ -392,12 +411,13 @@ min_object_rejection = 0.5     # learnable when the model rejects this fraction 
 
 [candidates]
 tolerance = 0.035              # cluster tolerance, metres (Appendix A: 0.035)
-min_points = 15                # smallest cluster, points
+min_points = 10                # smallest cluster, points
 max_points = 5000              # largest cluster, points
 floor_margin = 0.012           # points this close above the floor plane are floor, metres
 track_radius = 0.05            # a cluster keeps an id within this of its centroid, metres
 merge_footprints = true        # merge clusters standing on one footprint (a can's rim and base)
 footprint_margin = 0.02        # footprints this close still merge, metres
+shape = "prism"                # grasp data of "prism" (the solid on the floor) or "points"
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)

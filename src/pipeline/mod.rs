@@ -39,7 +39,7 @@ use crate::{Backend, Engine, Error, Result};
 
 pub use blur::BlurReport;
 pub use candidates::Candidate;
-pub use config::Config;
+pub use config::{Config, Shape};
 pub use floor::FloorCase;
 
 /// One IMU sample: body-frame angular velocity and specific force, and optionally the IMU's own
@@ -232,6 +232,11 @@ fn plane_distance(plane: &([f64; 3], f64), p: &[f32; 3]) -> f64 {
 
 /// Most object pixels gathered over the frames for floor learning.
 const MAX_OBJECT_SAMPLES: usize = 20_000;
+/// Fewest points above the floor, in the cloud and in what it is aligned to, for the floor's
+/// points to be left out of ICP. With fewer (before the floor is masked, or on a floor that
+/// cannot be) the textured floor's points hold the alignment better than a handful of object
+/// points: on the simulated street1, 150 gave an ATE of 0.016 m where 20 gave 0.029 m.
+const MIN_ABOVE_FLOOR: usize = 150;
 /// Fewest points of a cloud, or of what it is aligned to, for ICP to run.
 const MIN_CLOUD: usize = 20;
 
@@ -541,7 +546,7 @@ impl Pipeline {
                 .copied()
                 .collect();
             let tgt: Vec<[f32; 3]> = target.iter().filter(|p| above(p)).copied().collect();
-            if src.len() >= MIN_CLOUD && tgt.len() >= MIN_CLOUD {
+            if src.len() >= MIN_ABOVE_FLOOR && tgt.len() >= MIN_ABOVE_FLOOR {
                 source = src;
                 target = tgt;
             }
@@ -859,7 +864,22 @@ impl Pipeline {
             point_lists = candidates::merge_footprints(point_lists, c.footprint_margin);
             point_lists.retain(|p| p.len() <= c.max_points);
         }
-        let mut out = self.tracker.update(&point_lists, t, c.track_radius);
+        // The support plane of the prisms: the floor, or where it is not seen (a uniform
+        // floor gives no points) the horizontal plane through the lowest map points.
+        let support = self.floor_plane.unwrap_or_else(|| {
+            let mut z: Vec<f32> = map.points.iter().map(|p| p[2]).collect();
+            z.sort_by(f32::total_cmp);
+            let low = z.get(z.len() / 100).copied().unwrap_or(0.0);
+            ([0.0, 0.0, 1.0], -f64::from(low))
+        });
+        let shape = c.shape;
+        let mut out =
+            self.tracker
+                .update(&point_lists, t, c.track_radius, |pts| match shape {
+                    Shape::Prism => candidates::prism_data(pts, &support)
+                        .or_else(|| candidates::grasp_data(pts)),
+                    Shape::Points => candidates::grasp_data(pts),
+                });
         // Hulls in the raw left image.
         let raw_from_world = (world_from_cam
             * rigid(&self.rig.raw_from_rect.transpose(), &Vector3::zeros()))
