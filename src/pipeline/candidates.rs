@@ -376,14 +376,14 @@ mod tests {
         }
         let g = prism_data(&pts, &([0.0, 0.0, 1.0], -f64::from(floor))).unwrap();
         let want = [1.0, 2.0, f64::from(floor + h / 2.0)];
-        for k in 0..3 {
-            assert!((g.centroid[k] - want[k]).abs() < 1e-6, "{:?}", g.centroid);
+        for (got, want) in g.centroid.iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{:?}", g.centroid);
         }
         let var = [a, b, h].map(|s| f64::from(s * s) / 12.0);
-        for r in 0..3 {
-            for c in 0..3 {
+        for (r, row) in g.covariance.iter().enumerate() {
+            for (c, got) in row.iter().enumerate() {
                 let w = if r == c { var[r] } else { 0.0 };
-                assert!((g.covariance[r][c] - w).abs() < 1e-8, "{:?}", g.covariance);
+                assert!((got - w).abs() < 1e-8, "{:?}", g.covariance);
             }
         }
         assert_eq!(g.eigenvectors[0].map(|v| v.round()), [1.0, 0.0, 0.0]);
