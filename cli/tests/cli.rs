@@ -305,7 +305,7 @@ fn backend_env_var_is_read() {
 
 #[test]
 fn demo_runs_on_built_in_data() {
-    let out = run(&["demo", "--backend", "cpu"]);
+    let out = run(&["demo", "--stereo", "--backend", "cpu"]);
     assert!(
         out.status.success(),
         "{}",

@@ -1,24 +1,120 @@
-//! `aerograsp demo`: corners, matching and triangulation on the built-in Middlebury pair.
+//! `aerograsp demo`: the whole loop on a simulated recording (simulate, run, evaluate), or
+//! with `--stereo` corners, matching and triangulation on the built-in Middlebury pair.
 
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use aerograsp::stages::corners::{self, CornerParams};
 use aerograsp::stages::stereo;
-use aerograsp::Result;
+use aerograsp::{Error, Result};
+use aerograsp_sim::{simulate, Scenario, SimParams};
 use clap::Args;
 
-use crate::common::BackendArg;
+use crate::commands::eval::evaluate;
+use crate::commands::run::replay;
+use crate::common::{emit, BackendArg};
 use crate::demo_data as d;
+
+fn parse_scenario(s: &str) -> std::result::Result<Scenario, String> {
+    s.parse().map_err(|e: Error| e.to_string())
+}
 
 /// Arguments of `demo`.
 #[derive(Args, Debug)]
 pub struct DemoArgs {
+    /// The simulated scenario: laboratory, street1, street2 or testbed (paper Table 1).
+    #[arg(long, value_parser = parse_scenario, default_value = "street1")]
+    scenario: Scenario,
+    /// Seconds to simulate.
+    #[arg(long, default_value_t = 15.0)]
+    seconds: f64,
+    /// Simulator seed.
+    #[arg(long, default_value_t = SimParams::new(Scenario::Laboratory).seed)]
+    seed: u64,
+    /// Keep the recording and the run's outputs in this folder (created; it must not hold a
+    /// recording already). Default: a temporary folder, removed at the end.
+    #[arg(long)]
+    keep: Option<PathBuf>,
+    /// Instead: corners, matching and triangulation on the built-in Middlebury pair.
+    #[arg(long)]
+    stereo: bool,
     #[command(flatten)]
     backend: BackendArg,
 }
 
+/// A folder removed when dropped.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// Runs the demo and prints its summary.
 pub fn run(a: DemoArgs) -> Result<()> {
+    if a.stereo {
+        return stereo_demo(&a);
+    }
+    let engine = a.backend.engine()?;
+    let (_temp, root) = match &a.keep {
+        Some(dir) => (None, dir.clone()),
+        None => {
+            let dir = std::env::temp_dir().join(format!(
+                "aerograsp-demo-{}-{}",
+                std::process::id(),
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_nanos())
+            ));
+            (Some(TempDir(dir.clone())), dir)
+        }
+    };
+    whole_loop(&a, engine, &root)
+}
+
+fn whole_loop(a: &DemoArgs, engine: aerograsp::Engine, root: &Path) -> Result<()> {
+    let recording = root.join("recording");
+    let out = root.join("run");
+    let params = SimParams {
+        seconds: a.seconds,
+        seed: a.seed,
+        ..SimParams::new(a.scenario)
+    };
+    eprintln!(
+        "aerograsp: simulating {} s of {} (seed {})",
+        a.seconds, a.scenario, a.seed
+    );
+    let sim = simulate(&params, &recording)?;
+    eprintln!(
+        "aerograsp: {} stereo frames rendered in {:.1} s; running the pipeline",
+        sim.frames, sim.render_seconds
+    );
+    let config = aerograsp::pipeline::Config::default();
+    let summary = replay(&recording, &out, config.clone(), engine, None, false)?;
+    let report = evaluate(&recording, &out, 0.05, &config)?;
+    let mut lines = vec![
+        format!("scenario {} ({} s, seed {})", a.scenario, a.seconds, a.seed),
+        summary.line(),
+    ];
+    lines.extend(report.table());
+    lines.push(
+        "paper (Intel NUC): about 5 frames/s; centroid error 0.0256 m, axis error 0.383 rad \
+         (Table 3 means)"
+            .into(),
+    );
+    if a.keep.is_some() {
+        lines.push(format!(
+            "recording in {}, outputs in {}",
+            recording.display(),
+            out.display()
+        ));
+    }
+    emit(lines.into_iter())
+}
+
+/// Corners, matching and triangulation on the built-in Middlebury pair, timed.
+fn stereo_demo(a: &DemoArgs) -> Result<()> {
     let left = d::image(d::LEFT_PNG, "built-in im0.png")?;
     let right = d::image(d::RIGHT_PNG, "built-in im1.png")?;
     let calib = d::calibration()?;
