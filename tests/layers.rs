@@ -15,10 +15,16 @@ fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// Code lines (comments and doc comments left out) of every `.rs` file under `dir`.
+/// Code lines (comments and doc comments left out) of every `.rs` file under `dir` (or of
+/// the file `dir`).
 fn code(dir: &str) -> Vec<(PathBuf, usize, String)> {
     let mut files = Vec::new();
-    sources(&Path::new(env!("CARGO_MANIFEST_DIR")).join(dir), &mut files);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
+    if path.is_file() {
+        files.push(path);
+    } else {
+        sources(&path, &mut files);
+    }
     let mut lines = Vec::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();
@@ -75,4 +81,32 @@ fn the_library_does_not_depend_on_the_simulator_the_cli_or_test_data() {
         "src",
         &["aerograsp_sim", "aerograsp_cli", "clap::", "tests/data"],
     );
+}
+
+#[test]
+fn the_pipeline_calls_stages_never_wgpu_nor_formats() {
+    forbid(
+        "src/pipeline",
+        &["wgpu", "crate::formats", "compute::gpu", "crate::evaluation"],
+    );
+}
+
+#[test]
+fn evaluation_is_pure_arithmetic_on_results() {
+    forbid(
+        "src/evaluation.rs",
+        &[
+            "wgpu",
+            "crate::formats",
+            "crate::compute",
+            "crate::stages",
+            "crate::pipeline",
+        ],
+    );
+}
+
+#[test]
+fn stages_and_compute_do_not_reach_up_to_the_pipeline() {
+    forbid("src/stages", &["crate::pipeline", "crate::evaluation"]);
+    forbid("src/compute", &["crate::pipeline", "crate::evaluation"]);
 }
