@@ -51,6 +51,19 @@ fn assert_error(out: &Output, needles: &[&str]) {
     }
 }
 
+/// Whether the GPU backend can run here (without an adapter, and AEROGRASP_REQUIRE_GPU unset,
+/// only the CPU's outputs are checked; in a build without the `gpu` feature, never).
+fn has_gpu() -> bool {
+    #[cfg(feature = "gpu")]
+    {
+        common::gpu().is_some()
+    }
+    #[cfg(not(feature = "gpu"))]
+    {
+        false
+    }
+}
+
 /// The recording of `scenario` over `seconds` (default seed), simulated once.
 fn recording(scenario: &str, seconds: &str) -> PathBuf {
     static CACHE: OnceLock<Mutex<HashMap<String, PathBuf>>> = OnceLock::new();
@@ -213,8 +226,7 @@ fn laboratory_outputs_parse_and_are_byte_identical_on_both_backends() {
     let rec = recording("laboratory", "3");
     let cpu = replay(&rec, "lab-cpu", "cpu", &[]);
     check_formats(&cpu, 60);
-    // Without an adapter (and AEROGRASP_REQUIRE_GPU unset) only the CPU's outputs are checked.
-    if common::gpu().is_none() {
+    if !has_gpu() {
         return;
     }
     let gpu = replay(&rec, "lab-gpu", "gpu", &[]);
@@ -242,7 +254,7 @@ fn a_textured_floor_is_masked_and_identical_on_both_backends() {
         .iter()
         .filter(|f| f["blur"]["blurry"] == false)
         .all(|f| f["floor"]["masked"] == true));
-    if common::gpu().is_none() {
+    if !has_gpu() {
         return;
     }
     let gpu = replay(&rec, "street1-gpu", "gpu", &[]);

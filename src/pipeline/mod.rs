@@ -200,6 +200,11 @@ pub struct Pipeline {
     object_samples: Vec<[f64; 2]>,
     /// The previous frame's uncleaned points above the floor, while the case is undecided.
     previous_high: Vec<[f32; 3]>,
+    /// Consecutive floor attempts that found no plane holding the map.
+    uniform_votes: usize,
+    /// A floor model waiting for validation: the model, its object rejection, the frame count
+    /// when it was learned.
+    floor_pending: Option<(floor::FloorModel, f64, usize)>,
     candidates: Vec<Candidate>,
     /// The last cloud that entered the history, world frame: the ICP target while the map is
     /// smaller than `icp.min_map_points` (the sequential alignment of Section 2.6).
@@ -230,6 +235,16 @@ fn plane_distance(plane: &([f64; 3], f64), p: &[f32; 3]) -> f64 {
     n[0] * f64::from(p[0]) + n[1] * f64::from(p[1]) + n[2] * f64::from(p[2]) + d
 }
 
+/// Map size from which clouds are aligned to the map alone, not to the previous cloud too.
+/// Measured on the simulated street2 flight: its ATE fell from 0.070 m (always both) to
+/// 0.027 m; the other scenarios kept their scores or improved (street1 0.016 -> 0.014 m).
+const PREVIOUS_UNTIL: usize = 1000;
+/// Frames between learning a floor model and validating it.
+const VALIDATE_AFTER: usize = 20;
+/// Fraction of a later frame's floor pixels the model must accept to be kept.
+const MIN_VALIDATION: f64 = 0.8;
+/// Consecutive attempts without a floor plane that decide a uniform floor.
+const UNIFORM_VOTES: usize = 5;
 /// Most object pixels gathered over the frames for floor learning.
 const MAX_OBJECT_SAMPLES: usize = 20_000;
 /// Fewest points above the floor, in the cloud and in what it is aligned to, for the floor's
@@ -280,6 +295,8 @@ impl Pipeline {
             floor_rejection: None,
             object_samples: Vec::new(),
             previous_high: Vec::new(),
+            uniform_votes: 0,
+            floor_pending: None,
             candidates: Vec::new(),
             previous: Vec::new(),
             gyro: Vector3::zeros(),
@@ -447,10 +464,14 @@ impl Pipeline {
         let (l, r) = self.rig.rectifier.rectify_pair(left, right)?;
         timings.rectify = ms(tt);
         let tt = Instant::now();
-        let mask = match (&self.floor_model, self.floor_case) {
-            (Some(m), FloorCase::Learnable) => Some(m.mask(&l)),
+        // A model waiting for validation masks too: the sooner the floor's corners go, the
+        // sooner the objects' come (it stops if the validation fails).
+        let model = match self.floor_case {
+            FloorCase::Learnable => self.floor_model.as_ref(),
+            FloorCase::Undecided => self.floor_pending.as_ref().map(|p| &p.0),
             _ => None,
         };
+        let mask = model.map(|m| m.mask(&l));
         report.floor.masked = mask.is_some();
         timings.floor_mask = ms(tt);
         let tt = Instant::now();
@@ -528,9 +549,13 @@ impl Pipeline {
         let guess = self.world_from_body() * self.rig.body_from_cam;
         let mut world_from_cam = guess;
         let map_pts = self.map.points();
-        // The previous cloud and the map: the first keeps consecutive clouds consistent (as
-        // TCVF needs), the second keeps the trajectory from drifting.
+        // The previous cloud and the map while the map is small: the first keeps consecutive
+        // clouds consistent (as TCVF needs), the second keeps the trajectory from drifting.
+        // Then the map alone: aligning to the previous cloud integrates its error.
         let mut target = std::mem::take(&mut self.previous);
+        if map_pts.len() >= PREVIOUS_UNTIL {
+            target.clear();
+        }
         target.extend(map_pts);
         // On a textured floor (cases 2 and 3, and as soon as its plane is found) the floor's
         // points are left out of the alignment:
@@ -712,18 +737,26 @@ impl Pipeline {
                     self.floor_plane = Some((plane.normal, plane.d));
                 }
                 if self.floor_case == FloorCase::Undecided {
-                    self.floor_case = if is_floor {
-                        self.learn_floor(
+                    if is_floor {
+                        self.uniform_votes = 0;
+                        self.floor_case = self.learn_floor(
                             frame,
                             uncleaned,
                             &map.points,
                             &plane,
                             left_rect,
                             world_from_cam,
-                        )
-                    } else {
-                        FloorCase::Uniform
-                    };
+                        );
+                    } else if fraction < f.textured_fraction {
+                        // No plane holds the map: the floor gives no points. Decided once
+                        // the map has said so a few times in a row.
+                        self.uniform_votes += 1;
+                        if self.uniform_votes >= UNIFORM_VOTES {
+                            self.floor_case = FloorCase::Uniform;
+                        }
+                    }
+                    // A plane with much below it: the tops of objects, or a map not yet
+                    // consistent (two layers of one floor); wait.
                 }
             }
         }
@@ -737,6 +770,61 @@ impl Pipeline {
             }
         }
         Ok(on_floor)
+    }
+
+    /// Features of this frame's floor, unbiased by any mask: an 8-pixel grid of the rectified
+    /// left image, each pixel whose ray meets the floor plane within the matching depth range,
+    /// away (12 px) from where the map's points above the floor project.
+    fn floor_samples(
+        &self,
+        map: &[[f32; 3]],
+        plane: &PlaneModel,
+        left_rect: &GrayImage,
+        world_from_cam: &Matrix4<f64>,
+        cam_from_world: &Matrix4<f64>,
+    ) -> Vec<[f64; 2]> {
+        let r = &self.rig.rectified;
+        let margin = self.config.candidates.floor_margin;
+        let objects: Vec<[f64; 2]> = map
+            .iter()
+            .filter(|q| plane.signed_distance(**q) > 2.0 * margin)
+            .filter_map(|q| self.project_rect(cam_from_world, q))
+            .collect();
+        let n = Vector3::from(plane.normal);
+        let origin = Vector3::new(
+            world_from_cam[(0, 3)],
+            world_from_cam[(1, 3)],
+            world_from_cam[(2, 3)],
+        );
+        let rot: Matrix3<f64> = world_from_cam.fixed_view::<3, 3>(0, 0).into_owned();
+        let (near, far) = (
+            self.config.matching.min_depth,
+            self.config.matching.max_depth,
+        );
+        let mut out = Vec::new();
+        for y in (0..left_rect.height()).step_by(8) {
+            for x in (0..left_rect.width()).step_by(8) {
+                let (u, v) = (f64::from(x), f64::from(y));
+                let ray = rot * Vector3::new((u - r.cx_left) / r.focal, (v - r.cy) / r.focal, 1.0);
+                let denom = n.dot(&ray);
+                if denom.abs() < 1e-9 {
+                    continue;
+                }
+                // Depth along the optical axis, the ray's z being 1 in the camera.
+                let depth = -(n.dot(&origin) + plane.d) / denom;
+                if !(depth >= near && depth <= far) {
+                    continue;
+                }
+                if objects
+                    .iter()
+                    .any(|o| (o[0] - u).powi(2) + (o[1] - v).powi(2) < 144.0)
+                {
+                    continue;
+                }
+                out.push(floor::features(left_rect, x, y));
+            }
+        }
+        out
     }
 
     /// Learns the floor's look (Fig. 4) from features on a small grid around where points
@@ -813,12 +901,35 @@ impl Pipeline {
             self.object_samples.extend(frame_px);
         }
         object_px.extend_from_slice(&self.object_samples);
+        // A model learned on an earlier frame is validated on this one's floor: a floor of
+        // one texture (gravel) looks the same a second later; a patchwork shows patches the
+        // model never saw.
+        if let Some((model, rejection, at)) = self.floor_pending.take() {
+            if self.frames < at + VALIDATE_AFTER || floor_px.len() < 200 {
+                self.floor_pending = Some((model, rejection, at));
+                return FloorCase::Undecided;
+            }
+            let samples =
+                self.floor_samples(map, plane, left_rect, world_from_cam, &cam_from_world);
+            if samples.len() < 200 {
+                self.floor_pending = Some((model, rejection, at));
+                return FloorCase::Undecided;
+            }
+            let accepted =
+                samples.iter().filter(|x| model.is_floor(x)).count() as f64 / samples.len() as f64;
+            self.floor_rejection = Some(rejection);
+            return if accepted >= MIN_VALIDATION {
+                self.floor_model = Some(model);
+                FloorCase::Learnable
+            } else {
+                FloorCase::Unlearnable
+            };
+        }
         match floor::FloorModel::learn(&floor_px, &object_px, f.components, f.min_object_rejection)
         {
             floor::Learned::Model(m, r) => {
-                self.floor_rejection = Some(r);
-                self.floor_model = Some(m);
-                FloorCase::Learnable
+                self.floor_pending = Some((m, r, self.frames));
+                FloorCase::Undecided
             }
             floor::Learned::Unlearnable(r) => {
                 self.floor_rejection = Some(r);
