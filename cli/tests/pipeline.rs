@@ -241,19 +241,25 @@ fn laboratory_outputs_parse_and_are_byte_identical_on_both_backends() {
 
 #[test]
 fn a_textured_floor_is_masked_and_identical_on_both_backends() {
-    let rec = recording("street1", "2");
+    let rec = recording("street1", "3");
     let cpu = replay(&rec, "street1-cpu", "cpu", &[]);
-    // The gravel is learned within the first second and masked in the images from then on.
+    // The gravel is learned within the first second and masked in the images from then on;
+    // the model is kept once a later frame's floor confirms it.
     let r = reports(&cpu);
-    let learned = r
+    let masked = r
         .iter()
-        .position(|f| f["floor"]["case"] == "learnable")
-        .expect("the gravel floor is learned");
-    assert!(learned < 30, "learned at frame {learned}");
-    assert!(r[learned + 1..]
+        .position(|f| f["floor"]["masked"] == true)
+        .expect("the gravel floor is masked");
+    assert!(masked < 25, "masked from frame {masked}");
+    assert!(r[masked..]
         .iter()
         .filter(|f| f["blur"]["blurry"] == false)
         .all(|f| f["floor"]["masked"] == true));
+    let kept = r
+        .iter()
+        .position(|f| f["floor"]["case"] == "learnable")
+        .expect("the model is kept");
+    assert!(kept < 50, "kept at frame {kept}");
     if !has_gpu() {
         return;
     }
@@ -309,14 +315,14 @@ fn icp_beats_imu_only_integration() {
 }
 
 /// The uniform floor (no floor points) and the learnable gravel are told apart. The third
-/// case, the testbed's unlearnable patchwork, is decided right on 15 s of it but not yet
-/// reliably on shorter recordings (the map's floor is smeared by the flight's vibration); it
-/// is left out here until it is (see the README's scenario table).
+/// case, the testbed's unlearnable patchwork, is decided (right) only after 12.8 s of it, too
+/// long a recording for CI; it is left out here until it comes sooner (see the README's
+/// scenario table).
 #[test]
 fn uniform_and_learnable_floors_are_told_apart() {
     let lab = recording("laboratory", "3");
     assert_eq!(final_case(&replay(&lab, "case-lab", "cpu", &[])), "uniform");
-    let street = recording("street1", "2");
+    let street = recording("street1", "3");
     assert_eq!(
         final_case(&replay(&street, "case-street", "cpu", &[])),
         "learnable"
