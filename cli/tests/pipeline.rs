@@ -273,12 +273,12 @@ fn a_textured_floor_is_masked_and_identical_on_both_backends() {
     }
 }
 
-/// A few seconds of the laboratory find the objects the camera saw, within the targets of
+/// Eight seconds of the laboratory find the objects the camera saw, within the targets of
 /// the README (centroid error below the paper's 0.0256 m, axis error below its 0.383 rad).
 #[test]
 fn laboratory_end_to_end_within_the_targets() {
-    let rec = recording("laboratory", "6");
-    let out = replay(&rec, "lab6", "cpu", &[]);
+    let rec = recording("laboratory", "8");
+    let out = replay(&rec, "lab8", "cpu", &[]);
     let e = eval(&rec, &out);
     let f = |k: &str| e[k].as_f64().unwrap();
     assert!(f("ate_rmse") < 0.01, "{e}");
@@ -450,4 +450,55 @@ fn demo_simulates_runs_and_evaluates() {
     ] {
         assert!(text.contains(needle), "{needle:?} not in\n{text}");
     }
+}
+
+/// The paper's Fig. 11: through a long blurry stretch the vision stages are skipped and the
+/// EKF runs on the IMU alone; when the images sharpen, ICP re-locks onto the map and the
+/// trajectory comes back to the truth.
+#[test]
+fn after_a_blurry_stretch_icp_relocks() {
+    let rec = recording("laboratory", "6");
+    let d = root().join("blurry-stretch");
+    let _ = std::fs::remove_dir_all(&d);
+    copy_dir(&rec, &d);
+    // Frames 50..80 (1.5 s) of both cameras blurred as by focus hunting.
+    let (from, to) = (50, 80);
+    for cam in ["cam0", "cam1"] {
+        let mut frames: Vec<PathBuf> = std::fs::read_dir(d.join(format!("mav0/{cam}/data")))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        frames.sort();
+        for p in &frames[from..to] {
+            let img = image::open(p).unwrap().to_luma8();
+            image::imageops::blur(&img, 4.0).save(p).unwrap();
+        }
+    }
+    let out = replay(&d, "blurry-stretch-out", "cpu", &[]);
+    let r = reports(&out);
+    let accepted = |f: &serde_json::Value| f["icp"]["outcome"] == "accepted";
+    // The stretch is found blurry (all but its first frames, while the reference adapts) and
+    // skipped.
+    let blurry = r[from..to]
+        .iter()
+        .filter(|f| f["blur"]["blurry"] == true)
+        .count();
+    assert!(blurry >= to - from - 2, "{blurry} blurry of {}", to - from);
+    assert!(r[from..to]
+        .iter()
+        .all(|f| !accepted(f) || f["blur"]["blurry"] == false));
+    // ICP re-locks within a few frames after it, and the trajectory is as good as without
+    // the stretch.
+    let relock = r[to..].iter().position(accepted).expect("ICP re-locks");
+    assert!(relock < 5, "re-locked {relock} frames after the stretch");
+    let e = eval(&d, &out);
+    let clean = eval(&rec, &replay(&rec, "lab6-clean", "cpu", &[]));
+    let (a, b) = (
+        e["ate_rmse"].as_f64().unwrap(),
+        clean["ate_rmse"].as_f64().unwrap(),
+    );
+    assert!(
+        a < 0.02 && a < 3.0 * b,
+        "ATE {a} m with the stretch, {b} m without"
+    );
 }
