@@ -2,17 +2,10 @@
 
 #[path = "../../tests/common/mod.rs"]
 mod common;
+mod support;
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aerograsp"))
-        .env_remove("AEROGRASP_BACKEND")
-        .args(args)
-        .output()
-        .unwrap()
-}
+use support::{run, stdout};
 
 fn data(rel: &str) -> String {
     common::data(rel).to_string_lossy().into_owned()
@@ -22,15 +15,6 @@ fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("aerograsp-cli-cloud-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
-}
-
-fn stdout(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
 }
 
 /// The `# key: value` header line of an oracle file.

@@ -8,47 +8,17 @@
 
 #[path = "../../tests/common/mod.rs"]
 mod common;
+mod support;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::{Mutex, OnceLock};
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_aerograsp"));
-    c.env_remove("AEROGRASP_BACKEND");
-    c
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
+use support::{assert_error, bin, run, stdout as ok};
 
 fn root() -> PathBuf {
     let d = std::env::temp_dir().join(format!("aerograsp-pipeline-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// Asserts a failure with one stderr line holding every needle, and no panic.
-fn assert_error(out: &Output, needles: &[&str]) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
-    assert!(!out.status.success(), "succeeded: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert_eq!(lines.len(), 1, "{err}");
-    for n in needles {
-        assert!(lines[0].contains(n), "'{n}' not in '{}'", lines[0]);
-    }
 }
 
 /// Whether the GPU backend can run here (without an adapter, and AEROGRASP_REQUIRE_GPU unset,
@@ -221,6 +191,17 @@ fn check_formats(out: &Path, frames: usize) {
     }
 }
 
+/// The outputs that must not depend on the backend are byte-identical.
+fn assert_identical(cpu: &Path, gpu: &Path) {
+    for f in ["frames.jsonl", "trajectory.txt", "objects.json", "map.ply"] {
+        let (a, b) = (
+            std::fs::read(cpu.join(f)).unwrap(),
+            std::fs::read(gpu.join(f)).unwrap(),
+        );
+        assert!(a == b, "{f} differs between the backends");
+    }
+}
+
 #[test]
 fn laboratory_outputs_parse_and_are_byte_identical_on_both_backends() {
     let rec = recording("laboratory", "3");
@@ -230,13 +211,7 @@ fn laboratory_outputs_parse_and_are_byte_identical_on_both_backends() {
         return;
     }
     let gpu = replay(&rec, "lab-gpu", "gpu", &[]);
-    for f in ["frames.jsonl", "trajectory.txt", "objects.json", "map.ply"] {
-        let (a, b) = (
-            std::fs::read(cpu.join(f)).unwrap(),
-            std::fs::read(gpu.join(f)).unwrap(),
-        );
-        assert!(a == b, "{f} differs between the backends");
-    }
+    assert_identical(&cpu, &gpu);
 }
 
 #[test]
@@ -264,13 +239,7 @@ fn a_textured_floor_is_masked_and_identical_on_both_backends() {
         return;
     }
     let gpu = replay(&rec, "street1-gpu", "gpu", &[]);
-    for f in ["frames.jsonl", "trajectory.txt", "objects.json", "map.ply"] {
-        let (a, b) = (
-            std::fs::read(cpu.join(f)).unwrap(),
-            std::fs::read(gpu.join(f)).unwrap(),
-        );
-        assert!(a == b, "{f} differs between the backends");
-    }
+    assert_identical(&cpu, &gpu);
 }
 
 /// Eight seconds of the laboratory find the objects the camera saw, within the targets of

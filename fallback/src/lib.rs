@@ -10,6 +10,7 @@ pub mod epipolar_ssd;
 pub mod icp_nn;
 pub mod image;
 pub mod rectify;
+pub mod rng;
 pub mod shi_tomasi;
 pub mod tcvf;
 pub mod voxelize;

@@ -696,20 +696,7 @@ mod tests {
         assert_eq!(cov_window(1, 5, 0, 1), (0, 1));
     }
 
-    /// SplitMix64.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        }
-        fn below(&mut self, n: u64) -> u64 {
-            self.next() % n
-        }
-    }
+    use crate::rng::SplitMix64 as Rng;
 
     /// Pass 4 and the maximum of pass 3, as plainly as possible: every interior pixel inside the
     /// ROI and the mask whose score is above `quality · max` and not below its 8 neighbours.

@@ -377,20 +377,7 @@ mod tests {
 
     use std::collections::BTreeMap;
 
-    /// SplitMix64.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        }
-        fn unit(&mut self) -> f32 {
-            (self.next() >> 40) as f32 / (1u64 << 24) as f32
-        }
-    }
+    use crate::rng::SplitMix64 as Rng;
 
     /// A voxel grid in a BTreeMap: key `floor(q / 1024)`, centroid the mean of `(q + 0.5)` times
     /// the quantum, with `q = floor(p · inv_quantum)` as the kernel rounds it.

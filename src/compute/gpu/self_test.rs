@@ -30,22 +30,7 @@ use crate::{Error, Result};
 /// deployment's fallback).
 pub const FAULT_ENV: &str = "AEROGRASP_SELF_TEST_FAULT";
 
-/// A tiny deterministic generator (SplitMix64), so that the inputs are the same on every run.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-}
+use crate::fallback::rng::SplitMix64 as Rng;
 
 fn noise(w: u32, h: u32, seed: u64) -> GrayImage {
     let mut rng = Rng(seed);
