@@ -87,7 +87,12 @@ fn the_library_does_not_depend_on_the_simulator_the_cli_or_test_data() {
 fn the_pipeline_calls_stages_never_wgpu_nor_formats() {
     forbid(
         "src/pipeline",
-        &["wgpu", "crate::formats", "compute::gpu", "crate::evaluation"],
+        &[
+            "wgpu",
+            "crate::formats",
+            "compute::gpu",
+            "crate::evaluation",
+        ],
     );
 }
 

@@ -24,6 +24,11 @@ impl SplitMix64 {
         self.next() % n
     }
 
+    /// Uniform in `lo..hi` (`hi > lo`).
+    pub fn range(&mut self, lo: i64, hi: i64) -> i64 {
+        lo + (self.next() % (hi - lo) as u64) as i64
+    }
+
     /// Uniform in [0, 1), 24 bits.
     pub fn unit(&mut self) -> f32 {
         (self.next() >> 40) as f32 / (1u64 << 24) as f32
@@ -44,5 +49,6 @@ mod tests {
         let u = SplitMix64(1).unit();
         assert!((0.0..1.0).contains(&u));
         assert!(SplitMix64(5).below(3) < 3);
+        assert!((-4..9).contains(&SplitMix64(6).range(-4, 9)));
     }
 }

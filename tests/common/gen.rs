@@ -3,23 +3,7 @@
 use aerograsp::fallback::GrayImage;
 
 /// SplitMix64: a tiny seeded generator so that a proptest seed reproduces the whole input.
-pub struct Rng(pub u64);
-
-impl Rng {
-    /// Next 64 random bits.
-    pub fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `lo..hi` (`hi > lo`).
-    pub fn range(&mut self, lo: i64, hi: i64) -> i64 {
-        lo + (self.next() % (hi - lo) as u64) as i64
-    }
-}
+pub use aerograsp::fallback::rng::SplitMix64 as Rng;
 
 /// An image of one of several kinds: 0 noise, 1 rectangles (corners, plateaus, exact ties),
 /// 2 smooth ramp with sparse noise, 3 saturated checkerboard (extreme gradients).
