@@ -61,8 +61,9 @@ enum Command {
     /// The pipeline's configuration: `--default` prints the defaults (the paper's Appendix A)
     /// with a comment per key; `--check FILE` validates a file.
     Config(config::ConfigArgs),
-    /// Runs corners, matching and triangulation on the built-in Middlebury "Motorcycle" pair and
-    /// prints a summary with the accuracy against its ground truth.
+    /// Simulates a scenario (default street1, 15 s), runs the whole loop on it and prints the
+    /// evaluation against its ground truth; `--stereo`: corners, matching and triangulation on
+    /// the built-in Middlebury "Motorcycle" pair with their accuracy.
     Demo(demo::DemoArgs),
 }
 
