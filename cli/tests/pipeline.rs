@@ -216,10 +216,10 @@ fn laboratory_outputs_parse_and_are_byte_identical_on_both_backends() {
 
 #[test]
 fn a_textured_floor_is_masked_and_identical_on_both_backends() {
-    let rec = recording("street1", "3");
+    let rec = recording("street1", "4");
     let cpu = replay(&rec, "street1-cpu", "cpu", &[]);
-    // The gravel is learned within the first second and masked in the images from then on;
-    // the model is kept once a later frame's floor confirms it.
+    // The gravel is learned within the first second and masked in the sharp images from then
+    // on; the model is kept once the floor of the following frames confirms it.
     let r = reports(&cpu);
     let masked = r
         .iter()
@@ -234,7 +234,7 @@ fn a_textured_floor_is_masked_and_identical_on_both_backends() {
         .iter()
         .position(|f| f["floor"]["case"] == "learnable")
         .expect("the model is kept");
-    assert!(kept < 50, "kept at frame {kept}");
+    assert!(kept < 70, "kept at frame {kept}");
     if !has_gpu() {
         return;
     }
@@ -283,19 +283,23 @@ fn icp_beats_imu_only_integration() {
     assert!(b > 5.0 * a, "EKF+ICP {a} m, IMU only {b} m");
 }
 
-/// The uniform floor (no floor points) and the learnable gravel are told apart. The third
-/// case, the testbed's unlearnable patchwork, is decided (right) only after 12.8 s of it, too
-/// long a recording for CI; it is left out here until it comes sooner (see the README's
-/// scenario table).
+/// The paper's three floor cases are told apart: the laboratory's uniform floor (no floor
+/// points), the street's gravel (learned, and confirmed by the following frames) and the
+/// testbed's patchwork (its model, learned on some patches, fails on the others).
 #[test]
-fn uniform_and_learnable_floors_are_told_apart() {
+fn the_three_floor_cases_are_told_apart() {
     let lab = recording("laboratory", "3");
     assert_eq!(final_case(&replay(&lab, "case-lab", "cpu", &[])), "uniform");
-    let street = recording("street1", "3");
+    let street = recording("street1", "4");
     assert_eq!(
         final_case(&replay(&street, "case-street", "cpu", &[])),
         "learnable"
     );
+    let testbed = recording("testbed", "4");
+    let out = replay(&testbed, "case-testbed", "cpu", &[]);
+    assert_eq!(final_case(&out), "unlearnable");
+    // Unlearnable: the images are no longer masked.
+    assert_eq!(reports(&out).last().unwrap()["floor"]["masked"], false);
 }
 
 #[test]

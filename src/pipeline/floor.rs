@@ -154,6 +154,27 @@ pub enum Learned {
 }
 
 impl FloorModel {
+    /// Fits the model to the features of floor pixels: a mixture of `k` Gaussians, and the
+    /// log-likelihood threshold that accepts 95 % of them. `None` for fewer than 200 pixels.
+    pub fn fit(floor: &[[f64; 2]], k: usize) -> Option<FloorModel> {
+        if floor.len() < 200 {
+            return None;
+        }
+        let gmm = Gmm::fit(floor, k)?;
+        let mut ll: Vec<f64> = floor.iter().map(|x| gmm.log_likelihood(x)).collect();
+        ll.sort_by(f64::total_cmp);
+        let threshold = ll[ll.len() / 20];
+        Some(FloorModel { gmm, threshold })
+    }
+
+    /// The fraction of `pixels` the model rejects as not floor (0 for none).
+    pub fn rejection(&self, pixels: &[[f64; 2]]) -> f64 {
+        if pixels.is_empty() {
+            return 0.0;
+        }
+        pixels.iter().filter(|x| !self.is_floor(x)).count() as f64 / pixels.len() as f64
+    }
+
     /// Learns from the features of floor and object pixels: keeps the model when it accepts
     /// 95 % of the floor and rejects at least `min_rejection` of the objects.
     pub fn learn(
@@ -162,22 +183,15 @@ impl FloorModel {
         k: usize,
         min_rejection: f64,
     ) -> Learned {
-        if floor.len() < 200 || objects.len() < 50 {
+        if objects.len() < 50 {
             return Learned::TooFewPixels;
         }
-        let Some(gmm) = Gmm::fit(floor, k) else {
+        let Some(model) = FloorModel::fit(floor, k) else {
             return Learned::TooFewPixels;
         };
-        let mut ll: Vec<f64> = floor.iter().map(|x| gmm.log_likelihood(x)).collect();
-        ll.sort_by(f64::total_cmp);
-        let threshold = ll[ll.len() / 20];
-        let rejected = objects
-            .iter()
-            .filter(|x| gmm.log_likelihood(x) < threshold)
-            .count() as f64
-            / objects.len() as f64;
+        let rejected = model.rejection(objects);
         if rejected >= min_rejection {
-            Learned::Model(FloorModel { gmm, threshold }, rejected)
+            Learned::Model(model, rejected)
         } else {
             Learned::Unlearnable(rejected)
         }

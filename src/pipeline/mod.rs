@@ -104,8 +104,9 @@ pub struct FloorReport {
     pub masked: bool,
     /// The floor plane `normal · x + d = 0` in the world frame, when found.
     pub plane: Option<([f64; 3], f64)>,
-    /// Once the floor's look was learned: the fraction of object pixels its model rejects
-    /// (learnable when at least `floor.min_object_rejection`).
+    /// Once the floor's look was learned and 50 object pixels seen: the fraction of them its
+    /// model rejects (a model that rejects less than `floor.min_object_rejection` of 500 or
+    /// more is refused: the floor is unlearnable).
     pub object_rejection: Option<f64>,
 }
 
@@ -204,7 +205,9 @@ pub struct Pipeline {
     uniform_votes: usize,
     /// A floor model waiting for validation: the model, its object rejection, the frame count
     /// when it was learned.
-    floor_pending: Option<(floor::FloorModel, f64, usize)>,
+    floor_pending: Option<(floor::FloorModel, Option<f64>, usize)>,
+    /// The pending model's acceptance of each validation frame's floor.
+    floor_validation: Vec<f64>,
     candidates: Vec<Candidate>,
     /// The last cloud that entered the history, world frame: the ICP target while the map is
     /// smaller than `icp.min_map_points` (the sequential alignment of Section 2.6).
@@ -239,10 +242,19 @@ fn plane_distance(plane: &([f64; 3], f64), p: &[f32; 3]) -> f64 {
 /// Measured on the simulated street2 flight: its ATE fell from 0.070 m (always both) to
 /// 0.027 m; the other scenarios kept their scores or improved (street1 0.016 -> 0.014 m).
 const PREVIOUS_UNTIL: usize = 1000;
+/// Object pixels from which a floor model's rejection of them is reported.
+const MIN_OBJECT_PIXELS: usize = 50;
+/// Object pixels from which a floor model that rejects too few of them is refused.
+const VETO_OBJECT_PIXELS: usize = 500;
 /// Frames between learning a floor model and validating it.
 const VALIDATE_AFTER: usize = 20;
-/// Fraction of a later frame's floor pixels the model must accept to be kept.
-const MIN_VALIDATION: f64 = 0.8;
+/// Frames over which a floor model keeps being validated (a patchwork floor may show its
+/// other patches only after the camera has moved).
+const VALIDATE_WINDOW: usize = 40;
+/// Fraction of the later frames' floor pixels (the median over the window) the model must
+/// accept to be kept. Measured: gravel (street1, street2) 0.94–0.96, the testbed's patchwork
+/// 0.84–0.87.
+const MIN_VALIDATION: f64 = 0.9;
 /// Consecutive attempts without a floor plane that decide a uniform floor.
 const UNIFORM_VOTES: usize = 5;
 /// Most object pixels gathered over the frames for floor learning.
@@ -297,6 +309,7 @@ impl Pipeline {
             previous_high: Vec::new(),
             uniform_votes: 0,
             floor_pending: None,
+            floor_validation: Vec::new(),
             candidates: Vec::new(),
             previous: Vec::new(),
             gyro: Vector3::zeros(),
@@ -747,9 +760,10 @@ impl Pipeline {
                             left_rect,
                             world_from_cam,
                         );
-                    } else if fraction < f.textured_fraction {
+                    } else if fraction < f.textured_fraction && self.floor_pending.is_none() {
                         // No plane holds the map: the floor gives no points. Decided once
-                        // the map has said so a few times in a row.
+                        // the map has said so a few times in a row (not while a floor model,
+                        // masking the floor away, waits for its validation).
                         self.uniform_votes += 1;
                         if self.uniform_votes >= UNIFORM_VOTES {
                             self.floor_case = FloorCase::Uniform;
@@ -759,6 +773,9 @@ impl Pipeline {
                     // consistent (two layers of one floor); wait.
                 }
             }
+        }
+        if self.floor_case == FloorCase::Undecided && self.floor_pending.is_some() {
+            self.floor_case = self.validate_floor(&map.points, left_rect, world_from_cam);
         }
         // Cases 2 and 3 remove the floor plane's points from the map before clustering; case 1
         // processes the whole map.
@@ -772,13 +789,58 @@ impl Pipeline {
         Ok(on_floor)
     }
 
+    /// Validates a pending floor model on this frame's floor, once `VALIDATE_AFTER` frames
+    /// have passed since it was learned: a floor of one texture (gravel) looks the same a
+    /// second later; a patchwork shows patches the model never saw. `Undecided` until then.
+    fn validate_floor(
+        &mut self,
+        map: &[[f32; 3]],
+        left_rect: &GrayImage,
+        world_from_cam: &Matrix4<f64>,
+    ) -> FloorCase {
+        let (Some((model, rejection, at)), Some(plane), Some(cam_from_world)) = (
+            self.floor_pending.take(),
+            self.floor_plane,
+            world_from_cam.try_inverse(),
+        ) else {
+            return FloorCase::Undecided;
+        };
+        let samples = if self.frames >= at + VALIDATE_AFTER {
+            self.floor_samples(map, &plane, left_rect, world_from_cam, &cam_from_world)
+        } else {
+            Vec::new()
+        };
+        if samples.len() < 200 {
+            self.floor_pending = Some((model, rejection, at));
+            return FloorCase::Undecided;
+        }
+        let accepted =
+            samples.iter().filter(|x| model.is_floor(x)).count() as f64 / samples.len() as f64;
+        self.floor_validation.push(accepted);
+        if self.frames < at + VALIDATE_AFTER + VALIDATE_WINDOW {
+            self.floor_pending = Some((model, rejection, at));
+            return FloorCase::Undecided;
+        }
+        // The median over the window: one shaken or half-blurred frame does not decide.
+        let mut v = std::mem::take(&mut self.floor_validation);
+        v.sort_by(f64::total_cmp);
+        let median = v[v.len() / 2];
+        self.floor_rejection = rejection;
+        if median >= MIN_VALIDATION {
+            self.floor_model = Some(model);
+            FloorCase::Learnable
+        } else {
+            FloorCase::Unlearnable
+        }
+    }
+
     /// Features of this frame's floor, unbiased by any mask: an 8-pixel grid of the rectified
     /// left image, each pixel whose ray meets the floor plane within the matching depth range,
     /// away (12 px) from where the map's points above the floor project.
     fn floor_samples(
         &self,
         map: &[[f32; 3]],
-        plane: &PlaneModel,
+        plane: &([f64; 3], f64),
         left_rect: &GrayImage,
         world_from_cam: &Matrix4<f64>,
         cam_from_world: &Matrix4<f64>,
@@ -787,10 +849,10 @@ impl Pipeline {
         let margin = self.config.candidates.floor_margin;
         let objects: Vec<[f64; 2]> = map
             .iter()
-            .filter(|q| plane.signed_distance(**q) > 2.0 * margin)
+            .filter(|q| plane_distance(plane, q) > 2.0 * margin)
             .filter_map(|q| self.project_rect(cam_from_world, q))
             .collect();
-        let n = Vector3::from(plane.normal);
+        let n = Vector3::from(plane.0);
         let origin = Vector3::new(
             world_from_cam[(0, 3)],
             world_from_cam[(1, 3)],
@@ -811,7 +873,7 @@ impl Pipeline {
                     continue;
                 }
                 // Depth along the optical axis, the ray's z being 1 in the camera.
-                let depth = -(n.dot(&origin) + plane.d) / denom;
+                let depth = -(n.dot(&origin) + plane.1) / denom;
                 if !(depth >= near && depth <= far) {
                     continue;
                 }
@@ -901,42 +963,23 @@ impl Pipeline {
             self.object_samples.extend(frame_px);
         }
         object_px.extend_from_slice(&self.object_samples);
-        // A model learned on an earlier frame is validated on this one's floor: a floor of
-        // one texture (gravel) looks the same a second later; a patchwork shows patches the
-        // model never saw.
-        if let Some((model, rejection, at)) = self.floor_pending.take() {
-            if self.frames < at + VALIDATE_AFTER || floor_px.len() < 200 {
-                self.floor_pending = Some((model, rejection, at));
-                return FloorCase::Undecided;
-            }
-            let samples =
-                self.floor_samples(map, plane, left_rect, world_from_cam, &cam_from_world);
-            if samples.len() < 200 {
-                self.floor_pending = Some((model, rejection, at));
-                return FloorCase::Undecided;
-            }
-            let accepted =
-                samples.iter().filter(|x| model.is_floor(x)).count() as f64 / samples.len() as f64;
-            self.floor_rejection = Some(rejection);
-            return if accepted >= MIN_VALIDATION {
-                self.floor_model = Some(model);
-                FloorCase::Learnable
-            } else {
-                FloorCase::Unlearnable
-            };
+        if self.floor_pending.is_some() {
+            return FloorCase::Undecided;
         }
-        match floor::FloorModel::learn(&floor_px, &object_px, f.components, f.min_object_rejection)
-        {
-            floor::Learned::Model(m, r) => {
-                self.floor_pending = Some((m, r, self.frames));
-                FloorCase::Undecided
-            }
-            floor::Learned::Unlearnable(r) => {
+        // The model needs only the floor; object pixels, when there are enough of them, can
+        // veto it (a model that accepts the objects too would mask them away).
+        let Some(model) = floor::FloorModel::fit(&floor_px, f.components) else {
+            return FloorCase::Undecided;
+        };
+        let rejection = (object_px.len() >= MIN_OBJECT_PIXELS).then(|| model.rejection(&object_px));
+        if let Some(r) = rejection {
+            if object_px.len() >= VETO_OBJECT_PIXELS && r < f.min_object_rejection {
                 self.floor_rejection = Some(r);
-                FloorCase::Unlearnable
+                return FloorCase::Unlearnable;
             }
-            floor::Learned::TooFewPixels => FloorCase::Undecided,
         }
+        self.floor_pending = Some((model, rejection, self.frames));
+        FloorCase::Undecided
     }
 
     fn find_candidates(
