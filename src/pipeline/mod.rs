@@ -4,13 +4,18 @@
 //!
 //! Per pair (Fig. 2): the EKF predicts from the IMU; the blur check may skip the vision stages;
 //! otherwise the floor is masked (once learned), Shi–Tomasi corners of the left image are
-//! matched along the epipolar line of the rectified right image and triangulated, the cloud is
-//! cleaned of outliers and voxelised, aligned to the map by ICP from the EKF's guess (rejected
-//! by fitness, translation and rotation from the guess), the accepted pose corrects the EKF, and
-//! the cloud enters the map through TCVF (Algorithm 1). The map's floor plane is found by RANSAC
-//! with its normal near gravity and its appearance learned (Fig. 4); the rest of the map is
-//! clustered into candidates, tracked across frames, each with its centroid, covariance,
-//! eigen-decomposition and dominant axis (eqs. 5–7) and its convex hull in the left image.
+//! matched along the epipolar line of the rectified right image and triangulated (the right
+//! camera moved by the EKF's motion over the pair's time offset), the cloud is cleaned of
+//! outliers, aligned by ICP from the EKF's guess to the map (and, while the map is small, to
+//! the previous cloud; rejected by fitness, translation and rotation from the guess), the
+//! accepted position corrects the EKF, and the cloud enters the map, voxelised in the world
+//! frame, through TCVF (Algorithm 1). The map's floor plane is found by RANSAC with its normal
+//! near gravity; the floor case is decided once (Fig. 4): no plane holds the map → uniform; a
+//! plane does → a model of its look is learned and masks at once, and is kept (learnable) when
+//! the next 2 s of floor confirm it, else refused (unlearnable: the floor plane is removed in
+//! 3D only). The rest of the map is clustered into candidates, tracked across frames, each with
+//! its grasp data (eqs. 5–7, on the solid it bounds on the floor by default) and its convex
+//! hull in the left image.
 //!
 //! Frames: the world frame is gravity-aligned (z up), its origin the body's first position and
 //! its yaw the IMU's. Clouds are in metres. The pipeline has no global state and is `Send`.
