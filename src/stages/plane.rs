@@ -330,6 +330,31 @@ pub fn remove_indices(cloud: &PointCloud, indices: &[usize]) -> PointCloud {
 mod tests {
     use super::*;
 
+    #[test]
+    fn with_sign_of_points_the_normal_to_the_given_side() {
+        let p = PlaneModel {
+            normal: [0.6, 0.0, -0.8],
+            d: 0.5,
+            inliers: vec![3, 1],
+        };
+        // Each component counts: a dot product of -0.8 (z), of +0.6 (x), and 0.6 - 0.8 < 0.
+        let up = p.with_sign_of([0.0, 0.0, 1.0]);
+        assert_eq!(
+            (up.normal, up.d, up.inliers.clone()),
+            ([-0.6, -0.0, 0.8], -0.5, vec![3, 1])
+        );
+        assert_eq!(p.with_sign_of([1.0, 0.0, 0.0]), p);
+        assert_eq!(p.with_sign_of([1.0, 5.0, 1.0]).normal, [-0.6, -0.0, 0.8]);
+        assert_eq!(
+            p.with_sign_of([0.0, 1.0, 0.0]),
+            p,
+            "a dot product of 0 keeps the sign"
+        );
+        // The same points are on the same side, by the same distance, after the flip.
+        let q = [1.0f32, 2.0, 3.0];
+        assert!((up.signed_distance(q) + p.signed_distance(q)).abs() < 1e-12);
+    }
+
     fn floor_and_wall() -> PointCloud {
         let mut pts = Vec::new();
         for i in 0..30 {
