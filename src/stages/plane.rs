@@ -3,10 +3,11 @@
 //! `SACMODEL_PLANE`, `SAC_RANSAC` and `setOptimizeCoefficients(true)`.
 //!
 //! Seeded and deterministic: the same cloud, parameters and seed give the same plane on every
-//! machine. The random generator is SplitMix64, kept in this file.
+//! machine. The random generator is SplitMix64 (`fallback::rng`).
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
+use crate::fallback::rng::SplitMix64;
 use crate::geometry::PointCloud;
 use crate::{Error, Result};
 
@@ -77,23 +78,10 @@ impl PlaneModel {
     }
 }
 
-/// SplitMix64 (Steele, Lea and Flood 2014): tiny, fast, and well mixed for sampling.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `0..n` for `n >= 1` (Lemire's multiply-shift; bias below 2^-40 for the sizes
-    /// of point clouds, and deterministic).
-    fn below(&mut self, n: usize) -> usize {
-        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
-    }
+/// Uniform in `0..n` for `n >= 1` from SplitMix64 (Lemire's multiply-shift; bias below 2^-40
+/// for the sizes of point clouds, and deterministic).
+fn below(rng: &mut SplitMix64, n: usize) -> usize {
+    ((u128::from(rng.next()) * n as u128) >> 64) as usize
 }
 
 fn signed_distance(n: [f64; 3], d: f64, p: [f32; 3]) -> f64 {
@@ -206,13 +194,13 @@ fn within_angle(n: [f64; 3], axis: Option<([f64; 3], f64)>) -> bool {
 /// Three distinct indices below `n` (at least 3), uniform over the ordered triples: the second
 /// skips the first, the third skips both.
 fn sample_triple(rng: &mut SplitMix64, n: usize) -> [usize; 3] {
-    let i0 = rng.below(n);
-    let mut i1 = rng.below(n - 1);
+    let i0 = below(rng, n);
+    let mut i1 = below(rng, n - 1);
     if i1 >= i0 {
         i1 += 1;
     }
     let (lo, hi) = (i0.min(i1), i0.max(i1));
-    let mut i2 = rng.below(n - 2);
+    let mut i2 = below(rng, n - 2);
     if i2 >= lo {
         i2 += 1;
     }
@@ -333,20 +321,24 @@ mod tests {
     #[test]
     fn with_sign_of_points_the_normal_to_the_given_side() {
         let p = PlaneModel {
-            normal: [0.6, 0.0, -0.8],
+            normal: [0.48, 0.6, -0.64],
             d: 0.5,
             inliers: vec![3, 1],
         };
-        // Each component counts: a dot product of -0.8 (z), of +0.6 (x), and 0.6 - 0.8 < 0.
+        let flipped = [-0.48, -0.6, 0.64];
+        // Each term of the dot product counts: -0.64 (z alone), +0.48 (x), +0.6 (y),
+        // 0.48 + 0.6 - 1.28 < 0, 0.48 + 0.6 - 0.64 > 0.
         let up = p.with_sign_of([0.0, 0.0, 1.0]);
         assert_eq!(
             (up.normal, up.d, up.inliers.clone()),
-            ([-0.6, -0.0, 0.8], -0.5, vec![3, 1])
+            (flipped, -0.5, vec![3, 1])
         );
         assert_eq!(p.with_sign_of([1.0, 0.0, 0.0]), p);
-        assert_eq!(p.with_sign_of([1.0, 5.0, 1.0]).normal, [-0.6, -0.0, 0.8]);
+        assert_eq!(p.with_sign_of([0.0, 1.0, 0.0]), p);
+        assert_eq!(p.with_sign_of([1.0, 1.0, 2.0]).normal, flipped);
+        assert_eq!(p.with_sign_of([1.0, 1.0, 1.0]), p);
         assert_eq!(
-            p.with_sign_of([0.0, 1.0, 0.0]),
+            p.with_sign_of([0.6, -0.48, 0.0]),
             p,
             "a dot product of 0 keeps the sign"
         );
