@@ -279,23 +279,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// SplitMix64, for reproducible test clouds.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-        fn unit(&mut self) -> f32 {
-            (self.next() >> 40) as f32 / (1u64 << 24) as f32
-        }
-        fn below(&mut self, n: usize) -> usize {
-            (self.next() % n as u64) as usize
-        }
-    }
+    use crate::fallback::rng::SplitMix64 as Rng;
 
     fn brute_knn(pts: &[[f32; 3]], q: [f32; 3], k: usize) -> Vec<(usize, f64)> {
         let mut all: Vec<Cand> = pts
@@ -326,7 +310,7 @@ mod tests {
         let mut pts = Vec::with_capacity(n);
         for _ in 0..n {
             let p = match rng.below(4) {
-                0 if !pts.is_empty() => pts[rng.below(pts.len())],
+                0 if !pts.is_empty() => pts[rng.below(pts.len() as u64) as usize],
                 1 => [
                     rng.below(5) as f32 * 0.25,
                     rng.below(5) as f32 * 0.25,
@@ -351,7 +335,7 @@ mod tests {
             assert_eq!(tree.len(), n);
             for _ in 0..30 {
                 let q = if !pts.is_empty() && rng.below(2) == 0 {
-                    pts[rng.below(n)]
+                    pts[rng.below(n as u64) as usize]
                 } else {
                     [rng.unit(), rng.unit(), rng.unit() * 0.3]
                 };
