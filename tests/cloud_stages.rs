@@ -207,6 +207,38 @@ fn sor_equals_brute_force_definition() {
     }
 }
 
+/// PCL divides the variance of the mean distances by `n - 1` (the sample deviation). With
+/// one neighbour, four pairs 1 apart and one pair 3 apart give eight distances of 1 and two of
+/// 3: mean 1.4, sample deviation 0.843, population deviation 0.8. At a multiplier of 1.95 the
+/// threshold is 3.04 with the sample deviation (all ten points kept) and 2.96 with the
+/// population one (the far pair removed); the window is [1.897, 2) for these ten values.
+#[test]
+fn sor_uses_the_sample_deviation_as_pcl_does() {
+    let mut pts = Vec::new();
+    for (i, gap) in [1.0f32, 1.0, 1.0, 1.0, 3.0].iter().enumerate() {
+        let x = 100.0 * i as f32;
+        pts.push([x, 0.0, 0.0]);
+        pts.push([x + gap, 0.0, 0.0]);
+    }
+    let cloud = PointCloud::new(pts);
+    let p = OutlierParams {
+        mean_k: 1,
+        std_dev_mul: 1.95,
+    };
+    let (out, kept) = remove_outliers(&cloud, &p).unwrap();
+    assert_eq!(kept, (0..10).collect::<Vec<_>>());
+    assert_eq!(out.len(), 10);
+    // Just below the window the far pair goes.
+    let p = OutlierParams {
+        mean_k: 1,
+        std_dev_mul: 1.85,
+    };
+    assert_eq!(
+        remove_outliers(&cloud, &p).unwrap().1,
+        (0..8).collect::<Vec<_>>()
+    );
+}
+
 #[test]
 fn sor_needs_mean_k_plus_one_points() {
     let cloud = PointCloud::new(vec![[0.0, 0.0, 0.0]; 20]);
