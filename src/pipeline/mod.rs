@@ -243,6 +243,10 @@ fn plane_distance(plane: &([f64; 3], f64), p: &[f32; 3]) -> f64 {
     n[0] * f64::from(p[0]) + n[1] * f64::from(p[1]) + n[2] * f64::from(p[2]) + d
 }
 
+/// Largest accepted accelerometer reading, m/s² per axis.
+const MAX_ACCEL: f64 = 1000.0;
+/// Largest accepted gyroscope reading, rad/s per axis.
+const MAX_GYRO: f64 = 100.0;
 /// Map size from which clouds are aligned to the map alone, not to the previous cloud too.
 /// Measured on the simulated street2 flight: its ATE fell from 0.070 m (always both) to
 /// 0.027 m; the other scenarios kept their scores or improved (street1 0.016 -> 0.014 m).
@@ -359,6 +363,32 @@ impl Pipeline {
                 format!("non-finite sample at {} ns", s.t_ns),
             ));
         }
+        // Far beyond any IMU's range (MEMS parts saturate near 16 g and 35 rad/s): a corrupt
+        // sample, which would throw the filter off for good.
+        if s.accel.iter().any(|v| v.abs() > MAX_ACCEL) || s.gyro.iter().any(|v| v.abs() > MAX_GYRO)
+        {
+            return Err(Error::param(
+                "imu",
+                format!(
+                    "sample at {} ns beyond ±{MAX_ACCEL} m/s² or ±{MAX_GYRO} rad/s",
+                    s.t_ns
+                ),
+            ));
+        }
+        let attitude = match s.orientation {
+            Some([w, x, y, z]) => {
+                let q = nalgebra::Quaternion::new(w, x, y, z);
+                if !q.coords.iter().all(|v| v.is_finite()) || q.norm() < 1e-6 {
+                    return Err(Error::param(
+                        "imu",
+                        format!("bad orientation at {} ns", s.t_ns),
+                    ));
+                }
+                Some(UnitQuaternion::from_quaternion(q))
+            }
+            None => None,
+        };
+        // Validated: from here on the sample changes the state.
         let first = self.t0_ns.is_none();
         if first {
             self.t0_ns = Some(s.t_ns);
@@ -366,17 +396,8 @@ impl Pipeline {
         }
         let dt = (s.t_ns - self.t_last_ns) as f64 * 1e-9;
         self.gyro = Vector3::from(s.gyro);
-        match s.orientation {
-            Some([w, x, y, z]) => {
-                let q = nalgebra::Quaternion::new(w, x, y, z);
-                if q.norm() < 1e-6 || !q.coords.iter().all(|v| v.is_finite()) {
-                    return Err(Error::param(
-                        "imu",
-                        format!("bad orientation at {} ns", s.t_ns),
-                    ));
-                }
-                self.orientation = UnitQuaternion::from_quaternion(q);
-            }
+        match attitude {
+            Some(q) => self.orientation = q,
             None if first => {
                 // Roll and pitch from gravity; yaw 0.
                 let f = Vector3::from(s.accel);
@@ -431,6 +452,12 @@ impl Pipeline {
     ) -> Result<FrameReport> {
         let t_all = Instant::now();
         let mut timings = Timings::default();
+        let size = (self.rig.left.width, self.rig.left.height);
+        for img in [left, right] {
+            if (img.width(), img.height()) != size {
+                return Err(Error::size_mismatch((img.width(), img.height()), size));
+            }
+        }
         let t0 = *self.t0_ns.get_or_insert(t_left_ns);
         if t_left_ns > self.t_last_ns {
             self.ekf.predict((t_left_ns - self.t_last_ns) as f64 * 1e-9);

@@ -1,0 +1,113 @@
+//! The `Pipeline` API as a flight stack meets it: bad images and IMU samples are typed errors
+//! (never a panic, never a silently wrong pose), a blurry pair only predicts, a pair whose
+//! cameras are too far apart in time is skipped with its reason, and the pipeline keeps
+//! working after an error.
+
+mod common;
+
+use aerograsp::fallback::GrayImage;
+use aerograsp::formats::kalibr::read_kalibr_pair;
+use aerograsp::pipeline::{Config, IcpOutcome, ImuSample, Pipeline};
+use aerograsp::{Backend, Error};
+
+fn pipeline() -> Pipeline {
+    let cal = read_kalibr_pair(
+        &common::data("euroc/cam0_sensor.yaml"),
+        &common::data("euroc/cam1_sensor.yaml"),
+    )
+    .unwrap();
+    Pipeline::new(Config::default(), Backend::Cpu, &cal).unwrap()
+}
+
+fn imu(t_ns: i64, accel: [f64; 3]) -> ImuSample {
+    ImuSample {
+        t_ns,
+        gyro: [0.0; 3],
+        accel,
+        orientation: Some([1.0, 0.0, 0.0, 0.0]),
+    }
+}
+
+/// A textured 752x480 view (the EuRoC cameras' size).
+fn view(shift: u32) -> GrayImage {
+    let mut img = GrayImage::zeros(752, 480);
+    let w = 752;
+    for (i, p) in img.data_mut().iter_mut().enumerate() {
+        let (x, y) = ((i % w) as u32 + shift, (i / w) as u32);
+        *p = ((x / 7 * 31 + y / 5 * 17) % 251) as u8;
+    }
+    img
+}
+
+#[test]
+fn bad_imu_samples_are_errors_and_the_filter_survives_them() {
+    let mut p = pipeline();
+    p.push_imu(imu(0, [0.0, 0.0, 9.81])).unwrap();
+    for bad in [
+        imu(1_000_000, [f64::NAN, 0.0, 9.81]),
+        imu(1_000_000, [0.0, f64::INFINITY, 9.81]),
+        imu(1_000_000, [1e300, 0.0, 9.81]),
+        ImuSample {
+            gyro: [1e9, 0.0, 0.0],
+            ..imu(1_000_000, [0.0, 0.0, 9.81])
+        },
+        ImuSample {
+            orientation: Some([0.0; 4]),
+            gyro: [0.5, -0.2, 0.1],
+            ..imu(1_000_000, [0.0, 0.0, 9.81])
+        },
+        ImuSample {
+            orientation: Some([f64::NAN, 0.0, 0.0, 1.0]),
+            ..imu(1_000_000, [0.0, 0.0, 9.81])
+        },
+    ] {
+        let e = p.push_imu(bad.clone()).unwrap_err();
+        assert!(matches!(e, Error::InvalidParameter { .. }), "{e}");
+        assert!(e.to_string().contains("1000000 ns"), "{e}");
+    }
+    // A refused sample changes nothing: the same good samples give the same pose as in a
+    // pipeline that never saw the bad ones.
+    let mut clean = pipeline();
+    clean.push_imu(imu(0, [0.0, 0.0, 9.81])).unwrap();
+    for i in 1..=200 {
+        p.push_imu(imu(i * 5_000_000, [0.1, 0.0, 9.81])).unwrap();
+        clean
+            .push_imu(imu(i * 5_000_000, [0.1, 0.0, 9.81]))
+            .unwrap();
+    }
+    let a = p
+        .push_stereo(&view(0), &view(0), 1_000_000_000, 1_000_000_000)
+        .unwrap();
+    let b = clean
+        .push_stereo(&view(0), &view(0), 1_000_000_000, 1_000_000_000)
+        .unwrap();
+    assert_eq!(a.pose, b.pose);
+    assert!(a.pose.position.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn images_of_the_wrong_size_are_errors_even_when_blurry() {
+    let mut p = pipeline();
+    let small = GrayImage::zeros(640, 480);
+    for (l, r) in [(&small, &view(0)), (&view(0), &small), (&small, &small)] {
+        let e = p.push_stereo(l, r, 0, 0).unwrap_err();
+        assert!(matches!(e, Error::SizeMismatch { .. }), "{e}");
+        assert!(e.to_string().contains("640x480"), "{e}");
+    }
+    // The pipeline goes on.
+    assert!(p.push_stereo(&view(0), &view(3), 0, 0).is_ok());
+}
+
+#[test]
+fn a_pair_too_far_apart_in_time_is_skipped_with_its_reason() {
+    let mut p = pipeline();
+    p.push_imu(imu(0, [0.0, 0.0, 9.81])).unwrap();
+    let max = Config::default().camera.max_stereo_offset_s;
+    let offset = ((max + 0.01) * 1e9) as i64;
+    let r = p.push_stereo(&view(0), &view(3), 0, offset).unwrap();
+    match &r.icp {
+        IcpOutcome::NotRun { reason } => assert!(reason.contains("stereo offset"), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!((r.corners, r.matches, r.cloud), (0, 0, 0));
+}
