@@ -61,7 +61,7 @@ fn bad_imu_samples_are_errors_and_the_filter_survives_them() {
             ..imu(1_000_000, [0.0, 0.0, 9.81])
         },
     ] {
-        let e = p.push_imu(bad.clone()).unwrap_err();
+        let e = p.push_imu(bad).unwrap_err();
         assert!(matches!(e, Error::InvalidParameter { .. }), "{e}");
         assert!(e.to_string().contains("1000000 ns"), "{e}");
     }
