@@ -565,10 +565,10 @@ impl Pipeline {
         // Clean, in the rectified left camera frame (voxelised in the world frame, by the map).
         let tt = Instant::now();
         let raw = PointCloud::new(points);
-        // Until the floor case is decided, the uncleaned points are kept for learning: on a
+        // While the floor is being learned, the uncleaned points are kept for it: on a
         // textured floor the outlier filter, tuned to the floor's dense points, strips most of
         // the few on the objects.
-        let uncleaned = if self.floor_case == FloorCase::Undecided {
+        let uncleaned = if self.floor_case == FloorCase::Undecided && self.floor_pending.is_none() {
             raw.points.clone()
         } else {
             Vec::new()
@@ -830,11 +830,11 @@ impl Pipeline {
         left_rect: &GrayImage,
         world_from_cam: &Matrix4<f64>,
     ) -> FloorCase {
-        let (Some((model, rejection, at)), Some(plane), Some(cam_from_world)) = (
-            self.floor_pending.take(),
-            self.floor_plane,
-            world_from_cam.try_inverse(),
-        ) else {
+        let (Some(plane), Some(cam_from_world)) = (self.floor_plane, world_from_cam.try_inverse())
+        else {
+            return FloorCase::Undecided;
+        };
+        let Some((model, rejection, at)) = self.floor_pending.take() else {
             return FloorCase::Undecided;
         };
         let samples = if self.frames >= at + VALIDATE_AFTER {
@@ -936,6 +936,10 @@ impl Pipeline {
         left_rect: &GrayImage,
         world_from_cam: &Matrix4<f64>,
     ) -> FloorCase {
+        // A model already waits for its validation (`validate_floor`): nothing to learn.
+        if self.floor_pending.is_some() {
+            return FloorCase::Undecided;
+        }
         let f = &self.config.floor;
         let margin = self.config.candidates.floor_margin;
         let Some(cam_from_world) = world_from_cam.try_inverse() else {
@@ -995,9 +999,6 @@ impl Pipeline {
             self.object_samples.extend(frame_px);
         }
         object_px.extend_from_slice(&self.object_samples);
-        if self.floor_pending.is_some() {
-            return FloorCase::Undecided;
-        }
         // The model needs only the floor; object pixels, when there are enough of them, can
         // veto it (a model that accepts the objects too would mask them away).
         let Some(model) = floor::FloorModel::fit(&floor_px, f.components) else {
@@ -1054,8 +1055,12 @@ impl Pipeline {
         // floor gives no points) the horizontal plane through the lowest map points.
         let support = self.floor_plane.unwrap_or_else(|| {
             let mut z: Vec<f32> = map.points.iter().map(|p| p[2]).collect();
-            z.sort_by(f32::total_cmp);
-            let low = z.get(z.len() / 100).copied().unwrap_or(0.0);
+            let k = z.len() / 100;
+            let low = if z.is_empty() {
+                0.0
+            } else {
+                *z.select_nth_unstable_by(k, f32::total_cmp).1
+            };
             ([0.0, 0.0, 1.0], -f64::from(low))
         });
         let shape = c.shape;
