@@ -44,6 +44,11 @@ const OFFSET_BITS: u32 = 10u;
 const KEY_BITS_X: u32 = 11u;
 const KEY_BITS_Y: u32 = 11u;
 const KEY_BITS_Z: u32 = 10u;
+// Voxels per axis a cloud may span (KEY_LIMITS of the CPU twin): z stops one short of its
+// 10 bits, so that no packed key is EMPTY.
+const KEY_LIMIT_X: i32 = 2048;
+const KEY_LIMIT_Y: i32 = 2048;
+const KEY_LIMIT_Z: i32 = 1023;
 const EMPTY: u32 = 0xffffffffu;
 const Q_LIMIT: f32 = 1073741824.0;
 const ERROR_RANGE: u32 = 1u;
@@ -187,8 +192,7 @@ fn insert(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let rx = (q.x >> OFFSET_BITS) - atomicLoad(&state.min_x);
     let ry = (q.y >> OFFSET_BITS) - atomicLoad(&state.min_y);
     let rz = (q.z >> OFFSET_BITS) - atomicLoad(&state.min_z);
-    if (rx < 0 || ry < 0 || rz < 0 || rx >= (1 << KEY_BITS_X) || ry >= (1 << KEY_BITS_Y) || rz >= (1 << KEY_BITS_Z) - 1) {
-        // z stops one voxel short of its 10 bits: the all-ones key is EMPTY.
+    if (rx < 0 || ry < 0 || rz < 0 || rx >= KEY_LIMIT_X || ry >= KEY_LIMIT_Y || rz >= KEY_LIMIT_Z) {
         atomicOr(&state.error, ERROR_EXTENT);
         return;
     }
