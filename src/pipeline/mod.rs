@@ -37,7 +37,7 @@ use crate::stages::clusters::{euclidean_clusters, ClusterParams};
 use crate::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use crate::stages::local_map::LocalMap;
 use crate::stages::outliers::{remove_outliers, OutlierParams};
-use crate::stages::plane::{ransac_plane, PlaneModel, PlaneParams};
+use crate::stages::plane::{ransac_plane, signed_distance, PlaneModel, PlaneParams};
 use crate::stages::rectify::Rectifier;
 use crate::stages::{corners, stereo};
 use crate::{Backend, Engine, Error, Result};
@@ -235,12 +235,6 @@ fn transform(m: &Matrix4<f64>, p: &[f32; 3]) -> [f32; 3] {
         f64::from(p[2]),
     ));
     [q.x as f32, q.y as f32, q.z as f32]
-}
-
-/// Signed distance of `p` to the plane `(n, d)` (`n · p + d`).
-fn plane_distance(plane: &([f64; 3], f64), p: &[f32; 3]) -> f64 {
-    let (n, d) = plane;
-    n[0] * f64::from(p[0]) + n[1] * f64::from(p[1]) + n[2] * f64::from(p[2]) + d
 }
 
 /// Largest accepted accelerometer reading, m/s² per axis.
@@ -609,7 +603,7 @@ impl Pipeline {
         let mut source: Vec<[f32; 3]> = cloud.clone();
         if let (Some(plane), false) = (self.floor_plane, self.floor_case == FloorCase::Uniform) {
             let off = 2.0 * self.config.floor.threshold;
-            let above = |p: &[f32; 3]| plane_distance(&plane, p) > off;
+            let above = |p: &[f32; 3]| signed_distance(plane.0, plane.1, *p) > off;
             let src: Vec<[f32; 3]> = cloud
                 .iter()
                 .filter(|p| above(&transform(&guess, p)))
@@ -815,7 +809,7 @@ impl Pipeline {
             (self.floor_plane, self.floor_case)
         {
             for (i, q) in map.points.iter().enumerate() {
-                on_floor[i] = plane_distance(&(n, d), q) <= margin;
+                on_floor[i] = signed_distance(n, d, *q) <= margin;
             }
         }
         Ok(on_floor)
@@ -881,7 +875,7 @@ impl Pipeline {
         let margin = self.config.candidates.floor_margin;
         let objects: Vec<[f64; 2]> = map
             .iter()
-            .filter(|q| plane_distance(plane, q) > 2.0 * margin)
+            .filter(|q| signed_distance(plane.0, plane.1, **q) > 2.0 * margin)
             .filter_map(|q| self.project_rect(cam_from_world, q))
             .collect();
         let n = Vector3::from(plane.0);

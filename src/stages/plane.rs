@@ -84,7 +84,8 @@ fn below(rng: &mut SplitMix64, n: usize) -> usize {
     ((u128::from(rng.next()) * n as u128) >> 64) as usize
 }
 
-fn signed_distance(n: [f64; 3], d: f64, p: [f32; 3]) -> f64 {
+/// Signed distance of `p` to the plane `n · x + d = 0` (`n` a unit normal).
+pub fn signed_distance(n: [f64; 3], d: f64, p: [f32; 3]) -> f64 {
     n[0] * f64::from(p[0]) + n[1] * f64::from(p[1]) + n[2] * f64::from(p[2]) + d
 }
 
