@@ -85,18 +85,63 @@ pub fn cell_coord(v: f32, origin: f32, inv_cell: f32) -> i32 {
     c.clamp(-2.0, 1.0e6) as i32
 }
 
+/// Smallest and largest maximum correspondence distance: its square must be a normal, finite
+/// `f32` on both backends (GPUs may flush subnormals to zero).
+pub const MAX_DIST_RANGE: (f32, f32) = (1e-18, 1e18);
+/// Largest extent of the map along an axis, in maximum correspondence distances (2^24): beyond
+/// it `f32` coordinates cannot resolve the distance across the map.
+pub const MAX_EXTENT_RATIO: f64 = 16_777_216.0;
+
+/// Checks a maximum correspondence distance against [`MAX_DIST_RANGE`].
+pub fn check_max_dist(max_dist: f32) -> Result<(), KernelError> {
+    let (lo, hi) = MAX_DIST_RANGE;
+    if !(max_dist.is_finite() && (lo..=hi).contains(&max_dist)) {
+        return Err(KernelError::InvalidValue {
+            name: "max correspondence distance",
+            value: format!("{max_dist:?}"),
+            range: "1e-18..=1e18",
+        });
+    }
+    Ok(())
+}
+
+/// The bounding box `(lowest, highest)` of finite points; zeros for an empty cloud.
+pub fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    if points.is_empty() {
+        return ([0.0; 3], [0.0; 3]);
+    }
+    let mut lo = [f32::MAX; 3];
+    let mut hi = [f32::MIN; 3];
+    for p in points {
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+        }
+    }
+    (lo, hi)
+}
+
+/// Checks that a map with bounding box `lo..hi` spans at most [`MAX_EXTENT_RATIO`] times
+/// `max_dist` along every axis.
+pub fn check_extent(lo: [f32; 3], hi: [f32; 3], max_dist: f32) -> Result<(), KernelError> {
+    let span = (0..3)
+        .map(|c| f64::from(hi[c]) - f64::from(lo[c]))
+        .fold(0.0, f64::max);
+    if span.is_nan() || span > MAX_EXTENT_RATIO * f64::from(max_dist) {
+        return Err(KernelError::Unrepresentable {
+            kernel: format!("search correspondences up to {max_dist:?}"),
+            reason: "the map spans more than 2^24 correspondence distances along an axis",
+        });
+    }
+    Ok(())
+}
+
 impl MapGrid {
     /// Buckets `map` for correspondences up to `max_dist`. The cell is half the mean spacing of
     /// a map spread over its bounding box, between `max_dist / 16` and `max_dist`, and grown when
     /// the map would need more than 2^22 cells.
     pub fn new(map: &[[f32; 3]], max_dist: f32) -> Result<Self, KernelError> {
-        if !(max_dist.is_finite() && max_dist > 0.0) {
-            return Err(KernelError::OutOfRange {
-                name: "max correspondence distance",
-                value: 0,
-                range: "finite and > 0",
-            });
-        }
+        check_max_dist(max_dist)?;
         check_points("map points", map.len())?;
         if map.iter().flatten().any(|v| !v.is_finite()) {
             return Err(KernelError::OutOfRange {
@@ -105,28 +150,22 @@ impl MapGrid {
                 range: "finite coordinates",
             });
         }
-        let mut lo = [f32::MAX; 3];
-        let mut hi = [f32::MIN; 3];
-        for p in map {
-            for c in 0..3 {
-                lo[c] = lo[c].min(p[c]);
-                hi[c] = hi[c].max(p[c]);
-            }
-        }
-        if map.is_empty() {
-            lo = [0.0; 3];
-            hi = [0.0; 3];
-        }
+        let (lo, hi) = bounds(map);
+        check_extent(lo, hi, max_dist)?;
+        // Sizes in f64: a cell count over u64 cannot overflow here.
         let volume: f64 = (0..3)
             .map(|c| f64::from((hi[c] - lo[c]).max(max_dist / 4.0)))
             .product();
         let spacing = (volume / map.len().max(1) as f64).cbrt() as f32;
         let mut cell = (0.5 * spacing).clamp(max_dist / 16.0, max_dist);
         let dims = loop {
-            let d = [0, 1, 2].map(|c| (((hi[c] - lo[c]) / cell).floor() as u64) + 1);
-            if d[0] * d[1] * d[2] <= MAX_CELLS {
+            // The quotient in f32 as the bucketing computes it; the span is below 2^24 · 1e18.
+            let d = [0, 1, 2].map(|c| f64::from(((hi[c] - lo[c]) / cell).floor()) + 1.0);
+            if d[0] * d[1] * d[2] <= MAX_CELLS as f64 {
                 break d.map(|v| v as u32);
             }
+            // Terminates: the extent check bounds the span by 2^24 · max_dist, so a cell of
+            // 2^24 · max_dist (reached in at most ~46 steps from max_dist / 16) gives one cell.
             cell *= 1.5;
         };
         let inv = 1.0 / cell;
@@ -362,6 +401,40 @@ pub fn icp_nn(p: &IcpNnParams, grid: &MapGrid, source: &[[f32; 3]], out: &mut Ve
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 12: a tiny distance or a far point made the cell count overflow and the bucketing
+    /// index out of bounds; both are now refused, and every grid the checks allow is searchable.
+    #[test]
+    fn extreme_extents_and_distances_are_refused_not_panics() {
+        let far = [[0.0, 0.0, 0.0], [1e20, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let e = MapGrid::new(&far, 0.1).unwrap_err();
+        assert!(matches!(e, KernelError::Unrepresentable { .. }), "{e}");
+        let e19 = [[0.0, 0.0, 0.0], [1e19, 0.0, 0.0]];
+        assert!(MapGrid::new(&e19, 0.1).is_err());
+        let huge = [[-3e38, 0.0, 0.0], [3e38, 0.0, 0.0]];
+        assert!(MapGrid::new(&huge, 1e18).is_err());
+        let bunny = [[0.0, 0.0, 0.0], [0.15, 0.1, 0.12]];
+        let e = MapGrid::new(&bunny, 1e-21).unwrap_err();
+        assert!(e.to_string().contains("1e-21"), "{e}");
+        // At the limits: a grid, and the nearest neighbour found.
+        let map = [[0.0, 0.0, 0.0], [16_000_000.0, 0.0, 0.0], [0.5, 0.0, 0.0]];
+        let g = MapGrid::new(&map, 1.0).unwrap();
+        let p = g.params(
+            [
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ],
+            1,
+            1.0,
+        );
+        let mut out = Vec::new();
+        icp_nn(&p, &g, &[[0.4, 0.0, 0.0]], &mut out);
+        assert_eq!(out[0].0, 2);
+        let tiny = [[0.0, 0.0, 0.0], [1e-12, 1e-12, 1e-12]];
+        let g = MapGrid::new(&tiny, 1e-18).unwrap();
+        assert!(g.cell_start.len() as u64 <= MAX_CELLS + 1);
+    }
 
     #[test]
     fn grid_search_equals_brute_force() {
@@ -827,17 +900,18 @@ mod tests {
 
     #[test]
     fn grid_refuses_bad_input() {
-        for max in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        for max in [0.0, -1.0, f32::NAN, f32::INFINITY, 1e-21, 1e19] {
             assert_eq!(
                 MapGrid::new(&[[0.0; 3]], max),
-                Err(KernelError::OutOfRange {
+                Err(KernelError::InvalidValue {
                     name: "max correspondence distance",
-                    value: 0,
-                    range: "finite and > 0"
+                    value: format!("{max:?}"),
+                    range: "1e-18..=1e18"
                 })
             );
         }
-        assert!(MapGrid::new(&[[0.0; 3]], f32::MIN_POSITIVE).is_ok());
+        assert!(MapGrid::new(&[[0.0; 3]], 1e-18).is_ok());
+        assert!(MapGrid::new(&[[0.0; 3]], 1e18).is_ok());
         for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
             for c in 0..3 {
                 let mut p = [[1.0f32; 3]; 2];

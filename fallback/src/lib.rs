@@ -41,6 +41,16 @@ pub enum KernelError {
         /// The valid range, in words.
         range: &'static str,
     },
+    /// A real-valued parameter is outside its valid range; the value as given (`-1`, `NaN`).
+    #[error("{name} = {value} is outside {range}")]
+    InvalidValue {
+        /// The parameter.
+        name: &'static str,
+        /// Its value, formatted with `{:?}` (so `1e-21`, `NaN`, `-inf` read as given).
+        value: String,
+        /// The valid range, in words.
+        range: &'static str,
+    },
     /// The input is valid but the kernel cannot represent it (a range its integer arithmetic is
     /// not proven for).
     #[error("cannot {kernel}: {reason}")]

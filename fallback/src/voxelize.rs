@@ -274,9 +274,9 @@ pub fn params(num_points: usize, leaf: f64) -> Result<VoxelParams, KernelError> 
         });
     }
     if !(leaf.is_finite() && leaf > 0.0) {
-        return Err(KernelError::OutOfRange {
+        return Err(KernelError::InvalidValue {
             name: "leaf",
-            value: 0,
+            value: format!("{leaf:?}"),
             range: "finite and > 0",
         });
     }
@@ -764,9 +764,9 @@ mod tests {
         for leaf in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert_eq!(
                 params(1, leaf),
-                Err(KernelError::OutOfRange {
+                Err(KernelError::InvalidValue {
                     name: "leaf",
-                    value: 0,
+                    value: format!("{leaf:?}"),
                     range: "finite and > 0"
                 })
             );
