@@ -55,6 +55,24 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A file given on the command line cannot be used as asked: an output named twice, an
+    /// output over an input, a non-empty output folder, images of sizes that disagree.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// An error about the contents of a file, found after reading it (a cloud the stage cannot
+    /// represent, an image the calibration does not fit).
+    #[error("{path}: {source}")]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: Box<Error>,
+    },
     /// Two images that must have equal sizes do not.
     #[error("image sizes differ: {left_width}x{left_height} and {right_width}x{right_height}")]
     SizeMismatch {
@@ -151,6 +169,22 @@ impl Error {
             left_height: a.1,
             right_width: b.0,
             right_height: b.1,
+        }
+    }
+
+    /// An [`Error::File`] for `path`.
+    pub fn file(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Error::File {
+            path: path.into(),
+            message: message.into(),
+        }
+    }
+
+    /// This error, said to be about `path` ([`Error::InFile`]).
+    pub fn in_file(self, path: impl Into<PathBuf>) -> Self {
+        Error::InFile {
+            path: path.into(),
+            source: Box::new(self),
         }
     }
 

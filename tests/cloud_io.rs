@@ -190,7 +190,7 @@ fn edge_values_round_trip_bit_exactly() {
 }
 
 #[test]
-fn nan_points_are_kept_by_ply_and_dropped_by_pcd() {
+fn nan_points_are_kept_by_both_readers_and_dropped_by_retain_finite() {
     let nan = f32::from_bits(0x7fc0_1234);
     let cloud = PointCloud::new(vec![[1.0, 2.0, 3.0], [nan, 0.0, 0.0], [4.0, 5.0, 6.0]]);
     let dir = scratch_dir();
@@ -204,10 +204,11 @@ fn nan_points_are_kept_by_ply_and_dropped_by_pcd() {
     for writer in [write_pcd, write_pcd_ascii] {
         let pcd = dir.join("n.pcd");
         writer(&cloud, &pcd).unwrap();
-        assert_eq!(
-            read_cloud(&pcd).unwrap().points,
-            [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
-        );
+        let mut back = read_cloud(&pcd).unwrap();
+        assert_eq!(back.len(), 3);
+        assert!(back.points[1][0].is_nan());
+        assert_eq!(back.retain_finite(), 1);
+        assert_eq!(back.points, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -411,7 +412,7 @@ fn pcd_binary_with_rgb_count_3_and_f8() {
 }
 
 #[test]
-fn organised_pcd_drops_nan_points() {
+fn organised_pcd_keeps_nan_points_for_retain_finite() {
     let header = |data: &str| {
         format!(
             "VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n\
@@ -431,13 +432,16 @@ fn organised_pcd_drops_nan_points() {
     for p in grid {
         b.f32(p[0]).f32(p[1]).f32(p[2]).f32(1.0);
     }
-    let cloud = parse_pcd(&b.out, Path::new("org.pcd")).unwrap();
+    let mut cloud = parse_pcd(&b.out, Path::new("org.pcd")).unwrap();
+    assert_eq!(cloud.len(), 6);
+    assert_eq!(cloud.retain_finite(), 3);
     assert_eq!(cloud.points, EXPECTED);
     let mut text = header("ascii");
     for p in grid {
         text += &format!("{} {} {} 1\n", p[0], p[1], p[2]);
     }
-    let cloud = parse_pcd(text.as_bytes(), Path::new("org.pcd")).unwrap();
+    let mut cloud = parse_pcd(text.as_bytes(), Path::new("org.pcd")).unwrap();
+    assert_eq!(cloud.retain_finite(), 3);
     assert_eq!(cloud.points, EXPECTED);
 }
 
@@ -532,7 +536,9 @@ fn pcd_binary_compressed() {
     let mut points = vec![[0.0f32; 3]; 300];
     points[17] = [1.0, f32::NAN, 2.0];
     points[299] = [3.0, 4.0, 5.0];
-    let cloud = parse_pcd(&compressed_pcd(&points, 0xffff_ffff), Path::new("c.pcd")).unwrap();
+    let mut cloud = parse_pcd(&compressed_pcd(&points, 0xffff_ffff), Path::new("c.pcd")).unwrap();
+    assert_eq!(cloud.len(), 300);
+    assert_eq!(cloud.retain_finite(), 1);
     assert_eq!(cloud.len(), 299);
     assert_eq!(cloud.points[298], [3.0, 4.0, 5.0]);
 }
@@ -543,7 +549,9 @@ fn pcd_binary_compressed() {
 /// constant `rgb`: LZF with back-references, the file zero-padded to 4096 bytes as PCL does.
 #[test]
 fn pcd_binary_compressed_written_by_pcl() {
-    let cloud = read_cloud(&data("bunny24_pcl_compressed.pcd")).unwrap();
+    let mut cloud = read_cloud(&data("bunny24_pcl_compressed.pcd")).unwrap();
+    assert_eq!(cloud.len(), 24);
+    assert_eq!(cloud.retain_finite(), 2);
     let bytes = std::fs::read(data("bunny24_pcl_compressed.pcd")).unwrap();
     assert_eq!(bytes.len(), 4096);
     let bunny = read_cloud(&data("bunny.ply")).unwrap();

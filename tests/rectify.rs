@@ -2,6 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
+mod common;
+
 use aerograsp::formats::kalibr::{read_kalibr, read_kalibr_pair};
 use aerograsp::formats::middlebury::read_middlebury;
 use aerograsp::formats::Calibration;
@@ -27,7 +29,8 @@ fn euroc_pair() -> StereoCalibration {
 
 /// A fresh directory under the system temp dir for this test.
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("aerograsp-rectify-{}-{name}", std::process::id()));
+    // Under one folder per process, which the next run removes.
+    let dir = common::scratch("aerograsp-rectify").join(name);
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }

@@ -2,9 +2,11 @@
 //! output.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use aerograsp::fallback::GrayImage;
+use aerograsp::formats::cloud::read_cloud;
+use aerograsp::geometry::PointCloud;
 use aerograsp::stages::corners::{CornerParams, Roi};
 use aerograsp::stages::stereo::MatchParams;
 use aerograsp::{Backend, Engine, Error, Result};
@@ -54,10 +56,10 @@ pub struct CornerArgs {
     #[arg(long, default_value_t = CornerParams::default().max_corners)]
     max_corners: usize,
     /// Minimal score as a fraction of the best one, in (0, 1].
-    #[arg(long, default_value_t = CornerParams::default().quality)]
+    #[arg(long, default_value_t = CornerParams::default().quality, value_parser = fraction, allow_negative_numbers = true)]
     quality: f64,
-    /// Minimal distance between corners, pixels.
-    #[arg(long, default_value_t = CornerParams::default().min_distance)]
+    /// Minimal distance between corners, pixels, 0..=1000000.
+    #[arg(long, default_value_t = CornerParams::default().min_distance, value_parser = min_distance, allow_negative_numbers = true)]
     min_distance: f64,
     /// Window of the gradient sums, pixels (1..=31).
     #[arg(long, default_value_t = CornerParams::default().block_size)]
@@ -82,12 +84,14 @@ impl CornerArgs {
         }
     }
 
-    /// The mask image, when one was given.
-    pub fn mask(&self) -> Result<Option<GrayImage>> {
-        self.mask
-            .as_deref()
-            .map(aerograsp::formats::image::load_gray)
-            .transpose()
+    /// The mask image, when one was given, checked to be of `image`'s size.
+    pub fn mask(&self, image: (&Path, &GrayImage)) -> Result<Option<GrayImage>> {
+        let Some(path) = self.mask.as_deref() else {
+            return Ok(None);
+        };
+        let mask = aerograsp::formats::image::load_gray(path)?;
+        same_size(image, (path, &mask))?;
+        Ok(Some(mask))
     }
 }
 
@@ -104,7 +108,7 @@ pub struct MatchArgs {
     #[arg(long, default_value_t = MatchParams::default().template)]
     template: u32,
     /// Largest normalised SSD score SSD / (N² · 255²) accepted.
-    #[arg(long, default_value_t = MatchParams::default().max_score)]
+    #[arg(long, default_value_t = MatchParams::default().max_score, value_parser = non_negative, allow_negative_numbers = true)]
     max_score: f64,
     /// Uniqueness margin in percent (second best must be this much worse), 0..=100.
     #[arg(long, default_value_t = MatchParams::default().uniqueness)]
@@ -116,10 +120,10 @@ pub struct MatchArgs {
     #[arg(long, default_value_t = MatchParams::default().lr_tolerance)]
     lr_tolerance: u32,
     /// Nearest depth kept, metres.
-    #[arg(long, default_value_t = MatchParams::default().min_depth)]
+    #[arg(long, default_value_t = MatchParams::default().min_depth, value_parser = non_negative, allow_negative_numbers = true)]
     min_depth: f64,
     /// Farthest depth kept, metres.
-    #[arg(long, default_value_t = MatchParams::default().max_depth)]
+    #[arg(long, default_value_t = MatchParams::default().max_depth, value_parser = positive_or_inf, allow_negative_numbers = true)]
     max_depth: f64,
 }
 
@@ -140,14 +144,145 @@ impl MatchArgs {
     }
 }
 
+/// A number as clap's value parsers take it: the text as given is in every message.
+fn number(s: &str) -> std::result::Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .map_err(|_| "not a number".to_string())
+}
+
+/// A finite number.
+pub fn finite(s: &str) -> std::result::Result<f64, String> {
+    match number(s)? {
+        v if v.is_finite() => Ok(v),
+        _ => Err("must be finite".into()),
+    }
+}
+
+/// A finite number > 0.
+pub fn positive(s: &str) -> std::result::Result<f64, String> {
+    match finite(s)? {
+        v if v > 0.0 => Ok(v),
+        _ => Err("must be > 0".into()),
+    }
+}
+
+/// A number > 0, `inf` included (no limit).
+fn positive_or_inf(s: &str) -> std::result::Result<f64, String> {
+    match number(s)? {
+        v if v > 0.0 => Ok(v),
+        v if v.is_nan() => Err("not a number".into()),
+        _ => Err("must be > 0".into()),
+    }
+}
+
+/// A finite number >= 0.
+pub fn non_negative(s: &str) -> std::result::Result<f64, String> {
+    match finite(s)? {
+        v if v >= 0.0 => Ok(v),
+        _ => Err("must be >= 0".into()),
+    }
+}
+
+/// A number in (0, 1].
+fn fraction(s: &str) -> std::result::Result<f64, String> {
+    match finite(s)? {
+        v if v > 0.0 && v <= 1.0 => Ok(v),
+        _ => Err("must be in (0, 1]".into()),
+    }
+}
+
+/// `--min-distance`: 0..=[`corners::MAX_MIN_DISTANCE`] pixels.
+fn min_distance(s: &str) -> std::result::Result<f64, String> {
+    match non_negative(s)? {
+        v if v <= aerograsp::stages::corners::MAX_MIN_DISTANCE => Ok(v),
+        _ => Err("must be at most 1000000 pixels".into()),
+    }
+}
+
+/// Reads a cloud and drops its points with a NaN or infinite coordinate, saying on stderr how
+/// many (every command treats such points the same way, as PCL's `removeNaNFromPointCloud`).
+pub fn read_points(path: &Path) -> Result<PointCloud> {
+    let mut cloud = read_cloud(path)?;
+    let dropped = cloud.retain_finite();
+    if dropped > 0 {
+        eprintln!(
+            "aerograsp: {}: dropped {dropped} of {} points with a NaN or infinite coordinate",
+            path.display(),
+            dropped + cloud.len()
+        );
+    }
+    Ok(cloud)
+}
+
+/// An error naming `b` unless the images `a` and `b` (path, image) have the same size.
+pub fn same_size(a: (&Path, &GrayImage), b: (&Path, &GrayImage)) -> Result<()> {
+    let (sa, sb) = ((a.1.width(), a.1.height()), (b.1.width(), b.1.height()));
+    if sa != sb {
+        return Err(Error::file(
+            b.0,
+            format!(
+                "{}x{} pixels, but {} is {}x{}; the images must have the same size",
+                sb.0,
+                sb.1,
+                a.0.display(),
+                sa.0,
+                sa.1
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The path as it would be opened: canonical when it (or its folder) exists.
+fn resolved(p: &Path) -> PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    match (p.parent(), p.file_name()) {
+        (Some(dir), Some(name)) => {
+            let dir = if dir.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                dir
+            };
+            dir.canonicalize()
+                .map(|d| d.join(name))
+                .unwrap_or_else(|_| p.to_path_buf())
+        }
+        _ => p.to_path_buf(),
+    }
+}
+
+/// Refuses the same output path given twice, and an output over an input unless `force`.
+pub fn check_outputs(inputs: &[&Path], outputs: &[&Path], force: bool) -> Result<()> {
+    let ins: Vec<PathBuf> = inputs.iter().map(|p| resolved(p)).collect();
+    let outs: Vec<PathBuf> = outputs.iter().map(|p| resolved(p)).collect();
+    for (i, o) in outs.iter().enumerate() {
+        if outs[..i].contains(o) {
+            return Err(Error::file(
+                outputs[i],
+                "given twice as an output; each output needs its own file",
+            ));
+        }
+        if !force && ins.contains(o) {
+            return Err(Error::file(
+                outputs[i],
+                "is also an input; pass --force to overwrite it",
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// `x,y,z`.
 pub fn parse_vec3(s: &str) -> std::result::Result<[f64; 3], String> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f64>()
-                .map_err(|_| format!("'{p}' is not a number"))
+        .map(|p| match p.trim().parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            Ok(_) => Err(format!("'{p}' is not finite")),
+            Err(_) => Err(format!("'{p}' is not a number")),
         })
         .collect::<std::result::Result<_, _>>()?;
     match v[..] {

@@ -13,9 +13,7 @@ fn data(rel: &str) -> String {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("aerograsp-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    common::scratch("aerograsp-cli").join(name)
 }
 
 #[test]
@@ -410,4 +408,115 @@ fn help_shows_the_library_defaults() {
     }
     // The plane angle once differed (15 in the CLI, 10 in the library).
     assert_eq!(help_default("plane", "angle"), "10");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Issue 12: robustness of the image commands
+
+#[test]
+fn truncated_images_are_errors_naming_the_file() {
+    let jpeg = std::fs::read(common::data("corners/sources/rocket.jpg")).unwrap();
+    assert!(jpeg.len() > 20_000);
+    let full = tmp("rocket_full.jpg");
+    std::fs::write(&full, &jpeg).unwrap();
+    assert!(
+        run(&["corners", full.to_str().unwrap(), "--backend", "cpu"])
+            .status
+            .success()
+    );
+    let cut = tmp("rocket_cut.jpg");
+    std::fs::write(&cut, &jpeg[..20_000]).unwrap();
+    let out = run(&["corners", cut.to_str().unwrap(), "--backend", "cpu"]);
+    assert_error(&out, &["rocket_cut.jpg", "truncated JPEG", "20000"]);
+    assert!(out.stdout.is_empty());
+    let png = std::fs::read(common::data("motorcycle/im0.png")).unwrap();
+    let cut = tmp("im0_cut.png");
+    std::fs::write(&cut, &png[..png.len() / 2]).unwrap();
+    let out = run(&["corners", cut.to_str().unwrap(), "--backend", "cpu"]);
+    assert_error(&out, &["im0_cut.png", "truncated PNG"]);
+}
+
+#[test]
+fn an_empty_image_is_blamed_not_the_roi() {
+    let empty = tmp("empty.pgm");
+    std::fs::write(&empty, b"P5\n0 0\n255\n").unwrap();
+    let out = run(&["corners", empty.to_str().unwrap(), "--backend", "cpu"]);
+    assert_error(&out, &["empty.pgm", "empty (0x0)"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("roi"), "{err}");
+}
+
+#[test]
+fn corner_options_are_checked_where_parsed_with_the_value_as_given() {
+    let img = data("motorcycle/im0.png");
+    for (flag, value, why) in [
+        ("--min-distance", "-1", "must be >= 0"),
+        ("--min-distance", "1e9", "at most 1000000"),
+        ("--min-distance", "nan", "must be finite"),
+        ("--quality", "0", "(0, 1]"),
+    ] {
+        let out = run(&["corners", &img, flag, value, "--backend", "cpu"]);
+        assert_error(&out, &[&format!("'{value}'"), flag, why]);
+    }
+}
+
+#[test]
+fn size_mismatches_name_the_files() {
+    let out = run(&[
+        "match",
+        &data("motorcycle/im0.png"),
+        &data("corners/gravel.png"),
+        "--calib",
+        &data("motorcycle/calib.txt"),
+        "--backend",
+        "cpu",
+    ]);
+    assert_error(&out, &["gravel.png", "im0.png", "741x500", "640x480"]);
+    let out = run(&[
+        "corners",
+        &data("motorcycle/im0.png"),
+        "--mask",
+        &data("corners/gravel.png"),
+        "--backend",
+        "cpu",
+    ]);
+    assert_error(&out, &["gravel.png", "im0.png", "640x480", "741x500"]);
+    let out = run(&[
+        "match",
+        &data("corners/gravel.png"),
+        &data("corners/gravel.png"),
+        "--calib",
+        &data("motorcycle/calib.txt"),
+        "--backend",
+        "cpu",
+    ]);
+    assert_error(&out, &["gravel.png", "calib.txt", "640x480", "741x500"]);
+}
+
+#[test]
+fn a_calibration_with_a_utf8_bom_is_read() {
+    let text = std::fs::read(common::data("motorcycle/calib.txt")).unwrap();
+    let bom = tmp("calib_bom.txt");
+    std::fs::write(&bom, [&[0xEF, 0xBB, 0xBF][..], &text].concat()).unwrap();
+    let args = |calib: &str| {
+        [
+            "match".to_string(),
+            data("motorcycle/im0.png"),
+            data("motorcycle/im1.png"),
+            "--calib".into(),
+            calib.to_string(),
+            "--backend".into(),
+            "cpu".into(),
+        ]
+    };
+    let plain = run(&args(&data("motorcycle/calib.txt"))
+        .each_ref()
+        .map(|s| s.as_str()));
+    let with_bom = run(&args(bom.to_str().unwrap()).each_ref().map(|s| s.as_str()));
+    assert!(
+        with_bom.status.success(),
+        "{}",
+        String::from_utf8_lossy(&with_bom.stderr)
+    );
+    assert_eq!(plain.stdout, with_bom.stdout);
 }

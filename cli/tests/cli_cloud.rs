@@ -12,9 +12,7 @@ fn data(rel: &str) -> String {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("aerograsp-cli-cloud-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    common::scratch("aerograsp-cli-cloud").join(name)
 }
 
 /// The `# key: value` header line of an oracle file.
@@ -342,4 +340,317 @@ fn bad_cloud_files_are_one_clear_error() {
     ]);
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("out.xyz"));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Issue 12: robustness of the cloud commands
+
+use support::assert_error;
+
+fn ply(name: &str, points: &[[f32; 3]]) -> PathBuf {
+    let p = tmp(name);
+    aerograsp::formats::cloud::write_ply_ascii(
+        &aerograsp::geometry::PointCloud::new(points.to_vec()),
+        &p,
+    )
+    .unwrap();
+    p
+}
+
+#[test]
+fn icp_refuses_unrepresentable_grids_instead_of_panicking() {
+    let src = data("clouds/icp_bunny_source.pcd");
+    let out = run(&[
+        "icp",
+        &src,
+        &data("clouds/bunny.pcd"),
+        "--max-correspondence",
+        "1e-21",
+        "--backend",
+        "cpu",
+    ]);
+    assert_error(
+        &out,
+        &["bunny.pcd", "max_correspondence", "1e-21", "1e-18..=1e18"],
+    );
+    for far in [1e19f32, 1e20, 3e38] {
+        let t = ply(
+            "far_target.ply",
+            &[[0.0, 0.0, 0.0], [far, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        );
+        let out = run(&["icp", &src, t.to_str().unwrap(), "--backend", "cpu"]);
+        assert_error(&out, &["far_target.ply", "spans", "2^24"]);
+    }
+}
+
+#[test]
+fn cloud_options_are_checked_where_parsed_with_the_value_as_given() {
+    let (src, tgt) = (
+        data("clouds/icp_bunny_source.pcd"),
+        data("clouds/bunny.pcd"),
+    );
+    let scene = data("clouds/scene.pcd");
+    let out_ply = tmp("never.ply");
+    let o = out_ply.to_str().unwrap();
+    let mut init: Vec<&str> = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1".split(' ').collect();
+    init[0] = "nan";
+    let cases: Vec<(Vec<&str>, &str, &str)> = vec![
+        (
+            [&["icp", &src, &tgt, "--init"][..], &init].concat(),
+            "'nan'",
+            "must be finite",
+        ),
+        (
+            vec!["icp", &src, &tgt, "--max-rotation", "nan"],
+            "'nan'",
+            "must be finite",
+        ),
+        (
+            vec!["icp", &src, &tgt, "--max-translation", "nan"],
+            "'nan'",
+            "must be finite",
+        ),
+        (
+            vec!["icp", &src, &tgt, "--epsilon", "-1"],
+            "'-1'",
+            "must be >= 0",
+        ),
+        (
+            vec!["icp", &src, &tgt, "--max-correspondence", "-1"],
+            "'-1'",
+            "must be > 0",
+        ),
+        (
+            vec!["voxel", &tgt, o, "--leaf", "-1"],
+            "'-1'",
+            "must be > 0",
+        ),
+        (
+            vec!["voxel", &tgt, o, "--leaf", "nan"],
+            "'nan'",
+            "must be finite",
+        ),
+        (
+            vec!["voxel", &tgt, o, "--leaf", "inf"],
+            "'inf'",
+            "must be finite",
+        ),
+        (
+            vec!["plane", &scene, "--threshold", "0"],
+            "'0'",
+            "must be > 0",
+        ),
+        (
+            vec!["plane", &scene, "--iterations", "4000000000"],
+            "'4000000000'",
+            "1..=1000000",
+        ),
+        (
+            vec!["cluster", &scene, o, "--tolerance", "-0.5"],
+            "'-0.5'",
+            "must be > 0",
+        ),
+    ];
+    for (args, value, why) in cases {
+        let out = run(&args);
+        assert_error(&out, &[value, why]);
+    }
+    assert!(!out_ply.exists());
+    let out = run(&["plane", &scene, "--angle", "5"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--normal"), "{err}");
+}
+
+#[test]
+fn plane_refuses_coordinates_too_large_for_the_threshold() {
+    let scene = aerograsp::formats::cloud::read_cloud(&common::data("clouds/scene.pcd")).unwrap();
+    let pts: Vec<[f32; 3]> = scene.points.iter().map(|p| p.map(|v| v * 1e30)).collect();
+    let p = ply("huge.ply", &pts);
+    let out = run(&["plane", p.to_str().unwrap()]);
+    assert_error(&out, &["huge.ply", "threshold", "too large"]);
+}
+
+#[test]
+fn outputs_given_twice_or_over_an_input_are_refused() {
+    let scene = data("clouds/scene.pcd");
+    let x = tmp("both.ply");
+    let _ = std::fs::remove_file(&x);
+    let out = run(&[
+        "plane",
+        &scene,
+        "--inliers",
+        x.to_str().unwrap(),
+        "--outliers",
+        x.to_str().unwrap(),
+    ]);
+    assert_error(&out, &["both.ply", "given twice"]);
+    assert!(!x.exists());
+    let copy = tmp("bunny_copy.pcd");
+    std::fs::copy(data("clouds/bunny.pcd"), &copy).unwrap();
+    let before = std::fs::read(&copy).unwrap();
+    let c = copy.to_str().unwrap();
+    for args in [
+        vec!["voxel", c, c, "--leaf", "0.01"],
+        vec!["outliers", c, c],
+        vec!["plane", c, "--outliers", c],
+    ] {
+        let out = run(&args);
+        assert_error(&out, &["bunny_copy.pcd", "--force"]);
+        assert_eq!(std::fs::read(&copy).unwrap(), before);
+    }
+    let out = run(&[
+        "voxel",
+        c,
+        c,
+        "--leaf",
+        "0.01",
+        "--force",
+        "--backend",
+        "cpu",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_ne!(std::fs::read(&copy).unwrap(), before);
+}
+
+#[test]
+fn cluster_refuses_a_used_outdir_and_force_replaces_only_its_own_files() {
+    let scene = data("clouds/scene.pcd");
+    let dir = tmp("cluster_reuse");
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    let first = stdout(&run(&[
+        "cluster",
+        &scene,
+        d,
+        "--tolerance",
+        "0.005",
+        "--max",
+        "100000",
+    ]));
+    let n1 = first.lines().count();
+    assert!(n1 > 3, "{first}");
+    std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+    let out = run(&["cluster", &scene, d, "--max", "100000"]);
+    assert_error(&out, &["cluster_reuse", "not empty", "--force"]);
+    let second = stdout(&run(&[
+        "cluster",
+        &scene,
+        d,
+        "--tolerance",
+        "0.01",
+        "--force",
+    ]));
+    let n2 = second.lines().count();
+    assert!(n2 > 0 && n2 < n1, "{n2} clusters at 0.01, {n1} at 0.005");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    let mut expected: Vec<String> = (0..n2).map(|i| format!("cluster_{i:03}.ply")).collect();
+    expected.push("notes.txt".into());
+    assert_eq!(names, expected);
+}
+
+#[test]
+fn cluster_says_why_nothing_was_written() {
+    let dir = tmp("cluster_none");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = run(&["cluster", &data("clouds/scene.pcd"), dir.to_str().unwrap()]);
+    assert!(out.status.success());
+    assert!(out.stdout.is_empty());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no cluster of 15..=5000 points"), "{err}");
+    assert!(err.contains("the largest has"), "{err}");
+}
+
+#[test]
+fn non_finite_points_are_dropped_and_counted_by_every_command() {
+    let nan = f32::NAN;
+    let mut pts = aerograsp::formats::cloud::read_cloud(&common::data("clouds/bunny.pcd"))
+        .unwrap()
+        .points;
+    pts.insert(3, [nan, 0.0, 0.0]);
+    pts.insert(10, [0.0, f32::INFINITY, 0.0]);
+    let p = ply("bunny_nan.ply", &pts);
+    let pcd = tmp("bunny_nan.pcd");
+    aerograsp::formats::cloud::write_pcd(&aerograsp::geometry::PointCloud::new(pts.clone()), &pcd)
+        .unwrap();
+    let (b, o) = (p.to_str().unwrap().to_string(), tmp("nan_out.ply"));
+    let o = o.to_str().unwrap();
+    let cdir = tmp("nan_clusters");
+    let _ = std::fs::remove_dir_all(&cdir);
+    let commands: Vec<Vec<&str>> = vec![
+        vec![
+            "voxel",
+            &b,
+            o,
+            "--leaf",
+            "0.01",
+            "--force",
+            "--backend",
+            "cpu",
+        ],
+        vec!["outliers", &b, o],
+        vec!["plane", &b],
+        vec![
+            "cluster",
+            &b,
+            cdir.to_str().unwrap(),
+            "--max",
+            "100000",
+            "--force",
+        ],
+        vec!["icp", &b, &b, "--backend", "cpu"],
+        vec!["icp", pcd.to_str().unwrap(), &b, "--backend", "cpu"],
+    ];
+    for args in commands {
+        let out = run(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {err}");
+        let notes = err
+            .lines()
+            .filter(|l| l.contains("dropped 2 of") && l.contains("NaN or infinite"))
+            .count();
+        let expected = if args[0] == "icp" { 2 } else { 1 };
+        assert_eq!(notes, expected, "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn stale_temporary_files_of_killed_writes_are_removed() {
+    let dir = tmp("stale_tmp");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Pids above Linux's pid_max (2^22) never run; ours is alive.
+    let stale = dir.join(".out.ply.999999999-0.aerograsp-tmp");
+    let live = dir.join(format!(".out.ply.{}-0.aerograsp-tmp", std::process::id()));
+    let other = dir.join(".out.ply.999999999-0.tmp");
+    for f in [&stale, &live, &other] {
+        std::fs::write(f, vec![0u8; 4 << 20]).unwrap();
+    }
+    let out = dir.join("out.ply");
+    let r = run(&[
+        "voxel",
+        &data("clouds/bunny.pcd"),
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(out.exists());
+    if std::path::Path::new("/proc/self").exists() {
+        assert!(!stale.exists());
+    }
+    assert!(live.exists() && other.exists());
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.contains("aerograsp-tmp") && !n.contains(&std::process::id().to_string()))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
 }

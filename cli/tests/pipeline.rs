@@ -16,9 +16,7 @@ use std::sync::{Mutex, OnceLock};
 use support::{assert_error, bin, run, stdout as ok};
 
 fn root() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("aerograsp-pipeline-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::scratch("aerograsp-pipeline")
 }
 
 /// Whether the GPU backend can run here (without an adapter, and AEROGRASP_REQUIRE_GPU unset,

@@ -14,12 +14,27 @@ pub fn load_gray(path: &Path) -> Result<GrayImage> {
 }
 
 /// Decodes an image held in memory as 8-bit grey, like [`load_gray`]; `path` names it in errors.
+///
+/// A JPEG or PNG whose data ends before its end marker (`EOI`, `IEND`) is an [`Error::Image`],
+/// whatever the decoder would make of the part that is there; so is an empty (0-pixel) image.
 pub fn decode_gray(bytes: &[u8], path: &Path) -> Result<GrayImage> {
+    if let Err(message) = check_complete(bytes) {
+        return Err(Error::Image {
+            path: path.into(),
+            message,
+        });
+    }
     let img = image::load_from_memory(bytes).map_err(|e| Error::Image {
         path: path.into(),
         message: e.to_string(),
     })?;
     let (w, h) = (img.width(), img.height());
+    if w == 0 || h == 0 {
+        return Err(Error::Image {
+            path: path.into(),
+            message: format!("the image is empty ({w}x{h})"),
+        });
+    }
     let gray = match img {
         image::DynamicImage::ImageLuma8(g) => GrayImage::new(w, h, g.into_raw()),
         other if other.color().channel_count() <= 2 => {
@@ -41,4 +56,91 @@ pub fn save_gray(img: &GrayImage, path: &Path) -> Result<()> {
         path: path.into(),
         message: e.to_string(),
     })
+}
+
+/// Checks that a JPEG or PNG stream reaches its end marker: decoders return the decoded part of
+/// a truncated file (grey or black below the cut) without an error. Other formats pass.
+fn check_complete(b: &[u8]) -> std::result::Result<(), String> {
+    if b.starts_with(&[0xFF, 0xD8]) {
+        check_jpeg(b)
+    } else if b.starts_with(b"\x89PNG\r\n\x1a\n") {
+        check_png(b)
+    } else {
+        Ok(())
+    }
+}
+
+fn truncated(kind: &str, len: usize, what: &str) -> String {
+    format!("truncated {kind}: the data ends at byte {len}, before {what}")
+}
+
+/// Walks the JPEG's segments and scans up to the end-of-image marker.
+fn check_jpeg(b: &[u8]) -> std::result::Result<(), String> {
+    let end = |what: &str| truncated("JPEG", b.len(), what);
+    let mut i = 2;
+    loop {
+        match b.get(i) {
+            None => return Err(end("the end-of-image marker")),
+            Some(0xFF) => {}
+            Some(_) => return Err(format!("corrupt JPEG: no marker at byte {i}")),
+        }
+        while b.get(i) == Some(&0xFF) {
+            i += 1;
+        }
+        let Some(&m) = b.get(i) else {
+            return Err(end("the end-of-image marker"));
+        };
+        i += 1;
+        match m {
+            0xD9 => return Ok(()),
+            0x01 | 0xD0..=0xD8 => continue,
+            _ => {}
+        }
+        let (Some(&hi), Some(&lo)) = (b.get(i), b.get(i + 1)) else {
+            return Err(end("the end of a segment"));
+        };
+        let len = usize::from(u16::from_be_bytes([hi, lo]));
+        if len < 2 {
+            return Err(format!("corrupt JPEG: segment length {len} at byte {i}"));
+        }
+        i += len;
+        if i > b.len() {
+            return Err(end("the end of a segment"));
+        }
+        if m == 0xDA {
+            // Entropy-coded data: 0xFF is followed by a stuffed 0x00 or a restart marker until
+            // the next marker.
+            loop {
+                match (b.get(i), b.get(i + 1)) {
+                    (Some(0xFF), Some(&n)) if n != 0x00 && !(0xD0..=0xD7).contains(&n) => break,
+                    (Some(_), Some(_)) => i += 1,
+                    _ => return Err(end("the end of the image data")),
+                }
+            }
+        }
+    }
+}
+
+/// Walks the PNG's chunks up to `IEND`.
+fn check_png(b: &[u8]) -> std::result::Result<(), String> {
+    let mut i = 8usize;
+    loop {
+        let Some(head) = b.get(i..i + 8) else {
+            return Err(truncated("PNG", b.len(), "the IEND chunk"));
+        };
+        let len = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        let end = i.saturating_add(12).saturating_add(len);
+        if end > b.len() {
+            let kind = String::from_utf8_lossy(&head[4..8]).into_owned();
+            return Err(truncated(
+                "PNG",
+                b.len(),
+                &format!("the end of chunk {kind}"),
+            ));
+        }
+        if &head[4..8] == b"IEND" {
+            return Ok(());
+        }
+        i = end;
+    }
 }

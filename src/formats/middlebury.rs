@@ -15,7 +15,8 @@ use crate::{Error, Result};
 /// Errors name the file and the 1-based line (0 for a missing key) and say what is wrong.
 pub fn read_middlebury(path: &Path) -> Result<RectifiedStereo> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    parse_middlebury(path, &text)
+    // Editors on Windows start UTF-8 files with a byte-order mark; it is not part of a key.
+    parse_middlebury(path, text.strip_prefix('\u{feff}').unwrap_or(&text))
 }
 
 /// Tolerance for values that a rectified calibration requires to be equal.

@@ -77,8 +77,59 @@ impl Calibration {
     }
 }
 
+/// The suffix of the temporary files [`write_atomic`] writes: `.NAME.PID-N.aerograsp-tmp` beside
+/// the target `NAME`.
+pub const TMP_SUFFIX: &str = ".aerograsp-tmp";
+
+/// The pid of a temporary file of ours (`.NAME.PID-N.aerograsp-tmp`), `None` for any other name.
+fn tmp_pid(name: &str) -> Option<u32> {
+    let stem = name.strip_prefix('.')?.strip_suffix(TMP_SUFFIX)?;
+    let (rest, n) = stem.rsplit_once('-')?;
+    let (_, pid) = rest.rsplit_once('.')?;
+    if n.is_empty() || !n.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    pid.parse().ok()
+}
+
+/// Removes, once per folder and process, the temporary files of earlier writes into `dir` that
+/// were killed before they could remove their own: only names of our pattern ([`TMP_SUFFIX`])
+/// whose process is gone. Where liveness cannot be known (no `/proc`), nothing is removed.
+fn remove_stale_tmp(dir: &Path) {
+    static DONE: std::sync::Mutex<Vec<std::path::PathBuf>> = std::sync::Mutex::new(Vec::new());
+    let proc = Path::new("/proc/self");
+    if !proc.exists() {
+        return;
+    }
+    let key = dir.canonicalize().unwrap_or_else(|_| dir.to_path_buf());
+    {
+        let Ok(mut done) = DONE.lock() else { return };
+        if done.contains(&key) {
+            return;
+        }
+        done.push(key);
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let me = std::process::id();
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(pid) = name.to_str().and_then(tmp_pid) else {
+            continue;
+        };
+        let alive = Path::new("/proc").join(pid.to_string()).exists();
+        if pid != me && !alive && entry.file_type().is_ok_and(|t| t.is_file()) {
+            // Best effort: another run may remove it at the same time.
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 /// Writes `data` to a fresh temporary file next to `path`, then renames it onto `path`: a
-/// failure leaves what `path` held before, and no temporary file.
+/// failure leaves what `path` held before, and no temporary file. The temporary file is named
+/// `.NAME.PID-N.aerograsp-tmp`; one left by a killed process is removed by the next write into
+/// the same folder.
 pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let Some(name) = path.file_name() else {
@@ -91,10 +142,11 @@ pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
     };
+    remove_stale_tmp(dir);
     let mut tmp_name = OsString::from(".");
     tmp_name.push(name);
     tmp_name.push(format!(
-        ".{}-{}.tmp",
+        ".{}-{}{TMP_SUFFIX}",
         std::process::id(),
         COUNTER.fetch_add(1, Ordering::Relaxed)
     ));
@@ -117,4 +169,19 @@ pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
         return Err(Error::io(path, e));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tmp_names_are_recognised_only_in_our_pattern() {
+        assert_eq!(tmp_pid(".out.ply.1234-0.aerograsp-tmp"), Some(1234));
+        assert_eq!(tmp_pid(".a.b.pcd.77-12.aerograsp-tmp"), Some(77));
+        assert_eq!(tmp_pid(".out.ply.1234-0.tmp"), None);
+        assert_eq!(tmp_pid("out.ply.1234-0.aerograsp-tmp"), None);
+        assert_eq!(tmp_pid(".out.ply.x-0.aerograsp-tmp"), None);
+        assert_eq!(tmp_pid(".out.ply.12-.aerograsp-tmp"), None);
+    }
 }

@@ -19,6 +19,15 @@ pub struct PointCloud {
 }
 
 impl PointCloud {
+    /// Drops the points with a NaN or infinite coordinate, keeping the order of the others, and
+    /// returns how many were dropped (PCL's `removeNaNFromPointCloud`, infinities included).
+    /// Every stage ignores such points; the CLI drops them here, once, and says how many.
+    pub fn retain_finite(&mut self) -> usize {
+        let before = self.points.len();
+        self.points.retain(|p| p.iter().all(|v| v.is_finite()));
+        before - self.points.len()
+    }
+
     /// A cloud holding `points`.
     pub fn new(points: Vec<[f32; 3]>) -> Self {
         Self { points }

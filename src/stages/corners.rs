@@ -50,6 +50,9 @@ impl Default for CornerParams {
     }
 }
 
+/// Largest `min_distance`, pixels (far beyond any image side the kernels accept).
+pub const MAX_MIN_DISTANCE: f64 = 1e6;
+
 impl CornerParams {
     /// The kernel parameters for an image of `width` x `height`, validated.
     pub fn kernel_params(
@@ -64,10 +67,19 @@ impl CornerParams {
                 format!("{} is not in (0, 1]", self.quality),
             ));
         }
-        if !self.min_distance.is_finite() || self.min_distance > 1e6 {
+        if !(self.min_distance >= 0.0 && self.min_distance <= MAX_MIN_DISTANCE) {
             return Err(Error::param(
                 "min_distance",
-                format!("{} is not a finite distance", self.min_distance),
+                format!(
+                    "{:?} is outside 0..={MAX_MIN_DISTANCE:?} pixels",
+                    self.min_distance
+                ),
+            ));
+        }
+        if width == 0 || height == 0 {
+            return Err(Error::param(
+                "image",
+                format!("the image is empty ({width}x{height})"),
             ));
         }
         if self.block_size == 0 || self.block_size > st::MAX_BLOCK_SIZE {

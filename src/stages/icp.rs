@@ -2,10 +2,12 @@
 //! `icp_nn` kernel on either backend, the rigid fit by SVD, PCL-style convergence and fitness,
 //! and rejection of a result that moved too far from the EKF's guess.
 
+use std::borrow::Cow;
+
 use nalgebra::{Matrix4, Vector3};
 
 use crate::compute::Engine;
-use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NO_MATCH};
+use crate::fallback::icp_nn::{self, IcpNnParams, MapGrid, NO_MATCH};
 use crate::geometry::rigid::{rigid_fit, rotation_deg, rows_f32};
 use crate::{Error, Result};
 
@@ -164,8 +166,64 @@ fn moved(t: &Matrix4<f64>, init: &Matrix4<f64>) -> f64 {
     (t.fixed_view::<3, 1>(0, 3) - init.fixed_view::<3, 1>(0, 3)).norm()
 }
 
+/// The maximum correspondence distance as the kernel takes it, or an error naming the value as
+/// given: it must be within [`icp_nn::MAX_DIST_RANGE`] (1e-18..=1e18), so that its square is a
+/// normal `f32` on every backend.
+pub fn check_max_correspondence(v: f64) -> Result<f32> {
+    let (lo, hi) = icp_nn::MAX_DIST_RANGE;
+    if !(v.is_finite() && v >= f64::from(lo) && v <= f64::from(hi)) {
+        return Err(Error::param(
+            "max_correspondence",
+            format!("{v:?} is outside 1e-18..=1e18"),
+        ));
+    }
+    Ok(v as f32)
+}
+
+/// Checks that [`align`] can search `map` (its finite points) at `params.max_correspondence`:
+/// the distance within 1e-18..=1e18 and the map spanning at most 2^24 times it along every axis
+/// ([`icp_nn::MAX_EXTENT_RATIO`]); beyond that `f32` coordinates cannot resolve the distance.
+pub fn check_map(map: &[[f32; 3]], params: &IcpParams) -> Result<()> {
+    let max = check_max_correspondence(params.max_correspondence)?;
+    let map = finite_only(map);
+    let (lo, hi) = icp_nn::bounds(&map);
+    if icp_nn::check_extent(lo, hi, max).is_err() {
+        let span = (0..3)
+            .map(|c| f64::from(hi[c]) - f64::from(lo[c]))
+            .fold(0.0, f64::max);
+        return Err(Error::param(
+            "max_correspondence",
+            format!(
+                "the map spans {:e} along an axis, more than 2^24 times the maximum \
+                 correspondence distance {:?} (f32 coordinates cannot resolve it there)",
+                span as f32, params.max_correspondence
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `points` without those with a NaN or infinite coordinate, copied only when there are some.
+fn finite_only(points: &[[f32; 3]]) -> Cow<'_, [[f32; 3]]> {
+    if points.iter().flatten().all(|v| v.is_finite()) {
+        Cow::Borrowed(points)
+    } else {
+        Cow::Owned(
+            points
+                .iter()
+                .filter(|p| p.iter().all(|v| v.is_finite()))
+                .copied()
+                .collect(),
+        )
+    }
+}
+
 /// Point-to-point ICP of `source` to `map` from `init` (source → map), with the `icp_nn`
-/// correspondence search on the [`Engine`]'s backend.
+/// correspondence search on the [`Engine`]'s backend. Points with a NaN or infinite coordinate,
+/// in either cloud, are ignored.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] (`max_correspondence`) when [`check_map`] refuses the map.
 pub fn align(
     engine: &mut Engine,
     source: &[[f32; 3]],
@@ -173,13 +231,12 @@ pub fn align(
     init: &Matrix4<f64>,
     params: &IcpParams,
 ) -> Result<IcpResult> {
-    if !(params.max_correspondence > 0.0 && params.max_correspondence.is_finite()) {
-        return Err(Error::param(
-            "max_correspondence",
-            format!("{} is not > 0", params.max_correspondence),
-        ));
-    }
-    let max = params.max_correspondence as f32;
+    let max = check_max_correspondence(params.max_correspondence)?;
+    let source = finite_only(source);
+    let source = &source[..];
+    let map = finite_only(map);
+    let map = &map[..];
+    check_map(map, params)?;
     let grid = MapGrid::new(map, max)?;
     let mut nn = engine.icp_nn(&grid, source)?;
     let mut search = |p: &IcpNnParams, out: &mut Vec<(u32, f32)>| nn.correspondences(p, out);

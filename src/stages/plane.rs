@@ -11,14 +11,19 @@ use crate::fallback::rng::SplitMix64;
 use crate::geometry::PointCloud;
 use crate::{Error, Result};
 
+/// Largest number of RANSAC iterations [`ransac_plane`] accepts (on the order of 10 s for a cloud
+/// of 10^5 points; PCL's default is 10^4).
+pub const MAX_ITERATIONS: usize = 1_000_000;
+
 /// Parameters of [`ransac_plane`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlaneParams {
     /// Inlier distance: a point is an inlier when its distance to the plane is `<= threshold`,
-    /// in the cloud's units (metres in the pipeline). Default 0.01.
+    /// in the cloud's units (metres in the pipeline), finite and > 0. Default 0.01.
     pub threshold: f64,
     /// Number of RANSAC iterations (samples of three points); fixed, without PCL's adaptive early
-    /// stop, so the result does not depend on luck in the first samples. Default 1000.
+    /// stop, so the result does not depend on luck in the first samples; 1..=[`MAX_ITERATIONS`].
+    /// Default 1000.
     pub iterations: usize,
     /// Seed of the sampler. Default 1.
     pub seed: u64,
@@ -156,14 +161,17 @@ fn fit_plane(points: &[[f32; 3]], idx: &[usize]) -> Option<([f64; 3], f64)> {
 }
 
 fn validate(p: &PlaneParams) -> Result<Option<([f64; 3], f64)>> {
-    if !(p.threshold.is_finite() && p.threshold >= 0.0) {
+    if !(p.threshold.is_finite() && p.threshold > 0.0) {
         return Err(Error::param(
             "threshold",
-            format!("must be finite and >= 0, got {}", p.threshold),
+            format!("must be finite and > 0, got {:?}", p.threshold),
         ));
     }
-    if p.iterations == 0 {
-        return Err(Error::param("iterations", "must be at least 1"));
+    if !(1..=MAX_ITERATIONS).contains(&p.iterations) {
+        return Err(Error::param(
+            "iterations",
+            format!("{} is outside 1..={MAX_ITERATIONS}", p.iterations),
+        ));
     }
     let Some(e) = p.expected_normal else {
         return Ok(None);
@@ -223,11 +231,12 @@ fn sample_triple(rng: &mut SplitMix64, n: usize) -> [usize; 3] {
 /// use [`PlaneModel::with_sign_of`] to orient it.
 ///
 /// # Errors
-/// [`Error::InvalidParameter`] for a negative or non-finite threshold, zero iterations, a zero or
-/// non-finite expected normal or a bad angle tolerance (names `threshold`, `iterations`,
-/// `expected_normal`, `angle_tolerance_deg`); also (named `cloud`) when the cloud has fewer than
-/// three finite points or no sample gave a valid plane (all collinear, or none within the angle
-/// tolerance).
+/// [`Error::InvalidParameter`] for a threshold that is not finite and > 0, iterations outside
+/// 1..=[`MAX_ITERATIONS`], a zero or non-finite expected normal or a bad angle tolerance (names
+/// `threshold`, `iterations`, `expected_normal`, `angle_tolerance_deg`); for a threshold too small
+/// for the cloud's coordinates to resolve (the plane found has fewer than three inliers, named
+/// `threshold`); also (named `cloud`) when the cloud has fewer than three finite points or no
+/// sample gave a valid plane (all collinear, or none within the angle tolerance).
 pub fn ransac_plane(cloud: &PointCloud, p: &PlaneParams) -> Result<PlaneModel> {
     let axis = validate(p)?;
     let pts = &cloud.points;
@@ -288,11 +297,25 @@ pub fn ransac_plane(cloud: &PointCloud, p: &PlaneParams) -> Result<PlaneModel> {
         _ => (normal, d),
     };
     let (normal, d) = canonical(normal, d);
-    Ok(PlaneModel {
-        normal,
-        d,
-        inliers: inliers_of(normal, d),
-    })
+    let inliers = inliers_of(normal, d);
+    if inliers.len() < 3 {
+        // Not even three points on the plane fitted through them: the coordinates are too large
+        // for the threshold to resolve.
+        let far = finite
+            .iter()
+            .flat_map(|&i| pts[i])
+            .fold(0.0f32, |m, v| m.max(v.abs()));
+        return Err(Error::param(
+            "threshold",
+            format!(
+                "the plane found has {} points within {:?} of it; the coordinates reach \
+                 {far:e}, too large to resolve that distance",
+                inliers.len(),
+                p.threshold
+            ),
+        ));
+    }
+    Ok(PlaneModel { normal, d, inliers })
 }
 
 /// The points of `cloud` whose indices are not in `indices`, in cloud order. `indices` is

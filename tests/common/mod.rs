@@ -16,6 +16,38 @@ pub fn data(rel: &str) -> PathBuf {
     dir.join("tests/data").join(rel)
 }
 
+/// The scratch folder `TMP/{prefix}-{pid}` of this test process, created. The first call of a
+/// process removes the folders `{prefix}-{pid}` and `{prefix}-{pid}-*` of earlier runs whose
+/// process is gone, so runs leave at most their own behind, while the tests of one binary still
+/// share what they cache there. (Where `/proc` is missing, nothing is removed.)
+pub fn scratch(prefix: &str) -> PathBuf {
+    static SWEPT: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let me = std::process::id();
+    let tmp = std::env::temp_dir();
+    let mut swept = SWEPT.lock().unwrap_or_else(|e| e.into_inner());
+    if !swept.iter().any(|p| p == prefix) && std::path::Path::new("/proc/self").exists() {
+        swept.push(prefix.to_string());
+        let head = format!("{prefix}-");
+        for entry in std::fs::read_dir(&tmp).into_iter().flatten().flatten() {
+            let name = entry.file_name();
+            let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(&head)) else {
+                continue;
+            };
+            let Ok(pid) = rest.split('-').next().unwrap_or("").parse::<u32>() else {
+                continue;
+            };
+            let alive = std::path::Path::new("/proc").join(pid.to_string()).exists();
+            if pid != me && !alive && entry.file_type().is_ok_and(|t| t.is_dir()) {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+    }
+    drop(swept);
+    let d = tmp.join(format!("{prefix}-{me}"));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
 /// Loads a grey test image.
 pub fn gray(rel: &str) -> GrayImage {
     aerograsp::formats::image::load_gray(&data(rel)).unwrap()

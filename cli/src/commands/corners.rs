@@ -23,10 +23,11 @@ pub struct CornersArgs {
 /// Prints the corners as CSV `x,y,score`.
 pub fn run(a: CornersArgs) -> Result<()> {
     let img = load_gray(&a.image)?;
-    let mask = a.corners.mask()?;
+    let mask = a.corners.mask((&a.image, &img))?;
     let params = a.corners.params();
     let mut engine = a.backend.engine()?;
-    let list = corners::detect(&mut engine, &img, mask.as_ref(), &params)?;
+    let list = corners::detect(&mut engine, &img, mask.as_ref(), &params)
+        .map_err(|e| e.in_file(&a.image))?;
     let header = std::iter::once("x,y,score".to_string());
     emit(
         header.chain(

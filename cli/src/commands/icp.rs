@@ -2,12 +2,11 @@
 
 use std::path::PathBuf;
 
-use aerograsp::formats::cloud::read_cloud;
 use aerograsp::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use aerograsp::Result;
 use clap::Args;
 
-use crate::common::{emit, BackendArg};
+use crate::common::{emit, finite, non_negative, positive, read_points, BackendArg};
 
 /// Arguments of `icp`; defaults from [`IcpParams::default`] (no rejection unless asked).
 #[derive(Args, Debug)]
@@ -16,35 +15,37 @@ pub struct IcpArgs {
     source: PathBuf,
     /// Cloud to align to, `.ply` or `.pcd`.
     target: PathBuf,
-    /// Largest correspondence distance, cloud units.
-    #[arg(long, default_value_t = IcpParams::default().max_correspondence)]
+    /// Largest correspondence distance, cloud units, 1e-18..=1e18; the target may span at most
+    /// 2^24 times it along an axis.
+    #[arg(long, default_value_t = IcpParams::default().max_correspondence, value_parser = positive, allow_negative_numbers = true)]
     max_correspondence: f64,
     /// Largest number of iterations.
     #[arg(long, default_value_t = IcpParams::default().iterations)]
     iterations: usize,
-    /// Convergence: squared translation of an iteration at most this.
-    #[arg(long, default_value_t = IcpParams::default().epsilon)]
+    /// Convergence: squared translation of an iteration at most this (>= 0).
+    #[arg(long, default_value_t = IcpParams::default().epsilon, value_parser = non_negative, allow_negative_numbers = true)]
     epsilon: f64,
     /// Initial guess, 16 numbers row-major.
     #[arg(
         long,
         num_args = 16,
         allow_negative_numbers = true,
-        value_delimiter = ' '
+        value_delimiter = ' ',
+        value_parser = finite
     )]
     init: Option<Vec<f64>>,
-    /// Reject when the fitness score exceeds this (cloud units²).
-    #[arg(long)]
+    /// Reject when the fitness score exceeds this (cloud units², >= 0).
+    #[arg(long, value_parser = non_negative, allow_negative_numbers = true)]
     max_fitness: Option<f64>,
-    /// Reject when the result is farther than this from the guess (cloud units).
-    #[arg(long)]
+    /// Reject when the result is farther than this from the guess (cloud units, >= 0).
+    #[arg(long, value_parser = non_negative, allow_negative_numbers = true)]
     max_translation: Option<f64>,
-    /// Reject when the result turns more than this from the guess (degrees).
-    #[arg(long)]
+    /// Reject when the result turns more than this from the guess (degrees, >= 0).
+    #[arg(long, value_parser = non_negative, allow_negative_numbers = true)]
     max_rotation: Option<f64>,
     /// Drop correspondences farther than this factor times their median distance, each
-    /// iteration (PCL's median-distance rejector).
-    #[arg(long)]
+    /// iteration (PCL's median-distance rejector; > 0).
+    #[arg(long, value_parser = positive, allow_negative_numbers = true)]
     median_factor: Option<f64>,
     /// Keep the guess's rotation and fit the translation only.
     #[arg(long)]
@@ -55,8 +56,8 @@ pub struct IcpArgs {
 
 /// Prints the transform, `fitness`, `iterations`, `converged` and `rejected REASON` if any.
 pub fn run(a: IcpArgs) -> Result<()> {
-    let src = read_cloud(&a.source)?;
-    let tgt = read_cloud(&a.target)?;
+    let src = read_points(&a.source)?;
+    let tgt = read_points(&a.target)?;
     let init = match &a.init {
         Some(v) => nalgebra::Matrix4::from_row_slice(v),
         None => nalgebra::Matrix4::identity(),
@@ -79,6 +80,7 @@ pub fn run(a: IcpArgs) -> Result<()> {
         median_factor: a.median_factor,
     };
     let mut engine = a.backend.engine()?;
+    icp::check_map(&tgt.points, &params).map_err(|e| e.in_file(&a.target))?;
     let r = icp::align(&mut engine, &src.points, &tgt.points, &init, &params)?;
     let m: Vec<String> = (0..4)
         .flat_map(|i| (0..4).map(move |j| (i, j)))

@@ -11,7 +11,7 @@ use aerograsp::stages::{corners, stereo};
 use aerograsp::{Engine, Result};
 use clap::Args;
 
-use crate::common::{emit, BackendArg, CornerArgs, MatchArgs};
+use crate::common::{emit, same_size, BackendArg, CornerArgs, MatchArgs};
 
 /// Arguments of `match`.
 #[derive(Args, Debug)]
@@ -57,7 +57,25 @@ fn prepare(
 pub fn run(a: MatchCommandArgs) -> Result<()> {
     let calib = Calibration::load(&a.calib, a.right_calib.as_deref())?;
     let (l, r) = (load_gray(&a.left)?, load_gray(&a.right)?);
-    let mask = a.corners.mask()?;
+    same_size((&a.left, &l), (&a.right, &r))?;
+    let calib_size = match &calib {
+        Calibration::Rectified(c) => (c.width, c.height),
+        Calibration::Stereo(s) => (s.left.width, s.left.height),
+    };
+    if calib_size != (0, 0) && calib_size != (l.width(), l.height()) {
+        return Err(aerograsp::Error::file(
+            &a.left,
+            format!(
+                "{}x{} pixels, but the calibration {} is for {}x{}",
+                l.width(),
+                l.height(),
+                a.calib.display(),
+                calib_size.0,
+                calib_size.1
+            ),
+        ));
+    }
+    let mask = a.corners.mask((&a.left, &l))?;
     let mut engine = a.backend.engine()?;
     let (l, r, geometry) = prepare(&engine, &calib, l, r)?;
     let found = corners::detect(&mut engine, &l, mask.as_ref(), &a.corners.params())?;

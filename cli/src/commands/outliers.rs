@@ -2,12 +2,12 @@
 
 use std::path::PathBuf;
 
-use aerograsp::formats::cloud::{read_cloud, write_cloud};
+use aerograsp::formats::cloud::write_cloud;
 use aerograsp::stages::outliers::{remove_outliers, OutlierParams};
 use aerograsp::Result;
 use clap::Args;
 
-use crate::common::emit;
+use crate::common::{check_outputs, emit, finite, read_points};
 
 /// Arguments of `outliers`; defaults from [`OutlierParams::default`].
 #[derive(Args, Debug)]
@@ -20,13 +20,17 @@ pub struct OutliersArgs {
     #[arg(long, default_value_t = OutlierParams::default().mean_k)]
     mean_k: usize,
     /// Points farther than mean + std-dev · σ are removed.
-    #[arg(long, default_value_t = OutlierParams::default().std_dev_mul)]
+    #[arg(long, default_value_t = OutlierParams::default().std_dev_mul, allow_negative_numbers = true, value_parser = finite)]
     std_dev: f64,
+    /// Allow OUTPUT to be the INPUT file.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Writes the kept points and prints `kept N` and `removed M`.
 pub fn run(a: OutliersArgs) -> Result<()> {
-    let cloud = read_cloud(&a.input)?;
+    check_outputs(&[&a.input], &[&a.output], a.force)?;
+    let cloud = read_points(&a.input)?;
     let params = OutlierParams {
         mean_k: a.mean_k,
         std_dev_mul: a.std_dev,

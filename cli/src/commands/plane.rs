@@ -2,23 +2,23 @@
 
 use std::path::PathBuf;
 
-use aerograsp::formats::cloud::{read_cloud, write_cloud};
-use aerograsp::stages::plane::{ransac_plane, remove_indices, PlaneParams};
+use aerograsp::formats::cloud::write_cloud;
+use aerograsp::stages::plane::{ransac_plane, remove_indices, PlaneParams, MAX_ITERATIONS};
 use aerograsp::Result;
 use clap::Args;
 
-use crate::common::{emit, parse_vec3};
+use crate::common::{check_outputs, emit, non_negative, parse_vec3, positive, read_points};
 
 /// Arguments of `plane`; defaults from [`PlaneParams::default`].
 #[derive(Args, Debug)]
 pub struct PlaneArgs {
     /// Input cloud, `.ply` or `.pcd`.
     input: PathBuf,
-    /// Largest point-to-plane distance of an inlier, cloud units.
-    #[arg(long, default_value_t = PlaneParams::default().threshold)]
+    /// Largest point-to-plane distance of an inlier, cloud units, finite and > 0.
+    #[arg(long, default_value_t = PlaneParams::default().threshold, value_parser = positive, allow_negative_numbers = true)]
     threshold: f64,
-    /// RANSAC iterations.
-    #[arg(long, default_value_t = PlaneParams::default().iterations)]
+    /// RANSAC iterations, 1..=1000000.
+    #[arg(long, default_value_t = PlaneParams::default().iterations, value_parser = iterations, allow_negative_numbers = true)]
     iterations: usize,
     /// Seed of the sampling: equal seeds give equal planes.
     #[arg(long, default_value_t = PlaneParams::default().seed)]
@@ -26,8 +26,8 @@ pub struct PlaneArgs {
     /// Expected normal `x,y,z` (e.g. the floor's); planes farther than --angle are ignored.
     #[arg(long, value_parser = parse_vec3)]
     normal: Option<[f64; 3]>,
-    /// Angle tolerance around --normal, degrees.
-    #[arg(long, default_value_t = PlaneParams::default().angle_tolerance_deg)]
+    /// Angle tolerance around --normal, degrees, >= 0 (only with --normal).
+    #[arg(long, default_value_t = PlaneParams::default().angle_tolerance_deg, requires = "normal", value_parser = non_negative, allow_negative_numbers = true)]
     angle: f64,
     /// Write the inliers to this cloud file.
     #[arg(long)]
@@ -35,11 +35,30 @@ pub struct PlaneArgs {
     /// Write the points off the plane to this cloud file.
     #[arg(long)]
     outliers: Option<PathBuf>,
+    /// Allow --inliers or --outliers to be the INPUT file.
+    #[arg(long)]
+    force: bool,
+}
+
+/// `--iterations`: 1..=[`MAX_ITERATIONS`].
+fn iterations(s: &str) -> std::result::Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_ITERATIONS).contains(&n) => Ok(n),
+        Ok(_) => Err(format!("must be in 1..={MAX_ITERATIONS}")),
+        Err(_) => Err("not a whole number".into()),
+    }
 }
 
 /// Prints `a b c d` and `inliers N`, and writes the inliers and outliers when asked.
 pub fn run(a: PlaneArgs) -> Result<()> {
-    let cloud = read_cloud(&a.input)?;
+    let outputs: Vec<&std::path::Path> = a
+        .inliers
+        .iter()
+        .chain(&a.outliers)
+        .map(|p| p.as_path())
+        .collect();
+    check_outputs(&[&a.input], &outputs, a.force)?;
+    let cloud = read_points(&a.input)?;
     let p = PlaneParams {
         threshold: a.threshold,
         iterations: a.iterations,
@@ -47,7 +66,7 @@ pub fn run(a: PlaneArgs) -> Result<()> {
         expected_normal: a.normal,
         angle_tolerance_deg: a.angle,
     };
-    let m = ransac_plane(&cloud, &p)?;
+    let m = ransac_plane(&cloud, &p).map_err(|e| e.in_file(&a.input))?;
     if let Some(path) = &a.inliers {
         write_cloud(&cloud.select(&m.inliers), path)?;
     }

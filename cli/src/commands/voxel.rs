@@ -2,12 +2,12 @@
 
 use std::path::PathBuf;
 
-use aerograsp::formats::cloud::{read_cloud, write_cloud};
+use aerograsp::formats::cloud::write_cloud;
 use aerograsp::geometry::PointCloud;
 use aerograsp::Result;
 use clap::Args;
 
-use crate::common::{emit, BackendArg};
+use crate::common::{check_outputs, emit, positive, read_points, BackendArg};
 
 /// Arguments of `voxel`.
 #[derive(Args, Debug)]
@@ -16,18 +16,25 @@ pub struct VoxelArgs {
     input: PathBuf,
     /// Output cloud, `.ply` or `.pcd`.
     output: PathBuf,
-    /// Voxel side, in the cloud's units (metres: 0.005–0.03).
-    #[arg(long, default_value_t = 0.005)]
+    /// Voxel side, in the cloud's units (metres: 0.005–0.03), finite and > 0. The cloud may
+    /// span at most 2048 x 2048 x 1023 voxels.
+    #[arg(long, default_value_t = 0.005, value_parser = positive, allow_negative_numbers = true)]
     leaf: f64,
+    /// Allow OUTPUT to be the INPUT file.
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     backend: BackendArg,
 }
 
 /// Writes one point per occupied voxel (the centroid of its points) and prints `voxels N`.
 pub fn run(a: VoxelArgs) -> Result<()> {
-    let cloud = read_cloud(&a.input)?;
+    check_outputs(&[&a.input], &[&a.output], a.force)?;
+    let cloud = read_points(&a.input)?;
     let mut engine = a.backend.engine()?;
-    let voxels = engine.voxelize(&cloud.points, a.leaf)?;
+    let voxels = engine
+        .voxelize(&cloud.points, a.leaf)
+        .map_err(|e| e.in_file(&a.input))?;
     let out = PointCloud::new(
         voxels
             .iter()

@@ -5,8 +5,9 @@
 //! Only positions are read: the `x`, `y` and `z` properties of a PLY `vertex` element or the
 //! `x`, `y` and `z` fields of a PCD file, in any numeric type, converted to `f32`. Everything
 //! else (normals, colour, confidence, faces, padding, fields with `COUNT` > 1) is parsed and
-//! skipped. PCD points with a NaN coordinate (the holes of organised clouds) are dropped; PLY
-//! vertices are kept as stored.
+//! skipped. Every point is kept as stored, NaN and infinite coordinates (the holes of organised
+//! PCD clouds) included, as PCL's readers do; [`PointCloud::retain_finite`] drops them, and
+//! every command does so once, saying how many on stderr.
 //!
 //! Errors name the file and where the problem is: `line N` for headers and text data, `byte N`
 //! for binary data (see [`Error::Cloud`]). No input makes the readers panic, and declared counts

@@ -1,13 +1,13 @@
 //! PCD (PCL 1.x, headers v0.5 to v0.7): `DATA ascii`, `binary` and `binary_compressed`; the
-//! `x`, `y`, `z` fields, points with a NaN coordinate dropped.
+//! `x`, `y`, `z` fields, every point kept as stored (NaN holes of organised clouds included;
+//! [`PointCloud::retain_finite`] drops them).
 
 use std::path::Path;
 
 use super::lzf::lzf_decompress;
 use super::*;
 
-/// Reads a PCD file whatever its extension: its `x`, `y`, `z` fields, points with a NaN
-/// coordinate dropped.
+/// Reads a PCD file whatever its extension: its `x`, `y`, `z` fields, every point as stored.
 pub fn read_pcd(path: &Path) -> Result<PointCloud> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     parse_pcd(&bytes, path)
@@ -336,10 +336,6 @@ fn parse_pcd_header(lines: &mut Lines<'_>, path: &Path) -> Result<PcdHeader> {
     })
 }
 
-fn keep(p: &[f32; 3]) -> bool {
-    !p.iter().any(|v| v.is_nan())
-}
-
 fn read_pcd_ascii(header: &PcdHeader, lines: &mut Lines<'_>, path: &Path) -> Result<Vec<[f32; 3]>> {
     let per_point: u128 = header.fields.iter().map(|&(_, c)| u128::from(c)).sum();
     // Index of each coordinate's value among a line's values.
@@ -391,9 +387,7 @@ fn read_pcd_ascii(header: &PcdHeader, lines: &mut Lines<'_>, path: &Path) -> Res
                 line_err(path, n, format!("point {i}: bad number \"{t}\" for {axis}"))
             })?;
         }
-        if keep(&p) {
-            points.push(p);
-        }
+        points.push(p);
     }
     Ok(points)
 }
@@ -445,9 +439,7 @@ fn read_pcd_binary(
                     byte_err(path, data_start + i * size, "internal: field out of range")
                 })?;
         }
-        if keep(&p) {
-            points.push(p);
-        }
+        points.push(p);
     }
     Ok(points)
 }
@@ -517,9 +509,7 @@ fn read_pcd_compressed(
                 .and_then(|b| types[s].read_f32(b, false))
                 .ok_or_else(|| byte_err(path, start, "internal: field out of range"))?;
         }
-        if keep(&p) {
-            points.push(p);
-        }
+        points.push(p);
     }
     Ok(points)
 }
