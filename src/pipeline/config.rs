@@ -149,7 +149,9 @@ impl Default for MapConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IcpConfig {
-    /// Convergence: largest squared translation of an iteration, m² (Appendix A's max epsilon).
+    /// Convergence: ICP stops once an iteration moves the cloud less than this, metres
+    /// (Appendix A's max epsilon; its square is the ICP stage's `epsilon`, PCL's
+    /// transformation epsilon).
     pub max_epsilon: f64,
     /// Iterations (Appendix A: 10–50).
     pub max_iterations: usize,
@@ -263,7 +265,9 @@ impl Default for FloorConfig {
 pub struct CandidatesConfig {
     /// Euclidean cluster tolerance, metres (Appendix A's cluster affiliation distance: 0.035).
     pub tolerance: f64,
-    /// Smallest cluster, points.
+    /// Smallest cluster, points. 7 (the paper gives none): on the simulated street1 (seed 0)
+    /// a dark juice box seen from above gives 7–9 map points; 10 lost it, 5–8 added no false
+    /// candidate on the laboratory and streets, one on the testbed.
     pub min_points: usize,
     /// Largest cluster, points.
     pub max_points: usize,
@@ -297,7 +301,7 @@ impl Default for CandidatesConfig {
     fn default() -> Self {
         Self {
             tolerance: 0.035,
-            min_points: 10,
+            min_points: 7,
             max_points: 5000,
             floor_margin: 0.012,
             track_radius: 0.05,
@@ -383,7 +387,7 @@ history = 2                    # TCVF history size (Appendix A: 2-4)
 work_zone = 3.0                # half-extent of the mapped zone around the start, metres
 
 [icp]
-max_epsilon = 0.001            # convergence: squared translation of an iteration, m^2 (Appendix A)
+max_epsilon = 0.001            # convergence: an iteration moving less than this, metres (Appendix A)
 max_iterations = 30            # (Appendix A: 10-50)
 max_correspondence = 0.1       # metres (Appendix A: 0.1-0.2)
 max_fitness = 0.05             # reject above this fitness, m^2 (Appendix A: 0.05-0.1)
@@ -412,7 +416,7 @@ min_object_rejection = 0.5     # a floor model rejecting less of 500+ object pix
 
 [candidates]
 tolerance = 0.035              # cluster tolerance, metres (Appendix A: 0.035)
-min_points = 10                # smallest cluster, points
+min_points = 7                 # smallest cluster, points
 max_points = 5000              # largest cluster, points
 floor_margin = 0.012           # points this close above the floor plane are floor, metres
 track_radius = 0.05            # a cluster keeps an id within this of its centroid, metres
@@ -560,7 +564,15 @@ impl Config {
         }
         let f = &self.floor;
         finite_pos("floor.threshold", f.threshold)?;
-        check("floor.iterations", f.iterations >= 1, "must be at least 1")?;
+        check(
+            "floor.iterations",
+            (1..=crate::stages::plane::MAX_ITERATIONS).contains(&f.iterations),
+            &format!(
+                "{} is outside 1..={}",
+                f.iterations,
+                crate::stages::plane::MAX_ITERATIONS
+            ),
+        )?;
         check(
             "floor.gravity_tolerance_deg",
             f.gravity_tolerance_deg > 0.0 && f.gravity_tolerance_deg < 90.0,
@@ -681,6 +693,16 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("max_iterations"), "{err}");
+        // The floor's RANSAC takes what the plane stage takes (a larger count would make every
+        // floor search fail, and the pipeline would go on without a floor).
+        for n in [0, crate::stages::plane::MAX_ITERATIONS + 1] {
+            let err = Config::from_toml(&format!("[floor]\niterations = {n}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("floor.iterations") && err.contains(&n.to_string()), "{err}");
+        }
+        let max = crate::stages::plane::MAX_ITERATIONS;
+        Config::from_toml(&format!("[floor]\niterations = {max}\n")).unwrap();
     }
 
     #[test]
