@@ -178,9 +178,10 @@ mod tests {
     use super::*;
 
     fn tmp(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("aerograsp-results-{}", std::process::id()));
+        // One folder for every run (not one per process): the files are overwritten each time.
+        let d = std::env::temp_dir().join("aerograsp-results-tests");
         std::fs::create_dir_all(&d).unwrap();
-        d.join(name)
+        d.join(format!("{}-{name}", std::process::id()))
     }
 
     #[test]
@@ -211,6 +212,7 @@ mod tests {
         );
         std::fs::write(&p, "0 0 0 nan 0 0 0 1\n").unwrap();
         assert!(read_tum(&p).unwrap_err().to_string().contains("finite"));
+        std::fs::remove_file(&p).unwrap();
     }
 
     #[test]
@@ -232,5 +234,6 @@ mod tests {
         std::fs::write(&p, &text[..text.len() / 2]).unwrap();
         let e = read_objects(&p).unwrap_err().to_string();
         assert!(e.contains("o.json"), "{e}");
+        std::fs::remove_file(&p).unwrap();
     }
 }
