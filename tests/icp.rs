@@ -273,3 +273,99 @@ fn the_translation_threshold_measures_the_camera_not_the_world_origin() {
         r.rejected
     );
 }
+
+/// A floor (z = 0, 5 mm grid over 0.6 m) with an object standing on it: a 4 x 3 x 4 lattice of
+/// points 3 cm apart, as the sparse corners of a box (unambiguous for shifts below 1.5 cm).
+fn floor_and_box(with_box: bool) -> Vec<[f32; 3]> {
+    let mut pts = Vec::new();
+    for i in 0..120 {
+        for j in 0..120 {
+            pts.push([i as f32 * 0.005 - 0.3, j as f32 * 0.005 - 0.3, 0.0]);
+        }
+    }
+    if with_box {
+        for i in 0..4 {
+            for j in 0..3 {
+                for k in 0..4 {
+                    pts.push([i as f32 * 0.03, j as f32 * 0.03, 0.02 + k as f32 * 0.03]);
+                }
+            }
+        }
+    }
+    pts
+}
+
+#[test]
+fn over_a_known_floor_the_plane_holds_height_and_the_objects_the_rest() {
+    let truth = Matrix4::new_translation(&nalgebra::Vector3::new(0.008, -0.006, 0.004));
+    let params = IcpParams {
+        max_correspondence: 0.05,
+        iterations: 100,
+        epsilon: 1e-14,
+        rejection: Rejection::NONE,
+        mode: IcpMode::TranslationOnPlane {
+            normal: [0.0, 0.0, 1.0],
+            offset: 0.0,
+            band: 0.002,
+        },
+        median_factor: None,
+    };
+    let offset = |r: &aerograsp::stages::icp::IcpResult| {
+        [
+            r.transform[(0, 3)],
+            r.transform[(1, 3)],
+            r.transform[(2, 3)],
+        ]
+    };
+    let scene = floor_and_box(true);
+    let source = common::apply(&truth.try_inverse().unwrap(), &scene);
+    let r = align_cpu(&source, &scene, &Matrix4::identity(), &params).unwrap();
+    assert_eq!(r.rejected, None);
+    for (got, want) in offset(&r).iter().zip([0.008, -0.006, 0.004]) {
+        assert!((got - want).abs() < 1e-4, "{:?}", offset(&r));
+    }
+    // Point-to-point on the same scene: the floor's 14,400 points outvote the object's 48 and
+    // the cloud stays near the guess along the floor.
+    let plain = IcpParams {
+        mode: IcpMode::TranslationOnly,
+        ..params
+    };
+    let p = align_cpu(&source, &scene, &Matrix4::identity(), &plain).unwrap();
+    let along = (offset(&p)[0] - 0.008).hypot(offset(&p)[1] + 0.006);
+    assert!(along > 0.005, "point-to-point recovered {:?}", offset(&p));
+    // The floor alone: the height is found, the rest stays at the guess exactly.
+    let floor = floor_and_box(false);
+    let source = common::apply(&truth.try_inverse().unwrap(), &floor);
+    let r = align_cpu(&source, &floor, &Matrix4::identity(), &params).unwrap();
+    let [x, y, z] = offset(&r);
+    assert_eq!((x, y), (0.0, 0.0));
+    assert!((z - 0.004).abs() < 1e-6, "{z}");
+    // A plane that is no plane is an error, not a silent point-to-point run.
+    for mode in [
+        IcpMode::TranslationOnPlane {
+            normal: [0.0, 0.0, 2.0],
+            offset: 0.0,
+            band: 0.002,
+        },
+        IcpMode::TranslationOnPlane {
+            normal: [0.0, 0.0, 1.0],
+            offset: f64::NAN,
+            band: 0.002,
+        },
+        IcpMode::TranslationOnPlane {
+            normal: [0.0, 0.0, 1.0],
+            offset: 0.0,
+            band: -1.0,
+        },
+    ] {
+        let e = align_cpu(
+            &source,
+            &floor,
+            &Matrix4::identity(),
+            &IcpParams { mode, ..params },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("plane"), "{e}");
+    }
+}

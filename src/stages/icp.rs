@@ -65,7 +65,7 @@ pub struct IcpParams {
 }
 
 /// The degrees of freedom of an alignment.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub enum IcpMode {
     /// Rotation and translation (PCL's point-to-point ICP, the SVD of the correspondences).
     #[default]
@@ -75,6 +75,54 @@ pub enum IcpMode {
     /// Section 2.6), where a free rotation fitted to a sparse cloud would couple into the
     /// position through the lever arm of the points.
     TranslationOnly,
+    /// Translation only, over a known plane of the map (a floor): a correspondence whose map
+    /// point lies within `band` of the plane `normal · x + offset = 0` pulls along the normal
+    /// only (point-to-plane), any other pulls fully (point-to-point). A plane's dense points
+    /// hold the cloud in the normal's direction and, along the plane, only at the guess (any
+    /// shift finds a neighbour): along the plane the step is what the points off it say, and
+    /// zero when fewer than three are off it. `normal` must be a unit vector.
+    TranslationOnPlane {
+        /// The plane's unit normal.
+        normal: [f64; 3],
+        /// The plane's offset: `normal · x + offset = 0` on the plane.
+        offset: f64,
+        /// Map points this close to the plane belong to it, map units.
+        band: f64,
+    },
+}
+
+/// The translation step of [`IcpMode::TranslationOnPlane`]: the least-squares step of the
+/// point-to-plane residuals of the pairs on the plane and the point-to-point residuals of the
+/// others, with no step along the plane unless three pairs or more are off it.
+fn translation_on_plane_fit(
+    pairs: &[(Vector3<f64>, Vector3<f64>)],
+    normal: &Vector3<f64>,
+    offset: f64,
+    band: f64,
+) -> Option<Matrix4<f64>> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let (mut along_sum, mut off_sum) = (0.0, Vector3::zeros());
+    let mut off = 0usize;
+    for (s, m) in pairs {
+        let r = m - s;
+        if (normal.dot(m) + offset).abs() <= band {
+            along_sum += normal.dot(&r);
+        } else {
+            off_sum += r;
+            off += 1;
+        }
+    }
+    // Along the normal every pair counts; along the plane, only those off it.
+    let along = (along_sum + normal.dot(&off_sum)) / pairs.len() as f64;
+    let in_plane = if off >= 3 {
+        let mean = off_sum / off as f64;
+        mean - normal * normal.dot(&mean)
+    } else {
+        Vector3::zeros()
+    };
+    Some(Matrix4::new_translation(&(in_plane + normal * along)))
 }
 
 /// The translation that moves the first points of `pairs` onto the second on average.
@@ -223,7 +271,9 @@ fn finite_only(points: &[[f32; 3]]) -> Cow<'_, [[f32; 3]]> {
 /// in either cloud, are ignored.
 ///
 /// # Errors
-/// [`Error::InvalidParameter`] (`max_correspondence`) when [`check_map`] refuses the map.
+/// [`Error::InvalidParameter`] (`max_correspondence`) when [`check_map`] refuses the map;
+/// (`plane`) for an [`IcpMode::TranslationOnPlane`] whose normal is not a finite unit vector or
+/// whose offset or band is not finite (the band also not negative).
 pub fn align(
     engine: &mut Engine,
     source: &[[f32; 3]],
@@ -232,6 +282,21 @@ pub fn align(
     params: &IcpParams,
 ) -> Result<IcpResult> {
     let max = check_max_correspondence(params.max_correspondence)?;
+    if let IcpMode::TranslationOnPlane {
+        normal,
+        offset,
+        band,
+    } = params.mode
+    {
+        let n = Vector3::from(normal);
+        let unit = n.iter().all(|v| v.is_finite()) && (n.norm() - 1.0).abs() <= 1e-6;
+        if !unit || !offset.is_finite() || !(band.is_finite() && band >= 0.0) {
+            return Err(Error::param(
+                "plane",
+                format!("normal {normal:?} (a unit vector), offset {offset:?} and band {band:?} (>= 0) must be finite"),
+            ));
+        }
+    }
     let source = finite_only(source);
     let source = &source[..];
     let map = finite_only(map);
@@ -282,6 +347,11 @@ pub fn align(
         let fit = match params.mode {
             IcpMode::Rigid => rigid_fit(&pairs),
             IcpMode::TranslationOnly => translation_fit(&pairs),
+            IcpMode::TranslationOnPlane {
+                normal,
+                offset,
+                band,
+            } => translation_on_plane_fit(&pairs, &Vector3::from(normal), offset, band),
         };
         let Some(step) = fit else {
             rejected = Some(if pairs.is_empty() {
