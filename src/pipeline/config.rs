@@ -24,6 +24,12 @@ pub struct CameraConfig {
     /// Undo the rig's motion between the left and the right capture when triangulating (from
     /// the EKF's velocity and the gyro), as unsynchronised webcams need.
     pub compensate_offset: bool,
+    /// Pairs whose right camera the compensation places less surely than this (the velocity's
+    /// standard deviation times the pair's offset) are not matched, metres; 0: all are. While
+    /// the velocity is unknown (the first frames of a flight) a pair far apart in time gives a
+    /// cloud distorted by the motion, and its alignment teaches the filter a wrong velocity.
+    /// After 10 such pairs in a row one is matched anyway.
+    pub max_right_uncertainty: f64,
 }
 
 impl Default for CameraConfig {
@@ -34,6 +40,7 @@ impl Default for CameraConfig {
             blur_window: 15,
             max_stereo_offset_s: 0.06,
             compensate_offset: true,
+            max_right_uncertainty: 0.005,
         }
     }
 }
@@ -170,6 +177,12 @@ pub struct IcpConfig {
     /// Each iteration drops correspondences farther than this times their median distance
     /// (0: keep all).
     pub median_factor: f64,
+    /// Once the floor plane is found (and the floor is not uniform), correspondences on it pull
+    /// along its normal only and the others fully ([`crate::stages::icp::IcpMode::TranslationOnPlane`]),
+    /// instead of leaving the floor out when 150 points stand above it. Off by default: on the
+    /// simulated scenarios (seed 0) it took the testbed's ATE from 0.087 to 0.051 m and
+    /// street2's F-score from 0.56 to 0.86, but street1's recall from 0.94 to 0.81.
+    pub floor_constraint: bool,
 }
 
 impl Default for IcpConfig {
@@ -183,6 +196,7 @@ impl Default for IcpConfig {
             max_rotation_deg: 15.0,
             free_rotation: false,
             median_factor: 2.0,
+            floor_constraint: false,
         }
     }
 }
@@ -361,6 +375,7 @@ blur_threshold = 1.3           # blurry when the edge width exceeds the recent m
 blur_window = 15               # sharp frames whose median edge width is the blur reference
 max_stereo_offset_s = 0.06     # pairs further apart than this are not matched, seconds
 compensate_offset = true       # undo the rig's motion between the left and right captures
+max_right_uncertainty = 0.005  # skip pairs whose compensated right camera is less sure than this, metres (0: none)
 
 [corners]
 max_corners = 2000             # strongest corners kept
@@ -395,6 +410,7 @@ max_translation = 0.1          # reject farther than this from the guess, metres
 max_rotation_deg = 15.0        # reject turning more than this from the guess (Appendix A: 10-20)
 free_rotation = false          # let ICP rotate too (off: the IMU gives the orientation)
 median_factor = 2.0            # drop correspondences beyond this times the median distance (0: none)
+floor_constraint = false       # over a found floor: floor correspondences along its normal only
 
 [ekf]
 accel_bias = [-0.14, 0.051, 0.069]  # initial accelerometer bias, m/s^2 (Appendix A)
@@ -472,6 +488,11 @@ impl Config {
             "must be at least 1",
         )?;
         finite_pos("camera.max_stereo_offset_s", c.max_stereo_offset_s)?;
+        check(
+            "camera.max_right_uncertainty",
+            c.max_right_uncertainty.is_finite() && c.max_right_uncertainty >= 0.0,
+            &format!("{} is not >= 0", c.max_right_uncertainty),
+        )?;
         let k = &self.corners;
         check(
             "corners.quality",
@@ -699,7 +720,10 @@ mod tests {
             let err = Config::from_toml(&format!("[floor]\niterations = {n}\n"))
                 .unwrap_err()
                 .to_string();
-            assert!(err.contains("floor.iterations") && err.contains(&n.to_string()), "{err}");
+            assert!(
+                err.contains("floor.iterations") && err.contains(&n.to_string()),
+                "{err}"
+            );
         }
         let max = crate::stages::plane::MAX_ITERATIONS;
         Config::from_toml(&format!("[floor]\niterations = {max}\n")).unwrap();

@@ -75,6 +75,11 @@ impl Ekf {
         self.p.fixed_view::<3, 3>(0, 0).into_owned()
     }
 
+    /// Covariance of the velocity, (m/s)².
+    pub fn velocity_covariance(&self) -> Matrix3<f64> {
+        self.p.fixed_view::<3, 3>(3, 3).into_owned()
+    }
+
     /// Propagates the state by `dt` seconds.
     pub fn predict(&mut self, dt: f64) {
         if !(dt > 0.0 && dt.is_finite()) {

@@ -200,6 +200,9 @@ pub struct Pipeline {
     floor_case: FloorCase,
     floor_model: Option<floor::FloorModel>,
     floor_plane: Option<([f64; 3], f64)>,
+    /// Consecutive pairs skipped because the right camera's compensated position was too
+    /// uncertain.
+    uncertain_skips: usize,
     floor_rejection: Option<f64>,
     /// Object pixels' features gathered from the frames while the floor case is undecided
     /// (few object points reach one frame's cloud on a textured floor).
@@ -255,9 +258,9 @@ const VALIDATE_AFTER: usize = 20;
 /// other patches only after the camera has moved).
 const VALIDATE_WINDOW: usize = 40;
 /// Fraction of the later frames' floor pixels (the median over the window) the model must
-/// accept to be kept. Measured: gravel (street1, street2) 0.94–0.96, the testbed's patchwork
-/// 0.84–0.87.
-const MIN_VALIDATION: f64 = 0.9;
+/// accept to be kept. Measured on the simulated scenarios, seeds 0–3: gravel (street1,
+/// street2) 0.872–0.953, the testbed's patchwork 0.540–0.824 (0.9 refused two gravel floors).
+const MIN_VALIDATION: f64 = 0.85;
 /// Consecutive attempts without a floor plane that decide a uniform floor.
 const UNIFORM_VOTES: usize = 5;
 /// Most object pixels gathered over the frames for floor learning.
@@ -267,6 +270,9 @@ const MAX_OBJECT_SAMPLES: usize = 20_000;
 /// cannot be) the textured floor's points hold the alignment better than a handful of object
 /// points: on the simulated street1, 150 gave an ATE of 0.016 m where 20 gave 0.029 m.
 const MIN_ABOVE_FLOOR: usize = 150;
+/// Consecutive pairs skipped for the right camera's uncertainty (`camera.max_right_uncertainty`) after which one is matched anyway (a rig
+/// whose offset is always large would otherwise never start).
+const MAX_UNCERTAIN_SKIPS: usize = 10;
 /// Fewest points of a cloud, or of what it is aligned to, for ICP to run.
 const MIN_CLOUD: usize = 20;
 
@@ -307,6 +313,7 @@ impl Pipeline {
             floor_case: FloorCase::Undecided,
             floor_model: None,
             floor_plane: None,
+            uncertain_skips: 0,
             floor_rejection: None,
             object_samples: Vec::new(),
             previous_high: Vec::new(),
@@ -487,10 +494,35 @@ impl Pipeline {
             candidates: self.candidates.clone(),
             timings: Timings::default(),
         };
-        if blur.blurry || offset > self.config.camera.max_stereo_offset_s {
+        // How far the right camera may be from where the compensation puts it: the velocity's
+        // uncertainty over the pair's offset. Large while the velocity is unknown (the first
+        // frames of a flight), when a pair far apart in time gives a cloud scaled by the
+        // motion, and the first ICP results teach the filter a wrong velocity for good.
+        let sv = self
+            .ekf
+            .velocity_covariance()
+            .diagonal()
+            .max()
+            .max(0.0)
+            .sqrt();
+        let max_unc = self.config.camera.max_right_uncertainty;
+        let uncertain =
+            max_unc > 0.0 && sv * offset > max_unc && self.uncertain_skips < MAX_UNCERTAIN_SKIPS;
+        if uncertain {
+            self.uncertain_skips += 1;
+        } else if !blur.blurry {
+            self.uncertain_skips = 0;
+        }
+        if blur.blurry || offset > self.config.camera.max_stereo_offset_s || uncertain {
             if !blur.blurry {
                 report.icp = IcpOutcome::NotRun {
-                    reason: format!("stereo offset {offset:.3} s"),
+                    reason: if uncertain {
+                        format!(
+                            "stereo offset {offset:.3} s with the velocity known to {sv:.3} m/s"
+                        )
+                    } else {
+                        format!("stereo offset {offset:.3} s")
+                    },
                 };
             }
             timings.total = ms(t_all);
@@ -610,7 +642,9 @@ impl Pipeline {
                 .copied()
                 .collect();
             let tgt: Vec<[f32; 3]> = target.iter().filter(|p| above(p)).copied().collect();
-            if src.len() >= MIN_ABOVE_FLOOR && tgt.len() >= MIN_ABOVE_FLOOR {
+            if self.config.icp.floor_constraint {
+                // The floor's points stay; the ICP mode below holds them to its normal.
+            } else if src.len() >= MIN_ABOVE_FLOOR && tgt.len() >= MIN_ABOVE_FLOOR {
                 source = src;
                 target = tgt;
             }
@@ -634,10 +668,18 @@ impl Pipeline {
                     max_translation: c.max_translation,
                     max_rotation_deg: c.max_rotation_deg,
                 },
-                mode: if c.free_rotation {
-                    IcpMode::Rigid
-                } else {
-                    IcpMode::TranslationOnly
+                mode: match (c.free_rotation, self.floor_plane) {
+                    (true, _) => IcpMode::Rigid,
+                    (false, Some((normal, offset)))
+                        if c.floor_constraint && self.floor_case != FloorCase::Uniform =>
+                    {
+                        IcpMode::TranslationOnPlane {
+                            normal,
+                            offset,
+                            band: 2.0 * self.config.floor.threshold,
+                        }
+                    }
+                    (false, _) => IcpMode::TranslationOnly,
                 },
                 median_factor: (c.median_factor > 0.0).then_some(c.median_factor),
             };
