@@ -328,7 +328,13 @@ fn read_camera(dir: &Path) -> Result<Camera> {
 /// (hertz, required, positive).
 pub fn read_camera_yaml(path: &Path) -> Result<(PinholeCamera, f64)> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let doc = Yaml::parse(path, &text)?;
+    parse_camera_yaml(&text, path)
+}
+
+/// Parses the text of a camera `sensor.yaml` as [`read_camera_yaml`] reads it; `path` only
+/// names the file in errors.
+pub fn parse_camera_yaml(text: &str, path: &Path) -> Result<(PinholeCamera, f64)> {
+    let doc = Yaml::parse(path, text)?;
     Ok((parse_kalibr_yaml(path, &doc)?, doc.number("rate_hz", true)?))
 }
 
@@ -375,7 +381,13 @@ pub fn write_camera_yaml(
 /// `sensor_type`, if present, must be `imu`; other keys are ignored.
 pub fn read_imu_yaml(path: &Path) -> Result<ImuInfo> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let doc = Yaml::parse(path, &text)?;
+    parse_imu_yaml(&text, path)
+}
+
+/// Parses the text of an IMU `sensor.yaml` as [`read_imu_yaml`] reads it; `path` only names
+/// the file in errors.
+pub fn parse_imu_yaml(text: &str, path: &Path) -> Result<ImuInfo> {
+    let doc = Yaml::parse(path, text)?;
     doc.sensor_type("imu")?;
     Ok(ImuInfo {
         t_bs: doc.t_bs()?,
@@ -420,7 +432,8 @@ fn one_line(s: &str) -> String {
     s.replace(['\r', '\n'], " ")
 }
 
-fn parse_frames(path: &Path, text: &str) -> Result<Vec<Frame>> {
+/// Parses a camera `data.csv` (timestamp, filename); `path` only names the file in errors.
+pub fn parse_frames(path: &Path, text: &str) -> Result<Vec<Frame>> {
     let mut frames: Vec<Frame> = Vec::new();
     for row in csv_rows(path, text, &CAMERA_COLUMNS)? {
         let prev = frames.last().map(|f| f.t_ns);
@@ -437,7 +450,9 @@ fn parse_frames(path: &Path, text: &str) -> Result<Vec<Frame>> {
     Ok(frames)
 }
 
-fn parse_imu(path: &Path, text: &str) -> Result<Vec<ImuSample>> {
+/// Parses `imu0/data.csv` (timestamp, gyro xyz, accel xyz); `path` only names the file in
+/// errors.
+pub fn parse_imu(path: &Path, text: &str) -> Result<Vec<ImuSample>> {
     let mut out: Vec<ImuSample> = Vec::new();
     for row in csv_rows(path, text, &IMU_COLUMNS)? {
         let t_ns = csv_time(path, &row, 0, IMU_COLUMNS[0], out.last().map(|s| s.t_ns))?;
@@ -450,7 +465,9 @@ fn parse_imu(path: &Path, text: &str) -> Result<Vec<ImuSample>> {
     Ok(out)
 }
 
-fn parse_orientation(path: &Path, text: &str) -> Result<Vec<Orientation>> {
+/// Parses `imu0/orientation.csv` (timestamp, quaternion w x y z); `path` only names the file
+/// in errors.
+pub fn parse_orientation(path: &Path, text: &str) -> Result<Vec<Orientation>> {
     let mut out: Vec<Orientation> = Vec::new();
     for row in csv_rows(path, text, &ORIENTATION_COLUMNS)? {
         let prev = out.last().map(|s| s.t_ns);
@@ -462,7 +479,9 @@ fn parse_orientation(path: &Path, text: &str) -> Result<Vec<Orientation>> {
     Ok(out)
 }
 
-fn parse_ground_truth(path: &Path, text: &str) -> Result<Vec<GroundTruth>> {
+/// Parses `state_groundtruth_estimate0/data.csv` (timestamp, position, quaternion, velocity,
+/// gyroscope and accelerometer biases); `path` only names the file in errors.
+pub fn parse_ground_truth(path: &Path, text: &str) -> Result<Vec<GroundTruth>> {
     let c = &GROUND_TRUTH_COLUMNS;
     let mut out: Vec<GroundTruth> = Vec::new();
     for row in csv_rows(path, text, c)? {
@@ -479,7 +498,8 @@ fn parse_ground_truth(path: &Path, text: &str) -> Result<Vec<GroundTruth>> {
     Ok(out)
 }
 
-fn parse_objects(path: &Path, text: &str) -> Result<Vec<ObjectTruth>> {
+/// Parses `objects0/objects.json`; `path` only names the file in errors.
+pub fn parse_objects(path: &Path, text: &str) -> Result<Vec<ObjectTruth>> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     serde_json::from_str::<ObjectsFile>(text)
         .map(|f| f.objects)
