@@ -1,0 +1,11 @@
+//! Image decoding through our loader (PNG, JPEG, PNM, BMP, TIFF): any bytes give `Ok` or a
+//! typed `Err`, never a panic, hang or unbounded allocation.
+#![no_main]
+
+use std::path::Path;
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = aerograsp::formats::image::decode_gray(data, Path::new("fuzz.png"));
+});

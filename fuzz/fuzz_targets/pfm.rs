@@ -1,0 +1,11 @@
+//! PFM reader: any bytes give `Ok` or a typed `Err`, never a panic, hang or unbounded
+//! allocation.
+#![no_main]
+
+use std::path::Path;
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = aerograsp::formats::pfm::parse_pfm(data, Path::new("disp0.pfm"));
+});
