@@ -54,9 +54,18 @@ pub fn parse_pfm(bytes: &[u8], path: &Path) -> Result<FloatImage> {
     let width: u32 = tokens[1].parse().map_err(|_| bad("width"))?;
     let height: u32 = tokens[2].parse().map_err(|_| bad("height"))?;
     let scale: f32 = tokens[3].parse().map_err(|_| bad("scale"))?;
-    let n = width as usize * height as usize;
-    let body = bytes
-        .get(pos..pos + 4 * n)
+    if width == 0 || height == 0 {
+        return Err(bad(&format!("empty image ({width}x{height})")));
+    }
+    // The sizes come from the file: checked, and the body must be there before anything is
+    // allocated for it.
+    let n = (width as usize)
+        .checked_mul(height as usize)
+        .ok_or_else(|| bad("image too large"))?;
+    let body = n
+        .checked_mul(4)
+        .and_then(|len| pos.checked_add(len))
+        .and_then(|end| bytes.get(pos..end))
         .ok_or_else(|| bad("truncated data"))?;
     let mut data = vec![0f32; n];
     for (row, chunk) in body.chunks_exact(4 * width as usize).enumerate() {
@@ -75,4 +84,50 @@ pub fn parse_pfm(bytes: &[u8], path: &Path) -> Result<FloatImage> {
         height,
         data,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn message(bytes: &[u8]) -> String {
+        match parse_pfm(bytes, Path::new("d.pfm")) {
+            Err(Error::Image { path, message }) => {
+                assert_eq!(path, Path::new("d.pfm"));
+                message
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// Found by `cargo fuzz run pfm` (the crash input as found): a width of 0 reached
+    /// `chunks_exact(0)`, which panics.
+    #[test]
+    fn fuzz_zero_width_is_a_typed_error() {
+        assert_eq!(message(b"Pf\n0\n 0\n-0\np"), "bad PFM: empty image (0x0)");
+        assert_eq!(message(b"Pf\n0 3\n-1\n"), "bad PFM: empty image (0x3)");
+        assert_eq!(message(b"Pf\n3 0\n-1\n"), "bad PFM: empty image (3x0)");
+    }
+
+    /// The largest sizes: `4 * width * height` must not overflow, and nothing is allocated
+    /// before the data is known to be there.
+    #[test]
+    fn huge_sizes_are_truncated_data() {
+        let max = u32::MAX;
+        assert_eq!(
+            message(format!("Pf\n{max} {max}\n-1\n").as_bytes()),
+            "bad PFM: truncated data"
+        );
+    }
+
+    #[test]
+    fn small_image_reads_bottom_row_first() {
+        let mut bytes = b"Pf\n2 2\n-1.0\n".to_vec();
+        for v in [1.0f32, 2.0, 3.0, 4.0] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        let img = parse_pfm(&bytes, Path::new("d.pfm")).unwrap();
+        assert_eq!((img.width, img.height), (2, 2));
+        assert_eq!(img.data, vec![3.0, 4.0, 1.0, 2.0]);
+    }
 }
