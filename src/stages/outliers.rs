@@ -66,13 +66,14 @@ pub fn remove_outliers(cloud: &PointCloud, p: &OutlierParams) -> Result<(PointCl
     }
     let tree = KdTree::new(&cloud.points);
     let n = tree.len();
-    if n < p.mean_k + 1 {
+    // `n <= mean_k`, not `n < mean_k + 1`: `mean_k` may be `usize::MAX`.
+    if n <= p.mean_k {
         return Err(Error::param(
             "mean_k",
             format!(
                 "the cloud has {n} finite points; outlier removal with mean_k = {} needs at least {}",
                 p.mean_k,
-                p.mean_k + 1
+                p.mean_k as u128 + 1
             ),
         ));
     }
@@ -133,6 +134,23 @@ mod tests {
         assert!(!kept.contains(&37));
         assert_eq!(out.len(), 100);
         assert!(kept.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    /// Found by `cargo fuzz run stages`: `mean_k = usize::MAX` overflowed `mean_k + 1` in the
+    /// size check (a panic with overflow checks, a wrong pass without).
+    #[test]
+    fn fuzz_huge_mean_k_is_a_typed_error() {
+        let cloud = PointCloud::new(grid(3, 1.0));
+        for mean_k in [usize::MAX, usize::MAX - 1, 9] {
+            let p = OutlierParams {
+                mean_k,
+                std_dev_mul: 1.0,
+            };
+            match remove_outliers(&cloud, &p) {
+                Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, "mean_k"),
+                other => panic!("mean_k = {mean_k}: {other:?}"),
+            }
+        }
     }
 
     #[test]
