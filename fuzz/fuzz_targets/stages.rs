@@ -184,7 +184,11 @@ fn stereo_front_end(b: &mut Bytes<'_>, engine: &mut Engine) {
     let Some(right) = b.image(rw, rh) else {
         return;
     };
-    let mask = if b.u8() < 32 { b.image(width, height) } else { None };
+    let mask = if b.u8() < 32 {
+        b.image(width, height)
+    } else {
+        None
+    };
     let roi = if b.u8() < 64 {
         Some(Roi {
             x: u32::from(b.u8()),
@@ -220,7 +224,11 @@ fn stereo_front_end(b: &mut Bytes<'_>, engine: &mut Engine) {
         max_depth: b.f64(0.0, 100.0),
     };
     let calib = RectifiedStereo {
-        width: if b.u8() < 16 { u32::from(b.u8()) } else { width },
+        width: if b.u8() < 16 {
+            u32::from(b.u8())
+        } else {
+            width
+        },
         height,
         focal: b.f64(-10.0, 1000.0),
         cx_left: b.f64(-10.0, 100.0),
