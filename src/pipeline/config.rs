@@ -179,9 +179,11 @@ pub struct IcpConfig {
     pub median_factor: f64,
     /// Once the floor plane is found (and the floor is not uniform), correspondences on it pull
     /// along its normal only and the others fully ([`crate::stages::icp::IcpMode::TranslationOnPlane`]),
-    /// instead of leaving the floor out when 150 points stand above it. Off by default: on the
-    /// simulated scenarios (seed 0) it took the testbed's ATE from 0.087 to 0.051 m and
-    /// street2's F-score from 0.56 to 0.86, but street1's recall from 0.94 to 0.81.
+    /// instead of leaving the floor out when 150 points stand above it. On by default: over
+    /// the simulated scenarios, seeds 0–3, it took the mean ATE of street2 from 0.104 to 0.033 m
+    /// and of the testbed from 0.141 to 0.044 m (recall 0.33 -> 0.53 and 0.04 -> 0.29), the
+    /// laboratory's stayed (0.012 -> 0.011 m), street1's lost (ATE 0.025 -> 0.031 m, recall
+    /// 0.67 -> 0.54).
     pub floor_constraint: bool,
 }
 
@@ -196,7 +198,7 @@ impl Default for IcpConfig {
             max_rotation_deg: 15.0,
             free_rotation: false,
             median_factor: 2.0,
-            floor_constraint: false,
+            floor_constraint: true,
         }
     }
 }
@@ -410,7 +412,7 @@ max_translation = 0.1          # reject farther than this from the guess, metres
 max_rotation_deg = 15.0        # reject turning more than this from the guess (Appendix A: 10-20)
 free_rotation = false          # let ICP rotate too (off: the IMU gives the orientation)
 median_factor = 2.0            # drop correspondences beyond this times the median distance (0: none)
-floor_constraint = false       # over a found floor: floor correspondences along its normal only
+floor_constraint = true        # over a found floor: floor correspondences along its normal only
 
 [ekf]
 accel_bias = [-0.14, 0.051, 0.069]  # initial accelerometer bias, m/s^2 (Appendix A)

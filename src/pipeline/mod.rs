@@ -2,12 +2,15 @@
 //! arrive and stereo pairs as they are captured; each pair returns a [`FrameReport`] with the
 //! pose, the stages' outcomes and the current candidate objects with their grasp data.
 //!
-//! Per pair (Fig. 2): the EKF predicts from the IMU; the blur check may skip the vision stages;
-//! otherwise the floor is masked (once learned), Shi–Tomasi corners of the left image are
-//! matched along the epipolar line of the rectified right image and triangulated (the right
-//! camera moved by the EKF's motion over the pair's time offset), the cloud is cleaned of
-//! outliers, aligned by ICP from the EKF's guess to the map (and, while the map is small, to
-//! the previous cloud; rejected by fitness, translation and rotation from the guess), the
+//! Per pair (Fig. 2): the EKF predicts from the IMU; the blur check may skip the vision stages,
+//! and so may a pair whose right camera the motion compensation cannot place (the velocity
+//! still unknown over a large time offset); otherwise the floor is masked (once learned),
+//! Shi–Tomasi corners of the left image are matched along the epipolar line of the rectified
+//! right image and triangulated (the right camera moved by the EKF's motion over the pair's
+//! time offset), the cloud is cleaned of outliers, aligned by ICP from the EKF's guess to the
+//! map (and, while the map is small, to the previous cloud; once the floor plane is known, the
+//! floor's correspondences pull along its normal only; rejected by fitness, translation and
+//! rotation from the guess), the
 //! accepted position corrects the EKF, and the cloud enters the map, voxelised in the world
 //! frame, through TCVF (Algorithm 1). The map's floor plane is found by RANSAC with its normal
 //! near gravity; the floor case is decided once (Fig. 4): no plane holds the map → uniform; a
