@@ -508,11 +508,7 @@ fn outputs_given_twice_or_over_an_input_are_refused() {
         "--backend",
         "cpu",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    stdout(&out);
     assert_ne!(std::fs::read(&copy).unwrap(), before);
 }
 

@@ -290,7 +290,7 @@ pub fn align(
     {
         let n = Vector3::from(normal);
         let unit = n.iter().all(|v| v.is_finite()) && (n.norm() - 1.0).abs() <= 1e-6;
-        if !unit || !offset.is_finite() || !(band.is_finite() && band >= 0.0) {
+        if !(unit && offset.is_finite() && band.is_finite() && band >= 0.0) {
             return Err(Error::param(
                 "plane",
                 format!("normal {normal:?} (a unit vector), offset {offset:?} and band {band:?} (>= 0) must be finite"),
