@@ -366,6 +366,21 @@ fn help_default(command: &str, option: &str) -> String {
 }
 
 #[test]
+fn help_states_the_image_size_limit() {
+    use aerograsp::fallback::image::{MAX_PIXELS, MAX_SIDE};
+    assert_eq!((MAX_SIDE, MAX_PIXELS), (16384, 1 << 25));
+    for command in ["corners", "match"] {
+        let out = run(&[command, "--help"]);
+        let text = String::from_utf8_lossy(&out.stdout).replace('\n', " ");
+        let text = text.split_whitespace().collect::<Vec<_>>().join(" ");
+        assert!(
+            text.contains("at most 16384 px") && text.contains("2^25 pixels"),
+            "{text}"
+        );
+    }
+}
+
+#[test]
 fn help_shows_the_library_defaults() {
     use aerograsp::stages::{clusters, corners, icp, outliers, plane, stereo};
     let cp = corners::CornerParams::default();

@@ -12,7 +12,8 @@ use crate::common::{emit, BackendArg, CornerArgs};
 /// Arguments of `corners`.
 #[derive(Args, Debug)]
 pub struct CornersArgs {
-    /// Image file (PNG, JPEG, PGM, …); colour is converted to grey as OpenCV does.
+    /// Image file (PNG, JPEG, PGM, …); colour is converted to grey as OpenCV does. Each side
+    /// at most 16384 px and at most 2^25 pixels (e.g. 8192x4096), on both backends.
     image: PathBuf,
     #[command(flatten)]
     corners: CornerArgs,

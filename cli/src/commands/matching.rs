@@ -16,7 +16,7 @@ use crate::common::{emit, same_size, BackendArg, CornerArgs, MatchArgs};
 /// Arguments of `match`.
 #[derive(Args, Debug)]
 pub struct MatchCommandArgs {
-    /// Left image.
+    /// Left image (each side at most 16384 px, at most 2^25 pixels).
     left: PathBuf,
     /// Right image.
     right: PathBuf,
