@@ -111,3 +111,41 @@ fn a_pair_too_far_apart_in_time_is_skipped_with_its_reason() {
     }
     assert_eq!((r.corners, r.matches, r.cloud), (0, 0, 0));
 }
+
+#[test]
+fn out_of_order_samples_and_pairs_are_errors_that_change_nothing() {
+    let mut p = pipeline();
+    let mut clean = pipeline();
+    for q in [&mut p, &mut clean] {
+        q.push_imu(imu(0, [0.0, 0.0, 9.81])).unwrap();
+        q.push_imu(imu(10_000_000, [0.2, 0.0, 9.81])).unwrap();
+        // An equal time is taken (a second reading of the same instant).
+        q.push_imu(imu(10_000_000, [0.2, 0.0, 9.81])).unwrap();
+    }
+    let e = p.push_imu(imu(5_000_000, [5.0, 5.0, 9.81])).unwrap_err();
+    assert!(matches!(e, Error::InvalidParameter { .. }), "{e}");
+    assert!(
+        e.to_string().contains("5000000 ns") && e.to_string().contains("older"),
+        "{e}"
+    );
+    let t = 50_000_000;
+    let a = p.push_stereo(&view(0), &view(3), t, t).unwrap();
+    let b = clean.push_stereo(&view(0), &view(3), t, t).unwrap();
+    assert_eq!(a.pose, b.pose);
+    // A pair at or before the previous one: refused, and the next pair comes out as in a
+    // pipeline that never saw it.
+    for old in [t, t - 1, 0] {
+        let e = p.push_stereo(&view(0), &view(3), old, old).unwrap_err();
+        assert!(e.to_string().contains("not after the previous pair"), "{e}");
+    }
+    // An IMU sample older than the last pair (late data) is still taken.
+    for q in [&mut p, &mut clean] {
+        q.push_imu(imu(40_000_000, [0.2, 0.0, 9.81])).unwrap();
+        q.push_imu(imu(90_000_000, [0.2, 0.0, 9.81])).unwrap();
+    }
+    let t2 = 100_000_000;
+    let a = p.push_stereo(&view(1), &view(4), t2, t2).unwrap();
+    let b = clean.push_stereo(&view(1), &view(4), t2, t2).unwrap();
+    assert_eq!((a.frame, a.pose.clone()), (b.frame, b.pose.clone()));
+    assert_eq!(a.frame, 1);
+}

@@ -199,6 +199,9 @@ pub struct Pipeline {
     orientation: UnitQuaternion<f64>,
     t0_ns: Option<i64>,
     t_last_ns: i64,
+    /// Time of the last IMU sample taken, and of the last pair taken.
+    last_imu_ns: Option<i64>,
+    last_pair_ns: Option<i64>,
     frames: usize,
     floor_case: FloorCase,
     floor_model: Option<floor::FloorModel>,
@@ -312,6 +315,8 @@ impl Pipeline {
             orientation: UnitQuaternion::identity(),
             t0_ns: None,
             t_last_ns: 0,
+            last_imu_ns: None,
+            last_pair_ns: None,
             frames: 0,
             floor_case: FloorCase::Undecided,
             floor_model: None,
@@ -360,6 +365,12 @@ impl Pipeline {
 
     /// Feeds one IMU sample (in time order): the EKF predicts to its time and takes its
     /// accelerometer reading; the orientation follows the sample's attitude or its gyro.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`imu`), with the state unchanged, for a non-finite
+    /// reading, one beyond any IMU's range, a bad attitude, or a sample older than the
+    /// previous one (an equal time is taken). A sample older than the last stereo pair is
+    /// taken (an IMU's data may arrive late) without moving the filter back in time.
     pub fn push_imu(&mut self, s: ImuSample) -> Result<()> {
         if s.gyro.iter().chain(&s.accel).any(|v| !v.is_finite()) {
             return Err(Error::param(
@@ -392,7 +403,17 @@ impl Pipeline {
             }
             None => None,
         };
+        if let Some(last) = self.last_imu_ns.filter(|&l| s.t_ns < l) {
+            return Err(Error::param(
+                "imu",
+                format!(
+                    "sample at {} ns is older than the previous one at {last} ns",
+                    s.t_ns
+                ),
+            ));
+        }
         // Validated: from here on the sample changes the state.
+        self.last_imu_ns = Some(s.t_ns);
         let first = self.t0_ns.is_none();
         if first {
             self.t0_ns = Some(s.t_ns);
@@ -447,6 +468,9 @@ impl Pipeline {
 
     /// Processes one stereo pair (8-bit grey, raw, as captured) whose left image was taken at
     /// `t_left_ns` and right at `t_right_ns`.
+    ///
+    /// A pair not after the previous one (`t_left_ns`) is an [`Error::InvalidParameter`]
+    /// (`stereo`) and changes nothing, as images of another size than the calibration's do.
     pub fn push_stereo(
         &mut self,
         left: &GrayImage,
@@ -462,6 +486,13 @@ impl Pipeline {
                 return Err(Error::size_mismatch((img.width(), img.height()), size));
             }
         }
+        if let Some(last) = self.last_pair_ns.filter(|&l| t_left_ns <= l) {
+            return Err(Error::param(
+                "stereo",
+                format!("pair at {t_left_ns} ns is not after the previous pair at {last} ns"),
+            ));
+        }
+        self.last_pair_ns = Some(t_left_ns);
         let t0 = *self.t0_ns.get_or_insert(t_left_ns);
         if t_left_ns > self.t_last_ns {
             self.ekf.predict((t_left_ns - self.t_last_ns) as f64 * 1e-9);
