@@ -21,12 +21,12 @@ fn rows(rel: &str) -> Vec<Vec<String>> {
 }
 
 fn engines() -> Vec<Engine> {
-    let mut out = vec![Engine::new(Backend::Cpu).unwrap()];
+    let cpu = Engine::new(Backend::Cpu).unwrap();
     #[cfg(feature = "gpu")]
     if common::gpu().is_some() {
-        out.push(Engine::new(Backend::Gpu).unwrap());
+        return vec![cpu, Engine::new(Backend::Gpu).unwrap()];
     }
-    out
+    vec![cpu]
 }
 
 /// Our score, converted to OpenCV's eigenvalue units, equals `cornerMinEigenVal` within the
