@@ -196,7 +196,10 @@ fn fraction(s: &str) -> std::result::Result<f64, String> {
 fn min_distance(s: &str) -> std::result::Result<f64, String> {
     match non_negative(s)? {
         v if v <= aerograsp::stages::corners::MAX_MIN_DISTANCE => Ok(v),
-        _ => Err("must be at most 1000000 pixels".into()),
+        _ => Err(format!(
+            "must be at most {} pixels",
+            aerograsp::stages::corners::MAX_MIN_DISTANCE
+        )),
     }
 }
 

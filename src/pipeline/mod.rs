@@ -276,8 +276,9 @@ const MAX_OBJECT_SAMPLES: usize = 20_000;
 /// cannot be) the textured floor's points hold the alignment better than a handful of object
 /// points: on the simulated street1, 150 gave an ATE of 0.016 m where 20 gave 0.029 m.
 const MIN_ABOVE_FLOOR: usize = 150;
-/// Consecutive pairs skipped for the right camera's uncertainty (`camera.max_right_uncertainty`) after which one is matched anyway (a rig
-/// whose offset is always large would otherwise never start).
+/// Consecutive pairs skipped for the right camera's uncertainty
+/// (`camera.max_right_uncertainty`) after which one is matched anyway (a rig whose offset is
+/// always large would otherwise never start).
 const MAX_UNCERTAIN_SKIPS: usize = 10;
 /// Fewest points of a cloud, or of what it is aligned to, for ICP to run.
 const MIN_CLOUD: usize = 20;
@@ -662,23 +663,24 @@ impl Pipeline {
             target.clear();
         }
         target.extend(map_pts);
-        // On a textured floor (cases 2 and 3, and as soon as its plane is found) the floor's
-        // points are left out of the alignment:
-        // a plane holds ICP in only one direction, and its dense points let the cloud slide
-        // along it. The objects fix the rest.
+        // On a textured floor (cases 2 and 3, and as soon as its plane is found) a plane holds
+        // ICP in only one direction, and its dense points let the cloud slide along it: either
+        // its correspondences pull along its normal only (`icp.floor_constraint`, the ICP mode
+        // below), or its points are left out of the alignment. The objects fix the rest.
+        let band = 2.0 * self.config.floor.threshold;
+        let textured_floor = self
+            .floor_plane
+            .filter(|_| self.floor_case != FloorCase::Uniform);
         let mut source: Vec<[f32; 3]> = cloud.clone();
-        if let (Some(plane), false) = (self.floor_plane, self.floor_case == FloorCase::Uniform) {
-            let off = 2.0 * self.config.floor.threshold;
-            let above = |p: &[f32; 3]| signed_distance(plane.0, plane.1, *p) > off;
+        if let (Some(plane), false) = (textured_floor, self.config.icp.floor_constraint) {
+            let above = |p: &[f32; 3]| signed_distance(plane.0, plane.1, *p) > band;
             let src: Vec<[f32; 3]> = cloud
                 .iter()
                 .filter(|p| above(&transform(&guess, p)))
                 .copied()
                 .collect();
             let tgt: Vec<[f32; 3]> = target.iter().filter(|p| above(p)).copied().collect();
-            if self.config.icp.floor_constraint {
-                // The floor's points stay; the ICP mode below holds them to its normal.
-            } else if src.len() >= MIN_ABOVE_FLOOR && tgt.len() >= MIN_ABOVE_FLOOR {
+            if src.len() >= MIN_ABOVE_FLOOR && tgt.len() >= MIN_ABOVE_FLOOR {
                 source = src;
                 target = tgt;
             }
@@ -702,15 +704,13 @@ impl Pipeline {
                     max_translation: c.max_translation,
                     max_rotation_deg: c.max_rotation_deg,
                 },
-                mode: match (c.free_rotation, self.floor_plane) {
+                mode: match (c.free_rotation, textured_floor) {
                     (true, _) => IcpMode::Rigid,
-                    (false, Some((normal, offset)))
-                        if c.floor_constraint && self.floor_case != FloorCase::Uniform =>
-                    {
+                    (false, Some((normal, offset))) if c.floor_constraint => {
                         IcpMode::TranslationOnPlane {
                             normal,
                             offset,
-                            band: 2.0 * self.config.floor.threshold,
+                            band,
                         }
                     }
                     (false, _) => IcpMode::TranslationOnly,

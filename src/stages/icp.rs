@@ -233,8 +233,12 @@ pub fn check_max_correspondence(v: f64) -> Result<f32> {
 /// ([`icp_nn::MAX_EXTENT_RATIO`]); beyond that `f32` coordinates cannot resolve the distance.
 pub fn check_map(map: &[[f32; 3]], params: &IcpParams) -> Result<()> {
     let max = check_max_correspondence(params.max_correspondence)?;
-    let map = finite_only(map);
-    let (lo, hi) = icp_nn::bounds(&map);
+    check_finite_map(&finite_only(map), max, params)
+}
+
+/// [`check_map`] on a map of finite points, at the checked distance `max`.
+fn check_finite_map(map: &[[f32; 3]], max: f32, params: &IcpParams) -> Result<()> {
+    let (lo, hi) = icp_nn::bounds(map);
     if icp_nn::check_extent(lo, hi, max).is_err() {
         let span = (0..3)
             .map(|c| f64::from(hi[c]) - f64::from(lo[c]))
@@ -301,7 +305,7 @@ pub fn align(
     let source = &source[..];
     let map = finite_only(map);
     let map = &map[..];
-    check_map(map, params)?;
+    check_finite_map(map, max, params)?;
     let grid = MapGrid::new(map, max)?;
     let mut nn = engine.icp_nn(&grid, source)?;
     let mut search = |p: &IcpNnParams, out: &mut Vec<(u32, f32)>| nn.correspondences(p, out);
