@@ -19,8 +19,8 @@ struct ShiTomasiParams {
     band_y1: u32,
     cov_y0: u32,
     cov_y1: u32,
-    _pad0: u32,
-    _pad1: u32,
+    scores_y0: u32,
+    _pad: u32,
 }
 
 struct State {
@@ -188,7 +188,7 @@ fn box_horizontal_score(@builtin(global_invocation_id) gid: vec3<u32>) {
         s = vec3<i32>(s.x + c.x, s.y + c.y, s.z + c.z);
     }
     let v = score(s.x, s.y, s.z);
-    scores[y * params.width + gid.x] = v;
+    scores[(y - params.scores_y0) * params.width + gid.x] = v;
     if (allowed(gid.x, y)) {
         atomicMax(&state.max_score, v);
     }
@@ -203,13 +203,14 @@ fn select_candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let w = params.width;
     let i = y * w + x;
-    let v = scores[i];
+    let s = (y - params.scores_y0) * w + x;
+    let v = scores[s];
     if (!allowed(x, y) || !above_threshold(v, atomicLoad(&state.max_score), params.quality_fp)) {
         return;
     }
     for (var dy = 0u; dy < 3u; dy++) {
         for (var dx = 0u; dx < 3u; dx++) {
-            if (scores[(y + dy - 1u) * w + (x + dx - 1u)] > v) {
+            if (scores[s + dy * w + dx - w - 1u] > v) {
                 return;
             }
         }

@@ -8,7 +8,7 @@ mod common;
 
 use aerograsp::fallback::epipolar_ssd::{self as es, SsdParams};
 use aerograsp::fallback::rectify::RemapParams;
-use aerograsp::fallback::shi_tomasi::{self as st, ShiTomasiScratch};
+use aerograsp::fallback::shi_tomasi as st;
 use aerograsp::stages::corners::CornerParams;
 use aerograsp::{Backend, Engine};
 
@@ -50,10 +50,7 @@ fn corner_score_is_opencvs_minimum_eigenvalue() {
             let kp = params
                 .kernel_params(img.width(), img.height(), false)
                 .unwrap();
-            let mut scratch = ShiTomasiScratch::default();
-            st::candidates(&kp, img.data(), &[], &mut scratch).unwrap();
-            let mut cov = vec![[0i32; 4]; kp.len()];
-            st::gradients(&kp, img.data(), &mut cov).unwrap();
+            let st::ScoreMap { cov, scores, .. } = st::score_map(&kp, img.data(), &[]).unwrap();
             let s = 1.0 / (4.0 * f64::from(bs) * 255.0);
             let unit = params.eigenvalue(1);
             let cases: Vec<(u32, u32, f64)> = oracle
@@ -86,7 +83,7 @@ fn corner_score_is_opencvs_minimum_eigenvalue() {
                 }
                 let (a, b, c) = (a * s * s, b * s * s, c * s * s);
                 let big = (a + c) / 2.0 + (((a - c) / 2.0).powi(2) + b * b).sqrt();
-                let ours = params.eigenvalue(scratch.scores()[(y * img.width() + x) as usize]);
+                let ours = params.eigenvalue(scores[(y * img.width() + x) as usize]);
                 let bound = 8.0 * f64::from(f32::EPSILON) * big + unit;
                 assert!(
                     (ours - cv).abs() <= bound,

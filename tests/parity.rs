@@ -21,7 +21,7 @@ use aerograsp::compute::gpu::shi_tomasi::GpuShiTomasi;
 use aerograsp::compute::gpu::GpuLimits;
 use aerograsp::fallback::epipolar_ssd::{SsdParams, SsdPoint};
 use aerograsp::fallback::rectify::{self as remap, RemapParams};
-use aerograsp::fallback::shi_tomasi::{self as st, ShiTomasiScratch};
+use aerograsp::fallback::shi_tomasi as st;
 use aerograsp::stages::corners::{self, CornerParams, Roi};
 use aerograsp::stages::rectify::Rectifier;
 use aerograsp::stages::{icp, stereo};
@@ -158,7 +158,7 @@ proptest! {
         let params = CornerParams { max_corners, quality, min_distance, block_size: block, roi };
         let kp = params.kernel_params(w, h, use_mask).unwrap();
         let mask_bytes = mask.as_ref().map(|m| m.data());
-        let (_, candidates) = conform(|e| e.shi_tomasi(&kp, img.data(), mask_bytes).map(|(max, c)| (max, sorted(c))))?.unwrap();
+        let (_, candidates) = conform(|e| e.shi_tomasi(&kp, img.data(), mask_bytes).map(|(max, c)| (max, sorted(c.to_vec()))))?.unwrap();
         let list = conform(|e| corners::detect(e, &img, mask.as_ref(), &params))?.unwrap();
         prop_assert!(list.len() <= candidates.len());
     }
@@ -175,13 +175,9 @@ proptest! {
         let mask = use_mask.then(|| gen::mask(w, h, seed, 60));
         let params = CornerParams { max_corners: 0, quality, min_distance: 0.0, block_size: block, roi: None };
         let kp = params.kernel_params(w, h, use_mask).unwrap();
-        let mut scratch = ShiTomasiScratch::default();
         let mask_bytes = mask.as_ref().map(|m| m.data());
-        st::candidates(&kp, img.data(), mask_bytes.unwrap_or(&[]), &mut scratch).unwrap();
-        let mut cov = vec![[0i32; 4]; kp.len()];
-        st::gradients(&kp, img.data(), &mut cov).unwrap();
-        let mut vsum = vec![[0i32; 4]; kp.len()];
-        st::box_vertical(&kp, &cov, &mut vsum).unwrap();
+        // The CPU passes on the whole image as one band.
+        let st::ScoreMap { cov, vsum, scores, .. } = st::score_map(&kp, img.data(), mask_bytes.unwrap_or(&[])).unwrap();
         thread_local! {
             static KERNELS: RefCell<Option<(GpuShiTomasi, GpuShiTomasi)>> = const { RefCell::new(None) };
         }
@@ -195,11 +191,11 @@ proptest! {
             prop_assert_eq!(whole.bands().len(), 1);
             prop_assert_eq!(&whole.read_gradients().unwrap(), &cov);
             prop_assert_eq!(&whole.read_window_sums().unwrap(), &vsum);
-            prop_assert_eq!(&whole.read_scores().unwrap(), &scratch.scores().to_vec());
+            prop_assert_eq!(&whole.read_scores().unwrap(), &scores);
             small.candidates(&kp, img.data(), mask_bytes).unwrap();
             // 48 KiB bindings hold at most 3072 / w rows of gradients.
             prop_assert!(small.bands().len() as u32 >= h / (3072 / w).max(1), "{:?}", small.bands());
-            prop_assert_eq!(&small.read_scores().unwrap(), &scratch.scores().to_vec());
+            prop_assert_eq!(&small.read_scores().unwrap(), &scores);
             Ok(())
         })?;
     }

@@ -69,8 +69,8 @@ fn shi_tomasi_shader_matches_rust() {
             ("band_y1", offset_of!(P, band_y1)),
             ("cov_y0", offset_of!(P, cov_y0)),
             ("cov_y1", offset_of!(P, cov_y1)),
-            ("_pad0", offset_of!(P, _pad)),
-            ("_pad1", offset_of!(P, _pad) + 4),
+            ("scores_y0", offset_of!(P, scores_y0)),
+            ("_pad", offset_of!(P, _pad)),
         ],
     );
     assert_eq!(

@@ -10,8 +10,10 @@
 //! 4. [`select_candidates`]: candidates whose score exceeds `quality · max` and is not smaller than any of
 //!    its 8 neighbours (OpenCV's threshold + 3x3 dilation test), away from the image border.
 //!
-//! The host then orders the candidates strongest first and applies the greedy `min_distance`
-//! rule ([`order_and_space`]); both backends share that step.
+//! Both run the passes band by band (rows `band_y0..band_y1`, see [`ShiTomasiParams`]): the GPU so
+//! that a band's buffers fit one storage binding, the CPU ([`candidates_in_bands`]) so that its
+//! buffers hold 32 rows, not the image. The host then orders the candidates strongest first and
+//! applies the greedy `min_distance` rule ([`order_and_space`]); both backends share that step.
 //!
 //! Why integers: OpenCV computes the eigenvalue in `f32` with a `sqrt`, which a GPU may round
 //! differently. Here the gradients and window sums are exact integers, `isqrt` is the exact floor
@@ -57,17 +59,21 @@ pub struct ShiTomasiParams {
     pub use_mask: u32,
     /// Capacity of the candidate buffer.
     pub max_candidates: u32,
-    /// First row of the band this dispatch works on (the GPU splits large images into bands
-    /// whose buffers fit one storage binding; the CPU passes work on the whole image: 0).
+    /// First row of the band this dispatch works on (both backends split the image into bands
+    /// of rows: the GPU so that a band's buffers fit one storage binding, the CPU so that they
+    /// stay small, see [`candidates_in_bands`]).
     pub band_y0: u32,
-    /// End row of the band, exclusive (the CPU: `height`).
+    /// End row of the band, exclusive.
     pub band_y1: u32,
-    /// First row held in the band's gradient buffer (the CPU: 0).
+    /// First row held in the band's gradient buffer.
     pub cov_y0: u32,
-    /// End row held in the band's gradient buffer, exclusive (the CPU: `height`).
+    /// End row held in the band's gradient buffer, exclusive.
     pub cov_y1: u32,
+    /// First row held in the score buffer (the GPU keeps the whole score map: 0; the CPU one
+    /// band and the rows beside it).
+    pub scores_y0: u32,
     /// Padding to a 16-byte multiple.
-    pub _pad: [u32; 2],
+    pub _pad: u32,
 }
 
 impl ShiTomasiParams {
@@ -88,6 +94,19 @@ impl ShiTomasiParams {
                 range: "1..=2^24 (quality level in (0, 1])",
             });
         }
+        let rows = |name: &'static str, a: u32, b: u32| {
+            if a > b || b > self.height {
+                return Err(KernelError::OutOfRange {
+                    name,
+                    value: i64::from(if a > b { a } else { b }),
+                    range: "rows y0 <= y1 <= height",
+                });
+            }
+            Ok(())
+        };
+        rows("band_y0..band_y1", self.band_y0, self.band_y1)?;
+        rows("cov_y0..cov_y1", self.cov_y0, self.cov_y1)?;
+        rows("scores_y0..band_y0", self.scores_y0, self.band_y0)?;
         Ok(())
     }
 
@@ -193,14 +212,15 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), Kern
     Ok(())
 }
 
-/// Pass 1: Sobel gradients (`BORDER_REFLECT_101`) and their products per pixel,
-/// `cov[i] = [Ix², Ix·Iy, Iy², 0]`.
+/// Pass 1: Sobel gradients (`BORDER_REFLECT_101`) and their products for the rows
+/// `cov_y0..cov_y1`, `cov[(y - cov_y0) · width + x] = [Ix², Ix·Iy, Iy², 0]`.
 pub fn gradients(p: &ShiTomasiParams, img: &[u8], cov: &mut [[i32; 4]]) -> Result<(), KernelError> {
     p.validate()?;
     check_len("image", p.len(), img.len())?;
-    check_len("cov", p.len(), cov.len())?;
     let (w, h) = (p.width as usize, p.height as usize);
-    for y in 0..h {
+    let (c0, c1) = (p.cov_y0 as usize, p.cov_y1 as usize);
+    check_len("cov", (c1 - c0) * w, cov.len())?;
+    for y in c0..c1 {
         // The shader's per-pixel reflect101, hoisted: rows once per row, columns only at x = 0 and
         // x = w - 1 (the interior needs none).
         let ym = reflect101(y as i32 - 1, h as i32) as usize;
@@ -208,7 +228,7 @@ pub fn gradients(p: &ShiTomasiParams, img: &[u8], cov: &mut [[i32; 4]]) -> Resul
         let r0 = &img[ym * w..ym * w + w];
         let r1 = &img[y * w..y * w + w];
         let r2 = &img[yp * w..yp * w + w];
-        let out = &mut cov[y * w..y * w + w];
+        let out = &mut cov[(y - c0) * w..(y - c0) * w + w];
         let at = |x: usize, xm: usize, xp: usize| {
             let g = |r: &[u8], i: usize| r[i] as i32;
             let dx =
@@ -229,31 +249,47 @@ pub fn gradients(p: &ShiTomasiParams, img: &[u8], cov: &mut [[i32; 4]]) -> Resul
 }
 
 /// Pass 2: vertical box sum over rows `y - block_size/2 .. y - block_size/2 + block_size`
-/// (OpenCV's anchor), reflect-101 at the border.
+/// (OpenCV's anchor), reflect-101 at the border, for the band's rows `band_y0..band_y1`:
+/// `vsum[(y - band_y0) · width + x]`, read from the gradient rows `cov_y0..cov_y1`, which must
+/// hold every row the windows reach ([`cov_window`]).
 pub fn box_vertical(
     p: &ShiTomasiParams,
     cov: &[[i32; 4]],
     vsum: &mut [[i32; 4]],
 ) -> Result<(), KernelError> {
     p.validate()?;
-    check_len("cov", p.len(), cov.len())?;
-    check_len("vsum", p.len(), vsum.len())?;
     let (w, h, bs) = (p.width as usize, p.height as i32, p.block_size as i32);
+    check_len("cov", (p.cov_y1 - p.cov_y0) as usize * w, cov.len())?;
+    check_len("vsum", (p.band_y1 - p.band_y0) as usize * w, vsum.len())?;
+    let (lo, hi) = cov_window(p.height, p.block_size, p.band_y0, p.band_y1);
+    if p.band_y0 < p.band_y1 && (lo < p.cov_y0 || hi > p.cov_y1) {
+        return Err(KernelError::OutOfRange {
+            name: "cov_y0..cov_y1",
+            value: i64::from(if lo < p.cov_y0 { p.cov_y0 } else { p.cov_y1 }),
+            range: "the rows the band's windows reach (cov_window)",
+        });
+    }
     let anchor = bs / 2;
+    let c0 = p.cov_y0 as i32;
+    let row = |y: i32| (reflect101(y, h) - c0) as usize * w;
     // The shader sums `block_size` rows per pixel; integer sums are exact in any order, so the CPU
     // slides the window instead: add the row entering it, subtract the row leaving it.
     let mut acc = vec![[0i32; 4]; w];
-    for k in 0..bs {
-        let yy = reflect101(k - anchor, h) as usize;
-        add_row(&mut acc, &cov[yy * w..yy * w + w], 1);
-    }
-    vsum[..w].copy_from_slice(&acc);
-    for y in 1..h {
-        let enter = reflect101(y - anchor + bs - 1, h) as usize;
-        let leave = reflect101(y - 1 - anchor, h) as usize;
-        add_row(&mut acc, &cov[enter * w..enter * w + w], 1);
-        add_row(&mut acc, &cov[leave * w..leave * w + w], -1);
-        vsum[y as usize * w..(y as usize + 1) * w].copy_from_slice(&acc);
+    let (y0, y1) = (p.band_y0 as i32, p.band_y1 as i32);
+    for y in y0..y1 {
+        if y == y0 {
+            acc.fill([0; 4]);
+            for k in 0..bs {
+                let r = row(y - anchor + k);
+                add_row(&mut acc, &cov[r..r + w], 1);
+            }
+        } else {
+            let (enter, leave) = (row(y - anchor + bs - 1), row(y - 1 - anchor));
+            add_row(&mut acc, &cov[enter..enter + w], 1);
+            add_row(&mut acc, &cov[leave..leave + w], -1);
+        }
+        let out = (y - y0) as usize * w;
+        vsum[out..out + w].copy_from_slice(&acc);
     }
     Ok(())
 }
@@ -276,8 +312,22 @@ pub fn allowed(p: &ShiTomasiParams, mask: &[u8], x: u32, y: u32) -> bool {
     in_roi && (p.use_mask == 0 || mask[(y * p.width + x) as usize] != 0)
 }
 
-/// Pass 3: horizontal box sum of `vsum`, the score per pixel, and the maximum score over the
-/// allowed pixels (returned; the shader keeps it in an atomic).
+/// Checks that `scores` holds the rows `scores_y0..end`.
+fn check_score_rows(p: &ShiTomasiParams, end: u32, scores: &[u32]) -> Result<(), KernelError> {
+    let need = (end - p.scores_y0) as usize * p.width as usize;
+    if scores.len() < need {
+        return Err(KernelError::BadLength {
+            what: "scores",
+            expected: need,
+            got: scores.len(),
+        });
+    }
+    Ok(())
+}
+
+/// Pass 3: horizontal box sum of the band's `vsum`, the score per pixel, written to
+/// `scores[(y - scores_y0) · width + x]` for the band's rows, and the maximum score over the
+/// band's allowed pixels (returned; the shader keeps it in an atomic).
 pub fn box_horizontal_score(
     p: &ShiTomasiParams,
     vsum: &[[i32; 4]],
@@ -285,17 +335,22 @@ pub fn box_horizontal_score(
     scores: &mut [u32],
 ) -> Result<u32, KernelError> {
     p.validate()?;
-    check_len("vsum", p.len(), vsum.len())?;
-    check_len("scores", p.len(), scores.len())?;
+    let (w, bs) = (p.width as i32, p.block_size as i32);
+    check_len(
+        "vsum",
+        (p.band_y1 - p.band_y0) as usize * w as usize,
+        vsum.len(),
+    )?;
+    check_score_rows(p, p.band_y1, scores)?;
     if p.use_mask != 0 {
         check_len("mask", p.len(), mask.len())?;
     }
-    let (w, h, bs) = (p.width as i32, p.height as usize, p.block_size as i32);
     let anchor = bs / 2;
     let mut max = 0u32;
     let mut sums = vec![[0i32; 4]; w as usize];
-    for y in 0..h {
-        let row = &vsum[y * w as usize..(y + 1) * w as usize];
+    for y in p.band_y0..p.band_y1 {
+        let b = (y - p.band_y0) as usize * w as usize;
+        let row = &vsum[b..b + w as usize];
         // Sliding window along the row, as in box_vertical; the scores follow in a second loop
         // whose iterations are independent, so the square roots overlap.
         let mut s = [0i32; 4];
@@ -321,12 +376,13 @@ pub fn box_horizontal_score(
             ];
             sums[x as usize] = s;
         }
-        let out = &mut scores[y * w as usize..(y + 1) * w as usize];
+        let o = (y - p.scores_y0) as usize * w as usize;
+        let out = &mut scores[o..o + w as usize];
         for (o, s) in out.iter_mut().zip(&sums) {
             *o = score(s[0], s[1], s[2]);
         }
         for (x, &v) in out.iter().enumerate() {
-            if v > max && allowed(p, mask, x as u32, y as u32) {
+            if v > max && allowed(p, mask, x as u32, y) {
                 max = v;
             }
         }
@@ -334,9 +390,11 @@ pub fn box_horizontal_score(
     Ok(max)
 }
 
-/// Pass 4: appends every allowed pixel at least one pixel away from the image border whose score
-/// passes the quality threshold and is not below any of its 8 neighbours. The CPU visits pixels
-/// in index order; the shader appends in any order, which [`order_and_space`] makes irrelevant.
+/// Pass 4: appends to `out` every allowed pixel of the band's rows, at least one pixel away from
+/// the image border, whose score passes the quality threshold of `max` and is not below any of
+/// its 8 neighbours. `scores` holds rows from `scores_y0` and must reach one row beyond the band
+/// (or the image's last row). The CPU visits pixels in index order; the shader appends in any
+/// order, which [`order_and_space`] makes irrelevant.
 pub fn select_candidates(
     p: &ShiTomasiParams,
     scores: &[u32],
@@ -345,18 +403,29 @@ pub fn select_candidates(
     out: &mut Vec<Candidate>,
 ) -> Result<(), KernelError> {
     p.validate()?;
-    check_len("scores", p.len(), scores.len())?;
+    let y0 = p.band_y0.max(1);
+    let y1 = p.band_y1.min(p.height.saturating_sub(1));
+    if y0 >= y1 {
+        return Ok(());
+    }
+    if p.scores_y0 > y0 - 1 {
+        return Err(KernelError::OutOfRange {
+            name: "scores_y0",
+            value: i64::from(p.scores_y0),
+            range: "0..=band_y0 - 1 (the row above the band)",
+        });
+    }
+    check_score_rows(p, y1 + 1, scores)?;
     if p.use_mask != 0 {
         check_len("mask", p.len(), mask.len())?;
     }
-    out.clear();
     let w = p.width as usize;
     // `score << 24 > max · quality_fp` holds exactly when `score > (max · quality_fp) >> 24`
     // (score is an integer), so the CPU compares with a precomputed threshold; the shader does
     // the 64-bit comparison itself.
     let threshold = ((max as u64 * p.quality_fp as u64) >> QUALITY_SHIFT) as u32;
-    for y in 1..p.height.saturating_sub(1) {
-        let row = y as usize * w;
+    for y in y0..y1 {
+        let row = (y - p.scores_y0) as usize * w;
         for x in 1..p.width.saturating_sub(1) {
             let i = row + x as usize;
             let v = scores[i];
@@ -370,18 +439,10 @@ pub fn select_candidates(
             if is_max {
                 out.push(Candidate {
                     score: v,
-                    index: i as u32,
+                    index: y * p.width + x,
                 });
             }
         }
-    }
-    // The shader drops candidates past the capacity in arrival order; both refuse instead.
-    if out.len() > p.max_candidates as usize {
-        return Err(KernelError::OutOfRange {
-            name: "candidates",
-            value: out.len() as i64,
-            range: "0..=max_candidates",
-        });
     }
     Ok(())
 }
@@ -400,7 +461,10 @@ pub struct Corner {
 /// Orders candidates strongest first (ties: higher pixel index first, as OpenCV's comparator on
 /// addresses), then keeps each one that is at least `min_distance` (Euclidean, pixels) from every
 /// corner kept before it, until `max_corners` are kept (`0` = no limit). A `min_distance < 1`
-/// keeps every candidate. Same rule and grid as OpenCV's `goodFeaturesToTrack`.
+/// keeps every candidate. Same rule as OpenCV's `goodFeaturesToTrack`.
+///
+/// Memory: the returned list, 4 bytes per kept corner and 4 bytes per grid cell; cells are at
+/// least 2 x 2 pixels, so the grid takes at most 1 byte per pixel.
 pub fn order_and_space(
     width: u32,
     height: u32,
@@ -425,12 +489,17 @@ pub fn order_and_space(
         corners.extend(candidates.iter().take(limit).map(at));
         return corners;
     }
-    // Grid of cells of side round(min_distance): a kept corner closer than min_distance lies in
-    // the same or a neighbouring cell.
-    let cell = (min_distance.round() as u32).max(1);
+    // Grid of square cells: a kept corner closer than min_distance differs from the new one by
+    // at most ceil(min_distance) - 1 <= cell pixels per axis, so it lies in the same or a
+    // neighbouring cell. OpenCV's cell is round(min_distance); any larger cell finds the same
+    // corners, and at least 2 bounds the grid by a quarter of the pixels. Each cell holds a list
+    // of kept corners linked through `next` (indices into `corners`; NONE ends a list).
+    const NONE: u32 = u32::MAX;
+    let cell = (min_distance.round() as u32).max(2);
     let gw = width.div_ceil(cell) as usize;
     let gh = height.div_ceil(cell) as usize;
-    let mut grid: Vec<Vec<(i64, i64)>> = vec![Vec::new(); gw * gh];
+    let mut head = vec![NONE; gw * gh];
+    let mut next: Vec<u32> = Vec::with_capacity(corners.capacity());
     let md2 = min_distance * min_distance;
     for c in candidates.iter() {
         if corners.len() >= limit {
@@ -441,24 +510,37 @@ pub fn order_and_space(
         let mut good = true;
         'search: for yy in cy.saturating_sub(1)..(cy + 2).min(gh) {
             for xx in cx.saturating_sub(1)..(cx + 2).min(gw) {
-                for &(mx, my) in &grid[yy * gw + xx] {
-                    let (dx, dy) = (k.x as i64 - mx, k.y as i64 - my);
+                let mut j = head[yy * gw + xx];
+                while j != NONE {
+                    let m: &Corner = &corners[j as usize];
+                    let (dx, dy) = (
+                        i64::from(k.x) - i64::from(m.x),
+                        i64::from(k.y) - i64::from(m.y),
+                    );
                     if ((dx * dx + dy * dy) as f64) < md2 {
                         good = false;
                         break 'search;
                     }
+                    j = next[j as usize];
                 }
             }
         }
         if good {
-            grid[cy * gw + cx].push((k.x as i64, k.y as i64));
+            let slot = &mut head[cy * gw + cx];
+            next.push(*slot);
+            *slot = corners.len() as u32;
             corners.push(k);
         }
     }
     corners
 }
 
-/// Reusable buffers of the CPU detector, so that a stream of frames allocates once.
+/// Rows per band of the CPU detector: its gradient, window-sum and score buffers hold one band
+/// (plus the rows its windows reach), not the image.
+pub const CPU_BAND_ROWS: u32 = 32;
+
+/// Reusable buffers of the CPU detector, so that a stream of frames allocates once. They hold
+/// one band of rows; only the candidate list grows with the image.
 #[derive(Default, Debug)]
 pub struct ShiTomasiScratch {
     cov: Vec<[i32; 4]>,
@@ -468,35 +550,153 @@ pub struct ShiTomasiScratch {
 }
 
 impl ShiTomasiScratch {
-    /// The score map of the last run, row-major.
-    pub fn scores(&self) -> &[u32] {
-        &self.scores
-    }
-
-    /// The candidates of the last run, in the order they were found.
+    /// The candidates of the last run, in index order.
     pub fn candidates(&self) -> &[Candidate] {
         &self.candidates
     }
+
+    /// The candidates of the last run, for ordering in place ([`order_and_space`]).
+    pub fn candidates_mut(&mut self) -> &mut [Candidate] {
+        &mut self.candidates
+    }
 }
 
-/// Runs the four passes and returns the candidates (unordered) and the maximum score.
-/// `mask` may be empty when `p.use_mask == 0`.
+/// Runs the four passes and returns the maximum score; the candidates (in index order) are in
+/// `scratch`. `mask` may be empty when `p.use_mask == 0`. Works in bands of [`CPU_BAND_ROWS`]
+/// rows, see [`candidates_in_bands`].
 pub fn candidates(
     p: &ShiTomasiParams,
     img: &[u8],
     mask: &[u8],
     scratch: &mut ShiTomasiScratch,
 ) -> Result<u32, KernelError> {
+    candidates_in_bands(p, img, mask, scratch, CPU_BAND_ROWS)
+}
+
+/// [`candidates`] with bands of `band_rows` rows (at least 1); the result does not depend on it.
+///
+/// Each band computes its gradients, window sums and scores for its rows and one row on either
+/// side (the 3x3 maximum test reads them), then selects its candidates against the maximum found
+/// so far. That maximum is at most the image's, so the band keeps a superset of its final
+/// candidates; once every band is done the candidates below the final threshold are dropped.
+/// Memory beyond the image: `band_rows + 2 + block_size` rows of 36 bytes per pixel, and 8 bytes
+/// per candidate kept along the way (at most 8 bytes per pixel, reached only by an image whose
+/// every pixel is a plateau maximum).
+pub fn candidates_in_bands(
+    p: &ShiTomasiParams,
+    img: &[u8],
+    mask: &[u8],
+    scratch: &mut ShiTomasiScratch,
+    band_rows: u32,
+) -> Result<u32, KernelError> {
     p.validate()?;
-    let n = p.len();
-    scratch.cov.resize(n, [0; 4]);
-    scratch.vsum.resize(n, [0; 4]);
-    scratch.scores.resize(n, 0);
-    gradients(p, img, &mut scratch.cov)?;
-    box_vertical(p, &scratch.cov, &mut scratch.vsum)?;
-    let max = box_horizontal_score(p, &scratch.vsum, mask, &mut scratch.scores)?;
-    select_candidates(p, &scratch.scores, mask, max, &mut scratch.candidates)?;
+    check_len("image", p.len(), img.len())?;
+    if p.use_mask != 0 {
+        check_len("mask", p.len(), mask.len())?;
+    }
+    let (w, h) = (p.width as usize, p.height);
+    let band_rows = band_rows.max(1);
+    scratch.candidates.clear();
+    let mut max = 0u32;
+    let mut y0 = 0u32;
+    while y0 < h {
+        let y1 = y0.saturating_add(band_rows).min(h);
+        // Scores for the band and the rows just outside it.
+        let (s0, s1) = (y0.saturating_sub(1), (y1 + 1).min(h));
+        let (c0, c1) = cov_window(h, p.block_size, s0, s1);
+        let sp = ShiTomasiParams {
+            band_y0: s0,
+            band_y1: s1,
+            cov_y0: c0,
+            cov_y1: c1,
+            scores_y0: s0,
+            ..*p
+        };
+        resize(&mut scratch.cov, (c1 - c0) as usize * w, [0; 4]);
+        resize(&mut scratch.vsum, (s1 - s0) as usize * w, [0; 4]);
+        resize(&mut scratch.scores, (s1 - s0) as usize * w, 0);
+        gradients(&sp, img, &mut scratch.cov)?;
+        box_vertical(&sp, &scratch.cov, &mut scratch.vsum)?;
+        max = max.max(box_horizontal_score(
+            &sp,
+            &scratch.vsum,
+            mask,
+            &mut scratch.scores,
+        )?);
+        // Room for every pixel of the band, growing by at most what the rest of the image could
+        // still add: the list never holds more than one slot per pixel.
+        let c = &mut scratch.candidates;
+        let band_px = (y1 - y0) as usize * w;
+        if c.capacity() - c.len() < band_px {
+            let rest = (h - y0) as usize * w;
+            c.reserve_exact(c.len().max(band_px).min(rest));
+        }
+        let selp = ShiTomasiParams {
+            band_y0: y0,
+            band_y1: y1,
+            ..sp
+        };
+        select_candidates(&selp, &scratch.scores, mask, max, c)?;
+        y0 = y1;
+    }
+    scratch
+        .candidates
+        .retain(|c| above_threshold(c.score, max, p.quality_fp));
+    // The shader drops candidates past the capacity in arrival order; both refuse instead.
+    if scratch.candidates.len() > p.max_candidates as usize {
+        return Err(KernelError::OutOfRange {
+            name: "candidates",
+            value: scratch.candidates.len() as i64,
+            range: "0..=max_candidates",
+        });
+    }
     Ok(max)
+}
+
+/// The whole-image buffers of passes 1 to 3, as the GPU holds them for an image of one band.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ScoreMap {
+    /// Gradient products per pixel, row-major.
+    pub cov: Vec<[i32; 4]>,
+    /// Vertical window sums per pixel.
+    pub vsum: Vec<[i32; 4]>,
+    /// Score per pixel.
+    pub scores: Vec<u32>,
+    /// Maximum score over the allowed pixels.
+    pub max: u32,
+}
+
+/// Passes 1 to 3 on the whole image as one band: every intermediate buffer, for checks and
+/// tools (detection itself, [`candidates`], keeps one band at a time). `p`'s band rows are
+/// ignored.
+pub fn score_map(p: &ShiTomasiParams, img: &[u8], mask: &[u8]) -> Result<ScoreMap, KernelError> {
+    let whole = ShiTomasiParams {
+        band_y0: 0,
+        band_y1: p.height,
+        cov_y0: 0,
+        cov_y1: p.height,
+        scores_y0: 0,
+        ..*p
+    };
+    whole.validate()?;
+    let mut m = ScoreMap {
+        cov: vec![[0; 4]; whole.len()],
+        vsum: vec![[0; 4]; whole.len()],
+        scores: vec![0; whole.len()],
+        max: 0,
+    };
+    gradients(&whole, img, &mut m.cov)?;
+    box_vertical(&whole, &m.cov, &mut m.vsum)?;
+    m.max = box_horizontal_score(&whole, &m.vsum, mask, &mut m.scores)?;
+    Ok(m)
+}
+
+/// Sets `v`'s length to `n` without growing its capacity beyond `n` when it must grow.
+fn resize<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
+    if n > v.capacity() {
+        v.reserve_exact(n - v.len());
+    }
+    v.resize(n, fill);
 }
 
 #[cfg(test)]
@@ -572,11 +772,47 @@ mod tests {
                 ..params(w, h, bs)
             };
             let (cov, vs, sc) = naive(&p, &img);
-            let mut s = ShiTomasiScratch::default();
-            candidates(&p, &img, &[], &mut s).unwrap();
-            assert_eq!(s.cov, cov, "{w}x{h} bs {bs}");
-            assert_eq!(s.vsum, vs, "{w}x{h} bs {bs}");
-            assert_eq!(s.scores, sc, "{w}x{h} bs {bs}");
+            // The passes on the whole image as one band (the GPU's layout).
+            let m = score_map(&p, &img, &[]).unwrap();
+            assert_eq!(m.cov, cov, "{w}x{h} bs {bs}");
+            assert_eq!(m.vsum, vs, "{w}x{h} bs {bs}");
+            assert_eq!(m.scores, sc, "{w}x{h} bs {bs}");
+            assert_eq!(m.max, sc.iter().copied().max().unwrap_or(0));
+            // One band of rows y0..y1 at a time, each with only the gradient rows its windows
+            // reach, writing into a score buffer that starts at row s0.
+            let y0 = next() % h;
+            let y1 = y0 + 1 + next() % (h - y0);
+            let s0 = next() % (y0 + 1);
+            let (c0, c1) = cov_window(h, bs, y0, y1);
+            let bp = ShiTomasiParams {
+                band_y0: y0,
+                band_y1: y1,
+                cov_y0: c0,
+                cov_y1: c1,
+                scores_y0: s0,
+                ..p
+            };
+            let (wu, n) = (w as usize, (y1 - y0) as usize * w as usize);
+            let mut bc = vec![[0; 4]; (c1 - c0) as usize * wu];
+            gradients(&bp, &img, &mut bc).unwrap();
+            assert_eq!(bc[..], cov[c0 as usize * wu..c1 as usize * wu]);
+            let mut bv = vec![[0; 4]; n];
+            box_vertical(&bp, &bc, &mut bv).unwrap();
+            assert_eq!(bv[..], vs[y0 as usize * wu..y1 as usize * wu]);
+            let mut bs_ = vec![u32::MAX; (y1 - s0) as usize * wu];
+            box_horizontal_score(&bp, &bv, &[], &mut bs_).unwrap();
+            assert_eq!(
+                bs_[(y0 - s0) as usize * wu..],
+                sc[y0 as usize * wu..y1 as usize * wu]
+            );
+            // A gradient buffer that misses a row the windows reach is refused.
+            if c1 - c0 > 1 {
+                let short = ShiTomasiParams {
+                    cov_y0: c0 + 1,
+                    ..bp
+                };
+                assert!(box_vertical(&short, &bc[wu..], &mut bv).is_err());
+            }
         }
     }
 
@@ -676,7 +912,8 @@ mod tests {
             band_y1: h,
             cov_y0: 0,
             cov_y1: h,
-            _pad: [0; 2],
+            scores_y0: 0,
+            _pad: 0,
         }
     }
 
@@ -810,13 +1047,49 @@ mod tests {
                 "case {case}"
             );
             assert_eq!(s.candidates(), &want[..], "case {case}");
-            assert_eq!(s.scores(), &sc[..], "case {case}");
+            // Any band height gives the same list (the running maximum only widens a band's
+            // selection; the final threshold narrows it back).
+            for rows in [1, 2, 3, 7, 1000] {
+                let mut b = ShiTomasiScratch::default();
+                let got = candidates_in_bands(&p, &img, &mask, &mut b, rows).unwrap();
+                assert_eq!(got, max, "case {case} rows {rows}");
+                assert_eq!(b.candidates(), &want[..], "case {case} rows {rows}");
+            }
         }
     }
 
     #[test]
+    fn bands_keep_candidates_when_the_maximum_comes_last() {
+        // A faint corner on top and a strong one at the bottom: the top band selects against a
+        // small running maximum, and the final threshold must then drop the faint corner.
+        let (w, h) = (24u32, 40u32);
+        let mut img = vec![0u8; (w * h) as usize];
+        for y in 4..10 {
+            for x in 4..10 {
+                img[(y * w + x) as usize] = 3;
+            }
+        }
+        for y in 28..34 {
+            for x in 12..18 {
+                img[(y * w + x) as usize] = 250;
+            }
+        }
+        let p = ShiTomasiParams {
+            quality_fp: 1 << 20,
+            ..params(w, h, 3)
+        };
+        let (_, _, sc) = naive(&p, &img);
+        let (max, want) = naive_select(&p, &sc, &[]);
+        assert!(want.iter().all(|c| c.index / w >= 20), "{want:?}");
+        assert!(!want.is_empty());
+        let mut b = ShiTomasiScratch::default();
+        assert_eq!(candidates_in_bands(&p, &img, &[], &mut b, 4).unwrap(), max);
+        assert_eq!(b.candidates(), &want[..]);
+    }
+
+    #[test]
     fn candidate_capacity_is_enforced() {
-        // A checkerboard of isolated peaks: 9 candidates on a 7x7 image.
+        // A checkerboard of isolated peaks: 9 candidates on a 7x7 score map.
         let (w, h) = (7u32, 7u32);
         let scores: Vec<u32> = (0..w * h)
             .map(|i| {
@@ -824,29 +1097,110 @@ mod tests {
                 (x % 2 == 1 && y % 2 == 1) as u32 * 10
             })
             .collect();
+        let p = params(w, h, 3);
         let mut out = Vec::new();
-        let p = ShiTomasiParams {
-            max_candidates: 9,
-            ..params(w, h, 3)
-        };
         select_candidates(&p, &scores, &[], 10, &mut out).unwrap();
         assert_eq!(out.len(), 9);
-        let p8 = ShiTomasiParams {
-            max_candidates: 8,
+        // The output is appended to.
+        let mut more = vec![Candidate { score: 1, index: 1 }; 3];
+        select_candidates(&p, &scores, &[], 10, &mut more).unwrap();
+        assert_eq!(more.len(), 12);
+        assert_eq!(more[3..], out[..]);
+        // The whole detector refuses more candidates than max_candidates, after the final
+        // threshold.
+        let mut img = vec![0u8; 30 * 30];
+        for y in 10..20 {
+            for x in 10..20 {
+                img[y * 30 + x] = 200;
+            }
+        }
+        let p = params(30, 30, 3);
+        let mut s = ShiTomasiScratch::default();
+        candidates(&p, &img, &[], &mut s).unwrap();
+        let n = s.candidates().len() as u32;
+        assert!(n >= 4, "{n}");
+        let exact = ShiTomasiParams {
+            max_candidates: n,
             ..p
         };
+        assert!(candidates(&exact, &img, &[], &mut s).is_ok());
         assert_eq!(
-            select_candidates(&p8, &scores, &[], 10, &mut out),
+            candidates(
+                &ShiTomasiParams {
+                    max_candidates: n - 1,
+                    ..p
+                },
+                &img,
+                &[],
+                &mut s
+            ),
             Err(KernelError::OutOfRange {
                 name: "candidates",
-                value: 9,
+                value: i64::from(n),
                 range: "0..=max_candidates"
             })
         );
-        // The output is cleared first.
-        let mut out = vec![Candidate { score: 1, index: 1 }; 3];
-        select_candidates(&p, &[0; 49], &[], 0, &mut out).unwrap();
-        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn band_rows_are_validated() {
+        let ok = params(8, 8, 3);
+        for (bad, name) in [
+            (
+                ShiTomasiParams {
+                    band_y0: 5,
+                    band_y1: 4,
+                    ..ok
+                },
+                "band_y0..band_y1",
+            ),
+            (ShiTomasiParams { band_y1: 9, ..ok }, "band_y0..band_y1"),
+            (
+                ShiTomasiParams {
+                    cov_y0: 3,
+                    cov_y1: 2,
+                    ..ok
+                },
+                "cov_y0..cov_y1",
+            ),
+            (ShiTomasiParams { cov_y1: 9, ..ok }, "cov_y0..cov_y1"),
+            (ShiTomasiParams { scores_y0: 1, ..ok }, "scores_y0..band_y0"),
+        ] {
+            assert!(
+                matches!(bad.validate(), Err(KernelError::OutOfRange { name: n, .. }) if n == name),
+                "{bad:?}"
+            );
+        }
+        // A score buffer must hold the row above the band for the 3x3 test.
+        let band = ShiTomasiParams {
+            band_y0: 3,
+            band_y1: 5,
+            scores_y0: 3,
+            ..ok
+        };
+        assert!(matches!(
+            select_candidates(&band, &[0; 64], &[], 0, &mut Vec::new()),
+            Err(KernelError::OutOfRange {
+                name: "scores_y0",
+                ..
+            })
+        ));
+        let band = ShiTomasiParams {
+            scores_y0: 2,
+            ..band
+        };
+        assert_eq!(
+            select_candidates(&band, &[0; 3 * 8], &[], 0, &mut Vec::new()),
+            Err(KernelError::BadLength {
+                what: "scores",
+                expected: 4 * 8,
+                got: 3 * 8
+            })
+        );
+        assert_eq!(
+            select_candidates(&band, &[0; 4 * 8], &[], 0, &mut Vec::new()),
+            Ok(())
+        );
     }
 
     #[test]

@@ -3,48 +3,17 @@
 //! rendered in memory before the measurement, and a counting global allocator follows the
 //! bytes live on the heap after each frame.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use aerograsp::formats::euroc::{pair_frames, Frame};
 use aerograsp::geometry::StereoCalibration;
 use aerograsp::pipeline::{Config, ImuSample, Pipeline};
 use aerograsp::Backend;
 use aerograsp_sim::{Scenario, SimParams, Simulator};
 
-struct Counting;
-
-static LIVE: AtomicUsize = AtomicUsize::new(0);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: delegates to the system allocator and only counts.
-unsafe impl std::alloc::GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
-        let p = unsafe { std::alloc::System.alloc(layout) };
-        if !p.is_null() {
-            LIVE.fetch_add(layout.size(), Ordering::Relaxed);
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        p
-    }
-
-    unsafe fn dealloc(&self, p: *mut u8, layout: std::alloc::Layout) {
-        unsafe { std::alloc::System.dealloc(p, layout) };
-        LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
-    }
-
-    unsafe fn realloc(&self, p: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
-        let q = unsafe { std::alloc::System.realloc(p, layout, new_size) };
-        if !q.is_null() {
-            LIVE.fetch_add(new_size, Ordering::Relaxed);
-            LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        q
-    }
-}
+#[path = "../../tests/common/counting_alloc.rs"]
+mod counting_alloc;
 
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
 /// Frames of warm-up (the floor is learned, masked and validated within them), then frames
 /// measured.
@@ -112,15 +81,15 @@ fn after_warm_up_memory_grows_with_the_map_only() {
             pipeline.push_imu(imu[next]).unwrap();
             next += 1;
         }
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = counting_alloc::allocations();
         let report = pipeline
             .push_stereo(left, right, *t_left, *t_right)
             .unwrap();
-        let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        let allocations = counting_alloc::allocations() - before;
         case = format!("{:?}", report.floor.case);
         if k + 1 >= WARM_UP {
             after.push((
-                LIVE.load(Ordering::Relaxed),
+                counting_alloc::live(),
                 report.map_points,
                 report.candidates.len(),
                 allocations,

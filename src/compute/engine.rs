@@ -37,6 +37,9 @@ pub struct Engine {
     matches: Vec<SsdMatch>,
     #[cfg(feature = "gpu")]
     gpu: Option<GpuKernels>,
+    /// The GPU's last `shi_tomasi` candidates (the CPU's stay in `scratch`).
+    #[cfg(feature = "gpu")]
+    gpu_candidates: Vec<Candidate>,
     warning: Option<String>,
 }
 
@@ -96,6 +99,8 @@ impl Engine {
             matches: Vec::new(),
             #[cfg(feature = "gpu")]
             gpu,
+            #[cfg(feature = "gpu")]
+            gpu_candidates: Vec::new(),
             warning,
         })
     }
@@ -109,6 +114,7 @@ impl Engine {
             scratch: ShiTomasiScratch::default(),
             matches: Vec::new(),
             gpu: Some(Self::kernels(ctx)?),
+            gpu_candidates: Vec::new(),
             warning: None,
         })
     }
@@ -194,22 +200,25 @@ impl Engine {
     }
 
     /// Kernel `shi_tomasi`: the maximum score and the candidates of `img` (in no particular
-    /// order). `mask` must be `Some` exactly when `p.use_mask == 1`.
+    /// order), held by the engine until its next call, so that the caller can order them in
+    /// place. `mask` must be `Some` exactly when `p.use_mask == 1`.
     pub fn shi_tomasi(
         &mut self,
         p: &ShiTomasiParams,
         img: &[u8],
         mask: Option<&[u8]>,
-    ) -> Result<(u32, Vec<Candidate>)> {
+    ) -> Result<(u32, &mut [Candidate])> {
         #[cfg(feature = "gpu")]
         if let Some(g) = &mut self.gpu {
-            return g.shi_tomasi.candidates(p, img, mask);
+            let (max, candidates) = g.shi_tomasi.candidates(p, img, mask)?;
+            self.gpu_candidates = candidates;
+            return Ok((max, &mut self.gpu_candidates));
         }
         if mask.is_some() != (p.use_mask != 0) {
             return Err(Error::param("mask", "given without use_mask, or missing"));
         }
         let max = st::candidates(p, img, mask.unwrap_or(&[]), &mut self.scratch)?;
-        Ok((max, self.scratch.candidates().to_vec()))
+        Ok((max, self.scratch.candidates_mut()))
     }
 
     /// Kernel `epipolar_ssd`: the integer result of every point on a rectified pair.

@@ -17,12 +17,21 @@ pub fn load_gray(path: &Path) -> Result<GrayImage> {
 ///
 /// A JPEG or PNG whose data ends before its end marker (`EOI`, `IEND`) is an [`Error::Image`],
 /// whatever the decoder would make of the part that is there; so is an empty (0-pixel) image.
+/// An image larger than the kernels accept ([`crate::fallback::image::check_size`]) is refused
+/// from its header, before any pixel is decoded.
 pub fn decode_gray(bytes: &[u8], path: &Path) -> Result<GrayImage> {
-    if let Err(message) = check_complete(bytes) {
-        return Err(Error::Image {
-            path: path.into(),
-            message,
-        });
+    let bad = |message: String| Error::Image {
+        path: path.into(),
+        message,
+    };
+    check_complete(bytes).map_err(bad)?;
+    let header = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| bad(e.to_string()))?;
+    if let Ok((w, h)) = header.into_dimensions() {
+        if w > 0 && h > 0 {
+            crate::fallback::image::check_size(w, h).map_err(|e| bad(e.to_string()))?;
+        }
     }
     let img = image::load_from_memory(bytes).map_err(|e| Error::Image {
         path: path.into(),

@@ -118,7 +118,8 @@ impl CornerParams {
             band_y1: height,
             cov_y0: 0,
             cov_y1: height,
-            _pad: [0; 2],
+            scores_y0: 0,
+            _pad: 0,
         };
         p.validate()?;
         Ok(p)
@@ -154,11 +155,11 @@ pub fn detect(
 ) -> Result<Vec<Corner>> {
     check_mask(img, mask)?;
     let p = params.kernel_params(img.width(), img.height(), mask.is_some())?;
-    let (_, mut candidates) = engine.shi_tomasi(&p, img.data(), mask.map(GrayImage::data))?;
+    let (_, candidates) = engine.shi_tomasi(&p, img.data(), mask.map(GrayImage::data))?;
     Ok(st::order_and_space(
         img.width(),
         img.height(),
-        &mut candidates,
+        candidates,
         params.min_distance,
         params.max_corners,
     ))

@@ -114,7 +114,8 @@ fn shi_tomasi(ctx: &GpuContext, k: &mut GpuShiTomasi) -> Result<()> {
         band_y1: h,
         cov_y0: 0,
         cov_y1: h,
-        _pad: [0; 2],
+        scores_y0: 0,
+        _pad: 0,
     };
     let mut scratch = ShiTomasiScratch::default();
     let cpu_max = st::candidates(&p, img.data(), mask.data(), &mut scratch)?;

@@ -3,6 +3,7 @@
 
 use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext, Kernel};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams};
+use crate::fallback::KernelError;
 use crate::{Error, Result};
 
 const KERNEL: &str = "shi_tomasi";
@@ -121,6 +122,8 @@ impl GpuShiTomasi {
                 band_y1: y1,
                 cov_y0: c0,
                 cov_y1: c1,
+                // The whole score map is on the GPU.
+                scores_y0: 0,
                 ..*p
             };
             let u = ctx.uniform("shi_tomasi params", &params);
@@ -204,6 +207,7 @@ impl GpuShiTomasi {
                 band_y1: band.params.band_y1,
                 cov_y0: band.params.cov_y0,
                 cov_y1: band.params.cov_y1,
+                scores_y0: 0,
                 ..*p
             };
             q.write_buffer(u, 0, bytemuck::bytes_of(&bp));
@@ -244,6 +248,15 @@ impl GpuShiTomasi {
             }
             let bytes = ctx.read(&b.candidates, &b.staging, u64::from(count) * 8)?;
             out.extend(bytemuck::pod_collect_to_vec::<u8, Candidate>(&bytes));
+        }
+        // The CPU's refusal, for the same count.
+        if out.len() > p.max_candidates as usize {
+            return Err(KernelError::OutOfRange {
+                name: "candidates",
+                value: out.len() as i64,
+                range: "0..=max_candidates",
+            }
+            .into());
         }
         Ok((max, out))
     }
