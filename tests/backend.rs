@@ -56,3 +56,32 @@ fn backend_names_parse_and_print() {
         "{err}"
     );
 }
+
+/// A lost GPU (simulated through the engine, as wgpu's device-lost callback marks it) fails
+/// every later kernel call with a typed error that says so, never a wrong answer; the CPU has
+/// nothing to lose.
+#[test]
+fn a_lost_gpu_fails_every_call_with_a_typed_error() {
+    let img = common::gray("corners/gravel.png");
+    let params = aerograsp::stages::corners::CornerParams::default();
+    let mut cpu = Engine::new(Backend::Cpu).unwrap();
+    assert!(!cpu.simulate_device_loss());
+    assert!(aerograsp::stages::corners::detect(&mut cpu, &img, None, &params).is_ok());
+    #[cfg(feature = "gpu")]
+    if common::gpu().is_some() {
+        let mut g = Engine::new(Backend::Gpu).unwrap();
+        let before = aerograsp::stages::corners::detect(&mut g, &img, None, &params).unwrap();
+        assert!(!before.is_empty());
+        assert!(g.simulate_device_loss());
+        for _ in 0..2 {
+            match aerograsp::stages::corners::detect(&mut g, &img, None, &params) {
+                Err(aerograsp::Error::Gpu(m)) => assert_eq!(m, "device lost (simulated)"),
+                other => panic!("{other:?}"),
+            }
+        }
+        match g.voxelize(&[[0.0, 0.0, 0.0]], 0.01) {
+            Err(aerograsp::Error::Gpu(m)) => assert!(m.contains("device lost"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+    }
+}

@@ -116,6 +116,8 @@ fn check_formats(out: &Path, frames: usize) {
             "{outcome}"
         );
         assert!(r.get("timings").is_none(), "timings belong in timings.csv");
+        // No backend fault in an ordinary run; the key is there.
+        assert_eq!(r.get("fault"), Some(&serde_json::Value::Null), "frame {i}");
     }
     // timings.csv: a header and one row per frame.
     let timings = std::fs::read_to_string(out.join("timings.csv")).unwrap();
@@ -471,5 +473,81 @@ fn after_a_blurry_stretch_icp_relocks() {
     assert!(
         a < 0.02 && a < 3.0 * b,
         "ATE {a} m with the stretch, {b} m without"
+    );
+}
+
+/// Losing the GPU mid-run (simulated through the engine, `AEROGRASP_GPU_LOSS_AT_FRAME`) does
+/// not stop the loop: the first frame that needs the GPU after the loss reports the fault and
+/// keeps the EKF's IMU prediction, the pipeline rebuilds its engine on the CPU, and ICP locks
+/// again at once. Up to the fault the outputs are the CPU's, byte for byte.
+#[test]
+fn losing_the_gpu_mid_run_falls_back_to_the_cpu_and_goes_on() {
+    if !has_gpu() {
+        return;
+    }
+    let rec = recording("laboratory", "3");
+    let cpu = replay(&rec, "lost-cpu", "cpu", &[]);
+    let out = root().join("lost-gpu");
+    let _ = std::fs::remove_dir_all(&out);
+    let at = 30;
+    let r = bin()
+        .arg("run")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&out)
+        .args(["--backend", "gpu"])
+        .env("AEROGRASP_GPU_LOSS_AT_FRAME", at.to_string())
+        .output()
+        .unwrap();
+    let text = ok(&r);
+    let faulty: Vec<serde_json::Value> = reports(&out)
+        .into_iter()
+        .filter(|f| !f["fault"].is_null())
+        .collect();
+    assert_eq!(faulty.len(), 1, "one frame reports the fault");
+    let k = faulty[0]["frame"].as_u64().unwrap() as usize;
+    // The first frame at or after the loss that reaches the vision stages (a blurry one does
+    // not).
+    assert!((at..at + 10).contains(&k), "fault at frame {k}");
+    let fault = faulty[0]["fault"].as_str().unwrap();
+    assert!(fault.contains("device lost (simulated)"), "{fault}");
+    assert_eq!(faulty[0]["icp"]["outcome"], "not_run");
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        stderr.contains(&format!(
+            "aerograsp: warning: frame {k}: GPU error: device lost"
+        )),
+        "{stderr}"
+    );
+    assert!(
+        text.contains(&format!("on cpu (the GPU failed at frame {k})")),
+        "{text}"
+    );
+    // Before the fault: the CPU's lines.
+    let lines = |d: &Path| -> Vec<String> {
+        std::fs::read_to_string(d.join("frames.jsonl"))
+            .unwrap()
+            .lines()
+            .map(str::to_owned)
+            .collect()
+    };
+    let (a, b) = (lines(&cpu), lines(&out));
+    assert_eq!(a.len(), b.len());
+    assert_eq!(a[..k], b[..k]);
+    // After it: on the CPU, locked again within two frames, as good a trajectory.
+    let after = reports(&out);
+    let relock = after[k + 1..]
+        .iter()
+        .position(|f| f["icp"]["outcome"] == "accepted")
+        .expect("ICP locks again");
+    assert!(relock <= 2, "locked {relock} frames after the fault");
+    let (e, c) = (eval(&rec, &out), eval(&rec, &cpu));
+    let (e, c) = (
+        e["ate_rmse"].as_f64().unwrap(),
+        c["ate_rmse"].as_f64().unwrap(),
+    );
+    assert!(
+        e < 1.5 * c + 0.005,
+        "ATE {e} m after the fault, {c} m without"
     );
 }

@@ -160,6 +160,19 @@ impl Engine {
         self.warning.as_deref()
     }
 
+    /// Makes the GPU behave as if the device were lost (wgpu's device-lost callback fired):
+    /// every later kernel call fails with [`Error::Gpu`]. For testing how a caller, the
+    /// [`crate::pipeline::Pipeline`] say, survives losing its GPU mid-run. Returns false, and
+    /// does nothing, on the CPU.
+    pub fn simulate_device_loss(&mut self) -> bool {
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &self.gpu {
+            g.ctx.mark_lost("simulated");
+            return true;
+        }
+        false
+    }
+
     /// True when the kernels run on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
         #[cfg(feature = "gpu")]

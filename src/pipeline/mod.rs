@@ -174,6 +174,11 @@ pub struct FrameReport {
     pub candidates: Vec<Candidate>,
     /// Time per stage, milliseconds (differs between runs; everything else does not).
     pub timings: Timings,
+    /// A fault of the compute backend during this frame (the GPU lost, say), or `None`. The
+    /// pipeline then gives the GPU up, rebuilds its engine on the CPU (the same results, bit for
+    /// bit) and goes on: this frame keeps what was done before the fault (the EKF's IMU
+    /// prediction at least), the next frames run on the CPU.
+    pub fault: Option<String>,
 }
 
 /// The camera rig: rectification and the rectified left camera's place on the body.
@@ -185,6 +190,8 @@ struct Rig {
     left: PinholeCamera,
     /// Raw left camera ← rectified left camera.
     raw_from_rect: Matrix3<f64>,
+    /// The calibration it came from, to rebuild the rectifier on another engine.
+    calibration: StereoCalibration,
 }
 
 /// The pipeline. `Send`: run it on its own thread.
@@ -338,6 +345,7 @@ impl Pipeline {
                 body_from_cam,
                 left: calibration.left.clone(),
                 raw_from_rect,
+                calibration: calibration.clone(),
             },
             engine,
             config,
@@ -528,6 +536,7 @@ impl Pipeline {
             map_points: self.map.len(),
             candidates: self.candidates.clone(),
             timings: Timings::default(),
+            fault: None,
         };
         // How far the right camera may be from where the compensation puts it: the velocity's
         // uncertainty over the pair's offset. Large while the velocity is unknown (the first
@@ -565,6 +574,51 @@ impl Pipeline {
             return Ok(report);
         }
 
+        report.icp = IcpOutcome::NotRun {
+            reason: "backend fault".into(),
+        };
+        match self.vision(
+            left,
+            right,
+            t_left_ns,
+            t_right_ns,
+            t,
+            &mut report,
+            &mut timings,
+        ) {
+            Ok(()) => {}
+            Err(Error::Gpu(why)) if self.engine.is_gpu() => {
+                self.fall_back_to_cpu()?;
+                report.fault = Some(format!(
+                    "GPU error: {why}; the CPU engine runs from the next frame"
+                ));
+            }
+            Err(e) => return Err(e),
+        }
+
+        report.pose = self.pose();
+        report.floor.case = self.floor_case;
+        report.floor.plane = self.floor_plane;
+        report.floor.object_rejection = self.floor_rejection;
+        report.candidates = self.candidates.clone();
+        timings.total = ms(t_all);
+        report.timings = timings;
+        Ok(report)
+    }
+
+    /// The vision stages of one sharp pair: rectification, floor mask, corners, matching,
+    /// triangulation, cleaning, ICP and the EKF update, the map, the floor and the candidates.
+    #[expect(clippy::too_many_arguments, reason = "one frame's inputs and outputs")]
+    fn vision(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+        t_left_ns: i64,
+        t_right_ns: i64,
+        t: f64,
+        report: &mut FrameReport,
+        timings: &mut Timings,
+    ) -> Result<()> {
         // Rectify, mask the floor, corners, matching and triangulation.
         let tt = Instant::now();
         let (l, r) = self.rig.rectifier.rectify_pair(left, right)?;
@@ -768,14 +822,25 @@ impl Pipeline {
         self.candidates = self.find_candidates(&map_cloud, &on_floor, t, &world_from_cam)?;
         timings.candidates = ms(tt);
 
-        report.pose = self.pose();
-        report.floor.case = self.floor_case;
-        report.floor.plane = self.floor_plane;
-        report.floor.object_rejection = self.floor_rejection;
-        report.candidates = self.candidates.clone();
-        timings.total = ms(t_all);
-        report.timings = timings;
-        Ok(report)
+        Ok(())
+    }
+
+    /// Gives the GPU up after a fault: a CPU engine and the rectifier on it. The CPU computes
+    /// the same results as the GPU, so the flight goes on as if nothing had happened.
+    fn fall_back_to_cpu(&mut self) -> Result<()> {
+        let engine = Engine::new(Backend::Cpu)?;
+        let rect = self.rig.calibration.rectify()?;
+        self.rig.rectifier = Rectifier::new(&engine, &rect)?;
+        self.engine = engine;
+        Ok(())
+    }
+
+    /// Makes the pipeline's GPU behave as if the device were lost
+    /// ([`Engine::simulate_device_loss`]): the next frame that reaches the vision stages
+    /// reports the fault in [`FrameReport::fault`] and falls back to the CPU. Returns false, and
+    /// does nothing, on the CPU backend.
+    pub fn simulate_device_loss(&mut self) -> bool {
+        self.engine.simulate_device_loss()
     }
 
     /// How the right camera moves in `dt` seconds at the current velocity and angular velocity

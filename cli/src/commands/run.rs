@@ -35,6 +35,11 @@ pub struct RunArgs {
     backend: BackendArg,
 }
 
+/// Environment variable `AEROGRASP_GPU_LOSS_AT_FRAME=N`: the GPU behaves as lost from pair N
+/// on ([`Pipeline::simulate_device_loss`]), to test what a lost GPU does to a run (the frame
+/// reports the fault, the rest runs on the CPU).
+pub const GPU_LOSS_ENV: &str = "AEROGRASP_GPU_LOSS_AT_FRAME";
+
 /// Reads a configuration file, or the defaults.
 pub fn load_config(path: Option<&Path>) -> Result<Config> {
     match path {
@@ -228,7 +233,18 @@ pub fn replay(
     };
     let mut trajectory = Vec::with_capacity(pairs.len());
     let mut next_imu = 0;
+    let lose_gpu_at: Option<usize> = match std::env::var(GPU_LOSS_ENV) {
+        Ok(v) => Some(
+            v.trim()
+                .parse()
+                .map_err(|_| Error::param(GPU_LOSS_ENV, format!("{v:?} is not a frame number")))?,
+        ),
+        Err(_) => None,
+    };
     for pair in &pairs {
+        if lose_gpu_at == Some(summary.frames) {
+            pipeline.simulate_device_loss();
+        }
         let t_left = rec.cam0.frames[pair.left].t_ns;
         let t_right = rec.cam1.frames[pair.right].t_ns;
         let left = rec.load_frame(0, pair.left)?;
@@ -246,6 +262,14 @@ pub fn replay(
             IcpOutcome::Accepted { .. } => summary.accepted += 1,
             IcpOutcome::Rejected { .. } => summary.rejected += 1,
             IcpOutcome::NotRun { .. } => {}
+        }
+        if let Some(fault) = &report.fault {
+            bar.suspend(|| eprintln!("aerograsp: warning: frame {}: {fault}", report.frame));
+            summary.backend = format!(
+                "{} (the GPU failed at frame {})",
+                pipeline.backend_description(),
+                report.frame
+            );
         }
         writeln!(frames_file, "{}", report_line(&report)?)
             .map_err(|e| Error::io(&frames_path, e))?;

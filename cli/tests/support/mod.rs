@@ -6,7 +6,8 @@ use std::process::{Command, Output};
 /// The binary, with the backend variable of the caller's environment removed.
 pub fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_aerograsp"));
-    c.env_remove("AEROGRASP_BACKEND");
+    c.env_remove("AEROGRASP_BACKEND")
+        .env_remove("AEROGRASP_GPU_LOSS_AT_FRAME");
     c
 }
 

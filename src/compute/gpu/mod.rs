@@ -360,6 +360,15 @@ impl GpuContext {
         &self.queue
     }
 
+    /// Marks the device lost, as wgpu's device-lost callback does: every later call on this
+    /// context fails with [`Error::Gpu`] `device lost …`. For tests of what a lost GPU does to a
+    /// caller ([`crate::Engine::simulate_device_loss`]).
+    pub(crate) fn mark_lost(&self, why: &str) {
+        if let Ok(mut g) = self.lost.lock() {
+            *g = Some(format!("device lost ({why})"));
+        }
+    }
+
     fn check_lost(&self) -> Result<()> {
         match self.lost.lock() {
             Ok(g) => match g.as_ref() {
