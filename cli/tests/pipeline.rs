@@ -425,17 +425,8 @@ fn demo_simulates_runs_and_evaluates() {
     }
 }
 
-/// The paper's Fig. 11: through a long blurry stretch the vision stages are skipped and the
-/// EKF runs on the IMU alone; when the images sharpen, ICP re-locks onto the map and the
-/// trajectory comes back to the truth.
-#[test]
-fn after_a_blurry_stretch_icp_relocks() {
-    let rec = recording("laboratory", "6");
-    let d = root().join("blurry-stretch");
-    let _ = std::fs::remove_dir_all(&d);
-    copy_dir(&rec, &d);
-    // Frames 50..80 (1.5 s) of both cameras blurred as by focus hunting.
-    let (from, to) = (50, 80);
+/// Blurs frames `from..to` of both cameras of the recording in `d`, as by focus hunting.
+fn blur_frames(d: &Path, from: usize, to: usize) {
     for cam in ["cam0", "cam1"] {
         let mut frames: Vec<PathBuf> = std::fs::read_dir(d.join(format!("mav0/{cam}/data")))
             .unwrap()
@@ -447,6 +438,20 @@ fn after_a_blurry_stretch_icp_relocks() {
             image::imageops::blur(&img, 4.0).save(p).unwrap();
         }
     }
+}
+
+/// The paper's Fig. 11: through a long blurry stretch the vision stages are skipped and the
+/// EKF runs on the IMU alone; when the images sharpen, ICP re-locks onto the map and the
+/// trajectory comes back to the truth.
+#[test]
+fn after_a_blurry_stretch_icp_relocks() {
+    let rec = recording("laboratory", "6");
+    let d = root().join("blurry-stretch");
+    let _ = std::fs::remove_dir_all(&d);
+    copy_dir(&rec, &d);
+    // Frames 50..80 (1.5 s) of both cameras blurred as by focus hunting.
+    let (from, to) = (50, 80);
+    blur_frames(&d, from, to);
     let out = replay(&d, "blurry-stretch-out", "cpu", &[]);
     let r = reports(&out);
     let accepted = |f: &serde_json::Value| f["icp"]["outcome"] == "accepted";
@@ -550,4 +555,62 @@ fn losing_the_gpu_mid_run_falls_back_to_the_cpu_and_goes_on() {
         e < 1.5 * c + 0.005,
         "ATE {e} m after the fault, {c} m without"
     );
+}
+
+/// Ten seconds of blurry frames (the robustness issue's case) do not stop the loop: every one is
+/// reported blurry with its metric, the EKF runs on the IMU alone (its position σ grows, ICP does
+/// not run), and when the images sharpen the vision stages come back: ICP is accepted again
+/// within a few frames and candidates are found. After 10 s on the IMU the pose has drifted
+/// (measured: position σ 0.023 -> 1.45 m, ATE 0.53 m over the flight; ICP accepted again 3
+/// frames after the stretch): ICP re-locks onto the clouds seen from the drifted pose, not
+/// onto the map from before the stretch (no global relocalisation).
+#[test]
+fn ten_seconds_of_blurry_frames_keep_the_loop_running() {
+    let rec = recording("laboratory", "13");
+    let d = root().join("blurry-10s");
+    let _ = std::fs::remove_dir_all(&d);
+    copy_dir(&rec, &d);
+    let (from, to) = (40, 240);
+    blur_frames(&d, from, to);
+    let out = replay(&d, "blurry-10s-out", "cpu", &[]);
+    let r = reports(&out);
+    assert_eq!(r.len(), 260);
+    let blurry = |f: &serde_json::Value| f["blur"]["blurry"] == true;
+    let n = r[from..to].iter().filter(|f| blurry(f)).count();
+    assert!(n >= to - from - 5, "{n} blurry of {}", to - from);
+    for f in &r[from..to] {
+        assert!(
+            f["blur"]["ratio"].as_f64().is_some_and(f64::is_finite),
+            "{f}"
+        );
+        if blurry(f) {
+            assert_eq!(f["icp"]["outcome"], "not_run");
+            assert_eq!(f["corners"], 0);
+        }
+    }
+    let sigma = |f: &serde_json::Value| {
+        f["pose"]["position_covariance"][0][0]
+            .as_f64()
+            .unwrap()
+            .sqrt()
+    };
+    let (s0, s1) = (sigma(&r[from + 5]), sigma(&r[to - 1]));
+    assert!(
+        s1 > 10.0 * s0 && s1 > 0.3,
+        "position σ {s0} m -> {s1} m on the IMU alone"
+    );
+    let accepted = |f: &serde_json::Value| f["icp"]["outcome"] == "accepted";
+    let relock = r[to..].iter().position(accepted).expect("ICP runs again");
+    assert!(relock < 6, "accepted {relock} frames after the stretch");
+    let sharp_after = r[to..].iter().filter(|f| !blurry(f)).count();
+    let accepted_after = r[to..].iter().filter(|f| accepted(f)).count();
+    assert!(
+        2 * accepted_after >= sharp_after,
+        "{accepted_after} of {sharp_after} sharp frames accepted after the stretch"
+    );
+    assert!(sigma(&r[r.len() - 1]) < 0.05, "{}", sigma(&r[r.len() - 1]));
+    assert!(!r[r.len() - 1]["candidates"].as_array().unwrap().is_empty());
+    // The drift of 10 s on the IMU, bounded: an EKF that diverged would be metres off.
+    let ate = eval(&d, &out)["ate_rmse"].as_f64().unwrap();
+    assert!(ate < 1.0, "ATE {ate} m");
 }
