@@ -614,3 +614,70 @@ fn ten_seconds_of_blurry_frames_keep_the_loop_running() {
     let ate = eval(&d, &out)["ate_rmse"].as_f64().unwrap();
     assert!(ate < 1.0, "ATE {ate} m");
 }
+
+/// Removes from camera `cam` of the recording in `d` the frames whose index `keep` refuses,
+/// from its `data.csv` and its folder, as a camera that dropped them.
+fn drop_frames(d: &Path, cam: &str, keep: impl Fn(usize) -> bool) {
+    let csv = d.join(format!("mav0/{cam}/data.csv"));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for (i, line) in lines.enumerate() {
+        if keep(i) {
+            out += line;
+            out += "\n";
+        } else {
+            let name = line.split(',').nth(1).unwrap().trim();
+            std::fs::remove_file(d.join(format!("mav0/{cam}/data/{name}"))).unwrap();
+        }
+    }
+    std::fs::write(&csv, out).unwrap();
+}
+
+/// Missing right frames do not stop the loop. One right frame in four dropped: its left frame
+/// pairs with the right frame next to it (50 ms away, within `camera.max_stereo_offset_s`,
+/// compensated by the EKF's motion) and the flight goes on as well as without. The right camera
+/// dying for the last second: its left frames are too far from any right frame, each is skipped
+/// with its offset as the reason and the EKF runs on the IMU, the run completes.
+#[test]
+fn missing_right_frames_keep_the_loop_running() {
+    let rec = recording("laboratory", "3");
+    let clean = eval(&rec, &replay(&rec, "drop-clean", "cpu", &[]));
+    let d = root().join("drop-right");
+    let _ = std::fs::remove_dir_all(&d);
+    copy_dir(&rec, &d);
+    drop_frames(&d, "cam1", |i| i % 4 != 2);
+    let out = replay(&d, "drop-right-out", "cpu", &[]);
+    let r = reports(&out);
+    assert_eq!(r.len(), 60);
+    let accepted = r
+        .iter()
+        .filter(|f| f["icp"]["outcome"] == "accepted")
+        .count();
+    assert!(accepted >= 35, "{accepted} of 60 accepted");
+    let (a, b) = (
+        eval(&d, &out)["ate_rmse"].as_f64().unwrap(),
+        clean["ate_rmse"].as_f64().unwrap(),
+    );
+    assert!(
+        a < 2.0 * b + 0.01,
+        "ATE {a} m with dropped frames, {b} m without"
+    );
+
+    let d = root().join("dead-right");
+    let _ = std::fs::remove_dir_all(&d);
+    copy_dir(&rec, &d);
+    drop_frames(&d, "cam1", |i| i < 40);
+    let out = replay(&d, "dead-right-out", "cpu", &[]);
+    let r = reports(&out);
+    assert_eq!(r.len(), 60);
+    for f in &r[42..] {
+        let reason = f["icp"]["reason"].as_str().unwrap_or("");
+        assert!(
+            f["blur"]["blurry"] == true || reason.starts_with("stereo offset"),
+            "{}",
+            f["icp"]
+        );
+    }
+    assert!(r[..40].iter().any(|f| f["icp"]["outcome"] == "accepted"));
+}
