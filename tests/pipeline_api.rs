@@ -83,6 +83,32 @@ fn bad_imu_samples_are_errors_and_the_filter_survives_them() {
         .unwrap();
     assert_eq!(a.pose, b.pose);
     assert!(a.pose.position.iter().all(|v| v.is_finite()));
+    // The next report lists the refused samples, in order, once.
+    assert_eq!(a.faults.len(), 6, "{:?}", a.faults);
+    assert!(
+        a.faults
+            .iter()
+            .all(|f| f.starts_with("IMU sample refused: ") && f.contains("1000000 ns")),
+        "{:?}",
+        a.faults
+    );
+    assert!(a.faults[0].contains("non-finite"), "{}", a.faults[0]);
+    assert!(b.faults.is_empty());
+    let next = p
+        .push_stereo(&view(0), &view(0), 1_100_000_000, 1_100_000_000)
+        .unwrap();
+    assert!(next.faults.is_empty(), "{:?}", next.faults);
+    // A flood of refusals is listed within 16 lines, the last one counting the rest.
+    for _ in 0..40 {
+        assert!(p
+            .push_imu(imu(2_000_000_000, [f64::NAN, 0.0, 0.0]))
+            .is_err());
+    }
+    let flood = p
+        .push_stereo(&view(0), &view(0), 1_200_000_000, 1_200_000_000)
+        .unwrap();
+    assert_eq!(flood.faults.len(), 16);
+    assert_eq!(flood.faults[15], "and 25 more");
 }
 
 #[test]

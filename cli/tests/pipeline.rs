@@ -116,8 +116,8 @@ fn check_formats(out: &Path, frames: usize) {
             "{outcome}"
         );
         assert!(r.get("timings").is_none(), "timings belong in timings.csv");
-        // No backend fault in an ordinary run; the key is there.
-        assert_eq!(r.get("fault"), Some(&serde_json::Value::Null), "frame {i}");
+        // No fault in an ordinary run; the key is there.
+        assert_eq!(r["faults"], serde_json::json!([]), "frame {i}");
     }
     // timings.csv: a header and one row per frame.
     let timings = std::fs::read_to_string(out.join("timings.csv")).unwrap();
@@ -507,14 +507,15 @@ fn losing_the_gpu_mid_run_falls_back_to_the_cpu_and_goes_on() {
     let text = ok(&r);
     let faulty: Vec<serde_json::Value> = reports(&out)
         .into_iter()
-        .filter(|f| !f["fault"].is_null())
+        .filter(|f| f["faults"] != serde_json::json!([]))
         .collect();
     assert_eq!(faulty.len(), 1, "one frame reports the fault");
     let k = faulty[0]["frame"].as_u64().unwrap() as usize;
     // The first frame at or after the loss that reaches the vision stages (a blurry one does
     // not).
     assert!((at..at + 10).contains(&k), "fault at frame {k}");
-    let fault = faulty[0]["fault"].as_str().unwrap();
+    assert_eq!(faulty[0]["faults"].as_array().unwrap().len(), 1);
+    let fault = faulty[0]["faults"][0].as_str().unwrap();
     assert!(fault.contains("device lost (simulated)"), "{fault}");
     assert_eq!(faulty[0]["icp"]["outcome"], "not_run");
     let stderr = String::from_utf8_lossy(&r.stderr);
@@ -680,4 +681,60 @@ fn missing_right_frames_keep_the_loop_running() {
         );
     }
     assert!(r[..40].iter().any(|f| f["icp"]["outcome"] == "accepted"));
+}
+
+/// An IMU sample the pipeline refuses (a reading far beyond any IMU's range, which the file
+/// reader takes as a number) does not stop `run`: the sample changes nothing, the next frame
+/// lists it in `faults` and stderr says so.
+#[test]
+fn a_refused_imu_sample_is_reported_and_the_run_goes_on() {
+    let rec = recording("laboratory", "3");
+    let d = root().join("wild-imu");
+    let _ = std::fs::remove_dir_all(&d);
+    copy_dir(&rec, &d);
+    let csv = d.join("mav0/imu0/data.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut cells: Vec<String> = lines[101].split(',').map(str::to_owned).collect();
+    let t_ns = cells[0].clone();
+    cells[4] = "5000".into();
+    lines[101] = cells.join(",");
+    std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
+    let out = root().join("wild-imu-out");
+    let _ = std::fs::remove_dir_all(&out);
+    let r = bin()
+        .arg("run")
+        .arg(&d)
+        .arg("--out")
+        .arg(&out)
+        .args(["--backend", "cpu"])
+        .output()
+        .unwrap();
+    ok(&r);
+    let listed: Vec<(u64, String)> = reports(&out)
+        .iter()
+        .flat_map(|f| {
+            let k = f["frame"].as_u64().unwrap();
+            f["faults"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(move |x| (k, x.as_str().unwrap().to_owned()))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(listed.len(), 1, "{listed:?}");
+    let (k, fault) = &listed[0];
+    assert!(
+        fault.starts_with("IMU sample refused: ") && fault.contains(&format!("{t_ns} ns")),
+        "{fault}"
+    );
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        stderr.contains(&format!(
+            "aerograsp: warning: frame {k}: IMU sample refused"
+        )),
+        "{stderr}"
+    );
+    assert_eq!(reports(&out).len(), 60);
 }

@@ -174,11 +174,14 @@ pub struct FrameReport {
     pub candidates: Vec<Candidate>,
     /// Time per stage, milliseconds (differs between runs; everything else does not).
     pub timings: Timings,
-    /// A fault of the compute backend during this frame (the GPU lost, say), or `None`. The
-    /// pipeline then gives the GPU up, rebuilds its engine on the CPU (the same results, bit for
-    /// bit) and goes on: this frame keeps what was done before the fault (the EKF's IMU
-    /// prediction at least), the next frames run on the CPU.
-    pub fault: Option<String>,
+    /// What went wrong since the previous report, in order, each in one line (empty when
+    /// nothing did): IMU samples and stereo pairs refused by [`Pipeline::push_imu`] and
+    /// [`Pipeline::push_stereo`] (they changed nothing), and a fault of the compute backend
+    /// during this frame (the GPU lost, say). On a backend fault the pipeline gives the GPU up
+    /// and rebuilds its engine on the CPU (the same results, bit for bit): this frame keeps
+    /// what was done before the fault (the EKF's IMU prediction at least), the next frames run
+    /// on the CPU. At most 16 lines; a last one counts the rest.
+    pub faults: Vec<String>,
 }
 
 /// The camera rig: rectification and the rectified left camera's place on the body.
@@ -235,6 +238,9 @@ pub struct Pipeline {
     previous: Vec<[f32; 3]>,
     /// The latest angular velocity, body frame, rad/s.
     gyro: Vector3<f64>,
+    /// Faults since the last report (refused samples and pairs), and how many more there were.
+    faults: Vec<String>,
+    faults_dropped: usize,
 }
 
 fn rigid(r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix4<f64> {
@@ -287,6 +293,8 @@ const MIN_ABOVE_FLOOR: usize = 150;
 /// (`camera.max_right_uncertainty`) after which one is matched anyway (a rig whose offset is
 /// always large would otherwise never start).
 const MAX_UNCERTAIN_SKIPS: usize = 10;
+/// Most fault lines a report lists (a last line counts the rest).
+const MAX_FAULTS: usize = 15;
 /// Fewest points of a cloud, or of what it is aligned to, for ICP to run.
 const MIN_CLOUD: usize = 20;
 
@@ -339,6 +347,8 @@ impl Pipeline {
             candidates: Vec::new(),
             previous: Vec::new(),
             gyro: Vector3::zeros(),
+            faults: Vec::new(),
+            faults_dropped: 0,
             rig: Rig {
                 rectifier,
                 rectified: rect.rectified,
@@ -380,7 +390,35 @@ impl Pipeline {
     /// reading, one beyond any IMU's range, a bad attitude, or a sample older than the
     /// previous one (an equal time is taken). A sample older than the last stereo pair is
     /// taken (an IMU's data may arrive late) without moving the filter back in time.
+    /// A refused sample is also listed in the next [`FrameReport::faults`].
     pub fn push_imu(&mut self, s: ImuSample) -> Result<()> {
+        let r = self.take_imu(s);
+        if let Err(e) = &r {
+            self.note_fault(format!("IMU sample refused: {e}"));
+        }
+        r
+    }
+
+    /// Records a fault for the next report, within [`MAX_FAULTS`] lines.
+    fn note_fault(&mut self, line: String) {
+        if self.faults.len() < MAX_FAULTS {
+            self.faults.push(line);
+        } else {
+            self.faults_dropped += 1;
+        }
+    }
+
+    /// The faults recorded since the last report, with the count of those left out.
+    fn take_faults(&mut self) -> Vec<String> {
+        let mut f = std::mem::take(&mut self.faults);
+        if self.faults_dropped > 0 {
+            f.push(format!("and {} more", self.faults_dropped));
+            self.faults_dropped = 0;
+        }
+        f
+    }
+
+    fn take_imu(&mut self, s: ImuSample) -> Result<()> {
         if s.gyro.iter().chain(&s.accel).any(|v| !v.is_finite()) {
             return Err(Error::param(
                 "imu",
@@ -479,7 +517,8 @@ impl Pipeline {
     /// `t_left_ns` and right at `t_right_ns`.
     ///
     /// A pair not after the previous one (`t_left_ns`) is an [`Error::InvalidParameter`]
-    /// (`stereo`) and changes nothing, as images of another size than the calibration's do.
+    /// (`stereo`) and changes nothing, as images of another size than the calibration's do;
+    /// the next report lists it in [`FrameReport::faults`].
     pub fn push_stereo(
         &mut self,
         left: &GrayImage,
@@ -489,17 +528,9 @@ impl Pipeline {
     ) -> Result<FrameReport> {
         let t_all = Instant::now();
         let mut timings = Timings::default();
-        let size = (self.rig.left.width, self.rig.left.height);
-        for img in [left, right] {
-            if (img.width(), img.height()) != size {
-                return Err(Error::size_mismatch((img.width(), img.height()), size));
-            }
-        }
-        if let Some(last) = self.last_pair_ns.filter(|&l| t_left_ns <= l) {
-            return Err(Error::param(
-                "stereo",
-                format!("pair at {t_left_ns} ns is not after the previous pair at {last} ns"),
-            ));
+        if let Err(e) = self.check_pair(left, right, t_left_ns) {
+            self.note_fault(format!("stereo pair refused: {e}"));
+            return Err(e);
         }
         self.last_pair_ns = Some(t_left_ns);
         let t0 = *self.t0_ns.get_or_insert(t_left_ns);
@@ -536,7 +567,7 @@ impl Pipeline {
             map_points: self.map.len(),
             candidates: self.candidates.clone(),
             timings: Timings::default(),
-            fault: None,
+            faults: self.take_faults(),
         };
         // How far the right camera may be from where the compensation puts it: the velocity's
         // uncertainty over the pair's offset. Large while the velocity is unknown (the first
@@ -589,7 +620,7 @@ impl Pipeline {
             Ok(()) => {}
             Err(Error::Gpu(why)) if self.engine.is_gpu() => {
                 self.fall_back_to_cpu()?;
-                report.fault = Some(format!(
+                report.faults.push(format!(
                     "GPU error: {why}; the CPU engine runs from the next frame"
                 ));
             }
@@ -604,6 +635,23 @@ impl Pipeline {
         timings.total = ms(t_all);
         report.timings = timings;
         Ok(report)
+    }
+
+    /// A pair's images have the calibration's size and it comes after the previous pair.
+    fn check_pair(&self, left: &GrayImage, right: &GrayImage, t_left_ns: i64) -> Result<()> {
+        let size = (self.rig.left.width, self.rig.left.height);
+        for img in [left, right] {
+            if (img.width(), img.height()) != size {
+                return Err(Error::size_mismatch((img.width(), img.height()), size));
+            }
+        }
+        if let Some(last) = self.last_pair_ns.filter(|&l| t_left_ns <= l) {
+            return Err(Error::param(
+                "stereo",
+                format!("pair at {t_left_ns} ns is not after the previous pair at {last} ns"),
+            ));
+        }
+        Ok(())
     }
 
     /// The vision stages of one sharp pair: rectification, floor mask, corners, matching,

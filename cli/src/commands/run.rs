@@ -229,7 +229,7 @@ pub fn replay(
         objects: 0,
         map_points: 0,
         pipeline_seconds: 0.0,
-        backend,
+        backend: backend.clone(),
     };
     let mut trajectory = Vec::with_capacity(pairs.len());
     let mut next_imu = 0;
@@ -251,7 +251,11 @@ pub fn replay(
         let right = rec.load_frame(1, pair.right)?;
         let start = Instant::now();
         while next_imu < imu.len() && imu[next_imu].t_ns <= t_left {
-            pipeline.push_imu(imu[next_imu])?;
+            // A sample the pipeline refuses changes nothing; the next report lists it.
+            match pipeline.push_imu(imu[next_imu]) {
+                Ok(()) | Err(Error::InvalidParameter { .. }) => {}
+                Err(e) => return Err(e),
+            }
             next_imu += 1;
         }
         let report = pipeline.push_stereo(&left, &right, t_left, t_right)?;
@@ -263,8 +267,10 @@ pub fn replay(
             IcpOutcome::Rejected { .. } => summary.rejected += 1,
             IcpOutcome::NotRun { .. } => {}
         }
-        if let Some(fault) = &report.fault {
+        for fault in &report.faults {
             bar.suspend(|| eprintln!("aerograsp: warning: frame {}: {fault}", report.frame));
+        }
+        if summary.backend == backend && pipeline.backend_description() != backend {
             summary.backend = format!(
                 "{} (the GPU failed at frame {})",
                 pipeline.backend_description(),
