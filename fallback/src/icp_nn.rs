@@ -19,6 +19,13 @@ use crate::KernelError;
 pub const NO_MATCH: u32 = u32::MAX;
 /// Largest number of grid cells.
 pub const MAX_CELLS: u64 = 1 << 22;
+/// Largest number of grid cells per map point (and at least [`MIN_CELLS`]): a sparse map's
+/// grid then takes at most 32 bytes per point (`cell_start` and its fill counters, 4 bytes
+/// each per cell). Larger cells only make the search visit more points per cell; the answer is
+/// the same.
+pub const CELLS_PER_POINT: u64 = 4;
+/// Cells a grid may always use, whatever the map's size.
+pub const MIN_CELLS: u64 = 4096;
 /// Largest number of map points, and of source points: 2^22 (on the GPU a source point's search
 /// state takes 32 bytes, so 2^22 of them fill one 128 MiB binding).
 pub const MAX_POINTS: usize = 1 << 22;
@@ -158,10 +165,11 @@ impl MapGrid {
             .product();
         let spacing = (volume / map.len().max(1) as f64).cbrt() as f32;
         let mut cell = (0.5 * spacing).clamp(max_dist / 16.0, max_dist);
+        let max_cells = (CELLS_PER_POINT * map.len() as u64).clamp(MIN_CELLS, MAX_CELLS);
         let dims = loop {
             // The quotient in f32 as the bucketing computes it; the span is below 2^24 · 1e18.
             let d = [0, 1, 2].map(|c| f64::from(((hi[c] - lo[c]) / cell).floor()) + 1.0);
-            if d[0] * d[1] * d[2] <= MAX_CELLS as f64 {
+            if d[0] * d[1] * d[2] <= max_cells as f64 {
                 break d.map(|v| v as u32);
             }
             // Terminates: the extent check bounds the span by 2^24 · max_dist, so a cell of
@@ -886,16 +894,29 @@ mod tests {
             (g.dims, g.origin, g.cell_start.clone()),
             ([1, 1, 1], [3.0, 4.0, 5.0], vec![0, 1])
         );
-        // A huge extent with a small distance: the cell grows by 1.5 until 2^22 cells suffice.
+        // A huge extent with a small distance: the cell grows by 1.5 until the cells fit
+        // max(4 per point, 4096) (at most 2^22).
         let g = MapGrid::new(&[[0.0; 3], [1000.0, 1000.0, 1000.0]], 0.01).unwrap();
         let cells = u64::from(g.dims[0]) * u64::from(g.dims[1]) * u64::from(g.dims[2]);
-        assert!(cells <= MAX_CELLS, "{cells}");
+        assert!(cells <= MIN_CELLS, "{cells}");
         let smaller = g.cell / 1.5;
         let d = ((1000.0 / smaller).floor() as u64) + 1;
-        assert!(d * d * d > MAX_CELLS, "grown once too often: {}", g.cell);
+        assert!(d * d * d > MIN_CELLS, "grown once too often: {}", g.cell);
         assert_eq!(g.cell_start[cells as usize], 2);
         assert_eq!(g.cell_start[cells as usize - 1], 1);
         assert_eq!(g.cell_start[1], 1);
+        // 3000 points on the diagonal: 4 cells per point.
+        let diagonal: Vec<[f32; 3]> = (0..3000).map(|i| [i as f32 / 3.0; 3]).collect();
+        let g = MapGrid::new(&diagonal, 0.01).unwrap();
+        let cells = u64::from(g.dims[0]) * u64::from(g.dims[1]) * u64::from(g.dims[2]);
+        assert!(cells <= CELLS_PER_POINT * 3000, "{cells}");
+        let d = ((999.6667f64 / f64::from(g.cell / 1.5)).floor() as u64) + 1;
+        assert!(
+            d * d * d > CELLS_PER_POINT * 3000,
+            "grown once too often: {}",
+            g.cell
+        );
+        assert_eq!(g.cell_start.len() as u64, cells + 1);
     }
 
     #[test]
