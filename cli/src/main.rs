@@ -51,7 +51,9 @@ enum Command {
     /// Replays a EuRoC-layout stereo + IMU recording through the whole loop of the paper's
     /// Fig. 2 and writes OUT/objects.json (candidates with grasp data, world frame),
     /// OUT/trajectory.txt (TUM), OUT/frames.jsonl (one report per pair), OUT/timings.csv,
-    /// OUT/map.ply and OUT/overlays/NNNNNN.png; prints a one-line summary.
+    /// OUT/map.ply and OUT/overlays/NNNNNN.png; prints a one-line summary. What the loop
+    /// survives (refused IMU samples, a lost GPU: it goes on on the CPU) is a warning line and
+    /// the frame's `faults`; AEROGRASP_GPU_LOSS_AT_FRAME=N simulates losing the GPU at pair N.
     Run(run::RunArgs),
     /// Compares a run's outputs with the recording's ground truth: aligns the trajectory
     /// (Umeyama, SE(3)), matches the candidates to the true objects the left camera saw, and
