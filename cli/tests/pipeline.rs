@@ -302,6 +302,35 @@ fn the_three_floor_cases_are_told_apart() {
     assert_eq!(reports(&out).last().unwrap()["floor"]["masked"], false);
 }
 
+/// A floor model that takes the objects for floor is refused, whatever the number of object
+/// pixels it was checked on: the uniform floor of the laboratory with seed 2 gives a plane
+/// and a model that accepts 96 % of the object pixels (rejects 0.036, of fewer than 500
+/// pixels); it used to be kept and mask the objects away (15 s: 0 of 16 objects found, now
+/// precision 0.90, recall 0.75).
+#[test]
+fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
+    let rec = root().join("rec-laboratory-seed2");
+    let _ = std::fs::remove_dir_all(&rec);
+    let args = [
+        "simulate",
+        "--scenario",
+        "laboratory",
+        "--seed",
+        "2",
+        "--seconds",
+        "6",
+    ];
+    ok(&bin().args(args).arg("--out").arg(&rec).output().unwrap());
+    let out = replay(&rec, "case-lab-seed2", "cpu", &[]);
+    let last = reports(&out).pop().unwrap();
+    assert_eq!(last["floor"]["case"], "unlearnable");
+    let rejection = last["floor"]["object_rejection"].as_f64().unwrap();
+    assert!(rejection < 0.5, "{rejection}");
+    assert_eq!(last["floor"]["masked"], false);
+    let e = eval(&rec, &out);
+    assert!(e["recall"].as_f64().unwrap() >= 0.4, "{e}");
+}
+
 #[test]
 fn config_default_round_trips_and_bad_keys_are_named() {
     let text = ok(&run(&["config", "--default"]));

@@ -255,7 +255,7 @@ pub struct FloorConfig {
     /// Gaussian components of the appearance model.
     pub components: usize,
     /// A floor model (which keeps 95 % of the floor's pixels) that rejects less than this
-    /// fraction of the object pixels, once 500 or more are seen, is refused: the floor is then
+    /// fraction of the object pixels, once 50 or more are seen, is refused: the floor is then
     /// unlearnable. (The model is otherwise kept when a later frame's floor confirms it.)
     pub min_object_rejection: f64,
 }
@@ -430,7 +430,7 @@ textured_fraction = 0.4        # below this fraction of the map on the floor, th
 min_map_points = 200           # the floor is decided on once the map holds this many points
 max_below_fraction = 0.05      # a plane with more of the map below it is not the floor
 components = 3                 # Gaussian components of the floor appearance model
-min_object_rejection = 0.5     # a floor model rejecting less of 500+ object pixels is refused
+min_object_rejection = 0.5     # a floor model rejecting less of 50+ object pixels is refused
 
 [candidates]
 tolerance = 0.035              # cluster tolerance, metres (Appendix A: 0.035)

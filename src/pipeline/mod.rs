@@ -113,8 +113,8 @@ pub struct FloorReport {
     /// The floor plane `normal · x + d = 0` in the world frame, when found.
     pub plane: Option<([f64; 3], f64)>,
     /// Once the floor's look was learned and 50 object pixels seen: the fraction of them its
-    /// model rejects (a model that rejects less than `floor.min_object_rejection` of 500 or
-    /// more is refused: the floor is unlearnable).
+    /// model rejects (a model that rejects less than `floor.min_object_rejection` of them is
+    /// refused: the floor is unlearnable).
     pub object_rejection: Option<f64>,
 }
 
@@ -269,8 +269,12 @@ const MAX_GYRO: f64 = 100.0;
 const PREVIOUS_UNTIL: usize = 1000;
 /// Object pixels from which a floor model's rejection of them is reported.
 const MIN_OBJECT_PIXELS: usize = 50;
-/// Object pixels from which a floor model that rejects too few of them is refused.
-const VETO_OBJECT_PIXELS: usize = 500;
+/// Object pixels from which a floor model that rejects too few of them is refused. Measured
+/// on the simulated scenarios, seeds 0–3: the uniform laboratory floor of seed 2 gave a model
+/// rejecting 0.036 of fewer than 500 object pixels, which 500 let through (it then masked the
+/// objects away: recall 0 -> 0.75 with 50); of the other fifteen runs only the testbed of seed
+/// 2 changed (recall 0.50 -> 0.67).
+const VETO_OBJECT_PIXELS: usize = 50;
 /// Frames between learning a floor model and validating it.
 const VALIDATE_AFTER: usize = 20;
 /// Frames over which a floor model keeps being validated (a patchwork floor may show its
