@@ -19,22 +19,7 @@ use aerograsp::stages::plane::{ransac_plane, PlaneParams};
 use aerograsp::{Backend, Engine};
 use nalgebra::Matrix4;
 
-/// SplitMix64.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn unit(&mut self) -> f32 {
-        (self.next() >> 40) as f32 / (1u64 << 24) as f32
-    }
-}
+use aerograsp::fallback::rng::SplitMix64 as Rng;
 
 /// A 4 m x 4 m floor at z = 0 (70 %), 40 boxes standing on it (25 %), noise above (5 %).
 fn scene(n: usize) -> Vec<[f32; 3]> {

@@ -10,9 +10,8 @@
 //! allocator follows the bytes live on the heap; every simulated minute a line gives them, their
 //! peak, the map's points, the candidates and the process's resident memory (`VmRSS`, `VmHWM`).
 
-use aerograsp::formats::euroc::{pair_frames, Frame};
 use aerograsp::geometry::StereoCalibration;
-use aerograsp::pipeline::{Config, ImuSample, Pipeline};
+use aerograsp::pipeline::{Config, Pipeline};
 use aerograsp::Backend;
 use aerograsp_sim::{Scenario, SimParams, Simulator};
 
@@ -48,32 +47,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     params.seconds = seconds;
     let sim = Simulator::new(&params)?;
     let [left_cam, right_cam] = sim.cameras().clone();
-    let (raw_imu, _, orientation) = sim.inertial();
-    let imu: Vec<ImuSample> = raw_imu
-        .iter()
-        .zip(&orientation)
-        .map(|(s, o)| ImuSample {
-            t_ns: s.t_ns,
-            gyro: s.gyro,
-            accel: s.accel,
-            orientation: Some(o.q_wxyz),
-        })
-        .collect();
-    let specs = |cam: usize| -> Vec<_> {
-        (0..sim.frame_count())
-            .filter_map(|k| sim.frame(cam, k))
-            .collect()
-    };
-    let (lefts, rights) = (specs(0), specs(1));
-    let as_frames = |s: &[aerograsp_sim::FrameSpec]| -> Vec<Frame> {
-        s.iter()
-            .map(|f| Frame {
-                t_ns: f.t_ns,
-                path: Default::default(),
-            })
-            .collect()
-    };
-    let pairs = pair_frames(&as_frames(&lefts), &as_frames(&rights));
+    let imu = sim.pipeline_imu();
+    let pairs = sim.stereo_pairs();
     let calibration = StereoCalibration {
         left: left_cam,
         right: right_cam,
@@ -93,8 +68,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut next_minute = 60.0;
     let mut after_first_minute = None;
     counting_alloc::reset_peak();
-    for (k, p) in pairs.iter().enumerate() {
-        let (l, r) = (lefts[p.left], rights[p.right]);
+    for (k, (l, r)) in pairs.iter().enumerate() {
         let (left, right) = (
             sim.render(0, l.t, &l.options),
             sim.render(1, r.t, &r.options),

@@ -806,6 +806,45 @@ impl Simulator {
             .collect()
     }
 
+    /// The IMU samples as [`aerograsp::pipeline::Pipeline::push_imu`] takes them, each with
+    /// its orientation estimate. The simulated IMU sits at the body's origin (identity `T_BS`),
+    /// so its readings are the body's.
+    pub fn pipeline_imu(&self) -> Vec<aerograsp::pipeline::ImuSample> {
+        let (imu, _, orientation) = self.inertial();
+        imu.iter()
+            .zip(&orientation)
+            .map(|(s, o)| aerograsp::pipeline::ImuSample {
+                t_ns: s.t_ns,
+                gyro: s.gyro,
+                accel: s.accel,
+                orientation: Some(o.q_wxyz),
+            })
+            .collect()
+    }
+
+    /// Each left frame with the right frame nearest in time, as `aerograsp run` pairs the
+    /// frames of a recording ([`aerograsp::formats::euroc::pair_frames`]).
+    pub fn stereo_pairs(&self) -> Vec<(FrameSpec, FrameSpec)> {
+        let specs = |cam: usize| -> Vec<FrameSpec> {
+            (0..self.frame_count())
+                .filter_map(|k| self.frame(cam, k))
+                .collect()
+        };
+        let (lefts, rights) = (specs(0), specs(1));
+        let as_frames = |s: &[FrameSpec]| -> Vec<aerograsp::formats::euroc::Frame> {
+            s.iter()
+                .map(|f| aerograsp::formats::euroc::Frame {
+                    t_ns: f.t_ns,
+                    path: PathBuf::new(),
+                })
+                .collect()
+        };
+        aerograsp::formats::euroc::pair_frames(&as_frames(&lefts), &as_frames(&rights))
+            .iter()
+            .map(|p| (lefts[p.left], rights[p.right]))
+            .collect()
+    }
+
     /// IMU samples, ground-truth states and orientation estimates at 200 Hz from 0 to
     /// [`SimParams::seconds`] inclusive (see the module documentation for the error model).
     pub fn inertial(&self) -> (Vec<ImuSample>, Vec<GroundTruth>, Vec<Orientation>) {

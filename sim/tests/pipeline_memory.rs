@@ -3,9 +3,8 @@
 //! rendered in memory before the measurement, and a counting global allocator follows the
 //! bytes live on the heap after each frame.
 
-use aerograsp::formats::euroc::{pair_frames, Frame};
 use aerograsp::geometry::StereoCalibration;
-use aerograsp::pipeline::{Config, ImuSample, Pipeline};
+use aerograsp::pipeline::{Config, Pipeline};
 use aerograsp::Backend;
 use aerograsp_sim::{Scenario, SimParams, Simulator};
 
@@ -26,37 +25,11 @@ fn after_warm_up_memory_grows_with_the_map_only() {
     params.seconds = (WARM_UP + MEASURED) as f64 / params.fps;
     let sim = Simulator::new(&params).unwrap();
     let [left_cam, right_cam] = sim.cameras().clone();
-    let (raw_imu, _, orientation) = sim.inertial();
-    // The simulated IMU sits at the body's origin (identity T_BS): its readings are the body's.
-    let imu: Vec<ImuSample> = raw_imu
+    let imu = sim.pipeline_imu();
+    let frames: Vec<_> = sim
+        .stereo_pairs()
         .iter()
-        .zip(&orientation)
-        .map(|(s, o)| ImuSample {
-            t_ns: s.t_ns,
-            gyro: s.gyro,
-            accel: s.accel,
-            orientation: Some(o.q_wxyz),
-        })
-        .collect();
-    // Each left frame with the nearest right frame, as `aerograsp run` pairs them.
-    let specs = |cam: usize| -> Vec<_> {
-        (0..sim.frame_count())
-            .filter_map(|k| sim.frame(cam, k))
-            .collect()
-    };
-    let (lefts, rights) = (specs(0), specs(1));
-    let as_frames = |s: &[aerograsp_sim::FrameSpec]| -> Vec<Frame> {
-        s.iter()
-            .map(|f| Frame {
-                t_ns: f.t_ns,
-                path: Default::default(),
-            })
-            .collect()
-    };
-    let frames: Vec<_> = pair_frames(&as_frames(&lefts), &as_frames(&rights))
-        .iter()
-        .map(|p| {
-            let (l, r) = (lefts[p.left], rights[p.right]);
+        .map(|(l, r)| {
             (
                 sim.render(0, l.t, &l.options),
                 sim.render(1, r.t, &r.options),
