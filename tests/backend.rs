@@ -85,3 +85,40 @@ fn a_lost_gpu_fails_every_call_with_a_typed_error() {
         }
     }
 }
+
+/// An engine error inside `LocalMap::integrate` (a GPU lost between frames, here) changes
+/// nothing: integrating the same clouds on the CPU afterwards gives the map of a CPU run that
+/// never saw the failed call.
+#[test]
+fn a_failed_integrate_leaves_the_map_as_it_was() {
+    use aerograsp::stages::local_map::LocalMap;
+    let cloud = |shift: f32| -> Vec<[f32; 3]> {
+        (0..400)
+            .map(|i| [(i % 20) as f32 * 0.01 + shift, (i / 20) as f32 * 0.01, 0.5])
+            .collect()
+    };
+    let mut cpu = Engine::new(Backend::Cpu).unwrap();
+    let mut want = LocalMap::new(0.01, 2).unwrap();
+    for k in 0..4 {
+        want.integrate(&mut cpu, &cloud(0.001 * k as f32)).unwrap();
+    }
+    #[cfg(feature = "gpu")]
+    if common::gpu().is_some() {
+        let mut g = Engine::new(Backend::Gpu).unwrap();
+        let mut map = LocalMap::new(0.01, 2).unwrap();
+        for k in 0..2 {
+            map.integrate(&mut g, &cloud(0.001 * k as f32)).unwrap();
+        }
+        let (len, points) = (map.len(), map.points());
+        g.simulate_device_loss();
+        assert!(matches!(
+            map.integrate(&mut g, &cloud(0.002)),
+            Err(aerograsp::Error::Gpu(_))
+        ));
+        assert_eq!((map.len(), map.points()), (len, points));
+        for k in 2..4 {
+            map.integrate(&mut cpu, &cloud(0.001 * k as f32)).unwrap();
+        }
+        assert_eq!(map.points(), want.points());
+    }
+}

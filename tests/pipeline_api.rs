@@ -10,13 +10,17 @@ use aerograsp::formats::kalibr::read_kalibr_pair;
 use aerograsp::pipeline::{Config, IcpOutcome, ImuSample, Pipeline};
 use aerograsp::{Backend, Error};
 
-fn pipeline() -> Pipeline {
+fn pipeline_on(backend: Backend) -> Pipeline {
     let cal = read_kalibr_pair(
         &common::data("euroc/cam0_sensor.yaml"),
         &common::data("euroc/cam1_sensor.yaml"),
     )
     .unwrap();
-    Pipeline::new(Config::default(), Backend::Cpu, &cal).unwrap()
+    Pipeline::new(Config::default(), backend, &cal).unwrap()
+}
+
+fn pipeline() -> Pipeline {
+    pipeline_on(Backend::Cpu)
 }
 
 fn imu(t_ns: i64, accel: [f64; 3]) -> ImuSample {
@@ -174,4 +178,44 @@ fn out_of_order_samples_and_pairs_are_errors_that_change_nothing() {
     let b = clean.push_stereo(&view(1), &view(4), t2, t2).unwrap();
     assert_eq!((a.frame, a.pose.clone()), (b.frame, b.pose.clone()));
     assert_eq!(a.frame, 1);
+}
+
+/// A lost GPU is listed in the report of the frame it hit, after the refused inputs before it,
+/// within the 16 lines (it takes the place of the last refusal when they are full); the next
+/// frames run on the CPU.
+#[cfg(feature = "gpu")]
+#[test]
+fn a_lost_gpu_is_listed_even_after_a_flood_of_refusals() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let mut p = pipeline_on(Backend::Gpu);
+    p.push_imu(imu(0, [0.0, 0.0, 9.81])).unwrap();
+    let first = p
+        .push_stereo(&view(0), &view(3), 10_000_000, 10_000_000)
+        .unwrap();
+    assert!(first.faults.is_empty());
+    for _ in 0..40 {
+        assert!(p.push_imu(imu(20_000_000, [f64::NAN, 0.0, 0.0])).is_err());
+    }
+    assert!(p.simulate_device_loss());
+    let hit = p
+        .push_stereo(&view(0), &view(3), 60_000_000, 60_000_000)
+        .unwrap();
+    assert!(!hit.blur.blurry);
+    assert_eq!(hit.faults.len(), 16, "{:?}", hit.faults);
+    assert!(hit.faults[..14]
+        .iter()
+        .all(|f| f.starts_with("IMU sample refused")));
+    assert!(
+        hit.faults[14].starts_with("GPU error: device lost (simulated)"),
+        "{}",
+        hit.faults[14]
+    );
+    assert_eq!(hit.faults[15], "and 26 more");
+    assert_eq!(p.backend_description(), "cpu");
+    let next = p
+        .push_stereo(&view(0), &view(3), 110_000_000, 110_000_000)
+        .unwrap();
+    assert!(next.faults.is_empty(), "{:?}", next.faults);
 }

@@ -571,7 +571,7 @@ impl Pipeline {
             map_points: self.map.len(),
             candidates: self.candidates.clone(),
             timings: Timings::default(),
-            faults: self.take_faults(),
+            faults: Vec::new(),
         };
         // How far the right camera may be from where the compensation puts it: the velocity's
         // uncertainty over the pair's offset. Large while the velocity is unknown (the first
@@ -606,6 +606,7 @@ impl Pipeline {
             }
             timings.total = ms(t_all);
             report.timings = timings;
+            report.faults = self.take_faults();
             return Ok(report);
         }
 
@@ -623,11 +624,17 @@ impl Pipeline {
         ) {
             Ok(()) => {}
             Err(Error::Gpu(why)) if self.engine.is_gpu() => {
-                self.fall_back_to_cpu()?;
-                report.faults.push(format!(
+                // Listed whatever came before it: it takes the last line when they are full.
+                if self.faults.len() >= MAX_FAULTS {
+                    self.faults.pop();
+                    self.faults_dropped += 1;
+                }
+                self.faults.push(format!(
                     "GPU error: {why}; the CPU engine runs from the next frame"
                 ));
+                self.fall_back_to_cpu()?;
             }
+            // The faults noted so far wait for the next report.
             Err(e) => return Err(e),
         }
 
@@ -638,6 +645,7 @@ impl Pipeline {
         report.candidates = self.candidates.clone();
         timings.total = ms(t_all);
         report.timings = timings;
+        report.faults = self.take_faults();
         Ok(report)
     }
 
@@ -764,10 +772,12 @@ impl Pipeline {
         // The previous cloud and the map while the map is small: the first keeps consecutive
         // clouds consistent (as TCVF needs), the second keeps the trajectory from drifting.
         // Then the map alone: aligning to the previous cloud integrates its error.
-        let mut target = std::mem::take(&mut self.previous);
-        if map_pts.len() >= PREVIOUS_UNTIL {
-            target.clear();
-        }
+        // (A copy: a GPU fault in ICP must not lose the previous cloud.)
+        let mut target = if map_pts.len() >= PREVIOUS_UNTIL {
+            Vec::new()
+        } else {
+            self.previous.clone()
+        };
         target.extend(map_pts);
         // On a textured floor (cases 2 and 3, and as soon as its plane is found) a plane holds
         // ICP in only one direction, and its dense points let the cloud slide along it: either

@@ -43,20 +43,26 @@ impl LocalMap {
     /// number of voxels that passed the filter.
     pub fn integrate(&mut self, engine: &mut Engine, points: &[[f32; 3]]) -> Result<usize> {
         let voxels = engine.voxelize(points, self.leaf)?;
-        if self.history.len() == self.history_size {
-            self.history.pop_front();
-        }
-        self.history.push_back(voxels);
-        if self.history.len() < self.history_size {
+        // The last `history_size` clouds with this one; the map changes only once both kernels
+        // succeeded, so an engine error (a lost GPU) leaves it as it was.
+        let drop_first = usize::from(self.history.len() == self.history_size);
+        if self.history.len() - drop_first + 1 < self.history_size {
+            self.history.push_back(voxels);
             return Ok(0);
         }
         let keys: Vec<Vec<[i32; 3]>> = self
             .history
             .iter()
+            .skip(drop_first)
+            .chain(std::iter::once(&voxels))
             .map(|c| c.iter().map(|v| v.key).collect())
             .collect();
         let refs: Vec<&[[i32; 3]]> = keys.iter().map(|k| k.as_slice()).collect();
         let passing = engine.tcvf(&refs)?;
+        if drop_first == 1 {
+            self.history.pop_front();
+        }
+        self.history.push_back(voxels);
         let newest = self.history.back().map(Vec::as_slice).unwrap_or(&[]);
         for key in &passing {
             // Voxel lists are sorted by key.

@@ -242,8 +242,10 @@ pub fn replay(
         Err(_) => None,
     };
     for pair in &pairs {
-        if lose_gpu_at == Some(summary.frames) {
-            pipeline.simulate_device_loss();
+        if lose_gpu_at == Some(summary.frames) && !pipeline.simulate_device_loss() {
+            bar.suspend(|| {
+                eprintln!("aerograsp: warning: {GPU_LOSS_ENV}: the pipeline runs on the CPU, no GPU to lose");
+            });
         }
         let t_left = rec.cam0.frames[pair.left].t_ns;
         let t_right = rec.cam1.frames[pair.right].t_ns;
