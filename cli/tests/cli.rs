@@ -451,6 +451,59 @@ fn truncated_images_are_errors_naming_the_file() {
     assert_error(&out, &["im0_cut.png", "truncated PNG"]);
 }
 
+/// A JPEG whose header declares more pixels than its data can hold (at least a bit per 8x8
+/// block) is an error, not a grey-filled image: here a 64x64 JPEG with its frame size
+/// rewritten to 4000x4000. A uniform 4000x4000 JPEG at the lowest quality still decodes.
+#[test]
+fn a_jpeg_whose_header_lies_about_its_size_is_an_error() {
+    let noise: Vec<u8> = (0..64 * 64u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+        .collect();
+    let mut jpeg = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+        .encode(&noise, 64, 64, image::ExtendedColorType::L8)
+        .unwrap();
+    let small = tmp("small.jpg");
+    std::fs::write(&small, &jpeg).unwrap();
+    assert!(
+        run(&["corners", small.to_str().unwrap(), "--backend", "cpu"])
+            .status
+            .success()
+    );
+    let sof = (0..jpeg.len() - 1)
+        .find(|&i| jpeg[i] == 0xFF && (0xC0..=0xC2).contains(&jpeg[i + 1]))
+        .unwrap();
+    jpeg[sof + 5..sof + 9].copy_from_slice(&[0x0F, 0xA0, 0x0F, 0xA0]);
+    let lie = tmp("lie.jpg");
+    std::fs::write(&lie, &jpeg).unwrap();
+    let out = run(&["corners", lie.to_str().unwrap(), "--backend", "cpu"]);
+    assert_error(
+        &out,
+        &[
+            "lie.jpg",
+            "corrupt JPEG",
+            "cannot hold the 4000x4000 pixels",
+        ],
+    );
+    let mut plain = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut plain, 1)
+        .encode(
+            &vec![128u8; 4000 * 4000],
+            4000,
+            4000,
+            image::ExtendedColorType::L8,
+        )
+        .unwrap();
+    let grey = tmp("grey4000.jpg");
+    std::fs::write(&grey, &plain).unwrap();
+    let out = run(&["corners", grey.to_str().unwrap(), "--backend", "cpu"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn an_empty_image_is_blamed_not_the_roi() {
     let empty = tmp("empty.pgm");

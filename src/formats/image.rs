@@ -87,6 +87,9 @@ fn truncated(kind: &str, len: usize, what: &str) -> String {
 fn check_jpeg(b: &[u8]) -> std::result::Result<(), String> {
     let end = |what: &str| truncated("JPEG", b.len(), what);
     let mut i = 2;
+    // The frame's size (a Huffman-coded SOF) and the bytes of entropy-coded data seen.
+    let mut frame: Option<(u32, u32)> = None;
+    let mut scan_bytes = 0usize;
     loop {
         match b.get(i) {
             None => return Err(end("the end-of-image marker")),
@@ -101,7 +104,7 @@ fn check_jpeg(b: &[u8]) -> std::result::Result<(), String> {
         };
         i += 1;
         match m {
-            0xD9 => return Ok(()),
+            0xD9 => return check_jpeg_data(frame, scan_bytes),
             0x01 | 0xD0..=0xD8 => continue,
             _ => {}
         }
@@ -112,6 +115,14 @@ fn check_jpeg(b: &[u8]) -> std::result::Result<(), String> {
         if len < 2 {
             return Err(format!("corrupt JPEG: segment length {len} at byte {i}"));
         }
+        // SOF0 to SOF3 (baseline, extended, progressive, lossless; Huffman-coded): P, Y, X.
+        if (0xC0..=0xC3).contains(&m) && frame.is_none() {
+            if let Some(h) = b.get(i + 2..i + 7) {
+                let rows = u32::from(u16::from_be_bytes([h[1], h[2]]));
+                let cols = u32::from(u16::from_be_bytes([h[3], h[4]]));
+                frame = Some((cols, rows));
+            }
+        }
         i += len;
         if i > b.len() {
             return Err(end("the end of a segment"));
@@ -119,6 +130,7 @@ fn check_jpeg(b: &[u8]) -> std::result::Result<(), String> {
         if m == 0xDA {
             // Entropy-coded data: 0xFF is followed by a stuffed 0x00 or a restart marker until
             // the next marker.
+            let start = i;
             loop {
                 match (b.get(i), b.get(i + 1)) {
                     (Some(0xFF), Some(&n)) if n != 0x00 && !(0xD0..=0xD7).contains(&n) => break,
@@ -126,8 +138,31 @@ fn check_jpeg(b: &[u8]) -> std::result::Result<(), String> {
                     _ => return Err(end("the end of the image data")),
                 }
             }
+            scan_bytes += i - start;
         }
     }
+}
+
+/// A Huffman-coded JPEG spends at least one bit on every 8x8 block of its first component
+/// (the DC code of a block is at least one bit long, in baseline and progressive scans alike):
+/// entropy-coded data shorter than a bit per block cannot hold the frame the header declares
+/// (the decoder would fill the rest with grey and say nothing).
+fn check_jpeg_data(
+    frame: Option<(u32, u32)>,
+    scan_bytes: usize,
+) -> std::result::Result<(), String> {
+    let Some((w, h)) = frame else {
+        return Ok(());
+    };
+    let blocks = u64::from(w.div_ceil(8)) * u64::from(h.div_ceil(8));
+    let need = blocks.div_ceil(8);
+    if (scan_bytes as u64) < need {
+        return Err(format!(
+            "corrupt JPEG: {scan_bytes} bytes of image data cannot hold the {w}x{h} pixels its \
+             header declares (at least {need})"
+        ));
+    }
+    Ok(())
 }
 
 /// Walks the PNG's chunks up to `IEND`.
