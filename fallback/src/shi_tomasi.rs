@@ -858,15 +858,20 @@ mod tests {
         assert!(s.candidates.is_empty());
     }
 
+    /// Sets the pixels of columns `xs` and rows `ys` of a `w`-wide image to `v`.
+    fn fill(img: &mut [u8], w: u32, xs: std::ops::Range<u32>, ys: std::ops::Range<u32>, v: u8) {
+        for y in ys {
+            for x in xs.clone() {
+                img[(y * w + x) as usize] = v;
+            }
+        }
+    }
+
     #[test]
     fn square_has_four_corners() {
         let (w, h) = (40u32, 40u32);
         let mut img = vec![0u8; (w * h) as usize];
-        for y in 10..30 {
-            for x in 10..30 {
-                img[(y * w + x) as usize] = 200;
-            }
-        }
+        fill(&mut img, w, 10..30, 10..30, 200);
         let p = params(w, h, 3);
         let mut s = ShiTomasiScratch::default();
         candidates(&p, &img, &[], &mut s).unwrap();
@@ -1064,16 +1069,8 @@ mod tests {
         // small running maximum, and the final threshold must then drop the faint corner.
         let (w, h) = (24u32, 40u32);
         let mut img = vec![0u8; (w * h) as usize];
-        for y in 4..10 {
-            for x in 4..10 {
-                img[(y * w + x) as usize] = 3;
-            }
-        }
-        for y in 28..34 {
-            for x in 12..18 {
-                img[(y * w + x) as usize] = 250;
-            }
-        }
+        fill(&mut img, w, 4..10, 4..10, 3);
+        fill(&mut img, w, 12..18, 28..34, 250);
         let p = ShiTomasiParams {
             quality_fp: 1 << 20,
             ..params(w, h, 3)
@@ -1109,11 +1106,7 @@ mod tests {
         // The whole detector refuses more candidates than max_candidates, after the final
         // threshold.
         let mut img = vec![0u8; 30 * 30];
-        for y in 10..20 {
-            for x in 10..20 {
-                img[y * 30 + x] = 200;
-            }
-        }
+        fill(&mut img, 30, 10..20, 10..20, 200);
         let p = params(30, 30, 3);
         let mut s = ShiTomasiScratch::default();
         candidates(&p, &img, &[], &mut s).unwrap();
