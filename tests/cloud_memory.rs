@@ -55,10 +55,8 @@ fn scene(n: usize) -> Vec<[f32; 3]> {
 
 /// Peak heap bytes per input point that `f` needs beyond what was live before it.
 fn per_point<T>(n: usize, f: impl FnOnce() -> T) -> (f64, T) {
-    let base = counting_alloc::live();
-    counting_alloc::reset_peak();
-    let out = f();
-    ((counting_alloc::peak() - base) as f64 / n as f64, out)
+    let (extra, out) = counting_alloc::peak_during(f);
+    (extra as f64 / n as f64, out)
 }
 
 /// Points of the test cloud (`AEROGRASP_MEMORY_POINTS` overrides it, for a measurement).

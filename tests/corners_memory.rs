@@ -26,10 +26,8 @@ const BUDGET: f64 = 12.0;
 /// Peak heap bytes beyond what was live before, per pixel, of one detection; and its corners.
 fn bytes_per_pixel(img: &GrayImage, params: &CornerParams) -> (f64, usize) {
     let mut engine = Engine::new(Backend::Cpu).unwrap();
-    let base = counting_alloc::live();
-    counting_alloc::reset_peak();
-    let corners = corners::detect(&mut engine, img, None, params).unwrap();
-    let extra = counting_alloc::peak() - base;
+    let (extra, corners) =
+        counting_alloc::peak_during(|| corners::detect(&mut engine, img, None, params).unwrap());
     let n = img.data().len() as f64;
     (extra as f64 / n, corners.len())
 }
@@ -118,10 +116,9 @@ fn a_too_large_png_is_refused_before_decoding() {
         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .unwrap();
     let _one_at_a_time = SERIAL.lock();
-    let base = counting_alloc::live();
-    counting_alloc::reset_peak();
-    let err = aerograsp::formats::image::decode_gray(&png, Path::new("big.png")).unwrap_err();
-    let extra = counting_alloc::peak() - base;
+    let (extra, err) = counting_alloc::peak_during(|| {
+        aerograsp::formats::image::decode_gray(&png, Path::new("big.png")).unwrap_err()
+    });
     assert_eq!(
         err.to_string(),
         "big.png: pixels = 144000000 is outside 1..=33554432 (2^25)"

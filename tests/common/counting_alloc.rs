@@ -66,6 +66,15 @@ pub fn reset_peak() {
     PEAK.store(live(), Ordering::Relaxed);
 }
 
+/// Runs `f` and returns the most heap bytes it had live beyond what was live before it, with
+/// its result.
+pub fn peak_during<T>(f: impl FnOnce() -> T) -> (usize, T) {
+    let base = live();
+    reset_peak();
+    let out = f();
+    (peak().saturating_sub(base), out)
+}
+
 /// Allocations so far (`alloc` and `realloc` calls).
 pub fn allocations() -> usize {
     ALLOCATIONS.load(Ordering::Relaxed)

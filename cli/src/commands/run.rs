@@ -272,7 +272,11 @@ pub fn replay(
         for fault in &report.faults {
             bar.suspend(|| eprintln!("aerograsp: warning: frame {}: {fault}", report.frame));
         }
-        if summary.backend == backend && pipeline.backend_description() != backend {
+        // Only a frame with a fault can have switched the engine.
+        if !report.faults.is_empty()
+            && summary.backend == backend
+            && pipeline.backend_description() != backend
+        {
             summary.backend = format!(
                 "{} (the GPU failed at frame {})",
                 pipeline.backend_description(),
