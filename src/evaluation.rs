@@ -115,6 +115,9 @@ pub struct ObjectPoint {
     pub position: [f64; 3],
     /// Unit dominant axis.
     pub axis: [f64; 3],
+    /// A true object's other axes as long as `axis` (a box with a square footprint has one, a
+    /// cube two): its dominant axis is any of them, and the axis error is to the nearest.
+    pub equal_axes: [Option<[f64; 3]>; 2],
 }
 
 /// One matched pair.
@@ -232,7 +235,10 @@ pub fn match_objects(
             candidate: candidates[i].id,
             truth: truths[j].id,
             centroid_error: d,
-            axis_error: axis_angle(&candidates[i].axis, &truths[j].axis),
+            axis_error: std::iter::once(truths[j].axis)
+                .chain(truths[j].equal_axes.iter().flatten().copied())
+                .map(|a| axis_angle(&candidates[i].axis, &a))
+                .fold(std::f64::consts::FRAC_PI_2, f64::min),
         });
     }
     ObjectScores {
@@ -245,11 +251,16 @@ pub fn match_objects(
 /// `p` moved by `t`, and axis `a` turned by it.
 pub fn transform_object(t: &Matrix4<f64>, o: &ObjectPoint) -> ObjectPoint {
     let p = t.transform_point(&Vector3::from(o.position).into());
-    let a = t.fixed_view::<3, 3>(0, 0) * Vector3::from(o.axis);
+    let r = t.fixed_view::<3, 3>(0, 0);
+    let turn = |a: &[f64; 3]| {
+        let a = r * Vector3::from(*a);
+        [a.x, a.y, a.z]
+    };
     ObjectPoint {
         id: o.id,
         position: [p.x, p.y, p.z],
-        axis: [a.x, a.y, a.z],
+        axis: turn(&o.axis),
+        equal_axes: o.equal_axes.map(|a| a.as_ref().map(turn)),
     }
 }
 
@@ -331,6 +342,7 @@ mod tests {
             id,
             position: [x, 0.0, 0.0],
             axis,
+            equal_axes: [None; 2],
         };
         let truths = [o(10, 0.0, [0.0, 0.0, 1.0]), o(11, 1.0, [1.0, 0.0, 0.0])];
         // Candidate 1 is nearer truth 10 than candidate 2 is; candidate 3 is too far from both.
@@ -357,5 +369,20 @@ mod tests {
             (1.0, 0.0, 0.0)
         );
         assert_eq!(none.centroid_error(), None);
+        // A square footprint: the candidate's axis along the other equal side is no error.
+        let square = ObjectPoint {
+            equal_axes: [Some([0.0, 1.0, 0.0]), None],
+            ..o(12, 2.0, [1.0, 0.0, 0.0])
+        };
+        let c = [o(5, 2.01, [0.1, 1.0, 0.0]), o(6, 0.0, [0.0, 0.0, 1.0])];
+        let s = match_objects(&c, &[square], 0.05);
+        assert!((s.matches[0].axis_error - 0.1f64.atan()).abs() < 1e-12);
+        let turned = transform_object(
+            &Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2)
+                .to_homogeneous(),
+            &square,
+        );
+        let e = turned.equal_axes[0].unwrap();
+        assert!((e[0] + 1.0).abs() < 1e-12 && e[1].abs() < 1e-12, "{e:?}");
     }
 }

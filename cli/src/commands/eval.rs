@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use aerograsp::evaluation::{
     align_trajectory, match_objects, transform_object, ObjectPoint, ObjectScores, Stamped,
 };
-use aerograsp::formats::euroc::{read_recording, GroundTruth};
+use aerograsp::formats::euroc::{read_recording, GroundTruth, ObjectTruth};
 use aerograsp::formats::results::{read_objects, read_tum};
 use aerograsp::formats::write_atomic;
 use aerograsp::pipeline::Config;
@@ -183,6 +183,7 @@ fn read_frames(path: &Path) -> Result<Vec<FrameCandidates>> {
                     id: u32::try_from(c["id"].as_u64()?).ok()?,
                     position: vec3(&c["centroid"])?,
                     axis: vec3(&c["axis"])?,
+                    equal_axes: [None; 2],
                 })
             })
             .collect::<Option<Vec<_>>>()
@@ -190,6 +191,32 @@ fn read_frames(path: &Path) -> Result<Vec<FrameCandidates>> {
         out.push((t, t_ns, blurry, cands));
     }
     Ok(out)
+}
+
+/// The true object's axes (world frame) as long as its dominant one, the dominant one itself
+/// left out: for a box with a square footprint the other side, for a cube the other two.
+/// Lengths within 1 mm are equal. An object whose dominant axis is not its longest (a
+/// symmetry axis) has none.
+fn equal_axes(o: &ObjectTruth) -> [Option<[f64; 3]>; 2] {
+    let [w, x, y, z] = o.orientation;
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+    let longest = o.size.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let axes: Vec<Vector3<f64>> = (0..3)
+        .filter(|&i| o.size[i] >= longest - 1e-3)
+        .map(|i| q * Vector3::ith(i, 1.0))
+        .collect();
+    let dominant = Vector3::from(o.dominant_axis);
+    if !axes.iter().any(|a| a.dot(&dominant).abs() > 1.0 - 1e-9) {
+        return [None; 2];
+    }
+    let mut out = [None; 2];
+    for (slot, a) in out
+        .iter_mut()
+        .zip(axes.iter().filter(|a| a.dot(&dominant).abs() <= 1.0 - 1e-9))
+    {
+        *slot = Some([a.x, a.y, a.z]);
+    }
+    out
 }
 
 /// Evaluates the run in `out` against `dataset` and writes `eval.json` and `errors.png`.
@@ -279,6 +306,7 @@ pub fn evaluate(dataset: &Path, out: &Path, radius: f64, config: &Config) -> Res
             id: o.id,
             position: o.position,
             axis: o.dominant_axis,
+            equal_axes: equal_axes(o),
         })
         .collect();
     let t = &alignment.transform;
@@ -291,6 +319,7 @@ pub fn evaluate(dataset: &Path, out: &Path, radius: f64, config: &Config) -> Res
                     id: o.id,
                     position: o.centroid,
                     axis: o.axis,
+                    equal_axes: [None; 2],
                 },
             )
         })
@@ -355,4 +384,52 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let config = load_config(a.config.as_deref())?;
     let r = evaluate(&a.dataset, &a.out, a.radius, &config)?;
     emit(r.table().into_iter())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn object(size: [f64; 3], yaw: f64, dominant_axis: [f64; 3]) -> ObjectTruth {
+        let h = yaw / 2.0;
+        ObjectTruth {
+            id: 1,
+            name: "o".into(),
+            category: "box".into(),
+            position: [0.0; 3],
+            orientation: [h.cos(), 0.0, 0.0, h.sin()],
+            size,
+            dominant_axis,
+        }
+    }
+
+    #[test]
+    fn only_sides_as_long_as_the_dominant_axis_are_equal_axes() {
+        let yaw = 0.3f64;
+        let (c, s) = (yaw.cos(), yaw.sin());
+        // A square footprint: the other side, turned by the yaw.
+        let e = equal_axes(&object([0.12, 0.12, 0.07], yaw, [c, s, 0.0]));
+        let a = e[0].unwrap();
+        assert!(
+            (a[0] + s).abs() < 1e-12 && (a[1] - c).abs() < 1e-12,
+            "{a:?}"
+        );
+        assert_eq!(e[1], None);
+        // Sides 2 mm apart, a can, a cube.
+        assert_eq!(
+            equal_axes(&object([0.122, 0.12, 0.07], yaw, [c, s, 0.0])),
+            [None; 2]
+        );
+        assert_eq!(
+            equal_axes(&object([0.066, 0.066, 0.122], yaw, [0.0, 0.0, 1.0])),
+            [None; 2]
+        );
+        let cube = equal_axes(&object([0.1; 3], 0.0, [1.0, 0.0, 0.0]));
+        assert!(cube.iter().all(Option::is_some), "{cube:?}");
+        // A dominant axis that is none of the longest sides (a symmetry axis): none.
+        assert_eq!(
+            equal_axes(&object([0.1, 0.1, 0.05], 0.0, [0.0, 0.0, 1.0])),
+            [None; 2]
+        );
+    }
 }
