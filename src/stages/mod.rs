@@ -11,3 +11,4 @@ pub mod plane;
 pub mod rectify;
 pub mod search;
 pub mod stereo;
+pub mod track;
