@@ -306,7 +306,9 @@ fn the_three_floor_cases_are_told_apart() {
 /// pixels it was checked on: the uniform floor of the laboratory with seed 2 gives a plane
 /// and a model that accepts 96 % of the object pixels (rejects 0.036, of fewer than 500
 /// pixels); it used to be kept and mask the objects away (15 s: 0 of 16 objects found, now
-/// precision 0.90, recall 0.75).
+/// precision 1.00, recall 0.83). The simulated path depends on the recording's length: 5 s
+/// give the plane and the model (rejecting 0.033 of the object pixels; 6 s find no plane,
+/// and the floor is uniform).
 #[test]
 fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
     let rec = root().join("rec-laboratory-seed2");
@@ -318,7 +320,7 @@ fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
         "--seed",
         "2",
         "--seconds",
-        "6",
+        "5",
     ];
     ok(&bin().args(args).arg("--out").arg(&rec).output().unwrap());
     let out = replay(&rec, "case-lab-seed2", "cpu", &[]);
@@ -329,6 +331,45 @@ fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
     assert_eq!(last["floor"]["masked"], false);
     let e = eval(&rec, &out);
     assert!(e["recall"].as_f64().unwrap() >= 0.4, "{e}");
+}
+
+/// Over gravel ICP pairs each point with its nearest map point, and a shifted cloud finds
+/// near ones everywhere: without the tracking of the previous frame's patches, street1 with
+/// seed 1 slides along the floor (4 s: ATE 0.042 m against 0.0085 m with it).
+#[test]
+fn tracking_keeps_the_position_from_sliding_over_gravel() {
+    let rec = root().join("rec-street1-seed1");
+    let _ = std::fs::remove_dir_all(&rec);
+    let args = [
+        "simulate",
+        "--scenario",
+        "street1",
+        "--seed",
+        "1",
+        "--seconds",
+        "4",
+    ];
+    ok(&bin().args(args).arg("--out").arg(&rec).output().unwrap());
+    let with = replay(&rec, "street1-seed1-tracked", "cpu", &[]);
+    let tracked = reports(&with)
+        .iter()
+        .filter(|f| f["tracking"]["pairs"].as_u64().is_some_and(|n| n >= 12))
+        .count();
+    assert!(tracked > 20, "{tracked} frames tracked");
+    let cfg = root().join("no-tracking.toml");
+    std::fs::write(&cfg, "[tracking]\nenabled = false\n").unwrap();
+    let without = replay(
+        &rec,
+        "street1-seed1-untracked",
+        "cpu",
+        &["--config", cfg.to_str().unwrap()],
+    );
+    assert!(reports(&without).iter().all(|f| f["tracking"].is_null()));
+    let (a, b) = (
+        eval(&rec, &with)["ate_rmse"].as_f64().unwrap(),
+        eval(&rec, &without)["ate_rmse"].as_f64().unwrap(),
+    );
+    assert!(a < 0.015 && b > 2.0 * a, "tracked {a} m, untracked {b} m");
 }
 
 #[test]
@@ -504,6 +545,7 @@ fn after_a_blurry_stretch_icp_relocks() {
         e["ate_rmse"].as_f64().unwrap(),
         clean["ate_rmse"].as_f64().unwrap(),
     );
+    eprintln!("re-locked {relock} frames after; ATE {a} m with the stretch, {b} m without");
     assert!(
         a < 0.02 && a < 3.0 * b,
         "ATE {a} m with the stretch, {b} m without"
@@ -642,6 +684,10 @@ fn ten_seconds_of_blurry_frames_keep_the_loop_running() {
     assert!(!r[r.len() - 1]["candidates"].as_array().unwrap().is_empty());
     // The drift of 10 s on the IMU, bounded: an EKF that diverged would be metres off.
     let ate = eval(&d, &out)["ate_rmse"].as_f64().unwrap();
+    eprintln!(
+        "σ {s0} -> {s1} m; accepted {relock} frames after; {accepted_after} of {sharp_after} \
+         sharp frames accepted after; ATE {ate} m"
+    );
     assert!(ate < 1.0, "ATE {ate} m");
 }
 
@@ -689,6 +735,7 @@ fn missing_right_frames_keep_the_loop_running() {
         eval(&d, &out)["ate_rmse"].as_f64().unwrap(),
         clean["ate_rmse"].as_f64().unwrap(),
     );
+    eprintln!("{accepted} of 60 accepted; ATE {a} m with dropped frames, {b} m without");
     assert!(
         a < 2.0 * b + 0.01,
         "ATE {a} m with dropped frames, {b} m without"

@@ -77,8 +77,9 @@ fn after_warm_up_memory_grows_with_the_map_only() {
     assert!(map1 > map0, "the map did not grow ({map0} → {map1} points)");
     // What the map may hold per point: its points (12 bytes) in the map and in the last
     // `history` clouds, the voxel index (hash slots at part load, doubled when they fill) and
-    // the candidates' point lists. Measured: +101 kB while the map grew 1462 points (69 bytes
-    // a point); a leak of 2 kB a frame would fail.
+    // the candidates' point lists. Measured: +103 kB while the map grew 1560 points (66 bytes
+    // a point); a leak of 2 kB a frame would fail. (The tracking's keypoints, up to 96 bytes
+    // per corner, sit in a buffer reserved up front.)
     const PER_MAP_POINT: usize = 100;
     const SLACK: usize = 64 * 1024;
     let growth = live1.saturating_sub(live0);

@@ -91,7 +91,14 @@ fn from_moments(centroid: [f64; 3], covariance: [[f64; 3]; 3]) -> GraspData {
 /// cameras saw (mostly the top): their mean sits high and towards the camera, and the top of a
 /// can or a standing box is flat, so its points' dominant axis lies in the plane. `None` when
 /// the cluster has fewer than three points, no extent on the plane, or nothing above it.
-pub fn prism_data(points: &[[f32; 3]], plane: &([f64; 3], f64)) -> Option<GraspData> {
+///
+/// The footprint is the hull of the points at least `footprint_from` times the top's height
+/// above the plane (all of them when fewer than three are; 0 takes all).
+pub fn prism_data(
+    points: &[[f32; 3]],
+    plane: &([f64; 3], f64),
+    footprint_from: f64,
+) -> Option<GraspData> {
     let n = Vector3::from(plane.0);
     let norm = n.norm();
     if points.len() < 3 || norm.is_nan() || norm <= 0.0 {
@@ -109,17 +116,30 @@ pub fn prism_data(points: &[[f32; 3]], plane: &([f64; 3], f64)) -> Option<GraspD
     let origin = -d * n;
     let v3 = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
     let mut top = f64::NEG_INFINITY;
-    let flat: Vec<[f64; 2]> = points
+    let all: Vec<[f64; 3]> = points
         .iter()
         .map(|p| {
             let q = v3(p) - origin;
             top = top.max(q.dot(&n));
-            [q.dot(&u), q.dot(&v)]
+            [q.dot(&u), q.dot(&v), q.dot(&n)]
         })
         .collect();
     if top.is_nan() || top <= 0.0 {
         return None;
     }
+    // The footprint comes from the upper part only: the points low around a base are mostly
+    // the floor's next to it (matches at the object's silhouette, texture just above the
+    // floor band), and a few of them stretch a hull far more than they move a mean.
+    let high: Vec<[f64; 2]> = all
+        .iter()
+        .filter(|q| q[2] >= footprint_from * top)
+        .map(|q| [q[0], q[1]])
+        .collect();
+    let flat: Vec<[f64; 2]> = if high.len() >= 3 {
+        high
+    } else {
+        all.iter().map(|q| [q[0], q[1]]).collect()
+    };
     let hull = convex_hull(&flat);
     if hull.len() < 3 {
         return None;
@@ -374,7 +394,7 @@ mod tests {
                 ]);
             }
         }
-        let g = prism_data(&pts, &([0.0, 0.0, 1.0], -f64::from(floor))).unwrap();
+        let g = prism_data(&pts, &([0.0, 0.0, 1.0], -f64::from(floor)), 0.0).unwrap();
         let want = [1.0, 2.0, f64::from(floor + h / 2.0)];
         for (got, want) in g.centroid.iter().zip(want) {
             assert!((got - want).abs() < 1e-6, "{:?}", g.centroid);
@@ -402,13 +422,13 @@ mod tests {
                 [0.033 * t.cos(), 0.033 * t.sin(), 0.122]
             })
             .collect();
-        let can = prism_data(&rim, &([0.0, 0.0, 1.0], 0.0)).unwrap();
+        let can = prism_data(&rim, &([0.0, 0.0, 1.0], 0.0), 0.0).unwrap();
         assert_eq!(can.eigenvectors[0].map(|v| v.round()), [0.0, 0.0, 1.0]);
         assert!((can.centroid[2] - 0.061).abs() < 1e-6);
         assert!(grasp_data(&rim).unwrap().eigenvectors[0][2].abs() < 0.1);
         // A tilted floor: the same box on the plane x = 0 (normal +x) has its height along x.
         let turned: Vec<[f32; 3]> = pts.iter().map(|p| [p[2], p[1], -p[0]]).collect();
-        let t = prism_data(&turned, &([1.0, 0.0, 0.0], -f64::from(floor))).unwrap();
+        let t = prism_data(&turned, &([1.0, 0.0, 0.0], -f64::from(floor)), 0.0).unwrap();
         assert!((t.centroid[0] - want[2]).abs() < 1e-6, "{:?}", t.centroid);
         assert!(
             (t.covariance[0][0] - var[2]).abs() < 1e-8,
@@ -416,11 +436,43 @@ mod tests {
             t.covariance
         );
         // Nothing above the plane, too few points, or no footprint: none.
-        assert!(prism_data(&pts, &([0.0, 0.0, 1.0], -1.0)).is_none());
-        assert!(prism_data(&pts[..2], &([0.0, 0.0, 1.0], 0.0)).is_none());
+        assert!(prism_data(&pts, &([0.0, 0.0, 1.0], -1.0), 0.0).is_none());
+        assert!(prism_data(&pts[..2], &([0.0, 0.0, 1.0], 0.0), 0.0).is_none());
         let line: Vec<[f32; 3]> = (0..5).map(|i| [i as f32, 0.0, 1.0]).collect();
-        assert!(prism_data(&line, &([0.0, 0.0, 1.0], 0.0)).is_none());
-        assert!(prism_data(&pts, &([0.0, 0.0, 0.0], 0.0)).is_none());
+        assert!(prism_data(&line, &([0.0, 0.0, 1.0], 0.0), 0.0).is_none());
+        assert!(prism_data(&pts, &([0.0, 0.0, 0.0], 0.0), 0.0).is_none());
+    }
+
+    #[test]
+    fn low_points_beside_a_base_do_not_draw_the_footprint() {
+        // A can (radius 0.033, height 0.122) at the origin seen on one side and on its rim,
+        // with floor texture matched 1-3 cm above the floor on one side of it.
+        let mut pts: Vec<[f32; 3]> = (0..36)
+            .map(|i| {
+                let t = i as f32 * std::f32::consts::PI / 18.0;
+                [0.033 * t.cos(), 0.033 * t.sin(), 0.122]
+            })
+            .collect();
+        for k in 0..10 {
+            let z = 0.01 + 0.002 * k as f32;
+            pts.push([0.06 + 0.002 * k as f32, 0.01 * (k % 3) as f32, z]);
+        }
+        let plane = ([0.0, 0.0, 1.0], 0.0);
+        let all = prism_data(&pts, &plane, 0.0).unwrap();
+        let half = prism_data(&pts, &plane, 0.5).unwrap();
+        assert!(all.centroid[0] > 0.01, "{:?}", all.centroid);
+        assert!(
+            half.centroid[0].abs() < 1e-3 && half.centroid[1].abs() < 1e-3,
+            "{:?}",
+            half.centroid
+        );
+        assert!((half.centroid[2] - 0.061).abs() < 1e-6);
+        // Fewer than three points high enough: all of them draw it.
+        let few = [[0.0, 0.0, 0.1], [0.1, 0.0, 0.01], [0.0, 0.1, 0.01]];
+        assert_eq!(
+            prism_data(&few, &plane, 0.5).unwrap().centroid,
+            prism_data(&few, &plane, 0.0).unwrap().centroid
+        );
     }
 
     #[test]

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::stages::corners::CornerParams;
 use crate::stages::stereo::MatchParams;
+use crate::stages::track::TrackParams;
 use crate::{Error, Result};
 
 /// Camera and image parameters.
@@ -30,6 +31,11 @@ pub struct CameraConfig {
     /// cloud distorted by the motion, and its alignment teaches the filter a wrong velocity.
     /// After 10 such pairs in a row one is matched anyway.
     pub max_right_uncertainty: f64,
+    /// The angular velocity that the stereo offset is compensated with is the mean of the gyro
+    /// samples of this many last seconds (0: the latest sample alone). One sample carries the
+    /// gyro's noise and, in flight, the motors' vibration (40-110 Hz), which extrapolated over
+    /// a 50 ms offset turns the right camera by degrees that never happened.
+    pub gyro_window_s: f64,
 }
 
 impl Default for CameraConfig {
@@ -41,6 +47,7 @@ impl Default for CameraConfig {
             max_stereo_offset_s: 0.06,
             compensate_offset: true,
             max_right_uncertainty: 0.005,
+            gyro_window_s: 0.05,
         }
     }
 }
@@ -298,6 +305,12 @@ pub struct CandidatesConfig {
     pub footprint_margin: f64,
     /// What the grasp data (eqs. 5–7) are computed on.
     pub shape: Shape,
+    /// A prism's footprint is drawn by the points at least this fraction of its height above
+    /// the floor (0: all of them). 0.5: on the simulated recordings (four scenarios, seeds
+    /// 0–3) the low points around a base are mostly the floor's beside it, and a few stretch
+    /// the hull; from half the height the laboratory's centroid errors fell from 0.019–0.035 m
+    /// to 0.010–0.032 m, the others' did not move by more than 0.002 m (see the README).
+    pub footprint_from: f64,
 }
 
 /// What a candidate's grasp data are computed on.
@@ -324,6 +337,44 @@ impl Default for CandidatesConfig {
             merge_footprints: true,
             footprint_margin: 0.02,
             shape: Shape::Prism,
+            footprint_from: 0.5,
+        }
+    }
+}
+
+/// Frame-to-frame tracking of the stereo points, which moves the EKF's guess before ICP
+/// ([`crate::stages::track`]; not in the paper: its ICP alone lets the position slide along a
+/// textured floor).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackingConfig {
+    /// Track (off: ICP starts from the EKF's prediction, as in the paper).
+    pub enabled: bool,
+    /// A point pairs with previous points this close to where the guess puts it, metres.
+    pub radius: f64,
+    /// Largest patch cost, zero-mean SSD over `81 · 255²`.
+    pub max_cost: f64,
+    /// A pair's cost must be below this fraction of the next candidate's, 0..=1.
+    pub max_ratio: f64,
+    /// Fewest agreeing pairs for a result.
+    pub min_pairs: usize,
+    /// Pairs whose offset is this close to the median offset agree, metres.
+    pub inlier: f64,
+    /// Fewest agreeing pairs as a fraction of all pairs, 0..=1.
+    pub min_agreement: f64,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        let d = TrackParams::default();
+        Self {
+            enabled: true,
+            radius: d.radius,
+            max_cost: d.max_cost,
+            max_ratio: d.max_ratio,
+            min_pairs: d.min_pairs,
+            inlier: d.inlier,
+            min_agreement: d.min_agreement,
         }
     }
 }
@@ -356,6 +407,8 @@ pub struct Config {
     pub map: MapConfig,
     /// ICP alignment.
     pub icp: IcpConfig,
+    /// Tracking before ICP.
+    pub tracking: TrackingConfig,
     /// The EKF.
     pub ekf: EkfConfig,
     /// Floor detection and learning.
@@ -378,6 +431,7 @@ blur_window = 15               # sharp frames whose median edge width is the blu
 max_stereo_offset_s = 0.06     # pairs further apart than this are not matched, seconds
 compensate_offset = true       # undo the rig's motion between the left and right captures
 max_right_uncertainty = 0.005  # skip pairs whose compensated right camera is less sure than this, metres (0: none)
+gyro_window_s = 0.05           # compensate the offset with the mean gyro of this many last seconds (0: the latest sample)
 
 [corners]
 max_corners = 2000             # strongest corners kept
@@ -414,6 +468,15 @@ free_rotation = false          # let ICP rotate too (off: the IMU gives the orie
 median_factor = 2.0            # drop correspondences beyond this times the median distance (0: none)
 floor_constraint = true        # over a found floor: floor correspondences along its normal only
 
+[tracking]
+enabled = true                 # pair points with the previous frame's by their patches to guess for ICP
+radius = 0.05                  # pair with previous points this close to where the guess puts them, metres
+max_cost = 0.02                # largest patch cost (zero-mean SSD over 81 * 255^2)
+max_ratio = 0.8                # a pair's cost must be below this fraction of the next candidate's
+min_pairs = 12                 # fewest agreeing pairs for a result
+inlier = 0.01                  # pairs this close to the median offset agree, metres
+min_agreement = 0.5            # fewest agreeing pairs, as a fraction of all pairs
+
 [ekf]
 accel_bias = [-0.14, 0.051, 0.069]  # initial accelerometer bias, m/s^2 (Appendix A)
 gyro_noise = 0.05              # rad/s (Appendix A)
@@ -441,6 +504,7 @@ track_radius = 0.05            # a cluster keeps an id within this of its centro
 merge_footprints = true        # merge clusters standing on one footprint (a can's rim and base)
 footprint_margin = 0.02        # footprints this close still merge, metres
 shape = "prism"                # grasp data of "prism" (the solid on the floor) or "points"
+footprint_from = 0.5           # a prism's footprint from the points above this fraction of its height
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)
@@ -494,6 +558,11 @@ impl Config {
             "camera.max_right_uncertainty",
             c.max_right_uncertainty.is_finite() && c.max_right_uncertainty >= 0.0,
             &format!("{} is not >= 0", c.max_right_uncertainty),
+        )?;
+        check(
+            "camera.gyro_window_s",
+            (0.0..=1.0).contains(&c.gyro_window_s),
+            &format!("{} is not in 0..=1", c.gyro_window_s),
         )?;
         let k = &self.corners;
         check(
@@ -622,6 +691,25 @@ impl Config {
             &format!("{} is not in (0, 1]", f.min_object_rejection),
         )?;
         let d = &self.candidates;
+        let t = &self.tracking;
+        finite_pos("tracking.radius", t.radius)?;
+        finite_pos("tracking.inlier", t.inlier)?;
+        check(
+            "tracking.max_cost",
+            t.max_cost.is_finite() && t.max_cost >= 0.0,
+            &format!("{} is not >= 0", t.max_cost),
+        )?;
+        check(
+            "tracking.max_ratio",
+            (0.0..=1.0).contains(&t.max_ratio),
+            &format!("{} is not in 0..=1", t.max_ratio),
+        )?;
+        check("tracking.min_pairs", t.min_pairs >= 1, "must be at least 1")?;
+        check(
+            "tracking.min_agreement",
+            (0.0..=1.0).contains(&t.min_agreement),
+            &format!("{} is not in 0..=1", t.min_agreement),
+        )?;
         finite_pos("candidates.tolerance", d.tolerance)?;
         check(
             "candidates.max_points",
@@ -639,7 +727,25 @@ impl Config {
             d.footprint_margin.is_finite() && d.footprint_margin >= 0.0,
             &format!("{} is not >= 0", d.footprint_margin),
         )?;
+        check(
+            "candidates.footprint_from",
+            (0.0..=1.0).contains(&d.footprint_from),
+            &format!("{} is not in 0..=1", d.footprint_from),
+        )?;
         Ok(())
+    }
+
+    /// The tracking's parameters.
+    pub fn track_params(&self) -> TrackParams {
+        let t = &self.tracking;
+        TrackParams {
+            radius: t.radius,
+            max_cost: t.max_cost,
+            max_ratio: t.max_ratio,
+            min_pairs: t.min_pairs,
+            inlier: t.inlier,
+            min_agreement: t.min_agreement,
+        }
     }
 
     /// The corner detector's parameters.
@@ -729,6 +835,29 @@ mod tests {
         }
         let max = crate::stages::plane::MAX_ITERATIONS;
         Config::from_toml(&format!("[floor]\niterations = {max}\n")).unwrap();
+        for (key, bad) in [
+            ("radius", "0.0"),
+            ("inlier", "-1.0"),
+            ("max_cost", "-0.5"),
+            ("max_ratio", "1.2"),
+            ("min_pairs", "0"),
+            ("min_agreement", "1.5"),
+        ] {
+            let err = Config::from_toml(&format!("[tracking]\n{key} = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(&format!("tracking.{key}")), "{err}");
+        }
+        // A fraction of the height: 0 and 1 are the ends.
+        for bad in ["-0.1", "1.01", "nan"] {
+            let err = Config::from_toml(&format!("[candidates]\nfootprint_from = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("candidates.footprint_from"), "{err}");
+        }
+        for good in ["0.0", "1.0"] {
+            Config::from_toml(&format!("[candidates]\nfootprint_from = {good}\n")).unwrap();
+        }
     }
 
     #[test]

@@ -42,7 +42,7 @@ use crate::stages::local_map::LocalMap;
 use crate::stages::outliers::{remove_outliers, OutlierParams};
 use crate::stages::plane::{ransac_plane, signed_distance, PlaneModel, PlaneParams};
 use crate::stages::rectify::Rectifier;
-use crate::stages::{corners, stereo};
+use crate::stages::{corners, stereo, track};
 use crate::{Backend, Engine, Error, Result};
 
 pub use blur::BlurReport;
@@ -103,6 +103,15 @@ pub enum IcpOutcome {
     },
 }
 
+/// What the tracking of the previous frame's points found ([`crate::stages::track`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrackingReport {
+    /// Pairs that agreed on the shift.
+    pub pairs: usize,
+    /// How far it moved the EKF's guess, world frame, metres.
+    pub shift: [f64; 3],
+}
+
 /// The floor's state in a frame.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FloorReport {
@@ -133,6 +142,8 @@ pub struct Timings {
     pub matching: f64,
     /// Outlier removal and voxelisation.
     pub filter: f64,
+    /// Tracking the previous frame's points.
+    pub tracking: f64,
     /// ICP.
     pub icp: f64,
     /// TCVF into the map.
@@ -166,6 +177,9 @@ pub struct FrameReport {
     pub matches: usize,
     /// Points of the cleaned, voxelised cloud.
     pub cloud: usize,
+    /// How the tracking moved the EKF's guess before ICP; `None` when it did not (the first
+    /// frame, too few agreeing pairs, or `tracking.enabled = false`).
+    pub tracking: Option<TrackingReport>,
     /// ICP's outcome.
     pub icp: IcpOutcome,
     /// Voxels in the map.
@@ -182,6 +196,34 @@ pub struct FrameReport {
     /// what was done before the fault (the EKF's IMU prediction at least), the next frames run
     /// on the CPU. At most 16 lines; a last one counts the rest.
     pub faults: Vec<String>,
+}
+
+/// The gyro samples of a recent window, body frame, rad/s.
+#[derive(Clone, Debug, Default)]
+struct GyroWindow {
+    samples: std::collections::VecDeque<(i64, Vector3<f64>)>,
+}
+
+impl GyroWindow {
+    /// Adds the sample taken at `t_ns` and drops those older than `window_ns` before it, and
+    /// the oldest beyond `MAX_GYRO_SAMPLES`: the latest is always kept.
+    fn push(&mut self, t_ns: i64, w: Vector3<f64>, window_ns: i64) {
+        let oldest = t_ns.saturating_sub(window_ns);
+        while self.samples.len() >= MAX_GYRO_SAMPLES
+            || self.samples.front().is_some_and(|&(t, _)| t < oldest)
+        {
+            self.samples.pop_front();
+        }
+        self.samples.push_back((t_ns, w));
+    }
+
+    /// The mean of the samples held (zero when none is).
+    fn mean(&self) -> Vector3<f64> {
+        if self.samples.is_empty() {
+            return Vector3::zeros();
+        }
+        self.samples.iter().map(|(_, w)| w).sum::<Vector3<f64>>() / self.samples.len() as f64
+    }
 }
 
 /// The camera rig: rectification and the rectified left camera's place on the body.
@@ -236,8 +278,12 @@ pub struct Pipeline {
     /// The last cloud that entered the history, world frame: the ICP target while the map is
     /// smaller than `icp.min_map_points` (the sequential alignment of Section 2.6).
     previous: Vec<[f32; 3]>,
-    /// The latest angular velocity, body frame, rad/s.
-    gyro: Vector3<f64>,
+    /// The previous processed frame's points with their patches, world frame, for tracking.
+    tracked: Vec<track::Keypoint>,
+    /// The gyro samples of the last `camera.gyro_window_s` (at most `MAX_GYRO_SAMPLES`, the
+    /// latest always), body frame, rad/s: their mean is the angular velocity that the stereo
+    /// offset is compensated with.
+    gyro: GyroWindow,
     /// Faults since the last report (refused samples and pairs), and how many more there were.
     faults: Vec<String>,
     faults_dropped: usize,
@@ -267,6 +313,10 @@ const MAX_GYRO: f64 = 100.0;
 /// Measured on the simulated street2 flight: its ATE fell from 0.070 m (always both) to
 /// 0.027 m; the other scenarios kept their scores or improved (street1 0.016 -> 0.014 m).
 const PREVIOUS_UNTIL: usize = 1000;
+/// Keypoints reserved for the tracking at most (6 MB): `corners.max_corners` is the bound.
+const MAX_TRACK_RESERVE: usize = 1 << 16;
+/// At most this many gyro samples in the window (64 ms of a 1 kHz IMU).
+const MAX_GYRO_SAMPLES: usize = 64;
 /// Object pixels from which a floor model's rejection of them is reported.
 const MIN_OBJECT_PIXELS: usize = 50;
 /// Object pixels from which a floor model that rejects too few of them is refused. Measured
@@ -350,7 +400,9 @@ impl Pipeline {
             floor_validation: Vec::new(),
             candidates: Vec::new(),
             previous: Vec::new(),
-            gyro: Vector3::zeros(),
+            // Room for every corner a frame keeps (0 keeps all: it grows as it needs).
+            tracked: Vec::with_capacity(config.corners.max_corners.min(MAX_TRACK_RESERVE)),
+            gyro: GyroWindow::default(),
             faults: Vec::new(),
             faults_dropped: 0,
             rig: Rig {
@@ -471,7 +523,8 @@ impl Pipeline {
             self.t_last_ns = s.t_ns;
         }
         let dt = (s.t_ns - self.t_last_ns) as f64 * 1e-9;
-        self.gyro = Vector3::from(s.gyro);
+        let window_ns = (self.config.camera.gyro_window_s * 1e9) as i64;
+        self.gyro.push(s.t_ns, Vector3::from(s.gyro), window_ns);
         match attitude {
             Some(q) => self.orientation = q,
             None if first => {
@@ -565,6 +618,7 @@ impl Pipeline {
             corners: 0,
             matches: 0,
             cloud: 0,
+            tracking: None,
             icp: IcpOutcome::NotRun {
                 reason: "blurry".into(),
             },
@@ -721,25 +775,26 @@ impl Pipeline {
             self.config.matching.min_depth,
             self.config.matching.max_depth,
         );
-        let points: Vec<[f32; 3]> = matches
+        // Each point with its patch for the tracking (none near the image's border).
+        let (points, patches): (Vec<[f32; 3]>, Vec<Option<[u8; track::PATCH_LEN]>>) = matches
             .iter()
             .filter_map(|m| {
-                self.rig.rectified.triangulate_moving(
+                let p = self.rig.rectified.triangulate_moving(
                     f64::from(m.x),
                     f64::from(m.y),
                     m.disparity,
                     &motion,
-                )
+                )?;
+                (p[2] >= near && p[2] <= far)
+                    .then(|| (p.map(|v| v as f32), track::patch_at(&l, m.x, m.y)))
             })
-            .filter(|p| p[2] >= near && p[2] <= far)
-            .map(|p| p.map(|v| v as f32))
-            .collect();
+            .unzip();
         report.matches = points.len();
         timings.matching = ms(tt);
 
         // Clean, in the rectified left camera frame (voxelised in the world frame, by the map).
         let tt = Instant::now();
-        let raw = PointCloud::new(points);
+        let raw = PointCloud::new(points.clone());
         // While the floor is being learned, the uncleaned points are kept for it: on a
         // textured floor the outlier filter, tuned to the floor's dense points, strips most of
         // the few on the objects.
@@ -764,9 +819,33 @@ impl Pipeline {
         report.cloud = cloud.len();
         timings.filter = ms(tt);
 
-        // Align to the map from the EKF's guess.
+        // The EKF's guess, moved onto the previous frame's points by their patches.
         let tt = Instant::now();
-        let guess = self.world_from_body() * self.rig.body_from_cam;
+        let mut guess = self.world_from_body() * self.rig.body_from_cam;
+        let keyed: Vec<([f32; 3], [u8; track::PATCH_LEN])> = points
+            .iter()
+            .zip(&patches)
+            .filter_map(|(p, patch)| Some((*p, (*patch)?)))
+            .collect();
+        if self.config.tracking.enabled {
+            let current: Vec<([f32; 3], [u8; track::PATCH_LEN])> = keyed
+                .iter()
+                .map(|(p, patch)| (transform(&guess, p), *patch))
+                .collect();
+            if let Some(t) = track::track(&self.tracked, &current, &self.config.track_params()) {
+                for (k, s) in t.shift.iter().enumerate() {
+                    guess[(k, 3)] += s;
+                }
+                report.tracking = Some(TrackingReport {
+                    pairs: t.pairs,
+                    shift: t.shift,
+                });
+            }
+        }
+        timings.tracking = ms(tt);
+
+        // Align to the map from the guess.
+        let tt = Instant::now();
         let mut world_from_cam = guess;
         let map_pts = self.map.points();
         // The previous cloud and the map while the map is small: the first keeps consecutive
@@ -868,6 +947,13 @@ impl Pipeline {
             .collect();
         self.map.integrate(&mut self.engine, &world)?;
         self.previous = world.clone();
+        // Into the buffer reserved for the corners a frame keeps: the same memory each frame.
+        self.tracked.clear();
+        self.tracked
+            .extend(keyed.iter().map(|(p, patch)| track::Keypoint {
+                world: transform(&world_from_cam, p),
+                patch: *patch,
+            }));
         report.map_points = self.map.len();
         timings.map = ms(tt);
 
@@ -907,6 +993,11 @@ impl Pipeline {
 
     /// How the right camera moves in `dt` seconds at the current velocity and angular velocity
     /// (the unsynchronised pair of Section 2.5), in the rectified left camera frame.
+    /// The mean of the recent gyro samples, body frame, rad/s (zero before the first).
+    fn angular_velocity(&self) -> Vector3<f64> {
+        self.gyro.mean()
+    }
+
     fn right_motion(&self, dt: f64) -> RightMotion {
         let r_wb = *self.orientation.to_rotation_matrix().matrix();
         let body_from_cam = &self.rig.body_from_cam;
@@ -920,8 +1011,9 @@ impl Pipeline {
                 0.0,
             ))
             .coords;
-        let v = self.ekf.velocity() + r_wb * self.gyro.cross(&right_body);
-        let omega_cam = r_bc.transpose() * self.gyro;
+        let gyro = self.angular_velocity();
+        let v = self.ekf.velocity() + r_wb * gyro.cross(&right_body);
+        let omega_cam = r_bc.transpose() * gyro;
         RightMotion {
             rotation: *Rotation3::from_scaled_axis(omega_cam * dt).matrix(),
             translation: r_cw * v * dt,
@@ -1261,13 +1353,14 @@ impl Pipeline {
             ([0.0, 0.0, 1.0], -f64::from(low))
         });
         let shape = c.shape;
-        let mut out =
-            self.tracker
-                .update(&point_lists, t, c.track_radius, |pts| match shape {
-                    Shape::Prism => candidates::prism_data(pts, &support)
-                        .or_else(|| candidates::grasp_data(pts)),
-                    Shape::Points => candidates::grasp_data(pts),
-                });
+        let footprint_from = c.footprint_from;
+        let mut out = self
+            .tracker
+            .update(&point_lists, t, c.track_radius, |pts| match shape {
+                Shape::Prism => candidates::prism_data(pts, &support, footprint_from)
+                    .or_else(|| candidates::grasp_data(pts)),
+                Shape::Points => candidates::grasp_data(pts),
+            });
         // Hulls in the raw left image.
         let raw_from_world = (world_from_cam
             * rigid(&self.rig.raw_from_rect.transpose(), &Vector3::zeros()))
@@ -1308,6 +1401,37 @@ mod tests {
     use super::*;
 
     fn assert_send<T: Send>() {}
+
+    #[test]
+    fn the_gyro_window_averages_a_vibration_away() {
+        // 200 Hz samples: 0.1 rad/s about z plus a 50 Hz vibration of 1.5 rad/s about x.
+        let mut g = GyroWindow::default();
+        assert_eq!(g.mean(), Vector3::zeros());
+        for k in 0..400i64 {
+            let phase = std::f64::consts::TAU * 50.0 * k as f64 / 200.0;
+            g.push(
+                k * 5_000_000,
+                Vector3::new(1.5 * phase.cos(), 0.0, 0.1),
+                50_000_000,
+            );
+        }
+        // 11 samples (50 ms, both ends kept): the vibration leaves 1.5/11.
+        assert_eq!(g.samples.len(), 11);
+        let m = g.mean();
+        assert!(
+            (m.z - 0.1).abs() < 1e-12 && m.x.abs() <= 1.5 / 11.0 + 1e-12,
+            "{m}"
+        );
+        // A window of 0 keeps the latest sample (and any taken at the same time).
+        g.push(400 * 5_000_000, Vector3::new(2.0, 0.0, 0.0), 0);
+        assert_eq!(g.samples.len(), 1);
+        assert_eq!(g.mean(), Vector3::new(2.0, 0.0, 0.0));
+        // A 1 kHz IMU over a long window keeps at most MAX_GYRO_SAMPLES.
+        for k in 0..1000i64 {
+            g.push(3_000_000_000 + k * 1_000_000, Vector3::x(), 1_000_000_000);
+        }
+        assert_eq!(g.samples.len(), MAX_GYRO_SAMPLES);
+    }
 
     #[test]
     fn the_pipeline_can_run_on_its_own_thread() {

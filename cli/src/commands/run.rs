@@ -147,12 +147,12 @@ fn report_line(r: &FrameReport) -> Result<String> {
 }
 
 const TIMINGS_HEADER: &str =
-    "frame,blur,rectify,floor_mask,corners,matching,filter,icp,map,floor,candidates,total";
+    "frame,blur,rectify,floor_mask,corners,matching,filter,tracking,icp,map,floor,candidates,total";
 
 fn timings_line(r: &FrameReport) -> String {
     let t = &r.timings;
     format!(
-        "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+        "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
         r.frame,
         t.blur,
         t.rectify,
@@ -160,6 +160,7 @@ fn timings_line(r: &FrameReport) -> String {
         t.corners,
         t.matching,
         t.filter,
+        t.tracking,
         t.icp,
         t.map,
         t.floor,
