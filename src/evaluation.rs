@@ -1,5 +1,6 @@
 //! Evaluation against ground truth, as `aerograsp eval` reports it: the trajectory aligned to
-//! the ground truth by Umeyama's method (SE(3), no scale), its absolute trajectory error, and
+//! the ground truth by Umeyama's method (SE(3), no scale) or by a yaw and a translation (two
+//! gravity-aligned frames), its absolute trajectory error, and
 //! the candidate objects matched to the true ones (precision, recall, F-score, centroid and
 //! dominant-axis errors: the paper's Table 3).
 
@@ -39,6 +40,46 @@ pub fn umeyama(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Matrix4<f64>> {
     Some(m)
 }
 
+/// The rotation about z and the translation that minimise `Σ |T a_i − b_i|²`: the alignment
+/// of two frames that share their vertical (both gravity-aligned), where a tilt can only be a
+/// fit to noise. `None` for fewer than two pairs or no horizontal spread (the yaw is open).
+pub fn yaw_alignment(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Matrix4<f64>> {
+    let n = a.len();
+    if n < 2 || b.len() != n {
+        return None;
+    }
+    let ma = a.iter().sum::<Vector3<f64>>() / n as f64;
+    let mb = b.iter().sum::<Vector3<f64>>() / n as f64;
+    // The yaw that turns the centred horizontal components of `a` onto those of `b`.
+    let (mut sin, mut cos, mut spread) = (0.0, 0.0, 0.0);
+    for (p, q) in a.iter().zip(b) {
+        let (p, q) = (p - ma, q - mb);
+        sin += p.x * q.y - p.y * q.x;
+        cos += p.x * q.x + p.y * q.y;
+        spread += p.x * p.x + p.y * p.y;
+    }
+    if spread.is_nan() || spread <= 1e-18 || (sin == 0.0 && cos == 0.0) {
+        return None;
+    }
+    let yaw = sin.atan2(cos);
+    let r = *nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), yaw).matrix();
+    let t = mb - r * ma;
+    let mut m = Matrix4::identity();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
+    Some(m)
+}
+
+/// How [`align_trajectory`] aligns.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AlignKind {
+    /// Rotation and translation ([`umeyama`]).
+    #[default]
+    Se3,
+    /// Yaw and translation ([`yaw_alignment`]).
+    Yaw,
+}
+
 /// A position at a time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stamped {
@@ -74,9 +115,14 @@ pub struct Alignment {
     pub errors: Vec<(f64, f64)>,
 }
 
-/// Aligns `estimate` to `truth` (both sorted by time) by [`umeyama`] on the positions at the
-/// estimate's times; `None` when fewer than three poses overlap the truth or they are collinear.
-pub fn align_trajectory(estimate: &[Stamped], truth: &[Stamped]) -> Option<Alignment> {
+/// Aligns `estimate` to `truth` (both sorted by time) on the positions at the estimate's times,
+/// by [`umeyama`] or [`yaw_alignment`]; `None` when too few poses overlap the truth or they
+/// leave the rotation open.
+pub fn align_trajectory(
+    estimate: &[Stamped],
+    truth: &[Stamped],
+    kind: AlignKind,
+) -> Option<Alignment> {
     let (mut a, mut b, mut times) = (Vec::new(), Vec::new(), Vec::new());
     for e in estimate {
         if let Some(g) = interpolate(truth, e.t) {
@@ -85,7 +131,10 @@ pub fn align_trajectory(estimate: &[Stamped], truth: &[Stamped]) -> Option<Align
             times.push(e.t);
         }
     }
-    let transform = umeyama(&a, &b)?;
+    let transform = match kind {
+        AlignKind::Se3 => umeyama(&a, &b)?,
+        AlignKind::Yaw => yaw_alignment(&a, &b)?,
+    };
     let errors: Vec<(f64, f64)> = a
         .iter()
         .zip(&b)
@@ -316,7 +365,7 @@ mod tests {
                 }
             })
             .collect();
-        let a = align_trajectory(&est, &truth).unwrap();
+        let a = align_trajectory(&est, &truth, AlignKind::Se3).unwrap();
         assert!(a.ate_rmse < 1e-9, "{}", a.ate_rmse);
         assert_eq!(a.poses, 100);
         // A 1 cm offset along one axis on every other pose: RMSE of 1 cm / √2 about its mean.
@@ -332,8 +381,44 @@ mod tests {
                 ],
             })
             .collect();
-        let a = align_trajectory(&noisy, &truth).unwrap();
+        let a = align_trajectory(&noisy, &truth, AlignKind::Se3).unwrap();
         assert!((a.ate_rmse - 0.005).abs() < 2e-4, "{}", a.ate_rmse);
+    }
+
+    #[test]
+    fn the_yaw_alignment_finds_a_yaw_and_fits_no_tilt_to_noise() {
+        let a: Vec<Vector3<f64>> = (0..50)
+            .map(|i| {
+                let f = i as f64 * 0.1;
+                Vector3::new(0.4 * f.sin(), 0.3 * (0.7 * f).cos(), 1.0 + 0.05 * f.sin())
+            })
+            .collect();
+        let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.4);
+        let t = Vector3::new(1.0, -2.0, 0.5);
+        let b: Vec<Vector3<f64>> = a.iter().map(|p| yaw * p + t).collect();
+        let m = yaw_alignment(&a, &b).unwrap();
+        assert!((m.fixed_view::<3, 3>(0, 0) - yaw.matrix()).amax() < 1e-12);
+        assert!((m.fixed_view::<3, 1>(0, 3) - t).amax() < 1e-12);
+        // Vertical noise correlated with x (1 cm over the 0.8 m path): SE(3) tilts to fit
+        // it, which moves a point 1.5 m away by centimetres; the yaw alignment does not.
+        let noisy: Vec<Vector3<f64>> = b
+            .iter()
+            .zip(&a)
+            .map(|(q, p)| q + Vector3::new(0.0, 0.0, 0.0125 * p.x / 0.4))
+            .collect();
+        let far = Vector3::new(1.5, 0.0, 0.0);
+        let se3 = umeyama(&a, &noisy).unwrap();
+        let flat = yaw_alignment(&a, &noisy).unwrap();
+        let truth = yaw * far + t;
+        let err = |m: &Matrix4<f64>| (m.transform_point(&far.into()).coords - truth).norm();
+        // (The yaw alignment keeps the noise's mean height, 2 mm.)
+        assert!(err(&se3) > 0.03, "{}", err(&se3));
+        assert!(err(&flat) < 0.003, "{}", err(&flat));
+        assert_eq!(flat[(2, 2)], 1.0);
+        // Too few poses, or no horizontal spread: none.
+        assert_eq!(yaw_alignment(&a[..1], &b[..1]), None);
+        let column: Vec<Vector3<f64>> = (0..5).map(|i| Vector3::z() * i as f64).collect();
+        assert_eq!(yaw_alignment(&column, &column), None);
     }
 
     #[test]

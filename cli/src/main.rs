@@ -56,7 +56,7 @@ enum Command {
     /// the frame's `faults`; AEROGRASP_GPU_LOSS_AT_FRAME=N simulates losing the GPU at pair N.
     Run(run::RunArgs),
     /// Compares a run's outputs with the recording's ground truth: aligns the trajectory
-    /// (Umeyama, SE(3)), matches the candidates to the true objects the left camera saw, and
+    /// (Umeyama, SE(3); --align yaw: yaw and translation), matches the candidates to the true objects the left camera saw, and
     /// prints ATE RMSE, precision / recall / F-score and centroid and axis errors (the paper's
     /// Table 3); writes OUT/eval.json and OUT/errors.png.
     Eval(eval::EvalArgs),

@@ -34,15 +34,28 @@ fn has_gpu() -> bool {
 
 /// The recording of `scenario` over `seconds` (default seed), simulated once.
 fn recording(scenario: &str, seconds: &str) -> PathBuf {
+    seeded_recording(scenario, "0", seconds)
+}
+
+/// The recording of `scenario` with `seed` over `seconds`, simulated once.
+fn seeded_recording(scenario: &str, seed: &str, seconds: &str) -> PathBuf {
     static CACHE: OnceLock<Mutex<HashMap<String, PathBuf>>> = OnceLock::new();
-    let key = format!("{scenario}-{seconds}");
+    let key = format!("{scenario}-{seconds}-seed{seed}");
     let mut cache = CACHE.get_or_init(Default::default).lock().unwrap();
     cache
         .entry(key.clone())
         .or_insert_with(|| {
             let dir = root().join(format!("rec-{key}"));
             let _ = std::fs::remove_dir_all(&dir);
-            let args = ["simulate", "--scenario", scenario, "--seconds", seconds];
+            let args = [
+                "simulate",
+                "--scenario",
+                scenario,
+                "--seed",
+                seed,
+                "--seconds",
+                seconds,
+            ];
             ok(&bin().args(args).arg("--out").arg(&dir).output().unwrap());
             dir
         })
@@ -258,6 +271,27 @@ fn laboratory_end_to_end_within_the_targets() {
         "{e}"
     );
     assert!(e["axis_error"]["mean"].as_f64().unwrap() < 0.383, "{e}");
+    assert_eq!(e["align"], "se3");
+    // The yaw alignment (both worlds are gravity-aligned) fits no tilt: its rotation turns
+    // about the vertical only, and the run stays within the targets.
+    let r = bin()
+        .arg("eval")
+        .arg(&rec)
+        .arg(&out)
+        .args(["--align", "yaw"])
+        .output()
+        .unwrap();
+    assert!(ok(&r).contains("(yaw alignment)"));
+    let y: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(y["align"], "yaw");
+    let m = &y["alignment"];
+    assert_eq!(m[2][2], 1.0);
+    assert!(m[0][2].as_f64().unwrap() == 0.0 && m[2][0].as_f64().unwrap() == 0.0);
+    assert!(
+        y["centroid_error"]["mean"].as_f64().unwrap() < 0.0256,
+        "{y}"
+    );
     assert_eq!(final_case(&out), "uniform");
     // errors.png is a picture.
     let img = image::open(out.join("errors.png")).unwrap();
@@ -311,18 +345,7 @@ fn the_three_floor_cases_are_told_apart() {
 /// and the floor is uniform).
 #[test]
 fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
-    let rec = root().join("rec-laboratory-seed2");
-    let _ = std::fs::remove_dir_all(&rec);
-    let args = [
-        "simulate",
-        "--scenario",
-        "laboratory",
-        "--seed",
-        "2",
-        "--seconds",
-        "5",
-    ];
-    ok(&bin().args(args).arg("--out").arg(&rec).output().unwrap());
+    let rec = seeded_recording("laboratory", "2", "5");
     let out = replay(&rec, "case-lab-seed2", "cpu", &[]);
     let last = reports(&out).pop().unwrap();
     assert_eq!(last["floor"]["case"], "unlearnable");
@@ -338,18 +361,7 @@ fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
 /// seed 1 slides along the floor (4 s: ATE 0.042 m against 0.0085 m with it).
 #[test]
 fn tracking_keeps_the_position_from_sliding_over_gravel() {
-    let rec = root().join("rec-street1-seed1");
-    let _ = std::fs::remove_dir_all(&rec);
-    let args = [
-        "simulate",
-        "--scenario",
-        "street1",
-        "--seed",
-        "1",
-        "--seconds",
-        "4",
-    ];
-    ok(&bin().args(args).arg("--out").arg(&rec).output().unwrap());
+    let rec = seeded_recording("street1", "1", "4");
     let with = replay(&rec, "street1-seed1-tracked", "cpu", &[]);
     let tracked = reports(&with)
         .iter()

@@ -14,6 +14,7 @@ use crate::commands::eval::evaluate;
 use crate::commands::run::replay;
 use crate::common::{emit, BackendArg};
 use crate::demo_data as d;
+use aerograsp::evaluation::AlignKind;
 
 fn parse_scenario(s: &str) -> std::result::Result<Scenario, String> {
     s.parse().map_err(|e: Error| e.to_string())
@@ -92,7 +93,7 @@ fn whole_loop(a: &DemoArgs, engine: aerograsp::Engine, root: &Path) -> Result<()
     );
     let config = aerograsp::pipeline::Config::default();
     let summary = replay(&recording, &out, config.clone(), engine, None, false)?;
-    let report = evaluate(&recording, &out, 0.05, &config)?;
+    let report = evaluate(&recording, &out, 0.05, AlignKind::Se3, &config)?;
     let mut lines = vec![
         format!("scenario {} ({} s, seed {})", a.scenario, a.seconds, a.seed),
         summary.line(),

@@ -3,7 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use aerograsp::evaluation::{
-    align_trajectory, match_objects, transform_object, ObjectPoint, ObjectScores, Stamped,
+    align_trajectory, match_objects, transform_object, AlignKind, ObjectPoint, ObjectScores,
+    Stamped,
 };
 use aerograsp::formats::euroc::{read_recording, GroundTruth, ObjectTruth};
 use aerograsp::formats::results::{read_objects, read_tum};
@@ -32,6 +33,20 @@ pub struct EvalArgs {
     /// camera saw). Default: the defaults.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// How the trajectory is aligned to the ground truth: `se3` (Umeyama, rotation and
+    /// translation) or `yaw` (a rotation about the vertical and a translation: the run's world
+    /// is gravity-aligned like the ground truth's, so a tilt that SE(3) fits to a short
+    /// trajectory's noise moves the objects, a metre or two away, by centimetres).
+    #[arg(long, value_parser = parse_align, default_value = "se3")]
+    align: AlignKind,
+}
+
+fn parse_align(s: &str) -> std::result::Result<AlignKind, String> {
+    match s {
+        "se3" => Ok(AlignKind::Se3),
+        "yaw" => Ok(AlignKind::Yaw),
+        _ => Err(format!("{s:?} is neither se3 nor yaw")),
+    }
 }
 
 /// Mean and standard deviation.
@@ -61,8 +76,10 @@ pub struct MatchRecord {
 /// What `eval` measures (and writes to `eval.json`).
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
-    /// RMSE of the positions after the SE(3) alignment, metres.
+    /// RMSE of the positions after the alignment, metres.
     pub ate_rmse: f64,
+    /// The alignment: `"se3"` or `"yaw"`.
+    pub align: &'static str,
     /// Poses compared.
     pub poses: usize,
     /// Candidates in objects.json.
@@ -87,7 +104,7 @@ pub struct EvalReport {
     pub matches: Vec<MatchRecord>,
     /// The matching radius, metres.
     pub radius: f64,
-    /// The SE(3) alignment, ground-truth world ← run's world, row-major.
+    /// The alignment, ground-truth world ← run's world, row-major.
     pub alignment: [[f64; 4]; 4],
 }
 
@@ -100,8 +117,8 @@ impl EvalReport {
         };
         vec![
             format!(
-                "trajectory ATE RMSE    {:.4} m over {} poses",
-                self.ate_rmse, self.poses
+                "trajectory ATE RMSE    {:.4} m over {} poses ({} alignment)",
+                self.ate_rmse, self.poses, self.align
             ),
             format!(
                 "candidates             {} ({} matched within {} m)",
@@ -220,7 +237,13 @@ fn equal_axes(o: &ObjectTruth) -> [Option<[f64; 3]>; 2] {
 }
 
 /// Evaluates the run in `out` against `dataset` and writes `eval.json` and `errors.png`.
-pub fn evaluate(dataset: &Path, out: &Path, radius: f64, config: &Config) -> Result<EvalReport> {
+pub fn evaluate(
+    dataset: &Path,
+    out: &Path,
+    radius: f64,
+    align: AlignKind,
+    config: &Config,
+) -> Result<EvalReport> {
     if !(radius.is_finite() && radius > 0.0) {
         return Err(Error::param("radius", format!("{radius} is not > 0")));
     }
@@ -254,7 +277,7 @@ pub fn evaluate(dataset: &Path, out: &Path, radius: f64, config: &Config) -> Res
             position: p.position,
         })
         .collect();
-    let alignment = align_trajectory(&estimate, &truth).ok_or_else(|| {
+    let alignment = align_trajectory(&estimate, &truth, align).ok_or_else(|| {
         Error::param(
             "trajectory",
             format!(
@@ -334,6 +357,10 @@ pub fn evaluate(dataset: &Path, out: &Path, radius: f64, config: &Config) -> Res
     };
     let report = EvalReport {
         ate_rmse: alignment.ate_rmse,
+        align: match align {
+            AlignKind::Se3 => "se3",
+            AlignKind::Yaw => "yaw",
+        },
         poses: alignment.poses,
         candidates: scores.candidates,
         visible_objects: truths.len(),
@@ -382,7 +409,7 @@ pub fn evaluate(dataset: &Path, out: &Path, radius: f64, config: &Config) -> Res
 /// Evaluates and prints the table.
 pub fn run(a: EvalArgs) -> Result<()> {
     let config = load_config(a.config.as_deref())?;
-    let r = evaluate(&a.dataset, &a.out, a.radius, &config)?;
+    let r = evaluate(&a.dataset, &a.out, a.radius, a.align, &config)?;
     emit(r.table().into_iter())
 }
 
