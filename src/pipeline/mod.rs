@@ -794,7 +794,17 @@ impl Pipeline {
 
         // Clean, in the rectified left camera frame (voxelised in the world frame, by the map).
         let tt = Instant::now();
-        let raw = PointCloud::new(points.clone());
+        // The points with a patch, for the tracking.
+        let keyed: Vec<([f32; 3], [u8; track::PATCH_LEN])> = if self.config.tracking.enabled {
+            points
+                .iter()
+                .zip(&patches)
+                .filter_map(|(p, patch)| Some((*p, (*patch)?)))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let raw = PointCloud::new(points);
         // While the floor is being learned, the uncleaned points are kept for it: on a
         // textured floor the outlier filter, tuned to the floor's dense points, strips most of
         // the few on the objects.
@@ -822,11 +832,6 @@ impl Pipeline {
         // The EKF's guess, moved onto the previous frame's points by their patches.
         let tt = Instant::now();
         let mut guess = self.world_from_body() * self.rig.body_from_cam;
-        let keyed: Vec<([f32; 3], [u8; track::PATCH_LEN])> = points
-            .iter()
-            .zip(&patches)
-            .filter_map(|(p, patch)| Some((*p, (*patch)?)))
-            .collect();
         if self.config.tracking.enabled {
             let current: Vec<([f32; 3], [u8; track::PATCH_LEN])> = keyed
                 .iter()
@@ -991,13 +996,13 @@ impl Pipeline {
         self.engine.simulate_device_loss()
     }
 
-    /// How the right camera moves in `dt` seconds at the current velocity and angular velocity
-    /// (the unsynchronised pair of Section 2.5), in the rectified left camera frame.
     /// The mean of the recent gyro samples, body frame, rad/s (zero before the first).
     fn angular_velocity(&self) -> Vector3<f64> {
         self.gyro.mean()
     }
 
+    /// How the right camera moves in `dt` seconds at the current velocity and angular velocity
+    /// (the unsynchronised pair of Section 2.5), in the rectified left camera frame.
     fn right_motion(&self, dt: f64) -> RightMotion {
         let r_wb = *self.orientation.to_rotation_matrix().matrix();
         let body_from_cam = &self.rig.body_from_cam;
