@@ -10,12 +10,7 @@ use nalgebra::{Matrix3, Matrix4, Vector3};
 /// `Σ |T a_i − b_i|²` (Umeyama 1991, with the reflection guard); `None` for fewer than three
 /// pairs, or when the points are collinear or coincide (the rotation is then open).
 pub fn umeyama(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Matrix4<f64>> {
-    let n = a.len();
-    if n < 3 || b.len() != n {
-        return None;
-    }
-    let ma = a.iter().sum::<Vector3<f64>>() / n as f64;
-    let mb = b.iter().sum::<Vector3<f64>>() / n as f64;
+    let (n, ma, mb) = means(a, b, 3)?;
     let mut cov = Matrix3::zeros();
     for (p, q) in a.iter().zip(b) {
         cov += (q - mb) * (p - ma).transpose();
@@ -32,24 +27,39 @@ pub fn umeyama(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Matrix4<f64>> {
     if (u * v_t).determinant() < 0.0 {
         d[(2, 2)] = -1.0;
     }
-    let r = u * d * v_t;
+    Some(rotation_then_means(u * d * v_t, &ma, &mb))
+}
+
+/// The number of pairs and the means of `a` and `b`; `None` for fewer than `min` pairs or
+/// lengths that differ.
+fn means(
+    a: &[Vector3<f64>],
+    b: &[Vector3<f64>],
+    min: usize,
+) -> Option<(usize, Vector3<f64>, Vector3<f64>)> {
+    let n = a.len();
+    if n < min || b.len() != n {
+        return None;
+    }
+    let ma = a.iter().sum::<Vector3<f64>>() / n as f64;
+    let mb = b.iter().sum::<Vector3<f64>>() / n as f64;
+    Some((n, ma, mb))
+}
+
+/// The transform that turns by `r` and takes the mean `ma` onto `mb`.
+fn rotation_then_means(r: Matrix3<f64>, ma: &Vector3<f64>, mb: &Vector3<f64>) -> Matrix4<f64> {
     let t = mb - r * ma;
     let mut m = Matrix4::identity();
     m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
     m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
-    Some(m)
+    m
 }
 
 /// The rotation about z and the translation that minimise `Σ |T a_i − b_i|²`: the alignment
 /// of two frames that share their vertical (both gravity-aligned), where a tilt can only be a
 /// fit to noise. `None` for fewer than two pairs or no horizontal spread (the yaw is open).
 pub fn yaw_alignment(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Matrix4<f64>> {
-    let n = a.len();
-    if n < 2 || b.len() != n {
-        return None;
-    }
-    let ma = a.iter().sum::<Vector3<f64>>() / n as f64;
-    let mb = b.iter().sum::<Vector3<f64>>() / n as f64;
+    let (_, ma, mb) = means(a, b, 2)?;
     // The yaw that turns the centred horizontal components of `a` onto those of `b`.
     let (mut sin, mut cos, mut spread) = (0.0, 0.0, 0.0);
     for (p, q) in a.iter().zip(b) {
@@ -63,11 +73,7 @@ pub fn yaw_alignment(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Matrix4<f
     }
     let yaw = sin.atan2(cos);
     let r = *nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), yaw).matrix();
-    let t = mb - r * ma;
-    let mut m = Matrix4::identity();
-    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
-    Some(m)
+    Some(rotation_then_means(r, &ma, &mb))
 }
 
 /// How [`align_trajectory`] aligns.
