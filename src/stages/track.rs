@@ -128,12 +128,16 @@ pub fn patch_at(image: &GrayImage, x: u32, y: u32) -> Option<[u8; PATCH_LEN]> {
     Some(out)
 }
 
-/// Zero-mean SSD of two patches, times `PATCH_LEN²` to stay an integer:
-/// `Σ (N a_i − Σa − N b_i + Σb)²`. Divided by `N² · N · 255²` it is the normalised cost.
-fn cost(a: &[u8; PATCH_LEN], b: &[u8; PATCH_LEN]) -> u64 {
+/// The sum of a patch's pixels.
+fn patch_sum(a: &[u8; PATCH_LEN]) -> i64 {
+    a.iter().map(|&v| i64::from(v)).sum()
+}
+
+/// Zero-mean SSD of two patches with their sums `sa`, `sb` ([`patch_sum`]), times
+/// `PATCH_LEN²` to stay an integer: `Σ (N a_i − Σa − N b_i + Σb)²`. Divided by
+/// `N² · N · 255²` it is the normalised cost.
+fn cost(a: &[u8; PATCH_LEN], sa: i64, b: &[u8; PATCH_LEN], sb: i64) -> u64 {
     let n = PATCH_LEN as i64;
-    let sa: i64 = a.iter().map(|&v| i64::from(v)).sum();
-    let sb: i64 = b.iter().map(|&v| i64::from(v)).sum();
     a.iter()
         .zip(b)
         .map(|(&x, &y)| {
@@ -156,18 +160,21 @@ pub fn track(
     }
     let world: Vec<[f32; 3]> = previous.iter().map(|k| k.world).collect();
     let tree = KdTree::new(&world);
+    // Each patch's sum once, not once per candidate.
+    let sums: Vec<i64> = previous.iter().map(|k| patch_sum(&k.patch)).collect();
     let n = PATCH_LEN as f64;
     let scale = n * n * n * 255.0 * 255.0;
     let max_cost = params.max_cost * scale;
     // (cost, current, previous) of each point's best candidate.
     let mut pairs: Vec<(u64, usize, usize)> = Vec::new();
-    let mut near = Vec::new();
+    let r2 = params.radius * params.radius;
     for (i, (q, patch)) in current.iter().enumerate() {
-        tree.radius(*q, params.radius, &mut near);
+        let s = patch_sum(patch);
         let mut best: Option<(u64, usize)> = None;
         let mut second = u64::MAX;
-        for &j in &near {
-            let c = cost(patch, &previous[j].patch);
+        // In any order: the best is the lowest (cost, index), the second the next cost.
+        tree.radius_visit(*q, r2, false, |j, _| {
+            let c = cost(patch, s, &previous[j].patch, sums[j]);
             match best {
                 Some((b, bj)) if (c, j) >= (b, bj) => second = second.min(c),
                 Some((b, _)) => {
@@ -176,7 +183,7 @@ pub fn track(
                 }
                 None => best = Some((c, j)),
             }
-        }
+        });
         if let Some((c, j)) = best {
             let distinct = second == u64::MAX || (c as f64) < params.max_ratio * second as f64;
             if (c as f64) <= max_cost && distinct {
@@ -333,8 +340,9 @@ mod tests {
         let a = patch_at(&img, 50, 50).unwrap();
         let brighter = a.map(|v| v.saturating_add(0).min(200) + 20);
         let clipped = a.map(|v| v.min(200));
-        assert_eq!(cost(&clipped, &brighter), 0);
-        assert!(cost(&a, &patch_at(&img, 51, 50).unwrap()) > 0);
+        let c = |a: &[u8; PATCH_LEN], b: &[u8; PATCH_LEN]| cost(a, patch_sum(a), b, patch_sum(b));
+        assert_eq!(c(&clipped, &brighter), 0);
+        assert!(c(&a, &patch_at(&img, 51, 50).unwrap()) > 0);
     }
 
     #[test]
