@@ -464,6 +464,16 @@ impl Pipeline {
         }
     }
 
+    /// Notes a fault that must be listed however many came before it: when the list is full
+    /// it takes the last line (counted as left out instead).
+    fn note_fault_listed(&mut self, line: String) {
+        if self.faults.len() >= MAX_FAULTS {
+            self.faults.pop();
+            self.faults_dropped += 1;
+        }
+        self.faults.push(line);
+    }
+
     /// The faults recorded since the last report, with the count of those left out.
     fn take_faults(&mut self) -> Vec<String> {
         let mut f = std::mem::take(&mut self.faults);
@@ -678,12 +688,7 @@ impl Pipeline {
         ) {
             Ok(()) => {}
             Err(Error::Gpu(why)) if self.engine.is_gpu() => {
-                // Listed whatever came before it: it takes the last line when they are full.
-                if self.faults.len() >= MAX_FAULTS {
-                    self.faults.pop();
-                    self.faults_dropped += 1;
-                }
-                self.faults.push(format!(
+                self.note_fault_listed(format!(
                     "GPU error: {why}; the CPU engine runs from the next frame"
                 ));
                 self.fall_back_to_cpu()?;
@@ -775,7 +780,9 @@ impl Pipeline {
             self.config.matching.min_depth,
             self.config.matching.max_depth,
         );
-        // Each point with its patch for the tracking (none near the image's border).
+        // Each point with its patch for the tracking (none near the image's border, nor when
+        // it is off).
+        let tracking = self.config.tracking.enabled;
         let (points, patches): (Vec<[f32; 3]>, Vec<Option<[u8; track::PATCH_LEN]>>) = matches
             .iter()
             .filter_map(|m| {
@@ -785,8 +792,10 @@ impl Pipeline {
                     m.disparity,
                     &motion,
                 )?;
-                (p[2] >= near && p[2] <= far)
-                    .then(|| (p.map(|v| v as f32), track::patch_at(&l, m.x, m.y)))
+                (p[2] >= near && p[2] <= far).then(|| {
+                    let patch = tracking.then(|| track::patch_at(&l, m.x, m.y)).flatten();
+                    (p.map(|v| v as f32), patch)
+                })
             })
             .unzip();
         report.matches = points.len();
@@ -795,15 +804,11 @@ impl Pipeline {
         // Clean, in the rectified left camera frame (voxelised in the world frame, by the map).
         let tt = Instant::now();
         // The points with a patch, for the tracking.
-        let keyed: Vec<([f32; 3], [u8; track::PATCH_LEN])> = if self.config.tracking.enabled {
-            points
-                .iter()
-                .zip(&patches)
-                .filter_map(|(p, patch)| Some((*p, (*patch)?)))
-                .collect()
-        } else {
-            Vec::new()
-        };
+        let keyed: Vec<([f32; 3], [u8; track::PATCH_LEN])> = points
+            .iter()
+            .zip(&patches)
+            .filter_map(|(p, patch)| Some((*p, (*patch)?)))
+            .collect();
         let raw = PointCloud::new(points);
         // While the floor is being learned, the uncleaned points are kept for it: on a
         // textured floor the outlier filter, tuned to the floor's dense points, strips most of
@@ -832,7 +837,7 @@ impl Pipeline {
         // The EKF's guess, moved onto the previous frame's points by their patches.
         let tt = Instant::now();
         let mut guess = self.world_from_body() * self.rig.body_from_cam;
-        if self.config.tracking.enabled {
+        if tracking {
             let current: Vec<([f32; 3], [u8; track::PATCH_LEN])> = keyed
                 .iter()
                 .map(|(p, patch)| (transform(&guess, p), *patch))
