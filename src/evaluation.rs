@@ -86,6 +86,19 @@ pub enum AlignKind {
     Yaw,
 }
 
+impl AlignKind {
+    /// Every kind.
+    pub const ALL: [AlignKind; 2] = [AlignKind::Se3, AlignKind::Yaw];
+
+    /// Its name as `eval --align` and `eval.json` spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            AlignKind::Se3 => "se3",
+            AlignKind::Yaw => "yaw",
+        }
+    }
+}
+
 /// A position at a time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stamped {

@@ -42,11 +42,10 @@ pub struct EvalArgs {
 }
 
 fn parse_align(s: &str) -> std::result::Result<AlignKind, String> {
-    match s {
-        "se3" => Ok(AlignKind::Se3),
-        "yaw" => Ok(AlignKind::Yaw),
-        _ => Err(format!("{s:?} is neither se3 nor yaw")),
-    }
+    AlignKind::ALL
+        .into_iter()
+        .find(|k| k.name() == s)
+        .ok_or_else(|| format!("{s:?} is neither se3 nor yaw"))
 }
 
 /// Mean and standard deviation.
@@ -357,10 +356,7 @@ pub fn evaluate(
     };
     let report = EvalReport {
         ate_rmse: alignment.ate_rmse,
-        align: match align {
-            AlignKind::Se3 => "se3",
-            AlignKind::Yaw => "yaw",
-        },
+        align: align.name(),
         poses: alignment.poses,
         candidates: scores.candidates,
         visible_objects: truths.len(),
