@@ -196,7 +196,7 @@ fn unreadable_image_names_the_file() {
     assert_error(&out, &["/nonexistent/frame.png"]);
     let bad = tmp("garbage.png");
     std::fs::write(&bad, b"not a png at all").unwrap();
-    let out = run(&["corners", bad.to_str().unwrap(), "--backend", "cpu"]);
+    let out = corners_cpu(&bad);
     assert_error(&out, &["garbage.png"]);
 }
 
@@ -428,26 +428,27 @@ fn help_shows_the_library_defaults() {
 // ---------------------------------------------------------------------------------------------
 // Issue 12: robustness of the image commands
 
+/// `corners IMAGE --backend cpu`.
+fn corners_cpu(image: &std::path::Path) -> std::process::Output {
+    run(&["corners", image.to_str().unwrap(), "--backend", "cpu"])
+}
+
 #[test]
 fn truncated_images_are_errors_naming_the_file() {
     let jpeg = std::fs::read(common::data("corners/sources/rocket.jpg")).unwrap();
     assert!(jpeg.len() > 20_000);
     let full = tmp("rocket_full.jpg");
     std::fs::write(&full, &jpeg).unwrap();
-    assert!(
-        run(&["corners", full.to_str().unwrap(), "--backend", "cpu"])
-            .status
-            .success()
-    );
+    assert!(corners_cpu(&full).status.success());
     let cut = tmp("rocket_cut.jpg");
     std::fs::write(&cut, &jpeg[..20_000]).unwrap();
-    let out = run(&["corners", cut.to_str().unwrap(), "--backend", "cpu"]);
+    let out = corners_cpu(&cut);
     assert_error(&out, &["rocket_cut.jpg", "truncated JPEG", "20000"]);
     assert!(out.stdout.is_empty());
     let png = std::fs::read(common::data("motorcycle/im0.png")).unwrap();
     let cut = tmp("im0_cut.png");
     std::fs::write(&cut, &png[..png.len() / 2]).unwrap();
-    let out = run(&["corners", cut.to_str().unwrap(), "--backend", "cpu"]);
+    let out = corners_cpu(&cut);
     assert_error(&out, &["im0_cut.png", "truncated PNG"]);
 }
 
@@ -465,18 +466,14 @@ fn a_jpeg_whose_header_lies_about_its_size_is_an_error() {
         .unwrap();
     let small = tmp("small.jpg");
     std::fs::write(&small, &jpeg).unwrap();
-    assert!(
-        run(&["corners", small.to_str().unwrap(), "--backend", "cpu"])
-            .status
-            .success()
-    );
+    assert!(corners_cpu(&small).status.success());
     let sof = (0..jpeg.len() - 1)
         .find(|&i| jpeg[i] == 0xFF && (0xC0..=0xC2).contains(&jpeg[i + 1]))
         .unwrap();
     jpeg[sof + 5..sof + 9].copy_from_slice(&[0x0F, 0xA0, 0x0F, 0xA0]);
     let lie = tmp("lie.jpg");
     std::fs::write(&lie, &jpeg).unwrap();
-    let out = run(&["corners", lie.to_str().unwrap(), "--backend", "cpu"]);
+    let out = corners_cpu(&lie);
     assert_error(
         &out,
         &[
@@ -496,7 +493,7 @@ fn a_jpeg_whose_header_lies_about_its_size_is_an_error() {
         .unwrap();
     let grey = tmp("grey4000.jpg");
     std::fs::write(&grey, &plain).unwrap();
-    let out = run(&["corners", grey.to_str().unwrap(), "--backend", "cpu"]);
+    let out = corners_cpu(&grey);
     assert!(
         out.status.success(),
         "{}",
@@ -508,7 +505,7 @@ fn a_jpeg_whose_header_lies_about_its_size_is_an_error() {
 fn an_empty_image_is_blamed_not_the_roi() {
     let empty = tmp("empty.pgm");
     std::fs::write(&empty, b"P5\n0 0\n255\n").unwrap();
-    let out = run(&["corners", empty.to_str().unwrap(), "--backend", "cpu"]);
+    let out = corners_cpu(&empty);
     assert_error(&out, &["empty.pgm", "empty (0x0)"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("roi"), "{err}");
