@@ -280,9 +280,18 @@ pub fn evaluate(
         Error::param(
             "trajectory",
             format!(
-                "{}: fewer than three poses within the ground truth's time span, or all on one \
-                 line: cannot align",
-                traj_path.display()
+                "{}: {}: cannot align",
+                traj_path.display(),
+                match align {
+                    AlignKind::Se3 => {
+                        "fewer than three poses within the ground truth's time span, or all on \
+                         one line"
+                    }
+                    AlignKind::Yaw => {
+                        "fewer than two poses within the ground truth's time span, or all on \
+                         one vertical"
+                    }
+                }
             ),
         )
     })?;
