@@ -55,59 +55,93 @@ impl Default for OutlierParams {
 /// fewer than `mean_k + 1` finite points (PCL errors too: each point needs `mean_k` neighbours
 /// besides itself).
 pub fn remove_outliers(cloud: &PointCloud, p: &OutlierParams) -> Result<(PointCloud, Vec<usize>)> {
-    if p.mean_k == 0 {
-        return Err(Error::param("mean_k", "must be at least 1"));
-    }
     if !p.std_dev_mul.is_finite() {
         return Err(Error::param(
             "std_dev_mul",
             format!("must be finite, got {}", p.std_dev_mul),
         ));
     }
-    let tree = KdTree::new(&cloud.points);
-    let n = tree.len();
-    // `n <= mean_k`, not `n < mean_k + 1`: `mean_k` may be `usize::MAX`.
-    if n <= p.mean_k {
-        return Err(Error::param(
-            "mean_k",
-            format!(
-                "the cloud has {n} finite points; outlier removal with mean_k = {} needs at least {}",
-                p.mean_k,
-                p.mean_k as u128 + 1
-            ),
-        ));
-    }
-
-    // First pass: mean neighbour distance per finite point (None for non-finite points).
-    let mut mean_dist: Vec<Option<f64>> = vec![None; cloud.len()];
-    let mut nn = Vec::with_capacity(p.mean_k + 1);
-    for (i, &pt) in cloud.points.iter().enumerate() {
-        if !pt.iter().all(|c| c.is_finite()) {
-            continue;
-        }
-        tree.knn(pt, p.mean_k + 1, &mut nn);
-        // Skip result 0, the nearest, as PCL does (it is the point itself or a duplicate).
-        let sum: f64 = nn.iter().skip(1).map(|&(_, d2)| d2.sqrt()).sum();
-        mean_dist[i] = Some(sum / p.mean_k as f64);
-    }
-
-    // Mean and sample standard deviation, two-pass for accuracy.
-    let count = n as f64;
-    let mean = mean_dist.iter().flatten().sum::<f64>() / count;
-    let var = mean_dist
-        .iter()
-        .flatten()
-        .map(|d| (d - mean) * (d - mean))
-        .sum::<f64>()
-        / (count - 1.0);
-    let threshold = mean + p.std_dev_mul * var.sqrt();
-
-    let kept: Vec<usize> = mean_dist
-        .iter()
-        .enumerate()
-        .filter_map(|(i, d)| d.filter(|&d| d <= threshold).map(|_| i))
-        .collect();
+    let kept = OutlierStats::new(cloud, p.mean_k)?.kept(p.std_dev_mul);
     Ok((cloud.select(&kept), kept))
+}
+
+/// The statistics of [`remove_outliers`] (each point's mean neighbour distance, their mean and
+/// sample standard deviation), computed once so that several multipliers can be applied to one
+/// cloud: the neighbour search, the costly part, runs once.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OutlierStats {
+    /// Mean distance to the `mean_k` nearest neighbours, per point (`None`: a non-finite point).
+    mean_dist: Vec<Option<f64>>,
+    /// Mean of the mean distances.
+    mean: f64,
+    /// Their sample standard deviation.
+    std_dev: f64,
+}
+
+impl OutlierStats {
+    /// The statistics of `cloud` over `mean_k` neighbours, as [`remove_outliers`] computes them.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when `mean_k` is 0 or the cloud has fewer than `mean_k + 1`
+    /// finite points.
+    pub fn new(cloud: &PointCloud, mean_k: usize) -> Result<Self> {
+        if mean_k == 0 {
+            return Err(Error::param("mean_k", "must be at least 1"));
+        }
+        let tree = KdTree::new(&cloud.points);
+        let n = tree.len();
+        // `n <= mean_k`, not `n < mean_k + 1`: `mean_k` may be `usize::MAX`.
+        if n <= mean_k {
+            return Err(Error::param(
+                "mean_k",
+                format!(
+                    "the cloud has {n} finite points; outlier removal with mean_k = {mean_k} \
+                     needs at least {}",
+                    mean_k as u128 + 1
+                ),
+            ));
+        }
+
+        // First pass: mean neighbour distance per finite point (None for non-finite points).
+        let mut mean_dist: Vec<Option<f64>> = vec![None; cloud.len()];
+        let mut nn = Vec::with_capacity(mean_k + 1);
+        for (i, &pt) in cloud.points.iter().enumerate() {
+            if !pt.iter().all(|c| c.is_finite()) {
+                continue;
+            }
+            tree.knn(pt, mean_k + 1, &mut nn);
+            // Skip result 0, the nearest, as PCL does (it is the point itself or a duplicate).
+            let sum: f64 = nn.iter().skip(1).map(|&(_, d2)| d2.sqrt()).sum();
+            mean_dist[i] = Some(sum / mean_k as f64);
+        }
+
+        // Mean and sample standard deviation, two-pass for accuracy.
+        let count = n as f64;
+        let mean = mean_dist.iter().flatten().sum::<f64>() / count;
+        let var = mean_dist
+            .iter()
+            .flatten()
+            .map(|d| (d - mean) * (d - mean))
+            .sum::<f64>()
+            / (count - 1.0);
+        Ok(Self {
+            mean_dist,
+            mean,
+            std_dev: var.sqrt(),
+        })
+    }
+
+    /// The indices (ascending) of the points kept with multiplier `std_dev_mul`: those whose
+    /// mean distance is `<= mean + std_dev_mul * std_dev`. A larger multiplier keeps a superset.
+    /// `std_dev_mul` should be finite ([`remove_outliers`] refuses any other).
+    pub fn kept(&self, std_dev_mul: f64) -> Vec<usize> {
+        let threshold = self.mean + std_dev_mul * self.std_dev;
+        self.mean_dist
+            .iter()
+            .enumerate()
+            .filter_map(|(i, d)| d.filter(|&d| d <= threshold).map(|_| i))
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -176,6 +210,44 @@ mod tests {
             std_dev_mul: f64::NAN,
         };
         assert!(remove_outliers(&cloud, &p).is_err());
+    }
+
+    #[test]
+    fn stats_once_give_what_remove_outliers_gives_for_each_multiplier() {
+        // A grid with a sparse fringe: the multipliers keep different sets.
+        let mut pts = grid(8, 0.01);
+        for k in 0..12 {
+            pts.push([
+                0.1 + 0.013 * k as f32,
+                0.02 * (k % 3) as f32,
+                0.004 * k as f32,
+            ]);
+        }
+        let cloud = PointCloud::new(pts);
+        let stats = OutlierStats::new(&cloud, 6).unwrap();
+        let mut previous: Option<Vec<usize>> = None;
+        let mut sizes = Vec::new();
+        for mul in [-1.0, 0.0, 0.1, 0.5, 1.0, 2.0, 5.0] {
+            let kept = stats.kept(mul);
+            let p = OutlierParams {
+                mean_k: 6,
+                std_dev_mul: mul,
+            };
+            assert_eq!(
+                remove_outliers(&cloud, &p).unwrap().1,
+                kept,
+                "multiplier {mul}"
+            );
+            if let Some(prev) = &previous {
+                assert!(prev.iter().all(|i| kept.contains(i)), "multiplier {mul}");
+            }
+            sizes.push(kept.len());
+            previous = Some(kept);
+        }
+        // The multipliers do select differently here.
+        assert!(sizes.first() < sizes.last(), "{sizes:?}");
+        assert!(OutlierStats::new(&cloud, 0).is_err());
+        assert!(OutlierStats::new(&PointCloud::new(grid(2, 1.0)), 4).is_err());
     }
 
     #[test]
