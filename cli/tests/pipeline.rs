@@ -381,7 +381,47 @@ fn tracking_keeps_the_position_from_sliding_over_gravel() {
         eval(&rec, &with)["ate_rmse"].as_f64().unwrap(),
         eval(&rec, &without)["ate_rmse"].as_f64().unwrap(),
     );
+    eprintln!("ATE tracked {a} m, untracked {b} m");
     assert!(a < 0.015 && b > 2.0 * a, "tracked {a} m, untracked {b} m");
+}
+
+/// The map's looser outlier threshold (`map.entry_std_dev`) against the paper's 0.1 for the
+/// map too: on 4 s of street1 (seed 1, the tracking test's recording) the objects keep more of
+/// their sparse points, and one more object is found (measured: 3 of 5 seen against 2, 373
+/// candidate points against 273).
+#[test]
+fn the_map_keeps_the_sparse_object_points_the_paper_threshold_drops() {
+    let rec = seeded_recording("street1", "1", "4");
+    let loose = replay(&rec, "street1-seed1-entry-default", "cpu", &[]);
+    let cfg = root().join("entry-paper.toml");
+    std::fs::write(&cfg, "[map]\nentry_std_dev = 0.1\n").unwrap();
+    let paper = replay(
+        &rec,
+        "street1-seed1-entry-paper",
+        "cpu",
+        &["--config", cfg.to_str().unwrap()],
+    );
+    let points = |out: &Path| -> u64 {
+        let text = std::fs::read_to_string(out.join("objects.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|o| o["points"].as_u64().unwrap())
+            .sum()
+    };
+    let (a, b) = (points(&loose), points(&paper));
+    let (ma, mb) = (
+        eval(&rec, &loose)["matched"].as_u64().unwrap(),
+        eval(&rec, &paper)["matched"].as_u64().unwrap(),
+    );
+    eprintln!("candidate points {a} against {b}; matched {ma} against {mb}");
+    assert!(ma > mb, "matched {ma} with the default, {mb} with 0.1");
+    assert!(
+        a * 10 >= b * 12,
+        "candidate points {a} with the default, {b} with 0.1"
+    );
 }
 
 #[test]

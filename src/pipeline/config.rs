@@ -136,8 +136,15 @@ pub struct MapConfig {
     pub voxel: f64,
     /// Neighbours of the statistical outlier removal (Appendix A: 10–20).
     pub outlier_mean_k: usize,
-    /// Standard-deviation multiplier of the outlier removal (Appendix A: 0.05–0.1).
+    /// Standard-deviation multiplier of the outlier removal (Appendix A: 0.05–0.1), for the
+    /// cloud that ICP aligns.
     pub outlier_std_dev: f64,
+    /// Standard-deviation multiplier of the outlier removal for the points that enter the map
+    /// (TCVF), from the same statistics; not in the paper. Default 1.0: the paper's 0.1 keeps
+    /// only points about as dense as the average, and on a masked textured floor that is the
+    /// floor's patches, not an object's few corners (a juice box of street1 seed 1 gave 10–26
+    /// points a frame and kept 1–4). TCVF itself drops a bad match, which does not repeat.
+    pub entry_std_dev: f64,
     /// TCVF history size (Appendix A: 2–4; the paper's experiments: 3). Default 2: with 3 the
     /// sparse object points of the simulated laboratory left a third of the objects below the
     /// cluster size (recall 0.88 against 1.0 at 2, same precision).
@@ -153,6 +160,7 @@ impl Default for MapConfig {
             voxel: 0.01,
             outlier_mean_k: 20,
             outlier_std_dev: 0.1,
+            entry_std_dev: 1.0,
             history: 2,
             work_zone: 3.0,
         }
@@ -453,7 +461,8 @@ max_depth = 2.0                # metres (Appendix A: ~2)
 [map]
 voxel = 0.01                   # voxel side, metres (Appendix A: 0.005-0.03; the paper's flights: 0.005)
 outlier_mean_k = 20            # outlier removal neighbours (Appendix A: 10-20)
-outlier_std_dev = 0.1          # outlier removal std-dev multiplier (Appendix A: 0.05-0.1)
+outlier_std_dev = 0.1          # outlier removal std-dev multiplier (Appendix A: 0.05-0.1), for ICP
+entry_std_dev = 1.0            # the same multiplier for the points that enter the map
 history = 2                    # TCVF history size (Appendix A: 2-4)
 work_zone = 3.0                # half-extent of the mapped zone around the start, metres
 
@@ -617,6 +626,7 @@ impl Config {
             "must be at least 1",
         )?;
         finite_pos("map.outlier_std_dev", p.outlier_std_dev)?;
+        finite_pos("map.entry_std_dev", p.entry_std_dev)?;
         check(
             "map.history",
             (1..=32).contains(&p.history),
@@ -858,6 +868,14 @@ mod tests {
         for good in ["0.0", "1.0"] {
             Config::from_toml(&format!("[candidates]\nfootprint_from = {good}\n")).unwrap();
         }
+        for bad in ["0.0", "-1.0", "nan", "inf"] {
+            let err = Config::from_toml(&format!("[map]\nentry_std_dev = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("map.entry_std_dev"), "{err}");
+        }
+        let c = Config::from_toml("[map]\nentry_std_dev = 0.1\n").unwrap();
+        assert_eq!(c.map.entry_std_dev, 0.1);
     }
 
     #[test]

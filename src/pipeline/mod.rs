@@ -39,7 +39,7 @@ use crate::geometry::{PinholeCamera, PointCloud, RectifiedStereo, RightMotion, S
 use crate::stages::clusters::{euclidean_clusters, ClusterParams};
 use crate::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use crate::stages::local_map::LocalMap;
-use crate::stages::outliers::{remove_outliers, OutlierParams};
+use crate::stages::outliers::OutlierStats;
 use crate::stages::plane::{ransac_plane, signed_distance, PlaneModel, PlaneParams};
 use crate::stages::rectify::Rectifier;
 use crate::stages::{corners, stereo, track};
@@ -818,19 +818,18 @@ impl Pipeline {
         } else {
             Vec::new()
         };
-        let cleaned = if raw.len() > self.config.map.outlier_mean_k {
-            remove_outliers(
-                &raw,
-                &OutlierParams {
-                    mean_k: self.config.map.outlier_mean_k,
-                    std_dev_mul: self.config.map.outlier_std_dev,
-                },
-            )?
-            .0
+        // One neighbour search, two thresholds: the paper's harsh one for the cloud ICP
+        // aligns, a looser one for the points that enter the map (`map.entry_std_dev`).
+        let mp = &self.config.map;
+        let (cloud, entering) = if raw.len() > mp.outlier_mean_k {
+            let stats = OutlierStats::new(&raw, mp.outlier_mean_k)?;
+            (
+                raw.select(&stats.kept(mp.outlier_std_dev)).points,
+                raw.select(&stats.kept(mp.entry_std_dev)).points,
+            )
         } else {
-            raw
+            (raw.points.clone(), raw.points)
         };
-        let cloud = cleaned.points;
         report.cloud = cloud.len();
         timings.filter = ms(tt);
 
@@ -950,12 +949,15 @@ impl Pipeline {
         // Into the map, within the work zone.
         let tt = Instant::now();
         let zone = self.config.map.work_zone as f32;
-        let world: Vec<[f32; 3]> = cloud
-            .iter()
-            .map(|p| transform(&world_from_cam, p))
-            .filter(|p| p.iter().all(|v| v.abs() <= zone))
-            .collect();
-        self.map.integrate(&mut self.engine, &world)?;
+        let in_zone = |cloud: &[[f32; 3]]| -> Vec<[f32; 3]> {
+            cloud
+                .iter()
+                .map(|p| transform(&world_from_cam, p))
+                .filter(|p| p.iter().all(|v| v.abs() <= zone))
+                .collect()
+        };
+        let world = in_zone(&cloud);
+        self.map.integrate(&mut self.engine, &in_zone(&entering))?;
         self.previous = world.clone();
         // Into the buffer reserved for the corners a frame keeps: the same memory each frame.
         self.tracked.clear();
