@@ -86,7 +86,9 @@ fn from_moments(centroid: [f64; 3], covariance: [[f64; 3]; 3]) -> GraspData {
 
 /// The grasp data of the solid a cluster bounds on its support plane `(n, d)` (points `p` with
 /// `n · p + d = 0`, `n` pointing up): the prism whose base is the convex hull of the points
-/// projected onto the plane and whose height is the highest point's. Eqs. (5)–(7) applied to
+/// projected onto the plane and whose height is the `top_quantile` quantile of the points'
+/// heights (1 takes the highest point; the sorted heights' element `round((len - 1) · q)`; the
+/// highest point again when that is not above the plane). Eqs. (5)–(7) applied to
 /// the solid (uniform density) rather than to the points, which lie only on the surfaces the
 /// cameras saw (mostly the top): their mean sits high and towards the camera, and the top of a
 /// can or a standing box is flat, so its points' dominant axis lies in the plane. `None` when
@@ -98,6 +100,7 @@ pub fn prism_data(
     points: &[[f32; 3]],
     plane: &([f64; 3], f64),
     footprint_from: f64,
+    top_quantile: f64,
 ) -> Option<GraspData> {
     let n = Vector3::from(plane.0);
     let norm = n.norm();
@@ -126,6 +129,17 @@ pub fn prism_data(
         .collect();
     if top.is_nan() || top <= 0.0 {
         return None;
+    }
+    // The highest point is the noisiest: one bad match above an object raises its top, and
+    // the centroid by half as much.
+    if top_quantile < 1.0 {
+        let mut h: Vec<f64> = all.iter().map(|q| q[2]).collect();
+        h.sort_by(f64::total_cmp);
+        let k = ((h.len() - 1) as f64 * top_quantile.clamp(0.0, 1.0)).round() as usize;
+        let t = h[k.min(h.len() - 1)];
+        if t > 0.0 {
+            top = t;
+        }
     }
     // The footprint comes from the upper part only: the points low around a base are mostly
     // the floor's next to it (matches at the object's silhouette, texture just above the
@@ -394,7 +408,7 @@ mod tests {
                 ]);
             }
         }
-        let g = prism_data(&pts, &([0.0, 0.0, 1.0], -f64::from(floor)), 0.0).unwrap();
+        let g = prism_data(&pts, &([0.0, 0.0, 1.0], -f64::from(floor)), 0.0, 1.0).unwrap();
         let want = [1.0, 2.0, f64::from(floor + h / 2.0)];
         for (got, want) in g.centroid.iter().zip(want) {
             assert!((got - want).abs() < 1e-6, "{:?}", g.centroid);
@@ -422,13 +436,13 @@ mod tests {
                 [0.033 * t.cos(), 0.033 * t.sin(), 0.122]
             })
             .collect();
-        let can = prism_data(&rim, &([0.0, 0.0, 1.0], 0.0), 0.0).unwrap();
+        let can = prism_data(&rim, &([0.0, 0.0, 1.0], 0.0), 0.0, 1.0).unwrap();
         assert_eq!(can.eigenvectors[0].map(|v| v.round()), [0.0, 0.0, 1.0]);
         assert!((can.centroid[2] - 0.061).abs() < 1e-6);
         assert!(grasp_data(&rim).unwrap().eigenvectors[0][2].abs() < 0.1);
         // A tilted floor: the same box on the plane x = 0 (normal +x) has its height along x.
         let turned: Vec<[f32; 3]> = pts.iter().map(|p| [p[2], p[1], -p[0]]).collect();
-        let t = prism_data(&turned, &([1.0, 0.0, 0.0], -f64::from(floor)), 0.0).unwrap();
+        let t = prism_data(&turned, &([1.0, 0.0, 0.0], -f64::from(floor)), 0.0, 1.0).unwrap();
         assert!((t.centroid[0] - want[2]).abs() < 1e-6, "{:?}", t.centroid);
         assert!(
             (t.covariance[0][0] - var[2]).abs() < 1e-8,
@@ -436,11 +450,11 @@ mod tests {
             t.covariance
         );
         // Nothing above the plane, too few points, or no footprint: none.
-        assert!(prism_data(&pts, &([0.0, 0.0, 1.0], -1.0), 0.0).is_none());
-        assert!(prism_data(&pts[..2], &([0.0, 0.0, 1.0], 0.0), 0.0).is_none());
+        assert!(prism_data(&pts, &([0.0, 0.0, 1.0], -1.0), 0.0, 1.0).is_none());
+        assert!(prism_data(&pts[..2], &([0.0, 0.0, 1.0], 0.0), 0.0, 1.0).is_none());
         let line: Vec<[f32; 3]> = (0..5).map(|i| [i as f32, 0.0, 1.0]).collect();
-        assert!(prism_data(&line, &([0.0, 0.0, 1.0], 0.0), 0.0).is_none());
-        assert!(prism_data(&pts, &([0.0, 0.0, 0.0], 0.0), 0.0).is_none());
+        assert!(prism_data(&line, &([0.0, 0.0, 1.0], 0.0), 0.0, 1.0).is_none());
+        assert!(prism_data(&pts, &([0.0, 0.0, 0.0], 0.0), 0.0, 1.0).is_none());
     }
 
     #[test]
@@ -458,8 +472,8 @@ mod tests {
             pts.push([0.06 + 0.002 * k as f32, 0.01 * (k % 3) as f32, z]);
         }
         let plane = ([0.0, 0.0, 1.0], 0.0);
-        let all = prism_data(&pts, &plane, 0.0).unwrap();
-        let half = prism_data(&pts, &plane, 0.5).unwrap();
+        let all = prism_data(&pts, &plane, 0.0, 1.0).unwrap();
+        let half = prism_data(&pts, &plane, 0.5, 1.0).unwrap();
         assert!(all.centroid[0] > 0.01, "{:?}", all.centroid);
         assert!(
             half.centroid[0].abs() < 1e-3 && half.centroid[1].abs() < 1e-3,
@@ -470,9 +484,39 @@ mod tests {
         // Fewer than three points high enough: all of them draw it.
         let few = [[0.0, 0.0, 0.1], [0.1, 0.0, 0.01], [0.0, 0.1, 0.01]];
         assert_eq!(
-            prism_data(&few, &plane, 0.5).unwrap().centroid,
-            prism_data(&few, &plane, 0.0).unwrap().centroid
+            prism_data(&few, &plane, 0.5, 1.0).unwrap().centroid,
+            prism_data(&few, &plane, 0.0, 1.0).unwrap().centroid
         );
+    }
+
+    /// Two bad matches 4 cm above a 10 cm box top: the highest point makes the prism 14 cm
+    /// tall (centroid 2 cm high), the 0.9 quantile keeps it at the top's 10 cm.
+    #[test]
+    fn a_few_high_outliers_do_not_raise_the_quantile_top() {
+        let mut pts = Vec::new();
+        for i in 0..=10 {
+            for j in 0..=10 {
+                pts.push([0.006 * i as f32, 0.004 * j as f32, 0.10]);
+            }
+        }
+        pts.push([0.03, 0.02, 0.14]);
+        pts.push([0.02, 0.01, 0.14]);
+        let plane = ([0.0, 0.0, 1.0], 0.0);
+        let max = prism_data(&pts, &plane, 0.0, 1.0).unwrap();
+        let q = prism_data(&pts, &plane, 0.0, 0.9).unwrap();
+        assert!((max.centroid[2] - 0.07).abs() < 1e-6, "{:?}", max.centroid);
+        assert!((q.centroid[2] - 0.05).abs() < 1e-6, "{:?}", q.centroid);
+        // The same footprint either way.
+        assert!((q.centroid[0] - max.centroid[0]).abs() < 1e-9);
+        // Quantile 0 takes the lowest point, the top's here; below the plane falls back to
+        // the highest point.
+        assert!((prism_data(&pts, &plane, 0.0, 0.0).unwrap().centroid[2] - 0.05).abs() < 1e-6);
+        let mut sunk = pts.clone();
+        for p in sunk.iter_mut().take(100) {
+            p[2] = -0.01;
+        }
+        let s = prism_data(&sunk, &plane, 0.0, 0.5).unwrap();
+        assert!((s.centroid[2] - 0.07).abs() < 1e-6, "{:?}", s.centroid);
     }
 
     #[test]

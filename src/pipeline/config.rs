@@ -319,6 +319,12 @@ pub struct CandidatesConfig {
     /// the hull; from half the height the laboratory's centroid errors fell from 0.019–0.035 m
     /// to 0.010–0.032 m, the others' did not move by more than 0.002 m (see the README).
     pub footprint_from: f64,
+    /// A prism's top is this quantile of its points' heights above the floor (1: the highest
+    /// point). 0.9: the highest point is the noisiest, and on the textured floors it stood
+    /// 13–17 mm above the true top on average, raising centroids by 7–9 mm. Over the four
+    /// scenarios with seeds 0–3 the mean centroid error went from 0.0248 to 0.0228 m and the
+    /// axis error from 0.175 to 0.152 rad (0.95: 0.0235 m and 0.154 rad; see the README).
+    pub top_quantile: f64,
 }
 
 /// What a candidate's grasp data are computed on.
@@ -346,6 +352,7 @@ impl Default for CandidatesConfig {
             footprint_margin: 0.02,
             shape: Shape::Prism,
             footprint_from: 0.5,
+            top_quantile: 0.9,
         }
     }
 }
@@ -514,6 +521,7 @@ merge_footprints = true        # merge clusters standing on one footprint (a can
 footprint_margin = 0.02        # footprints this close still merge, metres
 shape = "prism"                # grasp data of "prism" (the solid on the floor) or "points"
 footprint_from = 0.5           # a prism's footprint from the points above this fraction of its height
+top_quantile = 0.9             # a prism's top: this quantile of its points' heights (1: the highest)
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)
@@ -742,6 +750,11 @@ impl Config {
             (0.0..=1.0).contains(&d.footprint_from),
             &format!("{} is not in 0..=1", d.footprint_from),
         )?;
+        check(
+            "candidates.top_quantile",
+            (0.0..=1.0).contains(&d.top_quantile),
+            &format!("{} is not in 0..=1", d.top_quantile),
+        )?;
         Ok(())
     }
 
@@ -867,6 +880,15 @@ mod tests {
         }
         for good in ["0.0", "1.0"] {
             Config::from_toml(&format!("[candidates]\nfootprint_from = {good}\n")).unwrap();
+        }
+        for bad in ["-0.1", "1.01", "nan"] {
+            let err = Config::from_toml(&format!("[candidates]\ntop_quantile = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("candidates.top_quantile"), "{err}");
+        }
+        for good in ["0.0", "1.0"] {
+            Config::from_toml(&format!("[candidates]\ntop_quantile = {good}\n")).unwrap();
         }
         for bad in ["0.0", "-1.0", "nan", "inf"] {
             let err = Config::from_toml(&format!("[map]\nentry_std_dev = {bad}\n"))

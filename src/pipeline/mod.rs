@@ -1366,10 +1366,11 @@ impl Pipeline {
         });
         let shape = c.shape;
         let footprint_from = c.footprint_from;
+        let top_quantile = c.top_quantile;
         let mut out = self
             .tracker
             .update(&point_lists, t, c.track_radius, |pts| match shape {
-                Shape::Prism => candidates::prism_data(pts, &support, footprint_from)
+                Shape::Prism => candidates::prism_data(pts, &support, footprint_from, top_quantile)
                     .or_else(|| candidates::grasp_data(pts)),
                 Shape::Points => candidates::grasp_data(pts),
             });
