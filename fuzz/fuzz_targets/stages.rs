@@ -1,7 +1,7 @@
 //! The stages on fuzzed parameters, on the CPU backend: the cloud stages (voxel grid and the
 //! TCVF local map, statistical outlier removal, RANSAC plane, Euclidean clusters, ICP) on a small
-//! fuzzed cloud, and the stereo front end (corners, epipolar matching) on a small fuzzed image
-//! pair. Every call gives `Ok` or a typed `Err`, never a panic, hang or unbounded allocation.
+//! fuzzed cloud, and the stereo front end (corners, epipolar matching, SIFT descriptors) on a
+//! small fuzzed image pair. Every call gives `Ok` or a typed `Err`, never a panic, hang or unbounded allocation.
 //!
 //! Iteration counts are kept small (the work they ask for is legitimate, only slow); every
 //! other parameter may be anything, NaN and infinities included.
@@ -15,6 +15,7 @@ use aerograsp::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use aerograsp::stages::local_map::LocalMap;
 use aerograsp::stages::outliers::{remove_outliers, OutlierParams};
 use aerograsp::stages::plane::{ransac_plane, PlaneParams};
+use aerograsp::stages::sift::{self, Keypoint, SiftImage};
 use aerograsp::stages::stereo::{self, MatchParams};
 use aerograsp::{Backend, Engine};
 use libfuzzer_sys::fuzz_target;
@@ -175,6 +176,15 @@ fn stereo_front_end(b: &mut Bytes<'_>, engine: &mut Engine) {
     let Some(left) = b.image(width, height) else {
         return;
     };
+    // SIFT at a fuzzed keypoint of the left image, with its orientation and with any angle.
+    let s = SiftImage::new(&left);
+    let (x, y) = (b.f64(-20.0, 100.0) as f32, b.f64(-20.0, 70.0) as f32);
+    let size = b.f64(-1.0, 64.0) as f32;
+    if let Ok(Some(angle)) = sift::orientation(&s, x, y, size) {
+        let _ = sift::describe(&s, &Keypoint { x, y, size, angle });
+    }
+    let angle = b.f64(-720.0, 720.0) as f32;
+    let _ = sift::describe(&s, &Keypoint { x, y, size, angle });
     // Now and then a right image of another size.
     let (rw, rh) = if b.u8() < 16 {
         (u32::from(b.u8() % 80), u32::from(b.u8() % 48))

@@ -10,5 +10,6 @@ pub mod outliers;
 pub mod plane;
 pub mod rectify;
 pub mod search;
+pub mod sift;
 pub mod stereo;
 pub mod track;
