@@ -1,7 +1,8 @@
 //! SIFT descriptors against OpenCV 5.1's `SIFT.compute` at the same keypoints (oracle made by
 //! tests/data/opencv/make_sift_oracle.py, see tests/data/opencv/README.md), and the
 //! invariances a Bag of Words relies on: the same texture rotated by 30° and scaled by 1.2
-//! gives a close descriptor, another texture does not.
+//! gives a close descriptor, another texture does not; and a Bag of Words of them on real
+//! textures.
 
 mod common;
 
@@ -133,5 +134,79 @@ fn rotation_and_scale_keep_the_descriptor_other_textures_do_not() {
             );
         }
         eprintln!("{}: turned {turn}°, distance {same}", names[i]);
+    }
+}
+
+/// Descriptors of the Shi–Tomasi corners (our detector) of a crop, each at its own orientation.
+fn crop_descriptors(img: &GrayImage, size: f32) -> Vec<[f32; DESCRIPTOR_LEN]> {
+    use aerograsp::stages::corners::{self, CornerParams};
+    let mut engine = aerograsp::Engine::new(aerograsp::Backend::Cpu).unwrap();
+    let params = CornerParams {
+        max_corners: 200,
+        min_distance: 4.0,
+        ..Default::default()
+    };
+    let s = SiftImage::new(img);
+    corners::detect(&mut engine, img, None, &params)
+        .unwrap()
+        .iter()
+        .filter_map(|c| {
+            let (x, y) = (c.x as f32, c.y as f32);
+            let angle = sift::orientation(&s, x, y, size).unwrap()?;
+            Some(sift::describe(&s, &Keypoint { x, y, size, angle }).unwrap())
+        })
+        .collect()
+}
+
+/// A Bag of Words on real textures: a 96-word vocabulary learned from the descriptors (8 px) of
+/// the left halves of five images (brick, grass, gravel, rocket, the motorcycle); the word
+/// histogram of the right half of each texture (brick, grass, gravel) is nearest to its own
+/// left half's. Measured (L2 histograms): brick 0.72 against 1.38 or more, grass 0.34 against
+/// 0.53 (gravel), gravel 0.35 against 0.44 (grass): greyscale gravel and grass share words.
+#[test]
+fn word_histograms_tell_the_textures_apart() {
+    use aerograsp::stages::bow::{KMeansParams, Norm, Vocabulary};
+    let names = [
+        "brick.png",
+        "grass.png",
+        "gravel.png",
+        "rocket.png",
+        "motorcycle_left.png",
+    ];
+    let halves: Vec<(GrayImage, GrayImage)> = names
+        .iter()
+        .map(|n| {
+            let img = common::gray(&format!("corners/{n}"));
+            let side = (img.height() as usize).min(img.width() as usize / 2);
+            (
+                crop(&img, 0, 0, side),
+                crop(&img, img.width() as usize - side, 0, side),
+            )
+        })
+        .collect();
+    let size = 8.0;
+    let left: Vec<Vec<[f32; DESCRIPTOR_LEN]>> = halves
+        .iter()
+        .map(|(l, _)| crop_descriptors(l, size))
+        .collect();
+    let all: Vec<[f32; DESCRIPTOR_LEN]> = left.iter().flatten().copied().collect();
+    let voc = Vocabulary::train(
+        &all,
+        &KMeansParams {
+            words: 96,
+            iterations: 30,
+            seed: 2016,
+        },
+    )
+    .unwrap();
+    let hist_left: Vec<Vec<f32>> = left.iter().map(|d| voc.histogram(d, Norm::L2)).collect();
+    // The three stationary textures; the rocket's and the motorcycle's halves show different
+    // things, and stay as distractors.
+    for (i, (_, right)) in halves.iter().enumerate().take(3) {
+        let h = voc.histogram(&crop_descriptors(right, size), Norm::L2);
+        let d: Vec<f32> = hist_left.iter().map(|l| distance(l, &h)).collect();
+        let nearest = (0..d.len()).min_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap();
+        eprintln!("{}: distances to the left halves {d:?}", names[i]);
+        assert_eq!(nearest, i, "{}: {d:?}", names[i]);
     }
 }

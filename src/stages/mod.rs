@@ -2,6 +2,7 @@
 //! validates its parameters, calls the [`crate::compute::Engine`] for its kernels and finishes
 //! their results on the host. No stage touches wgpu.
 
+pub mod bow;
 pub mod clusters;
 pub mod corners;
 pub mod icp;
