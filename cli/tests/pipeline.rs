@@ -80,6 +80,13 @@ fn replay(dataset: &Path, name: &str, backend: &str, extra: &[&str]) -> PathBuf 
     out
 }
 
+/// `run` on the CPU with a config file holding `toml` (written as `name.toml`).
+fn replay_with(dataset: &Path, name: &str, toml: &str) -> PathBuf {
+    let cfg = root().join(format!("{name}.toml"));
+    std::fs::write(&cfg, toml).unwrap();
+    replay(dataset, name, "cpu", &["--config", cfg.to_str().unwrap()])
+}
+
 fn eval(dataset: &Path, out: &Path) -> serde_json::Value {
     let r = bin().arg("eval").arg(dataset).arg(out).output().unwrap();
     let text = ok(&r);
@@ -304,11 +311,9 @@ fn laboratory_end_to_end_within_the_targets() {
 fn icp_beats_imu_only_integration() {
     let rec = recording("laboratory", "3");
     let with = eval(&rec, &replay(&rec, "lab-icp", "cpu", &[]));
-    let cfg = root().join("imu-only.toml");
-    std::fs::write(&cfg, "[icp]\nmax_fitness = 1e-300\n").unwrap();
     let without = eval(
         &rec,
-        &replay(&rec, "lab-imu", "cpu", &["--config", cfg.to_str().unwrap()]),
+        &replay_with(&rec, "lab-imu", "[icp]\nmax_fitness = 1e-300\n"),
     );
     let (a, b) = (
         with["ate_rmse"].as_f64().unwrap(),
@@ -368,13 +373,10 @@ fn tracking_keeps_the_position_from_sliding_over_gravel() {
         .filter(|f| f["tracking"]["pairs"].as_u64().is_some_and(|n| n >= 12))
         .count();
     assert!(tracked > 20, "{tracked} frames tracked");
-    let cfg = root().join("no-tracking.toml");
-    std::fs::write(&cfg, "[tracking]\nenabled = false\n").unwrap();
-    let without = replay(
+    let without = replay_with(
         &rec,
         "street1-seed1-untracked",
-        "cpu",
-        &["--config", cfg.to_str().unwrap()],
+        "[tracking]\nenabled = false\n",
     );
     assert!(reports(&without).iter().all(|f| f["tracking"].is_null()));
     let (a, b) = (
@@ -393,13 +395,10 @@ fn tracking_keeps_the_position_from_sliding_over_gravel() {
 fn the_map_keeps_the_sparse_object_points_the_paper_threshold_drops() {
     let rec = seeded_recording("street1", "1", "4");
     let loose = replay(&rec, "street1-seed1-entry-default", "cpu", &[]);
-    let cfg = root().join("entry-paper.toml");
-    std::fs::write(&cfg, "[map]\nentry_std_dev = 0.1\n").unwrap();
-    let paper = replay(
+    let paper = replay_with(
         &rec,
         "street1-seed1-entry-paper",
-        "cpu",
-        &["--config", cfg.to_str().unwrap()],
+        "[map]\nentry_std_dev = 0.1\n",
     );
     let points = |out: &Path| -> u64 {
         let text = std::fs::read_to_string(out.join("objects.json")).unwrap();

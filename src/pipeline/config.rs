@@ -871,31 +871,28 @@ mod tests {
                 .to_string();
             assert!(err.contains(&format!("tracking.{key}")), "{err}");
         }
-        // A fraction of the height: 0 and 1 are the ends.
-        for bad in ["-0.1", "1.01", "nan"] {
-            let err = Config::from_toml(&format!("[candidates]\nfootprint_from = {bad}\n"))
-                .unwrap_err()
-                .to_string();
-            assert!(err.contains("candidates.footprint_from"), "{err}");
+        // `section.key`: the bad values are errors naming it, the good ones are accepted.
+        let range = |section: &str, key: &str, bad: &[&str], good: &[&str]| {
+            for v in bad {
+                let err = Config::from_toml(&format!("[{section}]\n{key} = {v}\n"))
+                    .unwrap_err()
+                    .to_string();
+                assert!(err.contains(&format!("{section}.{key}")), "{v}: {err}");
+            }
+            for v in good {
+                Config::from_toml(&format!("[{section}]\n{key} = {v}\n")).unwrap();
+            }
+        };
+        // Fractions of the height: 0 and 1 are the ends.
+        for key in ["footprint_from", "top_quantile"] {
+            range("candidates", key, &["-0.1", "1.01", "nan"], &["0.0", "1.0"]);
         }
-        for good in ["0.0", "1.0"] {
-            Config::from_toml(&format!("[candidates]\nfootprint_from = {good}\n")).unwrap();
-        }
-        for bad in ["-0.1", "1.01", "nan"] {
-            let err = Config::from_toml(&format!("[candidates]\ntop_quantile = {bad}\n"))
-                .unwrap_err()
-                .to_string();
-            assert!(err.contains("candidates.top_quantile"), "{err}");
-        }
-        for good in ["0.0", "1.0"] {
-            Config::from_toml(&format!("[candidates]\ntop_quantile = {good}\n")).unwrap();
-        }
-        for bad in ["0.0", "-1.0", "nan", "inf"] {
-            let err = Config::from_toml(&format!("[map]\nentry_std_dev = {bad}\n"))
-                .unwrap_err()
-                .to_string();
-            assert!(err.contains("map.entry_std_dev"), "{err}");
-        }
+        range(
+            "map",
+            "entry_std_dev",
+            &["0.0", "-1.0", "nan", "inf"],
+            &["1e-9", "100.0"],
+        );
         let c = Config::from_toml("[map]\nentry_std_dev = 0.1\n").unwrap();
         assert_eq!(c.map.entry_std_dev, 0.1);
     }
