@@ -60,6 +60,7 @@ mod prints;
 mod render;
 mod rng;
 mod texture;
+mod views;
 mod world;
 
 use std::path::{Path, PathBuf};
@@ -76,6 +77,7 @@ use aerograsp::geometry::{PinholeCamera, RectifiedStereo};
 use aerograsp::{Error, Result};
 
 pub use render::RenderOptions;
+pub use views::{ObjectView, ViewPoint};
 
 use motion::{quat_wxyz, Movement, Trajectory};
 use render::{Intrinsics, Pose};

@@ -2,6 +2,7 @@
 //! rectification maths, rigid transforms and point clouds.
 
 pub mod camera;
+pub mod polygon;
 pub mod rectification;
 pub mod rigid;
 pub mod stereo;

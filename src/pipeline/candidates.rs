@@ -5,6 +5,8 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use serde::Serialize;
 
+pub use crate::geometry::polygon::convex_hull;
+
 /// A candidate object.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Candidate {
@@ -212,40 +214,6 @@ fn canonical(v: [f64; 3]) -> [f64; 3] {
     } else {
         v
     }
-}
-
-/// The convex hull of `points` (Andrew's monotone chain), counter-clockwise without repeated
-/// or collinear points; fewer than three distinct points give what there is.
-pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
-    let mut p: Vec<[f64; 2]> = points
-        .iter()
-        .copied()
-        .filter(|q| q.iter().all(|v| v.is_finite()))
-        .collect();
-    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    p.dedup();
-    if p.len() < 3 {
-        return p;
-    }
-    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
-        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-    };
-    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * p.len());
-    for &q in &p {
-        while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
-            hull.pop();
-        }
-        hull.push(q);
-    }
-    let lower = hull.len() + 1;
-    for &q in p.iter().rev().skip(1) {
-        while hull.len() >= lower && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
-            hull.pop();
-        }
-        hull.push(q);
-    }
-    hull.pop();
-    hull
 }
 
 /// Merges clusters that stand on one footprint: those whose horizontal (x–y, the world frame

@@ -1,0 +1,133 @@
+//! Convex polygons in the image: the hull of a candidate's reprojected points (paper Section
+//! 2.8) and the mask of the pixels it covers, the patch that recognition describes.
+
+/// The convex hull of `points` (Andrew's monotone chain), counter-clockwise without repeated
+/// or collinear points; fewer than three distinct points give what there is. Non-finite
+/// points are ignored.
+pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut p: Vec<[f64; 2]> = points
+        .iter()
+        .copied()
+        .filter(|q| q.iter().all(|v| v.is_finite()))
+        .collect();
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * p.len());
+    for &q in &p {
+        while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(q);
+    }
+    let lower = hull.len() + 1;
+    for &q in p.iter().rev().skip(1) {
+        while hull.len() >= lower && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(q);
+    }
+    hull.pop();
+    hull
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (ex, ey) = (a[0] + t * dx - p[0], a[1] + t * dy - p[1]);
+    (ex * ex + ey * ey).sqrt()
+}
+
+/// The mask (`width × height`, row-major, 255 inside, 0 outside) of the pixels whose centre
+/// (`x`, `y` integer) lies in the convex polygon `hull` (counter-clockwise, as
+/// [`convex_hull`] gives it) grown by `grow` pixels: within `grow` of the polygon. A hull of
+/// one or two points covers the pixels within `grow` of that point or segment. Pixels are
+/// tested only inside the grown bounding box, so a hull far outside the image costs nothing.
+pub fn fill_convex(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) -> Vec<u8> {
+    let mut mask = vec![0u8; width * height];
+    let grow = if grow.is_finite() { grow.max(0.0) } else { 0.0 };
+    if hull.is_empty() || hull.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
+        return mask;
+    }
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in hull {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let x0 = (lo[0] - grow).ceil().max(0.0);
+    let y0 = (lo[1] - grow).ceil().max(0.0);
+    let x1 = (hi[0] + grow).floor().min(width as f64 - 1.0);
+    let y1 = (hi[1] + grow).floor().min(height as f64 - 1.0);
+    if x0 > x1 || y0 > y1 {
+        return mask;
+    }
+    let n = hull.len();
+    for y in y0 as usize..=y1 as usize {
+        for x in x0 as usize..=x1 as usize {
+            let p = [x as f64, y as f64];
+            let inside = n >= 3
+                && (0..n).all(|i| {
+                    let (a, b) = (hull[i], hull[(i + 1) % n]);
+                    (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0.0
+                });
+            let near = || (0..n).any(|i| segment_distance(p, hull[i], hull[(i + 1) % n]) <= grow);
+            if inside || near() {
+                mask[y * width + x] = 255;
+            }
+        }
+    }
+    mask
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_square_fills_its_pixels_and_grows_by_a_rounded_margin() {
+        let hull = convex_hull(&[[2.0, 2.0], [6.0, 2.0], [6.0, 5.0], [2.0, 5.0], [4.0, 3.0]]);
+        assert_eq!(hull.len(), 4);
+        let m = fill_convex(10, 8, &hull, 0.0);
+        let count = m.iter().filter(|&&v| v == 255).count();
+        assert_eq!(count, 5 * 4, "x 2..=6, y 2..=5");
+        assert_eq!(m[2 * 10 + 2], 255);
+        assert_eq!(m[2 * 10 + 7], 0);
+        let g = fill_convex(10, 8, &hull, 1.0);
+        // One pixel out on each side; the corners' diagonal neighbours are sqrt(2) away.
+        assert_eq!(g.iter().filter(|&&v| v == 255).count(), 7 * 6 - 4);
+        assert_eq!(g[10 + 1], 0);
+        assert_eq!(g[10 + 2], 255);
+    }
+
+    #[test]
+    fn degenerate_and_outside_hulls() {
+        assert!(fill_convex(5, 5, &[], 3.0).iter().all(|&v| v == 0));
+        let seg = fill_convex(5, 5, &[[0.0, 2.0], [4.0, 2.0]], 0.0);
+        assert_eq!(seg.iter().filter(|&&v| v == 255).count(), 5);
+        let far = fill_convex(5, 5, &[[100.0, 100.0], [200.0, 100.0], [150.0, 200.0]], 2.0);
+        assert!(far.iter().all(|&v| v == 0));
+        let nan = fill_convex(5, 5, &[[f64::NAN, 0.0], [1.0, 1.0], [0.0, 1.0]], 1.0);
+        assert!(nan.iter().all(|&v| v == 0));
+        // A triangle larger than the image covers all of it.
+        let big = fill_convex(
+            5,
+            5,
+            &[[-100.0, -100.0], [100.0, -100.0], [0.0, 100.0]],
+            0.0,
+        );
+        assert!(big.iter().all(|&v| v == 255));
+    }
+}

@@ -1,0 +1,202 @@
+//! Recognition features (paper Section 2.8): the SIFT descriptors of the Shi–Tomasi corners
+//! inside a candidate's patch, and the patch itself, the pixels inside the convex hull of its
+//! reprojected points (a mask, not the box around it, which let the floor in and which the
+//! paper's results section blames for its weak scores).
+//!
+//! A patch is described on a crop of the image around its mask, wide enough that every
+//! descriptor sees the same pixels it would in the whole image.
+
+use super::bow::Descriptor;
+use super::corners::{self, CornerParams};
+use super::sift::{self, Keypoint, SiftImage, SIZE_RANGE};
+use crate::compute::Engine;
+use crate::fallback::GrayImage;
+use crate::geometry::polygon::fill_convex;
+use crate::{Error, Result};
+
+/// Which pixels make a candidate's patch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PatchShape {
+    /// The convex hull of the reprojected points, grown by [`FeatureParams::grow_px`].
+    Hull,
+    /// The bounding box of the hull, grown likewise (the paper's square patch, for comparison).
+    BoundingBox,
+}
+
+/// How a patch is described.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FeatureParams {
+    /// Which pixels make the patch.
+    pub patch: PatchShape,
+    /// Pixels the hull grows by on every side, `0..=64`.
+    pub grow_px: f64,
+    /// SIFT keypoint diameter, pixels (a descriptor cell is 1.5 times it), `1..=64`.
+    pub descriptor_size: f32,
+    /// Corners per patch at most, `1..=10000`.
+    pub max_corners: usize,
+    /// Smallest distance between corners, pixels.
+    pub min_distance: f64,
+    /// Corner quality as a fraction of the patch's best corner, `(0, 1]`.
+    pub quality: f64,
+}
+
+impl Default for FeatureParams {
+    fn default() -> Self {
+        Self {
+            patch: PatchShape::Hull,
+            grow_px: 3.0,
+            descriptor_size: 8.0,
+            max_corners: 200,
+            min_distance: 3.0,
+            quality: 0.01,
+        }
+    }
+}
+
+impl FeatureParams {
+    /// Checks the ranges above.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the field out of range.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.0..=64.0).contains(&self.grow_px) {
+            return Err(Error::param(
+                "grow_px",
+                format!("must be in [0, 64], got {}", self.grow_px),
+            ));
+        }
+        if !(1.0..=64.0).contains(&self.descriptor_size)
+            || !SIZE_RANGE.contains(&self.descriptor_size)
+        {
+            return Err(Error::param(
+                "descriptor_size",
+                format!("must be in [1, 64], got {}", self.descriptor_size),
+            ));
+        }
+        if !(1..=10_000).contains(&self.max_corners) {
+            return Err(Error::param(
+                "max_corners",
+                format!("must be in 1..=10000, got {}", self.max_corners),
+            ));
+        }
+        if !(self.min_distance.is_finite() && (0.0..=1000.0).contains(&self.min_distance)) {
+            return Err(Error::param(
+                "min_distance",
+                format!("must be in [0, 1000], got {}", self.min_distance),
+            ));
+        }
+        if !(self.quality > 0.0 && self.quality <= 1.0) {
+            return Err(Error::param(
+                "quality",
+                format!("must be in (0, 1], got {}", self.quality),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The patch mask of a hull (counter-clockwise image points, as
+/// [`crate::geometry::polygon::convex_hull`] gives them) in an image of `width × height`.
+pub fn patch_mask(width: u32, height: u32, hull: &[[f64; 2]], p: &FeatureParams) -> GrayImage {
+    let (w, h) = (width as usize, height as usize);
+    let data = match p.patch {
+        PatchShape::Hull => fill_convex(w, h, hull, p.grow_px),
+        PatchShape::BoundingBox => {
+            let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+            for q in hull.iter().filter(|q| q.iter().all(|v| v.is_finite())) {
+                for k in 0..2 {
+                    lo[k] = lo[k].min(q[k]);
+                    hi[k] = hi[k].max(q[k]);
+                }
+            }
+            if lo[0] > hi[0] {
+                vec![0; w * h]
+            } else {
+                let corners = [
+                    [lo[0], lo[1]],
+                    [hi[0], lo[1]],
+                    [hi[0], hi[1]],
+                    [lo[0], hi[1]],
+                ];
+                // Grown as a box: a square margin, not rounded corners.
+                let g = p.grow_px;
+                let grown = corners.map(|c| {
+                    [
+                        if c[0] == lo[0] { c[0] - g } else { c[0] + g },
+                        if c[1] == lo[1] { c[1] - g } else { c[1] + g },
+                    ]
+                });
+                fill_convex(w, h, &grown, 0.0)
+            }
+        }
+    };
+    GrayImage::new(width, height, data).unwrap_or_else(|_| GrayImage::zeros(width, height))
+}
+
+/// The descriptors of the patch `mask` (non-zero pixels) of `img`: Shi–Tomasi corners inside
+/// it, each described by SIFT at [`FeatureParams::descriptor_size`] and its dominant
+/// orientation (corners on flat ground without one are skipped). An empty mask has none.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for parameters out of range; [`Error::SizeMismatch`] when the
+/// mask's size is not the image's.
+pub fn describe_patch(
+    engine: &mut Engine,
+    img: &GrayImage,
+    mask: &GrayImage,
+    p: &FeatureParams,
+) -> Result<Vec<Descriptor>> {
+    p.validate()?;
+    if (img.width(), img.height()) != (mask.width(), mask.height()) {
+        return Err(Error::size_mismatch(
+            (img.width(), img.height()),
+            (mask.width(), mask.height()),
+        ));
+    }
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
+    for (i, &m) in mask.data().iter().enumerate() {
+        if m != 0 {
+            let (x, y) = (i % w, i / w);
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+    }
+    if x0 == usize::MAX {
+        return Ok(Vec::new());
+    }
+    // Every sample of a descriptor lies within 1.5 size · (4 + 1) / 2 · √2 of its centre.
+    let margin =
+        (f64::from(p.descriptor_size) * 1.5 * 2.5 * std::f64::consts::SQRT_2).ceil() as usize + 4;
+    let (cx0, cy0) = (x0.saturating_sub(margin), y0.saturating_sub(margin));
+    let (cx1, cy1) = ((x1 + margin).min(w - 1), (y1 + margin).min(h - 1));
+    let (cw, ch) = (cx1 - cx0 + 1, cy1 - cy0 + 1);
+    let crop = |src: &GrayImage| -> Result<GrayImage> {
+        let mut data = Vec::with_capacity(cw * ch);
+        for y in cy0..=cy1 {
+            data.extend_from_slice(&src.data()[y * w + cx0..=y * w + cx1]);
+        }
+        Ok(GrayImage::new(cw as u32, ch as u32, data)?)
+    };
+    let (ci, cm) = (crop(img)?, crop(mask)?);
+    let params = CornerParams {
+        max_corners: p.max_corners,
+        quality: p.quality,
+        min_distance: p.min_distance,
+        ..CornerParams::default()
+    };
+    let found = corners::detect(engine, &ci, Some(&cm), &params)?;
+    let s = SiftImage::new(&ci);
+    let mut out = Vec::with_capacity(found.len());
+    for c in &found {
+        let (x, y) = (c.x as f32, c.y as f32);
+        let size = p.descriptor_size;
+        if let Some(angle) = sift::orientation(&s, x, y, size)? {
+            out.push(sift::describe(&s, &Keypoint { x, y, size, angle })?);
+        }
+    }
+    Ok(out)
+}
