@@ -4,6 +4,14 @@
 mod commands;
 mod common;
 mod demo_data;
+#[cfg_attr(
+    not(test),
+    expect(
+        dead_code,
+        reason = "`train` and `run --model`, the next steps of the recognition issue, call it"
+    )
+)]
+mod model;
 mod overlay;
 mod plot;
 

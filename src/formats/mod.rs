@@ -6,13 +6,15 @@
 //! - [`image`], [`pfm`]: images and float maps;
 //! - [`cloud`]: PLY and PCD point clouds;
 //! - [`euroc`]: EuRoC MAV recordings;
-//! - [`results`]: what `aerograsp run` writes (objects, TUM trajectory) and `eval` reads.
+//! - [`results`]: what `aerograsp run` writes (objects, TUM trajectory) and `eval` reads;
+//! - [`model`]: the recognition model file of `aerograsp train`.
 
 pub mod cloud;
 pub mod euroc;
 pub mod image;
 pub mod kalibr;
 pub mod middlebury;
+pub mod model;
 pub mod pfm;
 pub mod results;
 pub(crate) mod text;

@@ -200,3 +200,110 @@ pub fn describe_patch(
     }
     Ok(out)
 }
+
+/// What a classifier tells apart.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Granularity {
+    /// The objects, one class each.
+    Objects,
+    /// The objects' categories.
+    Categories,
+}
+
+impl Granularity {
+    /// `"objects"` or `"categories"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Granularity::Objects => "objects",
+            Granularity::Categories => "categories",
+        }
+    }
+}
+
+/// The name of the negative class, the last class of every classifier.
+pub const NOT_AN_OBJECT: &str = "not_an_object";
+
+/// One SVM with its class names.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Classifier {
+    /// What it tells apart.
+    pub granularity: Granularity,
+    /// Class names in the SVM's index order, [`NOT_AN_OBJECT`] last.
+    pub classes: Vec<String>,
+    /// The machine.
+    pub svm: super::svm::Svm,
+}
+
+/// A trained recogniser: how patches are described, the vocabulary and the classifiers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recogniser {
+    /// Patch and descriptor settings.
+    pub features: FeatureParams,
+    /// Histogram normalisation.
+    pub norm: super::bow::Norm,
+    /// The visual words.
+    pub vocabulary: super::bow::Vocabulary,
+    /// One classifier per granularity trained.
+    pub classifiers: Vec<Classifier>,
+}
+
+impl Recogniser {
+    /// Checks that the parts fit: valid features, every classifier's samples as long as the
+    /// vocabulary, one class name per SVM class, the last one [`NOT_AN_OBJECT`], at most one
+    /// classifier per granularity.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming what does not fit.
+    pub fn validate(&self) -> Result<()> {
+        self.features.validate()?;
+        for (i, c) in self.classifiers.iter().enumerate() {
+            if c.svm.dim() != self.vocabulary.len() {
+                return Err(Error::param(
+                    "classifiers",
+                    format!(
+                        "the {} classifier takes {} values, the vocabulary has {} words",
+                        c.granularity.name(),
+                        c.svm.dim(),
+                        self.vocabulary.len()
+                    ),
+                ));
+            }
+            if c.classes.len() != c.svm.classes() {
+                return Err(Error::param(
+                    "classes",
+                    format!(
+                        "{} names for the {} classifier's {} classes",
+                        c.classes.len(),
+                        c.granularity.name(),
+                        c.svm.classes()
+                    ),
+                ));
+            }
+            if c.classes.last().map(String::as_str) != Some(NOT_AN_OBJECT) {
+                return Err(Error::param(
+                    "classes",
+                    format!(
+                        "the {} classifier's last class must be {NOT_AN_OBJECT:?}",
+                        c.granularity.name()
+                    ),
+                ));
+            }
+            if self.classifiers[..i]
+                .iter()
+                .any(|o| o.granularity == c.granularity)
+            {
+                return Err(Error::param(
+                    "classifiers",
+                    format!("two {} classifiers", c.granularity.name()),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The word histogram of a patch's descriptors.
+    pub fn histogram(&self, descriptors: &[Descriptor]) -> Vec<f32> {
+        self.vocabulary.histogram(descriptors, self.norm)
+    }
+}

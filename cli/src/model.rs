@@ -1,0 +1,239 @@
+//! A recogniser to and from its model file: the glue between `formats::model` (plain data)
+//! and the stages' vocabulary and SVMs, which check that the parts fit.
+
+use std::path::Path;
+
+use aerograsp::formats::model::{
+    ClassifierRecord, FeatureSettings, MachineRecord, ModelFile, TrainingRecord, MODEL_FORMAT,
+    MODEL_VERSION,
+};
+use aerograsp::stages::bow::{Descriptor, Norm, Vocabulary};
+use aerograsp::stages::recognition::{
+    Classifier, FeatureParams, Granularity, PatchShape, Recogniser,
+};
+use aerograsp::stages::sift::DESCRIPTOR_LEN;
+use aerograsp::stages::svm::{PairMachine, Svm};
+use aerograsp::{Error, Result};
+
+/// The model file of `r`.
+pub fn to_file(r: &Recogniser, training: TrainingRecord) -> ModelFile {
+    let f = &r.features;
+    ModelFile {
+        format: MODEL_FORMAT.into(),
+        version: MODEL_VERSION,
+        features: FeatureSettings {
+            patch: match f.patch {
+                PatchShape::Hull => "hull",
+                PatchShape::BoundingBox => "bounding_box",
+            }
+            .into(),
+            grow_px: f.grow_px,
+            descriptor_size: f.descriptor_size,
+            max_corners: f.max_corners,
+            min_distance: f.min_distance,
+            quality: f.quality,
+            norm: match r.norm {
+                Norm::L2 => "l2",
+                Norm::L1 => "l1",
+            }
+            .into(),
+        },
+        words: r.vocabulary.words().iter().map(|w| w.to_vec()).collect(),
+        classifiers: r
+            .classifiers
+            .iter()
+            .map(|c| ClassifierRecord {
+                granularity: c.granularity.name().into(),
+                classes: c.classes.clone(),
+                gamma: c.svm.gamma(),
+                support: c.svm.support().to_vec(),
+                machines: c
+                    .svm
+                    .pairs()
+                    .iter()
+                    .map(|m| MachineRecord {
+                        first: m.first,
+                        second: m.second,
+                        terms: m.terms.clone(),
+                        rho: m.rho,
+                        a: m.a,
+                        b: m.b,
+                    })
+                    .collect(),
+            })
+            .collect(),
+        training,
+    }
+}
+
+/// The recogniser of a model file read from `path` (named in every error).
+pub fn from_file(m: &ModelFile, path: &Path) -> Result<Recogniser> {
+    let err = |e: Error| e.in_file(path);
+    let f = &m.features;
+    let patch = match f.patch.as_str() {
+        "hull" => PatchShape::Hull,
+        "bounding_box" => PatchShape::BoundingBox,
+        other => {
+            return Err(err(Error::param(
+                "patch",
+                format!("{other:?} is neither \"hull\" nor \"bounding_box\""),
+            )))
+        }
+    };
+    let norm = match f.norm.as_str() {
+        "l2" => Norm::L2,
+        "l1" => Norm::L1,
+        other => {
+            return Err(err(Error::param(
+                "norm",
+                format!("{other:?} is neither \"l2\" nor \"l1\""),
+            )))
+        }
+    };
+    let mut words: Vec<Descriptor> = Vec::with_capacity(m.words.len());
+    for (i, w) in m.words.iter().enumerate() {
+        let d: Descriptor = w.as_slice().try_into().map_err(|_| {
+            err(Error::param(
+                "words",
+                format!("word {i} has {} values, not {DESCRIPTOR_LEN}", w.len()),
+            ))
+        })?;
+        words.push(d);
+    }
+    let vocabulary = Vocabulary::from_words(words).map_err(err)?;
+    let mut classifiers = Vec::new();
+    for c in &m.classifiers {
+        let granularity = match c.granularity.as_str() {
+            "objects" => Granularity::Objects,
+            "categories" => Granularity::Categories,
+            other => {
+                return Err(err(Error::param(
+                    "granularity",
+                    format!("{other:?} is neither \"objects\" nor \"categories\""),
+                )))
+            }
+        };
+        let pairs = c
+            .machines
+            .iter()
+            .map(|r| PairMachine {
+                first: r.first,
+                second: r.second,
+                terms: r.terms.clone(),
+                rho: r.rho,
+                a: r.a,
+                b: r.b,
+            })
+            .collect();
+        let svm = Svm::from_parts(
+            c.classes.len(),
+            vocabulary.len(),
+            c.gamma,
+            c.support.clone(),
+            pairs,
+        )
+        .map_err(err)?;
+        classifiers.push(Classifier {
+            granularity,
+            classes: c.classes.clone(),
+            svm,
+        });
+    }
+    let r = Recogniser {
+        features: FeatureParams {
+            patch,
+            grow_px: f.grow_px,
+            descriptor_size: f.descriptor_size,
+            max_corners: f.max_corners,
+            min_distance: f.min_distance,
+            quality: f.quality,
+        },
+        norm,
+        vocabulary,
+        classifiers,
+    };
+    r.validate().map_err(err)?;
+    Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aerograsp::formats::model::{read_model, write_model};
+    use aerograsp::stages::bow::KMeansParams;
+    use aerograsp::stages::recognition::NOT_AN_OBJECT;
+    use aerograsp::stages::svm::SvmParams;
+
+    /// A small recogniser over seeded descriptors.
+    fn recogniser() -> Recogniser {
+        let mut s = 7u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let descs: Vec<Descriptor> = (0..60)
+            .map(|_| [0; DESCRIPTOR_LEN].map(|_| next()))
+            .collect();
+        let vocabulary = Vocabulary::train(
+            &descs,
+            &KMeansParams {
+                words: 8,
+                iterations: 5,
+                seed: 3,
+            },
+        )
+        .unwrap();
+        let x: Vec<Vec<f32>> = descs
+            .chunks(5)
+            .map(|c| vocabulary.histogram(c, Norm::L2))
+            .collect();
+        let y: Vec<usize> = (0..x.len()).map(|i| i % 3).collect();
+        let svm = Svm::train(&x, &y, 3, &SvmParams::default()).unwrap();
+        Recogniser {
+            features: FeatureParams::default(),
+            norm: Norm::L2,
+            vocabulary,
+            classifiers: vec![Classifier {
+                granularity: Granularity::Objects,
+                classes: vec!["cola".into(), "beer".into(), NOT_AN_OBJECT.into()],
+                svm,
+            }],
+        }
+    }
+
+    #[test]
+    fn a_recogniser_survives_its_file_bit_for_bit() {
+        let dir = std::env::temp_dir().join(format!("aerograsp-cli-model-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("model.json");
+        let r = recogniser();
+        let training = TrainingRecord {
+            seed: 3,
+            views: 0,
+            samples: 12,
+        };
+        write_model(&path, &to_file(&r, training.clone())).unwrap();
+        let back = from_file(&read_model(&path).unwrap(), &path).unwrap();
+        assert_eq!(back, r);
+        // Parts that do not fit are errors naming the file.
+        let mut m = to_file(&r, training);
+        m.classifiers[0].classes.pop();
+        let e = from_file(&m, &path).unwrap_err().to_string();
+        assert!(e.contains("model.json"), "{e}");
+        let mut m = to_file(&r, m.training.clone());
+        m.words[0].pop();
+        assert!(from_file(&m, &path).is_err());
+        let mut m = to_file(&r, m.training.clone());
+        m.features.patch = "circle".into();
+        assert!(from_file(&m, &path)
+            .unwrap_err()
+            .to_string()
+            .contains("circle"));
+        let mut m = to_file(&r, m.training.clone());
+        m.classifiers[0].classes[2] = "cola".into();
+        assert!(from_file(&m, &path).is_err(), "no negative class");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
