@@ -1,7 +1,8 @@
 //! The stages on fuzzed parameters, on the CPU backend: the cloud stages (voxel grid and the
 //! TCVF local map, statistical outlier removal, RANSAC plane, Euclidean clusters, ICP) on a small
 //! fuzzed cloud, and the stereo front end (corners, epipolar matching, SIFT descriptors) on a
-//! small fuzzed image pair. Every call gives `Ok` or a typed `Err`, never a panic, hang or unbounded allocation.
+//! small fuzzed image pair, and recognition (patch masks, patch descriptors, the SVM) on a small
+//! fuzzed image and samples. Every call gives `Ok` or a typed `Err`, never a panic, hang or unbounded allocation.
 //!
 //! Iteration counts are kept small (the work they ask for is legitimate, only slow); every
 //! other parameter may be anything, NaN and infinities included.
@@ -15,7 +16,9 @@ use aerograsp::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use aerograsp::stages::local_map::LocalMap;
 use aerograsp::stages::outliers::{remove_outliers, OutlierParams};
 use aerograsp::stages::plane::{ransac_plane, PlaneParams};
+use aerograsp::stages::recognition::{describe_patch, patch_mask, FeatureParams, PatchShape};
 use aerograsp::stages::sift::{self, Keypoint, SiftImage};
+use aerograsp::stages::svm::{Svm, SvmParams};
 use aerograsp::stages::stereo::{self, MatchParams};
 use aerograsp::{Backend, Engine};
 use libfuzzer_sys::fuzz_target;
@@ -249,14 +252,62 @@ fn stereo_front_end(b: &mut Bytes<'_>, engine: &mut Engine) {
     let _ = stereo::match_corners(engine, &left, &right, &found, &mp, &calib);
 }
 
+/// A patch of a fuzzed hull described with fuzzed settings; an SVM trained on a few fuzzed
+/// samples and asked about a fuzzed one.
+fn recognition(b: &mut Bytes<'_>, engine: &mut Engine) {
+    let width = u32::from(b.u8() % 80);
+    let height = u32::from(b.u8() % 48);
+    let Some(img) = b.image(width, height) else {
+        return;
+    };
+    let hull: Vec<[f64; 2]> = (0..b.u8() % 8)
+        .map(|_| [b.f64(-20.0, 100.0), b.f64(-20.0, 70.0)])
+        .collect();
+    let p = FeatureParams {
+        patch: if b.u8() % 2 == 0 {
+            PatchShape::Hull
+        } else {
+            PatchShape::BoundingBox
+        },
+        grow_px: b.f64(-1.0, 70.0),
+        descriptor_size: b.f64(-1.0, 70.0) as f32,
+        max_corners: b.count(),
+        min_distance: b.f64(-1.0, 20.0),
+        quality: b.f64(-0.1, 1.1),
+    };
+    let mask = patch_mask(width, height, &hull, &p);
+    let _ = describe_patch(engine, &img, &mask, &p);
+
+    let dim = usize::from(b.u8() % 4);
+    let classes = usize::from(b.u8() % 5);
+    let samples: Vec<Vec<f32>> = (0..b.u8() % 12)
+        .map(|_| (0..dim).map(|_| b.coord()).collect())
+        .collect();
+    let labels: Vec<usize> = samples.iter().map(|_| usize::from(b.u8() % 5)).collect();
+    let sp = SvmParams {
+        c: b.f64(0.0, 100.0),
+        gamma: b.f64(0.0, 10.0),
+        tolerance: b.f64(1e-6, 1.0),
+        probability_folds: usize::from(b.u8() % 8),
+        seed: b.u64(),
+    };
+    if let Ok(svm) = Svm::train(&samples, &labels, classes, &sp) {
+        let x: Vec<f32> = (0..dim).map(|_| b.coord()).collect();
+        if let Ok(p) = svm.probabilities(&x) {
+            let sum: f64 = p.iter().sum();
+            assert!((sum - 1.0).abs() < 1e-6, "probabilities {p:?}");
+        }
+    }
+}
+
 fuzz_target!(|data: &[u8]| {
     let Ok(mut engine) = Engine::new(Backend::Cpu) else {
         return;
     };
     let mut b = Bytes(data);
-    if b.u8() % 2 == 0 {
-        cloud_stages(&mut b, &mut engine);
-    } else {
-        stereo_front_end(&mut b, &mut engine);
+    match b.u8() % 3 {
+        0 => cloud_stages(&mut b, &mut engine),
+        1 => stereo_front_end(&mut b, &mut engine),
+        _ => recognition(&mut b, &mut engine),
     }
 });
