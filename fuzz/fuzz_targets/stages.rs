@@ -275,8 +275,9 @@ fn recognition(b: &mut Bytes<'_>, engine: &mut Engine) {
         min_distance: b.f64(-1.0, 20.0),
         quality: b.f64(-0.1, 1.1),
     };
-    let mask = patch_mask(width, height, &hull, &p);
-    let _ = describe_patch(engine, &img, &mask, &p);
+    if let Ok(mask) = patch_mask(width, height, &hull, &p) {
+        let _ = describe_patch(engine, &img, &mask, &p);
+    }
 
     let dim = usize::from(b.u8() % 4);
     let classes = usize::from(b.u8() % 5);

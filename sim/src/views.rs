@@ -20,7 +20,8 @@ pub struct ViewPoint {
     pub azimuth: f64,
     /// Angle of the camera above the floor's plane, radians, in `(0, π/2]`.
     pub elevation: f64,
-    /// Distance from the object's centre, metres, at least 0.2.
+    /// Distance from the object's centre, metres, in `[0.2, 20]` (beyond, the depth's `f32`
+    /// precision no longer tells the object from the floor).
     pub distance: f64,
     /// Grey level of the plain floor, `0..=1` of full scale.
     pub background: f64,
@@ -40,6 +41,9 @@ pub struct ObjectView {
     /// Pixels in the mask.
     pub pixels: usize,
 }
+
+/// The farthest training view, metres.
+const MAX_DISTANCE_M: f64 = 20.0;
 
 /// Height above the floor from which a surface counts as the object's, metres.
 const ON_OBJECT_M: f64 = 0.002;
@@ -119,17 +123,7 @@ impl Simulator {
         };
         let data = render::render(&world, &k, 0.0, &options, self.spec.gain, &|_| pose);
         let depth = render::depth(&world, &k, &pose);
-        let mut mask = vec![0u8; k.width * k.height];
-        let mut pixels = 0;
-        for (i, (m, d)) in mask.iter_mut().zip(&depth).enumerate() {
-            let (u, w) = ((i % k.width) as f64, (i / k.width) as f64);
-            let ray = pose.r * Vector3::new((u - k.cx) / k.fx, (w - k.cy) / k.fy, 1.0);
-            let height = pose.o.z + f64::from(*d) * ray.z;
-            if d.is_finite() && height > ON_OBJECT_M {
-                *m = 255;
-                pixels += 1;
-            }
-        }
+        let (mask, pixels) = height_mask(&depth, &k, &pose);
         let (w, h) = (k.width as u32, k.height as u32);
         Ok(ObjectView {
             image: GrayImage::new(w, h, data)?,
@@ -137,4 +131,35 @@ impl Simulator {
             pixels,
         })
     }
+}
+
+impl Simulator {
+    /// The mask of what camera `cam` (0 left, 1 right) sees of the objects at `t` seconds with a
+    /// global shutter: 255 where a pixel's centre sees an object's surface (more than 2 mm above
+    /// the floor), 0 where it sees the floor or nothing. Matches [`Self::render_depth`].
+    pub fn object_mask(&self, cam: usize, t: f64) -> GrayImage {
+        let k = self.intrinsics(cam);
+        let pose = self.camera_pose_parts(cam, t);
+        let depth = render::depth(&self.world, &k, &pose);
+        let data = height_mask(&depth, &k, &pose).0;
+        GrayImage::new(k.width as u32, k.height as u32, data)
+            .unwrap_or_else(|_| GrayImage::zeros(k.width as u32, k.height as u32))
+    }
+}
+
+/// 255 where the surface at a pixel's depth stands more than [`ON_OBJECT_M`] above the floor;
+/// and how many pixels do.
+fn height_mask(depth: &[f32], k: &render::Intrinsics, pose: &Pose) -> (Vec<u8>, usize) {
+    let mut mask = vec![0u8; k.width * k.height];
+    let mut pixels = 0;
+    for (i, (m, d)) in mask.iter_mut().zip(depth).enumerate() {
+        let (u, w) = ((i % k.width) as f64, (i / k.width) as f64);
+        let ray = pose.r * Vector3::new((u - k.cx) / k.fx, (w - k.cy) / k.fy, 1.0);
+        let height = pose.o.z + f64::from(*d) * ray.z;
+        if d.is_finite() && height > ON_OBJECT_M {
+            *m = 255;
+            pixels += 1;
+        }
+    }
+    (mask, pixels)
 }

@@ -28,7 +28,7 @@ fn view_descriptors(
         .map(|(i, _)| [(i % w) as f64, (i / w) as f64])
         .collect();
     let hull = convex_hull(&pts);
-    let mask = patch_mask(v.image.width(), v.image.height(), &hull, p);
+    let mask = patch_mask(v.image.width(), v.image.height(), &hull, p).unwrap();
     describe_patch(engine, &v.image, &mask, p).unwrap()
 }
 

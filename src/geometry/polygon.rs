@@ -1,14 +1,27 @@
 //! Convex polygons in the image: the hull of a candidate's reprojected points (paper Section
 //! 2.8) and the mask of the pixels it covers, the patch that recognition describes.
+//!
+//! Coordinates are pixels: points beyond ±[`MAX_COORD`] are outside the domain (their cross
+//! products would overflow), and [`convex_hull`] ignores them as it ignores non-finite ones;
+//! [`fill_convex`] refuses a polygon with such a vertex.
+
+use crate::{Error, Result};
+
+/// The largest coordinate magnitude, pixels.
+pub const MAX_COORD: f64 = 1e12;
+
+/// The most pixels a mask may have (a 16384 x 16384 image).
+pub const MAX_MASK_PIXELS: usize = 1 << 28;
 
 /// The convex hull of `points` (Andrew's monotone chain), counter-clockwise without repeated
-/// or collinear points; fewer than three distinct points give what there is. Non-finite
-/// points are ignored.
+/// or collinear points; fewer than three distinct points give what there is. Points with a
+/// coordinate that is not finite or beyond ±[`MAX_COORD`] are ignored; `-0.0` is `0.0`.
 pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
     let mut p: Vec<[f64; 2]> = points
         .iter()
-        .copied()
-        .filter(|q| q.iter().all(|v| v.is_finite()))
+        .filter(|q| q.iter().all(|v| v.abs() <= MAX_COORD))
+        // Adding +0.0 turns -0.0 into +0.0, so that equal points sort next to each other.
+        .map(|q| [q[0] + 0.0, q[1] + 0.0])
         .collect();
     p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
     p.dedup();
@@ -52,13 +65,49 @@ fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
 /// The mask (`width × height`, row-major, 255 inside, 0 outside) of the pixels whose centre
 /// (`x`, `y` integer) lies in the convex polygon `hull` (counter-clockwise, as
 /// [`convex_hull`] gives it) grown by `grow` pixels: within `grow` of the polygon. A hull of
-/// one or two points covers the pixels within `grow` of that point or segment. Pixels are
-/// tested only inside the grown bounding box, so a hull far outside the image costs nothing.
-pub fn fill_convex(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) -> Vec<u8> {
-    let mut mask = vec![0u8; width * height];
-    let grow = if grow.is_finite() { grow.max(0.0) } else { 0.0 };
-    if hull.is_empty() || hull.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
-        return mask;
+/// one or two points covers the pixels within `grow` of that point or segment; an empty hull
+/// none. Pixels are tested only inside the grown bounding box, so a hull far outside the
+/// image costs nothing.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] when `grow` is negative or not finite, a vertex is not finite
+/// or beyond ±[`MAX_COORD`], the polygon turns clockwise, or the mask would have more than
+/// [`MAX_MASK_PIXELS`] pixels.
+pub fn fill_convex(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) -> Result<Vec<u8>> {
+    if !(grow.is_finite() && grow >= 0.0) {
+        return Err(Error::param(
+            "grow",
+            format!("must be finite and >= 0, got {grow}"),
+        ));
+    }
+    let pixels = width.checked_mul(height).filter(|&n| n <= MAX_MASK_PIXELS);
+    let Some(pixels) = pixels else {
+        return Err(Error::param(
+            "mask",
+            format!("{width} x {height} is more than {MAX_MASK_PIXELS} pixels"),
+        ));
+    };
+    if let Some(v) = hull
+        .iter()
+        .find(|p| !p.iter().all(|v| v.abs() <= MAX_COORD))
+    {
+        return Err(Error::param(
+            "hull",
+            format!("vertex {v:?} is not finite or beyond ±{MAX_COORD} px"),
+        ));
+    }
+    let area2: f64 = (0..hull.len())
+        .map(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum();
+    if area2 < 0.0 {
+        return Err(Error::param("hull", "the polygon turns clockwise"));
+    }
+    let mut mask = vec![0u8; pixels];
+    if hull.is_empty() {
+        return Ok(mask);
     }
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for p in hull {
@@ -72,7 +121,7 @@ pub fn fill_convex(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) ->
     let x1 = (hi[0] + grow).floor().min(width as f64 - 1.0);
     let y1 = (hi[1] + grow).floor().min(height as f64 - 1.0);
     if x0 > x1 || y0 > y1 {
-        return mask;
+        return Ok(mask);
     }
     let n = hull.len();
     for y in y0 as usize..=y1 as usize {
@@ -89,7 +138,7 @@ pub fn fill_convex(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) ->
             }
         }
     }
-    mask
+    Ok(mask)
 }
 
 #[cfg(test)]
@@ -100,12 +149,12 @@ mod tests {
     fn a_square_fills_its_pixels_and_grows_by_a_rounded_margin() {
         let hull = convex_hull(&[[2.0, 2.0], [6.0, 2.0], [6.0, 5.0], [2.0, 5.0], [4.0, 3.0]]);
         assert_eq!(hull.len(), 4);
-        let m = fill_convex(10, 8, &hull, 0.0);
+        let m = fill_convex(10, 8, &hull, 0.0).unwrap();
         let count = m.iter().filter(|&&v| v == 255).count();
         assert_eq!(count, 5 * 4, "x 2..=6, y 2..=5");
         assert_eq!(m[2 * 10 + 2], 255);
         assert_eq!(m[2 * 10 + 7], 0);
-        let g = fill_convex(10, 8, &hull, 1.0);
+        let g = fill_convex(10, 8, &hull, 1.0).unwrap();
         // One pixel out on each side; the corners' diagonal neighbours are sqrt(2) away.
         assert_eq!(g.iter().filter(|&&v| v == 255).count(), 7 * 6 - 4);
         assert_eq!(g[10 + 1], 0);
@@ -114,20 +163,45 @@ mod tests {
 
     #[test]
     fn degenerate_and_outside_hulls() {
-        assert!(fill_convex(5, 5, &[], 3.0).iter().all(|&v| v == 0));
-        let seg = fill_convex(5, 5, &[[0.0, 2.0], [4.0, 2.0]], 0.0);
+        assert!(fill_convex(5, 5, &[], 3.0).unwrap().iter().all(|&v| v == 0));
+        let seg = fill_convex(5, 5, &[[0.0, 2.0], [4.0, 2.0]], 0.0).unwrap();
         assert_eq!(seg.iter().filter(|&&v| v == 255).count(), 5);
+        let dot = fill_convex(9, 9, &[[4.0, 4.0]], 2.0).unwrap();
+        assert_eq!(dot.iter().filter(|&&v| v == 255).count(), 13);
         let far = fill_convex(5, 5, &[[100.0, 100.0], [200.0, 100.0], [150.0, 200.0]], 2.0);
-        assert!(far.iter().all(|&v| v == 0));
-        let nan = fill_convex(5, 5, &[[f64::NAN, 0.0], [1.0, 1.0], [0.0, 1.0]], 1.0);
-        assert!(nan.iter().all(|&v| v == 0));
-        // A triangle larger than the image covers all of it.
-        let big = fill_convex(
-            5,
-            5,
-            &[[-100.0, -100.0], [100.0, -100.0], [0.0, 100.0]],
-            0.0,
-        );
-        assert!(big.iter().all(|&v| v == 255));
+        assert!(far.unwrap().iter().all(|&v| v == 0));
+        // A triangle larger than the image covers all of it, up to the domain's limit.
+        for s in [100.0, MAX_COORD / 2.0] {
+            let big = fill_convex(5, 5, &[[-s, -s], [s, -s], [0.0, s]], 0.0).unwrap();
+            assert!(big.iter().all(|&v| v == 255), "{s}");
+        }
+    }
+
+    #[test]
+    fn bad_polygons_and_sizes_are_errors() {
+        let tri = [[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]];
+        let nan = [[f64::NAN, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        assert!(fill_convex(5, 5, &nan, 1.0).is_err());
+        assert!(fill_convex(5, 5, &[[0.0, 0.0], [1e13, 0.0], [0.0, 1.0]], 1.0).is_err());
+        for g in [-1.0, f64::NAN, f64::INFINITY] {
+            assert!(fill_convex(5, 5, &tri, g).is_err(), "{g}");
+        }
+        let clockwise = [[2.0, 2.0], [2.0, 6.0], [6.0, 6.0], [6.0, 2.0]];
+        assert!(fill_convex(8, 8, &clockwise, 0.0).is_err());
+        assert!(fill_convex(usize::MAX, usize::MAX, &tri, 0.0).is_err());
+        assert!(fill_convex(1 << 15, 1 << 14, &tri, 0.0).is_err());
+    }
+
+    #[test]
+    fn signed_zeros_and_huge_points_do_not_break_the_hull() {
+        let h = convex_hull(&[[0.0, 0.0], [-0.0, -0.0], [-0.0, 1.0], [1.0, 0.0]]);
+        assert_eq!(h.len(), 3, "{h:?}");
+        let h = convex_hull(&[[-0.0, 5.0], [0.0, 0.0], [5.0, 0.0], [0.0, 5.0]]);
+        assert_eq!(h.len(), 3, "{h:?}");
+        let m = fill_convex(8, 8, &h, 0.0).unwrap();
+        assert_eq!(m.iter().filter(|&&v| v == 255).count(), 21);
+        // Points beyond the domain are dropped like non-finite ones.
+        let h = convex_hull(&[[6.8e154, 8.9e154], [0.0, 0.0], [3.0, 0.0], [0.0, 3.0]]);
+        assert_eq!(h.len(), 3, "{h:?}");
     }
 }

@@ -33,6 +33,31 @@ pub struct Candidate {
     /// Its points' convex hull in the current left image, pixels, counter-clockwise; empty when
     /// fewer than three of its points are in front of the camera and inside the image.
     pub hull: Vec<[f64; 2]>,
+    /// Every one of its points is in front of the camera and inside the image this frame: the
+    /// whole object is in view, and its hull patch may be recognised.
+    pub in_view: bool,
+    /// What recognition says of it, when the pipeline has a recogniser.
+    pub recognition: Option<Recognition>,
+}
+
+/// Recognition of a candidate over time (paper Section 2.8): the mean of its views'
+/// probabilities. A view is a sharp frame in which it is wholly in view.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Recognition {
+    /// Views so far.
+    pub views: usize,
+    /// The object class of the highest mean probability (the objects classifier's), `None`
+    /// without that classifier or before the first view.
+    pub label: Option<String>,
+    /// The category of the highest mean probability (the categories classifier's).
+    pub category: Option<String>,
+    /// The mean probability of the label (of the category without an objects classifier).
+    pub confidence: f64,
+    /// The best class is "not an object".
+    pub rejected: bool,
+    /// This frame's probabilities, one list per classifier in the model's order, in its class
+    /// order; empty when this frame was not a view.
+    pub frame_probabilities: Vec<Vec<f64>>,
 }
 
 /// The grasp data of a point set (eqs. 5–7).
@@ -314,6 +339,8 @@ impl Tracker {
                     first_seen: t,
                     last_seen: t,
                     hull: Vec::new(),
+                    in_view: false,
+                    recognition: None,
                 })
             })
             .collect();

@@ -41,6 +41,9 @@ use crate::stages::icp::{self, IcpMode, IcpParams, Rejection};
 use crate::stages::local_map::LocalMap;
 use crate::stages::outliers::OutlierStats;
 use crate::stages::plane::{ransac_plane, signed_distance, PlaneModel, PlaneParams};
+use crate::stages::recognition::{
+    describe_patch, patch_mask, Granularity, Recogniser, NOT_AN_OBJECT,
+};
 use crate::stages::rectify::Rectifier;
 use crate::stages::{corners, stereo, track};
 use crate::{Backend, Engine, Error, Result};
@@ -152,6 +155,8 @@ pub struct Timings {
     pub floor: f64,
     /// Clusters, tracking and hulls.
     pub candidates: f64,
+    /// Recognition of the candidates' patches.
+    pub recognition: f64,
     /// The whole frame.
     pub total: f64,
 }
@@ -287,6 +292,16 @@ pub struct Pipeline {
     /// Faults since the last report (refused samples and pairs), and how many more there were.
     faults: Vec<String>,
     faults_dropped: usize,
+    /// The recogniser, when one is set, and each candidate id's sums of view probabilities.
+    recogniser: Option<Recogniser>,
+    views: std::collections::BTreeMap<u32, ViewSums>,
+}
+
+/// A candidate's accumulated views: per classifier the sums of their probabilities.
+#[derive(Clone, Debug, Default)]
+struct ViewSums {
+    views: usize,
+    sums: Vec<Vec<f64>>,
 }
 
 fn rigid(r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix4<f64> {
@@ -405,6 +420,8 @@ impl Pipeline {
             gyro: GyroWindow::default(),
             faults: Vec::new(),
             faults_dropped: 0,
+            recogniser: None,
+            views: std::collections::BTreeMap::new(),
             rig: Rig {
                 rectifier,
                 rectified: rect.rectified,
@@ -421,6 +438,19 @@ impl Pipeline {
     /// The engine's backend, for the record (`cpu` or `gpu: ADAPTER`).
     pub fn backend_description(&self) -> String {
         self.engine.description()
+    }
+
+    /// Sets the recogniser that labels the candidates (`aerograsp run --model`): from the next
+    /// frame on, every sharp frame in which a candidate is wholly in view adds its hull
+    /// patch's class probabilities to the candidate's mean.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when the recogniser's parts do not fit together.
+    pub fn set_recogniser(&mut self, recogniser: Recogniser) -> Result<()> {
+        recogniser.validate()?;
+        self.recogniser = Some(recogniser);
+        self.views.clear();
+        Ok(())
     }
 
     /// The current candidates.
@@ -981,6 +1011,9 @@ impl Pipeline {
         let tt = Instant::now();
         self.candidates = self.find_candidates(&map_cloud, &on_floor, t, &world_from_cam)?;
         timings.candidates = ms(tt);
+        let tt = Instant::now();
+        self.recognise(left)?;
+        timings.recognition = ms(tt);
 
         Ok(())
     }
@@ -1396,12 +1429,95 @@ impl Pipeline {
                 })
                 .filter(|[u, v]| *u >= 0.0 && *v >= 0.0 && *u < w && *v < h)
                 .collect();
+            cand.in_view = !pts.is_empty() && px.len() == pts.len();
             if px.len() >= 3 {
                 cand.hull = candidates::convex_hull(&px);
             }
         }
         Ok(out)
     }
+}
+
+impl Pipeline {
+    /// Recognition of this sharp frame's candidates that are wholly in view (paper Section
+    /// 2.8), accumulated per candidate id; every candidate carries its mean so far.
+    fn recognise(&mut self, left: &GrayImage) -> Result<()> {
+        let Some(r) = &self.recogniser else {
+            return Ok(());
+        };
+        let live: std::collections::BTreeSet<u32> = self.candidates.iter().map(|c| c.id).collect();
+        for cand in &mut self.candidates {
+            let mut frame = Vec::new();
+            if cand.in_view && cand.hull.len() >= 3 {
+                let mask = patch_mask(left.width(), left.height(), &cand.hull, &r.features)?;
+                let descriptors = describe_patch(&mut self.engine, left, &mask, &r.features)?;
+                if !descriptors.is_empty() {
+                    let h = r.histogram(&descriptors);
+                    for c in &r.classifiers {
+                        frame.push(c.svm.probabilities(&h)?);
+                    }
+                }
+            }
+            let sums = self.views.entry(cand.id).or_default();
+            if !frame.is_empty() {
+                if sums.sums.len() != frame.len() {
+                    sums.sums = frame.iter().map(|p| vec![0.0; p.len()]).collect();
+                }
+                for (s, p) in sums.sums.iter_mut().zip(&frame) {
+                    for (a, b) in s.iter_mut().zip(p) {
+                        *a += b;
+                    }
+                }
+                sums.views += 1;
+            }
+            cand.recognition = Some(summarise(r, sums, frame));
+        }
+        // Forget the sums of candidates that are gone (their ids are never reused).
+        self.views.retain(|id, _| live.contains(id));
+        Ok(())
+    }
+}
+
+/// A candidate's recognition from its view sums.
+fn summarise(
+    r: &Recogniser,
+    sums: &ViewSums,
+    frame_probabilities: Vec<Vec<f64>>,
+) -> candidates::Recognition {
+    let mut out = candidates::Recognition {
+        views: sums.views,
+        label: None,
+        category: None,
+        confidence: 0.0,
+        rejected: false,
+        frame_probabilities,
+    };
+    if sums.views == 0 {
+        return out;
+    }
+    let mut decided = false;
+    for (c, s) in r.classifiers.iter().zip(&sums.sums) {
+        let (best, total) = crate::stages::svm::argmax(s);
+        let name = c.classes.get(best).cloned().unwrap_or_default();
+        let mean = total / sums.views as f64;
+        let rejected = name == NOT_AN_OBJECT;
+        // The objects classifier decides confidence and rejection when there is one.
+        let leads = c.granularity == Granularity::Objects
+            || !r
+                .classifiers
+                .iter()
+                .any(|o| o.granularity == Granularity::Objects);
+        match c.granularity {
+            Granularity::Objects => out.label = Some(name),
+            Granularity::Categories => out.category = Some(name),
+        }
+        if leads && !decided {
+            out.confidence = mean;
+            out.rejected = rejected;
+            decided = true;
+        }
+    }
+    out
 }
 
 /// Rotation angle between two orientations, radians.

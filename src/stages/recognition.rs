@@ -11,7 +11,7 @@ use super::corners::{self, CornerParams};
 use super::sift::{self, Keypoint, SiftImage, SIZE_RANGE};
 use crate::compute::Engine;
 use crate::fallback::GrayImage;
-use crate::geometry::polygon::fill_convex;
+use crate::geometry::polygon::{fill_convex, MAX_COORD};
 use crate::{Error, Result};
 
 /// Which pixels make a candidate's patch.
@@ -97,41 +97,52 @@ impl FeatureParams {
 }
 
 /// The patch mask of a hull (counter-clockwise image points, as
-/// [`crate::geometry::polygon::convex_hull`] gives them) in an image of `width × height`.
-pub fn patch_mask(width: u32, height: u32, hull: &[[f64; 2]], p: &FeatureParams) -> GrayImage {
+/// [`crate::geometry::polygon::convex_hull`] gives them) in an image of `width × height`: the
+/// hull grown by [`FeatureParams::grow_px`], or its bounding box grown by as much on every
+/// side.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for parameters out of range, and as
+/// [`crate::geometry::polygon::fill_convex`] for the hull and the size.
+pub fn patch_mask(
+    width: u32,
+    height: u32,
+    hull: &[[f64; 2]],
+    p: &FeatureParams,
+) -> Result<GrayImage> {
+    p.validate()?;
     let (w, h) = (width as usize, height as usize);
     let data = match p.patch {
-        PatchShape::Hull => fill_convex(w, h, hull, p.grow_px),
+        PatchShape::Hull => fill_convex(w, h, hull, p.grow_px)?,
         PatchShape::BoundingBox => {
+            if let Some(v) = hull
+                .iter()
+                .find(|q| !q.iter().all(|v| v.abs() <= MAX_COORD))
+            {
+                return Err(Error::param(
+                    "hull",
+                    format!("vertex {v:?} is not finite or beyond ±{MAX_COORD} px"),
+                ));
+            }
             let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-            for q in hull.iter().filter(|q| q.iter().all(|v| v.is_finite())) {
+            for q in hull {
                 for k in 0..2 {
                     lo[k] = lo[k].min(q[k]);
                     hi[k] = hi[k].max(q[k]);
                 }
             }
-            if lo[0] > hi[0] {
-                vec![0; w * h]
+            let g = p.grow_px;
+            let boxed = if hull.is_empty() {
+                Vec::new()
             } else {
-                let corners = [
-                    [lo[0], lo[1]],
-                    [hi[0], lo[1]],
-                    [hi[0], hi[1]],
-                    [lo[0], hi[1]],
-                ];
-                // Grown as a box: a square margin, not rounded corners.
-                let g = p.grow_px;
-                let grown = corners.map(|c| {
-                    [
-                        if c[0] == lo[0] { c[0] - g } else { c[0] + g },
-                        if c[1] == lo[1] { c[1] - g } else { c[1] + g },
-                    ]
-                });
-                fill_convex(w, h, &grown, 0.0)
-            }
+                let (x0, y0, x1, y1) = (lo[0] - g, lo[1] - g, hi[0] + g, hi[1] + g);
+                vec![[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+            };
+            // A box grows with square corners: its grown corners are the polygon.
+            fill_convex(w, h, &boxed, 0.0)?
         }
     };
-    GrayImage::new(width, height, data).unwrap_or_else(|_| GrayImage::zeros(width, height))
+    Ok(GrayImage::new(width, height, data)?)
 }
 
 /// The descriptors of the patch `mask` (non-zero pixels) of `img`: Shi–Tomasi corners inside
@@ -305,5 +316,62 @@ impl Recogniser {
     /// The word histogram of a patch's descriptors.
     pub fn histogram(&self, descriptors: &[Descriptor]) -> Vec<f32> {
         self.vocabulary.histogram(descriptors, self.norm)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn count(m: &GrayImage) -> usize {
+        m.data().iter().filter(|&&v| v != 0).count()
+    }
+
+    #[test]
+    fn boxes_grow_square_and_hulls_round_even_when_degenerate() {
+        let boxed = FeatureParams {
+            patch: PatchShape::BoundingBox,
+            ..FeatureParams::default()
+        };
+        let hull = FeatureParams::default();
+        assert_eq!(boxed.grow_px, 3.0);
+        // A point grows into a 7 x 7 box, or a disc of radius 3 (29 pixel centres).
+        assert_eq!(
+            count(&patch_mask(20, 20, &[[10.0, 10.0]], &boxed).unwrap()),
+            49
+        );
+        assert_eq!(
+            count(&patch_mask(20, 20, &[[10.0, 10.0]], &hull).unwrap()),
+            29
+        );
+        // A horizontal segment of 5 pixels: an 11 x 7 box.
+        let seg = [[5.0, 10.0], [9.0, 10.0]];
+        assert_eq!(count(&patch_mask(20, 20, &seg, &boxed).unwrap()), 77);
+        // A triangle's box holds more than the triangle.
+        let tri = [[4.0, 4.0], [14.0, 4.0], [4.0, 14.0]];
+        let (b, h) = (
+            count(&patch_mask(20, 20, &tri, &boxed).unwrap()),
+            count(&patch_mask(20, 20, &tri, &hull).unwrap()),
+        );
+        assert_eq!(b, 17 * 17);
+        assert!(h < b, "{h} {b}");
+        assert_eq!(count(&patch_mask(20, 20, &[], &boxed).unwrap()), 0);
+    }
+
+    #[test]
+    fn bad_settings_and_hulls_are_errors() {
+        let nan = [[f64::NAN, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        for patch in [PatchShape::Hull, PatchShape::BoundingBox] {
+            let p = FeatureParams {
+                patch,
+                ..FeatureParams::default()
+            };
+            assert!(patch_mask(5, 5, &nan, &p).is_err(), "{patch:?}");
+            for grow_px in [-2.0, f64::NAN, 1e300] {
+                let q = FeatureParams { grow_px, ..p };
+                assert!(patch_mask(5, 5, &[[1.0, 1.0]], &q).is_err(), "{q:?}");
+            }
+            assert!(patch_mask(u32::MAX, u32::MAX, &[[1.0, 1.0]], &p).is_err());
+        }
     }
 }

@@ -32,14 +32,22 @@ use crate::{Error, Result};
 /// (`n² · 8` bytes, 288 MB at this limit).
 pub const MAX_PAIR_SAMPLES: usize = 6000;
 
+/// The largest cost `C`: beyond it a pair of identical samples with opposite labels makes the
+/// optimiser's steps so large that it stalls.
+pub const MAX_C: f64 = 1e6;
+
+/// The smallest stopping tolerance: below it the optimality gap may never close in `f64`.
+pub const MIN_TOLERANCE: f64 = 1e-9;
+
 /// Parameters of [`Svm::train`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SvmParams {
-    /// Cost of a margin violation, `C > 0`.
+    /// Cost of a margin violation, `0 < C <=` [`MAX_C`].
     pub c: f64,
     /// RBF width: `K(x, y) = exp(-gamma |x - y|²)`, `gamma > 0`.
     pub gamma: f64,
-    /// Stopping tolerance of the optimiser (libsvm's `eps`, 1e-3 there), `> 0`.
+    /// Stopping tolerance of the optimiser (libsvm's `eps`, 1e-3 there), at least
+    /// [`MIN_TOLERANCE`].
     pub tolerance: f64,
     /// Folds of the cross-validation whose decision values fit the sigmoids, at least 2.
     pub probability_folds: usize,
@@ -61,10 +69,10 @@ impl Default for SvmParams {
 
 impl SvmParams {
     fn validate(&self) -> Result<()> {
-        if !(self.c.is_finite() && self.c > 0.0) {
+        if !(self.c > 0.0 && self.c <= MAX_C) {
             return Err(Error::param(
                 "c",
-                format!("must be finite and > 0, got {}", self.c),
+                format!("must be in (0, {MAX_C}], got {}", self.c),
             ));
         }
         if !(self.gamma.is_finite() && self.gamma > 0.0) {
@@ -73,10 +81,13 @@ impl SvmParams {
                 format!("must be finite and > 0, got {}", self.gamma),
             ));
         }
-        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+        if !(self.tolerance.is_finite() && self.tolerance >= MIN_TOLERANCE) {
             return Err(Error::param(
                 "tolerance",
-                format!("must be finite and > 0, got {}", self.tolerance),
+                format!(
+                    "must be finite and >= {MIN_TOLERANCE}, got {}",
+                    self.tolerance
+                ),
             ));
         }
         if self.probability_folds < 2 {
@@ -131,10 +142,12 @@ fn rbf(gamma: f64, a: &[f32], b: &[f32]) -> f64 {
     (-gamma * dist2(a, b)).exp()
 }
 
-/// The solution of one two-class problem: `alpha_i y_i` per sample and `rho`.
+/// The solution of one two-class problem: `alpha_i y_i` per sample and `rho`, and whether the
+/// optimality gap closed within the iteration limit.
 struct Binary {
     coef: Vec<f64>,
     rho: f64,
+    converged: bool,
 }
 
 /// SMO with second-order working-set selection on a precomputed kernel matrix `k` (`n × n`,
@@ -149,6 +162,7 @@ fn solve(k: &[f64], y: &[f64], c: f64, tolerance: f64) -> Binary {
     let up = |a: f64, yi: f64| (yi > 0.0 && a < c) || (yi < 0.0 && a > 0.0);
     let low = |a: f64, yi: f64| (yi > 0.0 && a > 0.0) || (yi < 0.0 && a < c);
     let max_iter = 10_000_000usize.min(100 * n.max(1) * n.max(1)).max(10_000);
+    let mut converged = false;
     for _ in 0..max_iter {
         // i: the largest -y_i G_i over I_up.
         let mut gmax = f64::NEG_INFINITY;
@@ -185,6 +199,7 @@ fn solve(k: &[f64], y: &[f64], c: f64, tolerance: f64) -> Binary {
             }
         }
         if i_sel == usize::MAX || j_sel == usize::MAX || gmax - gmin < tolerance {
+            converged = true;
             break;
         }
         let (i, j) = (i_sel, j_sel);
@@ -273,6 +288,7 @@ fn solve(k: &[f64], y: &[f64], c: f64, tolerance: f64) -> Binary {
     Binary {
         coef: alpha.iter().zip(y).map(|(a, yi)| a * yi).collect(),
         rho,
+        converged,
     }
 }
 
@@ -401,7 +417,12 @@ fn kernel_matrix(gamma: f64, x: &[&[f32]]) -> Vec<f64> {
 }
 
 /// Decision values of a cross-validation on one two-class problem (`k` its kernel matrix).
-fn cross_validated(k: &[f64], y: &[f64], p: &SvmParams, rng: &mut SplitMix64) -> Vec<f64> {
+fn cross_validated(
+    k: &[f64],
+    y: &[f64],
+    p: &SvmParams,
+    rng: &mut SplitMix64,
+) -> std::result::Result<Vec<f64>, ()> {
     let n = y.len();
     let mut perm: Vec<usize> = (0..n).collect();
     for i in 0..n {
@@ -432,6 +453,9 @@ fn cross_validated(k: &[f64], y: &[f64], p: &SvmParams, rng: &mut SplitMix64) ->
         }
         let ys: Vec<f64> = train.iter().map(|&t| y[t]).collect();
         let sol = solve(&sub, &ys, p.c, p.tolerance);
+        if !sol.converged {
+            return Err(());
+        }
         for &t in test {
             let mut s = 0.0;
             for (a, &ia) in train.iter().enumerate() {
@@ -440,7 +464,7 @@ fn cross_validated(k: &[f64], y: &[f64], p: &SvmParams, rng: &mut SplitMix64) ->
             dec[t] = s - sol.rho;
         }
     }
-    dec
+    Ok(dec)
 }
 
 impl Svm {
@@ -492,6 +516,15 @@ impl Svm {
                 ));
             }
         }
+        if classes > samples.len() {
+            return Err(Error::param(
+                "classes",
+                format!(
+                    "{classes} classes need at least as many samples, got {}",
+                    samples.len()
+                ),
+            ));
+        }
         let mut members: Vec<Vec<usize>> = vec![Vec::new(); classes];
         for (i, &l) in labels.iter().enumerate() {
             if l >= classes {
@@ -532,15 +565,31 @@ impl Svm {
                     .map(|&i| if labels[i] == a { 1.0 } else { -1.0 })
                     .collect();
                 let k = kernel_matrix(p.gamma, &x);
-                let dec = cross_validated(&k, &y, p, &mut rng);
+                let stalled = || {
+                    Error::param(
+                        "tolerance",
+                        format!(
+                            "the optimiser did not reach tolerance {} for classes {a} and {b}; \
+                             raise it or lower c",
+                            p.tolerance
+                        ),
+                    )
+                };
+                let dec = cross_validated(&k, &y, p, &mut rng).map_err(|()| stalled())?;
                 let (mut sa, mut sb) = sigmoid_fit(&dec, &y);
                 if sa > 0.0 {
                     // The held-out decisions contradict the machine (one sample of a class,
                     // say, held out against the other class alone): a sigmoid rising with the
-                    // other class would invert every probability. Use the plain logistic.
-                    (sa, sb) = (-1.0, 0.0);
+                    // other class would invert every probability. Use the plain logistic of
+                    // the decision value, shifted by the pair's prior.
+                    let first = y.iter().filter(|v| **v > 0.0).count() as f64;
+                    let second = y.len() as f64 - first;
+                    (sa, sb) = (-1.0, ((second + 1.0) / (first + 1.0)).ln());
                 }
                 let sol = solve(&k, &y, p.c, p.tolerance);
+                if !sol.converged {
+                    return Err(stalled());
+                }
                 let mut terms = Vec::new();
                 for (t, &coef) in sol.coef.iter().enumerate() {
                     if coef != 0.0 {
@@ -609,22 +658,22 @@ impl Svm {
                 ));
             }
         }
-        let mut expected = Vec::new();
+        let needed = classes.checked_mul(classes - 1).map(|n| n / 2);
+        if needed != Some(pairs.len()) {
+            return Err(Error::param(
+                "pairs",
+                format!(
+                    "{classes} classes need {} machines, got {}",
+                    needed.map_or_else(|| "too many".to_string(), |n| n.to_string()),
+                    pairs.len()
+                ),
+            ));
+        }
+        let mut expected = Vec::with_capacity(pairs.len());
         for a in 0..classes {
             for b in a + 1..classes {
                 expected.push((a, b));
             }
-        }
-        if pairs.len() != expected.len() {
-            return Err(Error::param(
-                "pairs",
-                format!(
-                    "{} classes need {} machines, got {}",
-                    classes,
-                    expected.len(),
-                    pairs.len()
-                ),
-            ));
         }
         for (m, (pm, &(a, b))) in pairs.iter().zip(&expected).enumerate() {
             if (pm.first, pm.second) != (a, b) {
@@ -701,11 +750,18 @@ impl Svm {
             return Err(Error::param("sample", "has a non-finite value"));
         }
         let kx: Vec<f64> = self.support.iter().map(|s| rbf(self.gamma, s, x)).collect();
-        Ok(self
+        let dec: Vec<f64> = self
             .pairs
             .iter()
             .map(|pm| pm.terms.iter().map(|&(sv, c)| c * kx[sv]).sum::<f64>() - pm.rho)
-            .collect())
+            .collect();
+        if let Some(m) = dec.iter().position(|v| !v.is_finite()) {
+            return Err(Error::param(
+                "model",
+                format!("machine {m}'s decision value is not finite (its coefficients overflow)"),
+            ));
+        }
+        Ok(dec)
     }
 
     /// The probability of each class for `x`.
@@ -740,7 +796,8 @@ impl Svm {
     }
 }
 
-/// The index of the largest value (ties to the lowest index) and the value.
+/// The index of the largest value (ties to the lowest index) and the value. NaN never wins;
+/// an empty or all-NaN slice gives `(0, -inf)`.
 pub fn argmax(p: &[f64]) -> (usize, f64) {
     let mut best = (0, f64::NEG_INFINITY);
     for (i, &v) in p.iter().enumerate() {
@@ -911,8 +968,34 @@ mod tests {
         ] {
             assert!(Svm::train(&x, &y, 2, &q).is_err(), "{q:?}");
         }
+        for q in [
+            SvmParams {
+                c: MAX_C * 2.0,
+                ..p
+            },
+            SvmParams {
+                tolerance: MIN_TOLERANCE / 2.0,
+                ..p
+            },
+        ] {
+            assert!(Svm::train(&x, &y, 2, &q).is_err(), "{q:?}");
+        }
+        assert!(Svm::train(&x, &y, usize::MAX, &p).is_err());
+        assert!(Svm::from_parts(usize::MAX, 1, 1.0, vec![], vec![]).is_err());
+        assert!(Svm::from_parts(200_000, 1, 1.0, vec![], vec![]).is_err());
         let svm = Svm::train(&x, &y, 2, &p).unwrap();
         assert!(svm.probabilities(&[0.0]).is_err());
+        // Coefficients whose sum overflows: an error, not a uniform distribution.
+        let inf = PairMachine {
+            first: 0,
+            second: 1,
+            terms: vec![(0, 1e308), (0, 1e308)],
+            rho: 0.0,
+            a: 0.0,
+            b: 0.0,
+        };
+        let m = Svm::from_parts(2, 1, 1.0, vec![vec![0.0]], vec![inf]).unwrap();
+        assert!(m.probabilities(&[0.0]).is_err());
         assert!(svm.probabilities(&[0.0, f32::INFINITY]).is_err());
         // Parts that do not fit.
         type Edit<'a> = &'a dyn Fn(&mut Vec<PairMachine>, &mut Vec<Vec<f32>>);
