@@ -311,7 +311,8 @@ pub struct Tracker {
 
 impl Tracker {
     /// The candidates of this frame from its clusters (lists of map points), at time `t`, with
-    /// the grasp data that `grasp` gives each cluster (one it gives none is dropped).
+    /// the grasp data that `grasp` gives each cluster (one it gives none is dropped), in id
+    /// order.
     pub fn update(
         &mut self,
         clusters: &[Vec<[f32; 3]>],
@@ -319,15 +320,33 @@ impl Tracker {
         radius: f64,
         grasp: impl Fn(&[[f32; 3]]) -> Option<GraspData>,
     ) -> Vec<Candidate> {
+        self.update_with_clusters(clusters, t, radius, grasp)
+            .into_iter()
+            .map(|(c, _)| c)
+            .collect()
+    }
+
+    /// As [`Self::update`], each candidate with the index of its cluster in `clusters` (the
+    /// candidates come in id order, not in the clusters' order).
+    pub fn update_with_clusters(
+        &mut self,
+        clusters: &[Vec<[f32; 3]>],
+        t: f64,
+        radius: f64,
+        grasp: impl Fn(&[[f32; 3]]) -> Option<GraspData>,
+    ) -> Vec<(Candidate, usize)> {
+        let mut source: Vec<usize> = Vec::with_capacity(clusters.len());
         let mut fresh: Vec<Candidate> = clusters
             .iter()
-            .filter_map(|pts| {
+            .enumerate()
+            .filter_map(|(k, pts)| {
                 let GraspData {
                     centroid,
                     covariance,
                     eigenvalues,
                     eigenvectors,
                 } = grasp(pts)?;
+                source.push(k);
                 Some(Candidate {
                     id: u32::MAX,
                     points: pts.len(),
@@ -371,9 +390,10 @@ impl Tracker {
                 self.next_id += 1;
             }
         }
-        fresh.sort_by_key(|c| c.id);
-        self.previous = fresh.clone();
-        fresh
+        let mut out: Vec<(Candidate, usize)> = fresh.into_iter().zip(source).collect();
+        out.sort_by_key(|(c, _)| c.id);
+        self.previous = out.iter().map(|(c, _)| c.clone()).collect();
+        out
     }
 }
 
@@ -603,5 +623,16 @@ mod tests {
             [(0, 0.0), (1, 0.0), (2, 1.0)]
         );
         assert!((b[0].centroid[0] - 0.0295).abs() < 1e-6);
+        // In id order, each with its cluster: the first cluster (at 1.02) is candidate 1.
+        let c = t.update_with_clusters(
+            &[cluster(1.03), cluster(0.03), cluster(3.01)],
+            2.0,
+            0.05,
+            grasp_data,
+        );
+        assert_eq!(
+            c.iter().map(|(c, k)| (c.id, *k)).collect::<Vec<_>>(),
+            [(0, 1), (1, 0), (2, 2)]
+        );
     }
 }

@@ -1402,7 +1402,7 @@ impl Pipeline {
         let top_quantile = c.top_quantile;
         let mut out = self
             .tracker
-            .update(&point_lists, t, c.track_radius, |pts| match shape {
+            .update_with_clusters(&point_lists, t, c.track_radius, |pts| match shape {
                 Shape::Prism => candidates::prism_data(pts, &support, footprint_from, top_quantile)
                     .or_else(|| candidates::grasp_data(pts)),
                 Shape::Points => candidates::grasp_data(pts),
@@ -1416,25 +1416,36 @@ impl Pipeline {
             f64::from(self.rig.left.width),
             f64::from(self.rig.left.height),
         );
-        for (cand, pts) in out.iter_mut().zip(&point_lists) {
-            let px: Vec<[f64; 2]> = pts
-                .iter()
-                .filter_map(|p| {
-                    let q = transform(&raw_from_world, p);
-                    self.rig.left.project(&Vector3::new(
-                        f64::from(q[0]),
-                        f64::from(q[1]),
-                        f64::from(q[2]),
-                    ))
-                })
+        // A map point's pixel in the raw left image, if in front of the camera and inside.
+        let pixel = |p: &[f32; 3]| {
+            let q = transform(&raw_from_world, p);
+            self.rig
+                .left
+                .project(&Vector3::new(
+                    f64::from(q[0]),
+                    f64::from(q[1]),
+                    f64::from(q[2]),
+                ))
                 .filter(|[u, v]| *u >= 0.0 && *v >= 0.0 && *u < w && *v < h)
+        };
+        // Each candidate with its own cluster: the tracker returns them in id order.
+        for (cand, k) in out.iter_mut() {
+            let pts = &point_lists[*k];
+            // The hull outlines the object, not its shadow: points on the support plane (a
+            // shadow's edge, the floor at its foot) stay out when enough points stand above it.
+            let above: Vec<[f32; 3]> = pts
+                .iter()
+                .copied()
+                .filter(|p| signed_distance(support.0, support.1, *p).abs() > HULL_MIN_HEIGHT_M)
                 .collect();
-            cand.in_view = !pts.is_empty() && px.len() == pts.len();
+            let outline = if above.len() >= 3 { &above } else { pts };
+            cand.in_view = !pts.is_empty() && pts.iter().all(|p| pixel(p).is_some());
+            let px: Vec<[f64; 2]> = outline.iter().filter_map(pixel).collect();
             if px.len() >= 3 {
                 cand.hull = candidates::convex_hull(&px);
             }
         }
-        Ok(out)
+        Ok(out.into_iter().map(|(c, _)| c).collect())
     }
 }
 
@@ -1519,6 +1530,9 @@ fn summarise(
     }
     out
 }
+
+/// Height above the support plane from which a candidate's points outline its hull, metres.
+const HULL_MIN_HEIGHT_M: f64 = 0.005;
 
 /// Rotation angle between two orientations, radians.
 pub fn angle_between(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
