@@ -4,13 +4,6 @@
 mod commands;
 mod common;
 mod demo_data;
-#[cfg_attr(
-    not(test),
-    expect(
-        dead_code,
-        reason = "`train` and `run --model`, the next steps of the recognition issue, call it"
-    )
-)]
 mod model;
 mod overlay;
 mod plot;
@@ -68,6 +61,11 @@ enum Command {
     /// prints ATE RMSE, precision / recall / F-score and centroid and axis errors (the paper's
     /// Table 3); writes OUT/eval.json and OUT/errors.png.
     Eval(eval::EvalArgs),
+    /// Trains the recognition model (Bag of Words of SIFT descriptors + RBF SVMs, paper
+    /// Section 2.8) on simulator renders: each object alone on a plain floor from many
+    /// viewpoints, and floor patches of the four scenarios as "not an object"; writes one
+    /// versioned model file for `run --model`. The same seed gives the same file.
+    Train(train::TrainArgs),
     /// The pipeline's configuration: `--default` prints the defaults (the paper's Appendix A)
     /// with a comment per key; `--check FILE` validates a file.
     Config(config::ConfigArgs),
@@ -91,6 +89,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Config(a) => config::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Train(a) => train::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

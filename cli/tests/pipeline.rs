@@ -865,3 +865,124 @@ fn a_refused_imu_sample_is_reported_and_the_run_goes_on() {
     );
     assert_eq!(reports(&out).len(), 60);
 }
+
+/// `train` writes the same model file twice for one seed; `run --model` labels the candidates
+/// (the same labels on both backends), `frames.jsonl` carries each view's probabilities,
+/// `eval` scores the labels (Table 2's layout); a cut or foreign model is one clear error.
+#[test]
+fn train_run_model_and_eval_labels() {
+    let train = |name: &str| {
+        let path = root().join(name);
+        let r = bin()
+            .args([
+                "train",
+                "--views",
+                "2",
+                "--negative-frames",
+                "1",
+                "--words",
+                "24",
+            ])
+            .args(["--seed", "5", "--out"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let text = ok(&r);
+        assert!(
+            text.contains("objects 17 classes, categories 6 classes"),
+            "{text}"
+        );
+        path
+    };
+    let (a, b) = (train("model-a.json"), train("model-b.json"));
+    let bytes = std::fs::read(&a).unwrap();
+    assert_eq!(
+        bytes,
+        std::fs::read(&b).unwrap(),
+        "one seed, one model file"
+    );
+
+    let rec = recording("laboratory", "3");
+    let model = a.to_str().unwrap();
+    let mut backends = vec!["cpu"];
+    if has_gpu() {
+        backends.push("gpu");
+    }
+    let mut labels = Vec::new();
+    for backend in backends {
+        let out = replay(
+            &rec,
+            &format!("labelled-{backend}"),
+            backend,
+            &["--model", model],
+        );
+        let objects: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("objects.json")).unwrap()).unwrap();
+        let list = objects["objects"].as_array().unwrap();
+        assert!(!list.is_empty());
+        for o in list {
+            for key in ["label", "category", "confidence", "rejected", "views"] {
+                assert!(!o[key].is_null(), "{key} missing in {o}");
+            }
+            let c = o["confidence"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&c), "{o}");
+        }
+        // Views carry one probability list per classifier (17 and 6 classes), summing to 1.
+        let mut views = 0;
+        for r in reports(&out) {
+            for c in r["candidates"].as_array().unwrap() {
+                let p = c["recognition"]["frame_probabilities"].as_array().unwrap();
+                if p.is_empty() {
+                    continue;
+                }
+                views += 1;
+                assert_eq!(p.len(), 2);
+                for (list, n) in p.iter().zip([17, 6]) {
+                    let v: Vec<f64> = list
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.as_f64().unwrap())
+                        .collect();
+                    assert_eq!(v.len(), n);
+                    assert!((v.iter().sum::<f64>() - 1.0).abs() < 1e-6, "{v:?}");
+                }
+            }
+        }
+        assert!(views > 0, "no candidate was ever wholly in view");
+        let e = eval(&rec, &out);
+        let r = &e["recognition"];
+        for g in ["objects", "categories"] {
+            let p = r[g]["precision"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&p), "{r}");
+        }
+        labels.push(objects);
+    }
+    if labels.len() == 2 {
+        assert_eq!(labels[0], labels[1], "the backends label alike");
+    }
+
+    // A model cut short, of another version, or not a model: one error naming the file.
+    let bad = root().join("model-bad.json");
+    let out = root().join("labelled-bad");
+    let text = String::from_utf8(bytes).unwrap();
+    for (content, needle) in [
+        (text[..text.len() / 3].to_string(), "cut short"),
+        (
+            text.replacen("\"version\":1", "\"version\":7", 1),
+            "model version 7",
+        ),
+        ("{\"format\": \"x\"}".to_string(), "not an aerograsp model"),
+    ] {
+        std::fs::write(&bad, content).unwrap();
+        let r = bin()
+            .arg("run")
+            .arg(&rec)
+            .arg("--out")
+            .arg(&out)
+            .args(["--model", bad.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert_error(&r, &["model-bad.json", needle]);
+    }
+}

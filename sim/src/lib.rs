@@ -77,7 +77,7 @@ use aerograsp::geometry::{PinholeCamera, RectifiedStereo};
 use aerograsp::{Error, Result};
 
 pub use render::RenderOptions;
-pub use views::{ObjectView, ViewPoint};
+pub use views::{mask_hull, ObjectView, ViewPoint};
 
 use motion::{quat_wxyz, Movement, Trajectory};
 use render::{Intrinsics, Pose};
@@ -511,8 +511,15 @@ impl Simulator {
     /// Builds the scenario of `params`: loads the textures, paints the prints, places the
     /// objects and draws the trajectory and the schedule from the seed.
     pub fn new(params: &SimParams) -> Result<Simulator> {
+        Self::with_layout(params, params.seed)
+    }
+
+    /// As [`Self::new`], but the floor, the placement, the trajectory and the schedule come
+    /// from `layout_seed`, the objects' prints from [`SimParams::seed`]: the same objects in
+    /// another scene (training renders that share no scene with a recording).
+    pub fn with_layout(params: &SimParams, layout_seed: u64) -> Result<Simulator> {
         params.validate()?;
-        let seed = params.seed;
+        let seed = layout_seed;
         let spec = Spec::of(params.scenario);
         let skins = load_skins(params.skins.as_deref())?;
 
@@ -531,7 +538,7 @@ impl Simulator {
                 Scenario::Testbed => patchwork_floor(&skins, &mut floor_rng)?,
             },
         };
-        let mut print_rng = SplitMix64::stream(seed, 2);
+        let mut print_rng = SplitMix64::stream(params.seed, 2);
         let designs = prints::designs(&prints::Skins(&skins), &mut print_rng);
         let mut place_rng = SplitMix64::stream(seed, 3);
         let world = World::place(floor, designs, OBJECT_AREA, MIN_SPACING, &mut place_rng);

@@ -29,6 +29,8 @@ pub struct ViewPoint {
     pub noise_sigma: f64,
     /// Seed of the noise.
     pub noise_seed: u64,
+    /// Standard deviation of a Gaussian focus blur, pixels, in `[0, 10]`.
+    pub focus_sigma_px: f64,
 }
 
 /// One training view.
@@ -45,12 +47,33 @@ pub struct ObjectView {
 /// The farthest training view, metres.
 const MAX_DISTANCE_M: f64 = 20.0;
 
+impl ObjectView {
+    /// The convex hull of the mask's pixels: the patch that the pipeline's reprojected points
+    /// would outline ([`mask_hull`]).
+    pub fn hull(&self) -> Vec<[f64; 2]> {
+        mask_hull(&self.mask)
+    }
+}
+
+/// The convex hull (counter-clockwise, pixel centres) of a mask's non-zero pixels.
+pub fn mask_hull(mask: &GrayImage) -> Vec<[f64; 2]> {
+    let w = mask.width() as usize;
+    let pts: Vec<[f64; 2]> = mask
+        .data()
+        .iter()
+        .enumerate()
+        .filter(|(_, &m)| m != 0)
+        .map(|(i, _)| [(i % w) as f64, (i / w) as f64])
+        .collect();
+    aerograsp::geometry::polygon::convex_hull(&pts)
+}
+
 /// Height above the floor from which a surface counts as the object's, metres.
 const ON_OBJECT_M: f64 = 0.002;
 
 impl Simulator {
     /// Renders object `index` (`0..16`, its id minus 1) alone on a plain floor from `view`,
-    /// with the left camera's intrinsics, a global shutter and no blur.
+    /// with the left camera's intrinsics, a global shutter and no motion blur.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for an index past the last object or a view outside the
@@ -69,10 +92,10 @@ impl Simulator {
                 format!("must be in (0, π/2], got {}", v.elevation),
             ));
         }
-        if !(v.distance.is_finite() && v.distance >= 0.2) {
+        if !(0.2..=MAX_DISTANCE_M).contains(&v.distance) {
             return Err(Error::param(
                 "distance",
-                format!("must be at least 0.2 m, got {}", v.distance),
+                format!("must be in [0.2, {MAX_DISTANCE_M}] m, got {}", v.distance),
             ));
         }
         if !v.azimuth.is_finite() {
@@ -82,6 +105,12 @@ impl Simulator {
             return Err(Error::param(
                 "background",
                 format!("must be in [0, 1], got {}", v.background),
+            ));
+        }
+        if !(0.0..=10.0).contains(&v.focus_sigma_px) {
+            return Err(Error::param(
+                "focus_sigma_px",
+                format!("must be in [0, 10], got {}", v.focus_sigma_px),
             ));
         }
         if !(v.noise_sigma.is_finite() && v.noise_sigma >= 0.0) {
@@ -119,6 +148,7 @@ impl Simulator {
         let options = RenderOptions {
             noise_sigma: v.noise_sigma,
             noise_seed: v.noise_seed,
+            focus_sigma_px: v.focus_sigma_px,
             ..RenderOptions::ideal()
         };
         let data = render::render(&world, &k, 0.0, &options, self.spec.gain, &|_| pose);
@@ -134,6 +164,51 @@ impl Simulator {
 }
 
 impl Simulator {
+    /// Per object (in id order), the mask of the pixels of camera `cam` at `t` (global
+    /// shutter) that see it, and how many do; objects out of view have an empty mask (no
+    /// pixels, a 0 x 0 image).
+    pub fn object_masks(&self, cam: usize, t: f64) -> Vec<(GrayImage, usize)> {
+        let k = self.intrinsics(cam);
+        let pose = self.camera_pose_parts(cam, t);
+        let all = render::depth(&self.world, &k, &pose);
+        let (_, above) = height_mask(&all, &k, &pose);
+        if above == 0 {
+            return vec![(GrayImage::zeros(0, 0), 0); self.world.objects.len()];
+        }
+        self.world
+            .objects
+            .iter()
+            .map(|o| {
+                let alone = World {
+                    floor: self.world.floor.clone(),
+                    objects: vec![o.clone()],
+                };
+                let d = render::depth(&alone, &k, &pose);
+                let (own, _) = height_mask(&d, &k, &pose);
+                let mut n = 0;
+                let data: Vec<u8> = own
+                    .iter()
+                    .zip(d.iter().zip(&all))
+                    .map(|(&m, (&a, &b))| {
+                        let mine = m != 0 && (a - b).abs() <= 1e-4 * a.abs().max(1e-3);
+                        n += usize::from(mine);
+                        if mine {
+                            255
+                        } else {
+                            0
+                        }
+                    })
+                    .collect();
+                if n == 0 {
+                    return (GrayImage::zeros(0, 0), 0);
+                }
+                let img = GrayImage::new(k.width as u32, k.height as u32, data)
+                    .unwrap_or_else(|_| GrayImage::zeros(0, 0));
+                (img, n)
+            })
+            .collect()
+    }
+
     /// The mask of what camera `cam` (0 left, 1 right) sees of the objects at `t` seconds with a
     /// global shutter: 255 where a pixel's centre sees an object's surface (more than 2 mm above
     /// the floor), 0 where it sees the floor or nothing. Matches [`Self::render_depth`].

@@ -2,7 +2,6 @@
 //! descriptors and an RBF SVM trained on views of the sixteen objects alone on a plain floor
 //! tell held-out views (other azimuths, another elevation and distance) apart.
 
-use aerograsp::geometry::polygon::convex_hull;
 use aerograsp::stages::bow::{Descriptor, KMeansParams, Norm, Vocabulary};
 use aerograsp::stages::recognition::{describe_patch, patch_mask, FeatureParams};
 use aerograsp::stages::svm::{Svm, SvmParams};
@@ -18,16 +17,7 @@ fn view_descriptors(
     p: &FeatureParams,
 ) -> Vec<Descriptor> {
     let v = sim.object_view(object, view).unwrap();
-    let w = v.mask.width() as usize;
-    let pts: Vec<[f64; 2]> = v
-        .mask
-        .data()
-        .iter()
-        .enumerate()
-        .filter(|(_, &m)| m != 0)
-        .map(|(i, _)| [(i % w) as f64, (i / w) as f64])
-        .collect();
-    let hull = convex_hull(&pts);
+    let hull = v.hull();
     let mask = patch_mask(v.image.width(), v.image.height(), &hull, p).unwrap();
     describe_patch(engine, &v.image, &mask, p).unwrap()
 }
@@ -40,6 +30,7 @@ fn view(azimuth_deg: f64, elevation_deg: f64, distance: f64, seed: u64) -> ViewP
         background: 0.8,
         noise_sigma: 1.0,
         noise_seed: seed,
+        focus_sigma_px: 0.0,
     }
 }
 

@@ -2,6 +2,8 @@
 //!
 //! - `objects.json`: `{"frame": "world", "objects": [{"id", "centroid", "axis", "eigenvalues",
 //!   "covariance", "points", "first_seen", "last_seen"}]}`, metres and seconds, world frame;
+//!   with a recognition model each object adds `"label"`, `"category"`, `"confidence"`,
+//!   `"rejected"` and `"views"`;
 //! - `trajectory.txt`: the TUM format, one pose per line, `t tx ty tz qx qy qz qw` (seconds,
 //!   metres, unit quaternion world ← body), `#` comments allowed, as `evo` reads it.
 //!
@@ -35,6 +37,21 @@ pub struct ObjectRecord {
     pub first_seen: f64,
     /// Last seen, seconds from the start.
     pub last_seen: f64,
+    /// Recognition (with `run --model`): the object label.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
+    /// The category label.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub category: Option<String>,
+    /// The label's mean probability over the views.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f64>,
+    /// The best class is "not an object" (the candidate is kept, marked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rejected: Option<bool>,
+    /// Views the labels were averaged over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub views: Option<usize>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -75,7 +92,8 @@ pub fn read_objects(path: &Path) -> Result<Vec<ObjectRecord>> {
             .chain(&o.axis)
             .chain(&o.eigenvalues)
             .chain(o.covariance.iter().flatten())
-            .chain([&o.first_seen, &o.last_seen]);
+            .chain([&o.first_seen, &o.last_seen])
+            .chain(&o.confidence);
         if all.into_iter().any(|v| !v.is_finite()) {
             return Err(Error::parse(
                 path,
@@ -226,6 +244,11 @@ mod tests {
             points: 120,
             first_seen: 0.5,
             last_seen: 4.0,
+            label: Some("cola".into()),
+            category: Some("can".into()),
+            confidence: Some(0.75),
+            rejected: Some(false),
+            views: Some(12),
         };
         let p = tmp("o.json");
         write_objects(&p, std::slice::from_ref(&o)).unwrap();

@@ -7,9 +7,10 @@ use aerograsp::evaluation::{
     Stamped,
 };
 use aerograsp::formats::euroc::{read_recording, GroundTruth, ObjectTruth};
-use aerograsp::formats::results::{read_objects, read_tum};
+use aerograsp::formats::results::{read_objects, read_tum, ObjectRecord};
 use aerograsp::formats::write_atomic;
 use aerograsp::pipeline::Config;
+use aerograsp::stages::recognition::NOT_AN_OBJECT;
 use aerograsp::{Error, Result};
 use clap::Args;
 use nalgebra::{Matrix4, Quaternion, UnitQuaternion, Vector3};
@@ -105,6 +106,55 @@ pub struct EvalReport {
     pub radius: f64,
     /// The alignment, ground-truth world ← run's world, row-major.
     pub alignment: [[f64; 4]; 4],
+    /// Recognition scores (the paper's Table 2), when objects.json has labels.
+    pub recognition: Option<RecognitionScores>,
+}
+
+/// Precision, recall and F-score of labels at one granularity (the paper's Table 2): a
+/// prediction is a candidate with a label other than "not an object"; it is right when the
+/// candidate matches a true object and the label is the object's name (category). A rejected
+/// candidate predicts nothing.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct LabelScores {
+    /// Candidates labelled (not rejected).
+    pub predictions: usize,
+    /// Of them, matched to a true object of that name (category).
+    pub correct: usize,
+    /// Correct / predictions (0 without predictions).
+    pub precision: f64,
+    /// Correct / visible objects.
+    pub recall: f64,
+    /// Harmonic mean.
+    pub f_score: f64,
+}
+
+impl LabelScores {
+    fn new(predictions: usize, correct: usize, visible: usize) -> Self {
+        let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+        let (p, r) = (ratio(correct, predictions), ratio(correct, visible));
+        Self {
+            predictions,
+            correct,
+            precision: p,
+            recall: r,
+            f_score: if p + r > 0.0 {
+                2.0 * p * r / (p + r)
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
+/// Recognition scores per granularity.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct RecognitionScores {
+    /// Object labels.
+    pub objects: Option<LabelScores>,
+    /// Category labels.
+    pub categories: Option<LabelScores>,
+    /// Candidates marked rejected.
+    pub rejected: usize,
 }
 
 impl EvalReport {
@@ -114,7 +164,7 @@ impl EvalReport {
             Some(m) => format!("{:.4} ± {:.4} {unit}", m.mean * scale, m.std * scale),
             None => "-".into(),
         };
-        vec![
+        let mut lines = vec![
             format!(
                 "trajectory ATE RMSE    {:.4} m over {} poses ({} alignment)",
                 self.ate_rmse, self.poses, self.align
@@ -136,7 +186,19 @@ impl EvalReport {
                 ms(self.centroid_error, "m", 1.0)
             ),
             format!("axis error             {}", ms(self.axis_error, "rad", 1.0)),
-        ]
+        ];
+        if let Some(r) = &self.recognition {
+            for (name, l) in [("objects", r.objects), ("categories", r.categories)] {
+                if let Some(l) = l {
+                    lines.push(format!(
+                        "{name:<10} P / R / F {:.3} / {:.3} / {:.3} ({} of {} labels right)",
+                        l.precision, l.recall, l.f_score, l.correct, l.predictions
+                    ));
+                }
+            }
+            lines.push(format!("rejected               {} candidates", r.rejected));
+        }
+        lines
     }
 }
 
@@ -389,6 +451,7 @@ pub fn evaluate(
             .collect(),
         radius,
         alignment: [0, 1, 2, 3].map(|r| [0, 1, 2, 3].map(|c| alignment.transform[(r, c)])),
+        recognition: recognition_scores(&objects, &scores, &rec.objects, truths.len()),
     };
     let mut json = serde_json::to_string_pretty(&report)
         .map_err(|e| Error::param("eval.json", format!("cannot encode: {e}")))?;
@@ -409,6 +472,45 @@ pub fn evaluate(
     series.retain(|(_, s)| !s.is_empty());
     crate::plot::errors_png(&out.join("errors.png"), &series, radius)?;
     Ok(report)
+}
+
+/// Table 2's scores from the labels of objects.json, or `None` when it has none.
+fn recognition_scores(
+    objects: &[ObjectRecord],
+    scores: &ObjectScores,
+    truth: &[ObjectTruth],
+    visible: usize,
+) -> Option<RecognitionScores> {
+    if objects
+        .iter()
+        .all(|o| o.label.is_none() && o.category.is_none())
+    {
+        return None;
+    }
+    let matched = |id: u32| {
+        let m = scores.matches.iter().find(|m| m.candidate == id)?;
+        truth.iter().find(|o| o.id == m.truth)
+    };
+    let score = |label: &dyn Fn(&ObjectRecord) -> Option<&String>,
+                 of: &dyn Fn(&ObjectTruth) -> &String| {
+        if objects.iter().all(|o| label(o).is_none()) {
+            return None;
+        }
+        let predicted: Vec<&ObjectRecord> = objects
+            .iter()
+            .filter(|o| o.rejected != Some(true) && label(o).is_some_and(|l| l != NOT_AN_OBJECT))
+            .collect();
+        let correct = predicted
+            .iter()
+            .filter(|o| matched(o.id).is_some_and(|t| label(o) == Some(of(t))))
+            .count();
+        Some(LabelScores::new(predicted.len(), correct, visible))
+    };
+    Some(RecognitionScores {
+        objects: score(&|o| o.label.as_ref(), &|t| &t.name),
+        categories: score(&|o| o.category.as_ref(), &|t| &t.category),
+        rejected: objects.iter().filter(|o| o.rejected == Some(true)).count(),
+    })
 }
 
 /// Evaluates and prints the table.

@@ -11,4 +11,5 @@ pub mod outliers;
 pub mod plane;
 pub mod run;
 pub mod simulate;
+pub mod train;
 pub mod voxel;

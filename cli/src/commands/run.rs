@@ -6,9 +6,11 @@ use std::time::Instant;
 
 use aerograsp::formats::cloud::write_cloud;
 use aerograsp::formats::euroc::{pair_frames, read_recording, Recording};
+use aerograsp::formats::model::read_model;
 use aerograsp::formats::results::{write_objects, write_tum, ObjectRecord, TumPose};
 use aerograsp::geometry::{PointCloud, StereoCalibration};
 use aerograsp::pipeline::{Config, FrameReport, IcpOutcome, ImuSample, Pipeline};
+use aerograsp::stages::recognition::Recogniser;
 use aerograsp::{Engine, Error, Result};
 use clap::Args;
 use nalgebra::{Matrix3, Vector3};
@@ -28,6 +30,11 @@ pub struct RunArgs {
     /// Pipeline configuration (TOML; see `aerograsp config --default`). Default: the paper's.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// A recognition model from `aerograsp train`: objects.json then gives each candidate a
+    /// label, category, confidence and whether it is rejected ("not an object"), and
+    /// frames.jsonl each frame's probabilities.
+    #[arg(long)]
+    model: Option<PathBuf>,
     /// Process only the first N stereo pairs.
     #[arg(long)]
     frames: Option<usize>,
@@ -147,12 +154,12 @@ fn report_line(r: &FrameReport) -> Result<String> {
 }
 
 const TIMINGS_HEADER: &str =
-    "frame,blur,rectify,floor_mask,corners,matching,filter,tracking,icp,map,floor,candidates,total";
+    "frame,blur,rectify,floor_mask,corners,matching,filter,tracking,icp,map,floor,candidates,recognition,total";
 
 fn timings_line(r: &FrameReport) -> String {
     let t = &r.timings;
     format!(
-        "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+        "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
         r.frame,
         t.blur,
         t.rectify,
@@ -165,6 +172,7 @@ fn timings_line(r: &FrameReport) -> String {
         t.map,
         t.floor,
         t.candidates,
+        t.recognition,
         t.total
     )
 }
@@ -186,6 +194,7 @@ pub fn replay(
     engine: Engine,
     max_frames: Option<usize>,
     progress: bool,
+    recogniser: Option<Recogniser>,
 ) -> Result<RunSummary> {
     let rec = read_recording(dataset)?;
     let imu = imu_samples(&rec)?;
@@ -199,6 +208,9 @@ pub fn replay(
     }
     let overlay_every = config.output.overlay_every;
     let mut pipeline = Pipeline::with_engine(config, engine, &calibration)?;
+    if let Some(r) = recogniser {
+        pipeline.set_recogniser(r)?;
+    }
     let backend = pipeline.backend_description();
 
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
@@ -317,6 +329,11 @@ pub fn replay(
             points: c.points,
             first_seen: c.first_seen,
             last_seen: c.last_seen,
+            label: c.recognition.as_ref().and_then(|r| r.label.clone()),
+            category: c.recognition.as_ref().and_then(|r| r.category.clone()),
+            confidence: c.recognition.as_ref().map(|r| r.confidence),
+            rejected: c.recognition.as_ref().map(|r| r.rejected),
+            views: c.recognition.as_ref().map(|r| r.views),
         })
         .collect();
     summary.objects = objects.len();
@@ -331,8 +348,14 @@ pub fn replay(
 /// Runs the recording and prints the summary.
 pub fn run(a: RunArgs) -> Result<()> {
     let config = load_config(a.config.as_deref())?;
+    let recogniser = match &a.model {
+        Some(p) => Some(crate::model::from_file(&read_model(p)?, p)?),
+        None => None,
+    };
     let engine = a.backend.engine()?;
     let progress = std::io::stderr().is_terminal();
-    let s = replay(&a.dataset, &a.out, config, engine, a.frames, progress)?;
+    let s = replay(
+        &a.dataset, &a.out, config, engine, a.frames, progress, recogniser,
+    )?;
     emit(std::iter::once(s.line()))
 }
