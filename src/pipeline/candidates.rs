@@ -30,8 +30,10 @@ pub struct Candidate {
     pub first_seen: f64,
     /// Time it was last seen, seconds.
     pub last_seen: f64,
-    /// Its points' convex hull in the current left image, pixels, counter-clockwise; empty when
-    /// fewer than three of its points are in front of the camera and inside the image.
+    /// The convex hull in the current (raw) left image, pixels, counter-clockwise, of its points
+    /// more than 5 mm off the support plane (of all its points when fewer than three are: the
+    /// points at its foot and on its shadow's edge stay out); empty when fewer than three of
+    /// them are in front of the camera and inside the image.
     pub hull: Vec<[f64; 2]>,
     /// Every one of its points is in front of the camera and inside the image this frame: the
     /// whole object is in view, and its hull patch may be recognised.

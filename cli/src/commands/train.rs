@@ -56,7 +56,7 @@ pub struct TrainArgs {
     /// Frames per scenario of scenes with the same objects elsewhere (another placement and
     /// flight): the objects wholly in view are samples too, and 6 floor patches a frame are
     /// the negatives.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=1000))]
     scene_frames: u32,
     /// Seed of the renders, the vocabulary and the SVMs' folds; the objects are those of the
     /// simulator with this seed. The same seed gives the same file, byte for byte.
