@@ -54,7 +54,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 24, value_parser = clap::value_parser!(u32).range(1..=1000))]
     views: u32,
     /// Frames per scenario of scenes with the same objects elsewhere (another placement and
-    /// flight): the objects wholly in view are samples too, and 6 floor patches a frame are
+    /// flight): the objects wholly in view are samples too, and 2 floor patches a frame are
     /// the negatives.
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=1000))]
     scene_frames: u32,
@@ -86,8 +86,10 @@ const ELEVATION_DEG: [f64; 2] = [40.0, 88.0];
 /// Focus blur of the training views up to this, pixels (the cameras hunt for focus).
 const MAX_FOCUS_SIGMA_PX: f64 = 1.0;
 
-/// Patches per negative frame.
-const PATCHES_PER_FRAME: usize = 6;
+/// Floor patches per scene frame: with 6 the negatives outnumbered each object class ten to
+/// one and took over (measured on seed 1: objects F 0.29 / 0.30 on laboratory / street1, 0.50 /
+/// 0.48 with 2).
+const PATCHES_PER_FRAME: usize = 2;
 
 /// Layout stream of the training scenes: another floor, placement and flight than the
 /// recordings of the same seed, so that no recorded scene is seen in training.
