@@ -878,7 +878,7 @@ fn train_run_model_and_eval_labels() {
                 "train",
                 "--views",
                 "2",
-                "--negative-frames",
+                "--scene-frames",
                 "1",
                 "--words",
                 "24",
