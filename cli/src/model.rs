@@ -66,30 +66,35 @@ pub fn to_file(r: &Recogniser, training: TrainingRecord) -> ModelFile {
     }
 }
 
+/// The option named `value` of a field, or an error listing the names.
+fn pick<T: Copy>(field: &'static str, value: &str, options: &[(&str, T)]) -> Result<T> {
+    options
+        .iter()
+        .find(|(name, _)| *name == value)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| {
+            let names: Vec<String> = options.iter().map(|(n, _)| format!("{n:?}")).collect();
+            Error::param(
+                field,
+                format!("{value:?} is not one of {}", names.join(", ")),
+            )
+        })
+}
+
 /// The recogniser of a model file read from `path` (named in every error).
 pub fn from_file(m: &ModelFile, path: &Path) -> Result<Recogniser> {
     let err = |e: Error| e.in_file(path);
     let f = &m.features;
-    let patch = match f.patch.as_str() {
-        "hull" => PatchShape::Hull,
-        "bounding_box" => PatchShape::BoundingBox,
-        other => {
-            return Err(err(Error::param(
-                "patch",
-                format!("{other:?} is neither \"hull\" nor \"bounding_box\""),
-            )))
-        }
-    };
-    let norm = match f.norm.as_str() {
-        "l2" => Norm::L2,
-        "l1" => Norm::L1,
-        other => {
-            return Err(err(Error::param(
-                "norm",
-                format!("{other:?} is neither \"l2\" nor \"l1\""),
-            )))
-        }
-    };
+    let patch = pick(
+        "patch",
+        &f.patch,
+        &[
+            ("hull", PatchShape::Hull),
+            ("bounding_box", PatchShape::BoundingBox),
+        ],
+    )
+    .map_err(err)?;
+    let norm = pick("norm", &f.norm, &[("l2", Norm::L2), ("l1", Norm::L1)]).map_err(err)?;
     let mut words: Vec<Descriptor> = Vec::with_capacity(m.words.len());
     for (i, w) in m.words.iter().enumerate() {
         let d: Descriptor = w.as_slice().try_into().map_err(|_| {
@@ -103,16 +108,15 @@ pub fn from_file(m: &ModelFile, path: &Path) -> Result<Recogniser> {
     let vocabulary = Vocabulary::from_words(words).map_err(err)?;
     let mut classifiers = Vec::new();
     for c in &m.classifiers {
-        let granularity = match c.granularity.as_str() {
-            "objects" => Granularity::Objects,
-            "categories" => Granularity::Categories,
-            other => {
-                return Err(err(Error::param(
-                    "granularity",
-                    format!("{other:?} is neither \"objects\" nor \"categories\""),
-                )))
-            }
-        };
+        let granularity = pick(
+            "granularity",
+            &c.granularity,
+            &[
+                ("objects", Granularity::Objects),
+                ("categories", Granularity::Categories),
+            ],
+        )
+        .map_err(err)?;
         let pairs = c
             .machines
             .iter()

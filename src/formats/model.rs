@@ -52,7 +52,8 @@ pub struct FeatureSettings {
     pub norm: String,
 }
 
-/// One machine of an SVM: a pair of classes.
+/// One machine of an SVM: a pair of classes (the fields of `stages::svm::PairMachine`, which
+/// this layer does not see: formats stay apart from the computation).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MachineRecord {
