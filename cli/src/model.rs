@@ -238,6 +238,18 @@ mod tests {
         let mut m = to_file(&r, m.training.clone());
         m.classifiers[0].classes[2] = "cola".into();
         assert!(from_file(&m, &path).is_err(), "no negative class");
+        let mut m = to_file(&r, m.training.clone());
+        m.classifiers.clear();
+        assert!(from_file(&m, &path)
+            .unwrap_err()
+            .to_string()
+            .contains("at least one"));
+        let mut m = to_file(&r, m.training.clone());
+        m.classifiers[0].classes[1] = "cola".into();
+        assert!(from_file(&m, &path)
+            .unwrap_err()
+            .to_string()
+            .contains("twice"));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -962,6 +962,18 @@ fn train_run_model_and_eval_labels() {
         assert_eq!(labels[0], labels[1], "the backends label alike");
     }
 
+    // A bad --out is refused before any rendering: a missing folder, a device.
+    for (out, needle) in [
+        (
+            root().join("no-such-folder/m.json"),
+            "folder does not exist",
+        ),
+        (PathBuf::from("/dev/null"), "not a plain file"),
+    ] {
+        let r = bin().arg("train").arg("--out").arg(&out).output().unwrap();
+        assert_error(&r, &[needle]);
+    }
+
     // A model cut short, of another version, or not a model: one error naming the file.
     let bad = root().join("model-bad.json");
     let out = root().join("labelled-bad");

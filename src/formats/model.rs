@@ -155,7 +155,8 @@ pub fn read_model(path: &Path) -> Result<ModelFile> {
         start + e.column() >= text.trim_end().len()
     };
     let json_error = |e: serde_json::Error| {
-        let what = if e.is_eof() || at_end(&e) {
+        // A missing field is reported at the end of its object: that is not a cut.
+        let what = if e.is_eof() || (e.is_syntax() && at_end(&e)) {
             format!("the file ends too early (cut short?): {e}")
         } else {
             e.to_string()
@@ -163,23 +164,32 @@ pub fn read_model(path: &Path) -> Result<ModelFile> {
         Error::parse(path, e.line(), what)
     };
     let header: Header = serde_json::from_str(text).map_err(json_error)?;
-    if header.format.as_deref() != Some(MODEL_FORMAT) {
-        return Err(Error::parse(
-            path,
-            0,
-            format!(
-                "not an aerograsp model (its \"format\" is {:?}, expected {MODEL_FORMAT:?})",
-                header.format.unwrap_or_default()
-            ),
-        ));
-    }
-    match header.version.as_ref().and_then(serde_json::Value::as_u64) {
-        Some(v) if v == u64::from(MODEL_VERSION) => {}
-        other => {
-            let v = other.map_or_else(|| format!("{:?}", header.version), |v| v.to_string());
-            return Err(Error::parse(
+    match header.format.as_deref() {
+        Some(MODEL_FORMAT) => {}
+        Some(other) => {
+            return Err(Error::file(
                 path,
-                0,
+                format!(
+                    "not an aerograsp model (its \"format\" is {other:?}, expected \
+                     {MODEL_FORMAT:?})"
+                ),
+            ))
+        }
+        None => {
+            return Err(Error::file(
+                path,
+                format!("not an aerograsp model (no \"format\": {MODEL_FORMAT:?})"),
+            ))
+        }
+    }
+    match &header.version {
+        Some(v) if v.as_u64() == Some(u64::from(MODEL_VERSION)) => {}
+        other => {
+            let v = other
+                .as_ref()
+                .map_or_else(|| "missing".to_string(), |v| v.to_string());
+            return Err(Error::file(
+                path,
                 format!(
                     "model version {v}, this build reads version {MODEL_VERSION}: train it \
                      again with `aerograsp train`"
@@ -193,7 +203,7 @@ pub fn read_model(path: &Path) -> Result<ModelFile> {
 }
 
 fn check_finite(path: &Path, m: &ModelFile) -> Result<()> {
-    let bad = |what: String| Err(Error::parse(path, 0, format!("{what} is not finite")));
+    let bad = |what: String| Err(Error::file(path, format!("{what} is not finite")));
     let f = &m.features;
     if ![
         f.grow_px,
@@ -329,7 +339,14 @@ mod tests {
         let v2 = text.replace("\"version\":1", "\"version\":2");
         assert!(err(&v2).contains("model version 2, this build reads version 1"));
         let nov = text.replace("\"version\":1,", "");
-        assert!(err(&nov).contains("model version None"));
+        assert!(err(&nov).contains("model version missing"));
+        let vs = text.replace("\"version\":1", "\"version\":\"1\"");
+        assert!(err(&vs).contains("model version \"1\", this build"));
+        let nof = text.replace("\"format\":\"aerograsp-model\",", "");
+        assert!(err(&nof).contains("no \"format\""));
+        let nowords = text.replace("\"words\"", "\"wordz\"");
+        let e = err(&nowords);
+        assert!(!e.contains("cut short"), "{e}");
         let extra = text.replace("\"words\"", "\"extra\":1,\"words\"");
         assert!(err(&extra).contains("unknown field"));
         let garbage = text.replace("\"rho\":0.1", "\"rho\":\"x\"");

@@ -260,14 +260,20 @@ pub struct Recogniser {
 }
 
 impl Recogniser {
-    /// Checks that the parts fit: valid features, every classifier's samples as long as the
-    /// vocabulary, one class name per SVM class, the last one [`NOT_AN_OBJECT`], at most one
-    /// classifier per granularity.
+    /// Checks that the parts fit: valid features, at least one classifier, every classifier's
+    /// samples as long as the vocabulary, one distinct class name per SVM class, the last one
+    /// [`NOT_AN_OBJECT`], at most one classifier per granularity.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming what does not fit.
     pub fn validate(&self) -> Result<()> {
         self.features.validate()?;
+        if self.classifiers.is_empty() {
+            return Err(Error::param(
+                "classifiers",
+                "a recogniser needs at least one classifier",
+            ));
+        }
         for (i, c) in self.classifiers.iter().enumerate() {
             if c.svm.dim() != self.vocabulary.len() {
                 return Err(Error::param(
@@ -297,6 +303,17 @@ impl Recogniser {
                     format!(
                         "the {} classifier's last class must be {NOT_AN_OBJECT:?}",
                         c.granularity.name()
+                    ),
+                ));
+            }
+            if let Some(k) = (1..c.classes.len()).find(|&k| c.classes[..k].contains(&c.classes[k]))
+            {
+                return Err(Error::param(
+                    "classes",
+                    format!(
+                        "the {} classifier names class {:?} twice",
+                        c.granularity.name(),
+                        c.classes[k]
                     ),
                 ));
             }

@@ -32,6 +32,13 @@ use crate::{Error, Result};
 /// (`n² · 8` bytes, 288 MB at this limit).
 pub const MAX_PAIR_SAMPLES: usize = 6000;
 
+/// The smallest cost `C`: below it every machine is the prior alone.
+pub const MIN_C: f64 = 1e-6;
+
+/// The RBF widths accepted: outside, every kernel value is 0 or 1 (for samples of unit scale,
+/// as histograms are) and the machines say nothing.
+pub const GAMMA_RANGE: std::ops::RangeInclusive<f64> = 1e-9..=1e9;
+
 /// The largest cost `C`: beyond it a pair of identical samples with opposite labels makes the
 /// optimiser's steps so large that it stalls.
 pub const MAX_C: f64 = 1e6;
@@ -42,9 +49,9 @@ pub const MIN_TOLERANCE: f64 = 1e-9;
 /// Parameters of [`Svm::train`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SvmParams {
-    /// Cost of a margin violation, `0 < C <=` [`MAX_C`].
+    /// Cost of a margin violation, in `[`[`MIN_C`]`, `[`MAX_C`]`]`.
     pub c: f64,
-    /// RBF width: `K(x, y) = exp(-gamma |x - y|²)`, `gamma > 0`.
+    /// RBF width: `K(x, y) = exp(-gamma |x - y|²)`, in [`GAMMA_RANGE`].
     pub gamma: f64,
     /// Stopping tolerance of the optimiser (libsvm's `eps`, 1e-3 there), at least
     /// [`MIN_TOLERANCE`].
@@ -69,16 +76,21 @@ impl Default for SvmParams {
 
 impl SvmParams {
     fn validate(&self) -> Result<()> {
-        if !(self.c > 0.0 && self.c <= MAX_C) {
+        if !(MIN_C..=MAX_C).contains(&self.c) {
             return Err(Error::param(
                 "c",
-                format!("must be in (0, {MAX_C}], got {}", self.c),
+                format!("must be in [{MIN_C}, {MAX_C}], got {}", self.c),
             ));
         }
-        if !(self.gamma.is_finite() && self.gamma > 0.0) {
+        if !GAMMA_RANGE.contains(&self.gamma) {
             return Err(Error::param(
                 "gamma",
-                format!("must be finite and > 0, got {}", self.gamma),
+                format!(
+                    "must be in [{}, {}], got {}",
+                    GAMMA_RANGE.start(),
+                    GAMMA_RANGE.end(),
+                    self.gamma
+                ),
             ));
         }
         if !(self.tolerance.is_finite() && self.tolerance >= MIN_TOLERANCE) {
@@ -644,10 +656,14 @@ impl Svm {
         if dim == 0 {
             return Err(Error::param("dim", "must be at least 1"));
         }
-        if !(gamma.is_finite() && gamma > 0.0) {
+        if !GAMMA_RANGE.contains(&gamma) {
             return Err(Error::param(
                 "gamma",
-                format!("must be finite and > 0, got {gamma}"),
+                format!(
+                    "must be in [{}, {}], got {gamma}",
+                    GAMMA_RANGE.start(),
+                    GAMMA_RANGE.end()
+                ),
             ));
         }
         for (i, s) in support.iter().enumerate() {

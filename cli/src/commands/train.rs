@@ -355,11 +355,28 @@ pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
 
 /// Trains and writes the model; prints a summary.
 pub fn run(a: TrainArgs) -> Result<()> {
+    // Refuse a bad --out before minutes of rendering: a folder, something that is not a
+    // plain file (a device, a pipe: the atomic write would replace it), a missing folder.
     if a.out.is_dir() {
         return Err(Error::file(
             &a.out,
             "is a folder; --out names the model file",
         ));
+    }
+    if let Ok(m) = std::fs::symlink_metadata(&a.out) {
+        if !m.file_type().is_file() {
+            return Err(Error::file(
+                &a.out,
+                "exists and is not a plain file; --out names the model file",
+            ));
+        }
+    }
+    let parent = match a.out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !parent.is_dir() {
+        return Err(Error::file(&a.out, "its folder does not exist"));
     }
     let t0 = Instant::now();
     let s = train(&a)?;
