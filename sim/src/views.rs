@@ -175,14 +175,17 @@ impl Simulator {
         if above == 0 {
             return vec![(GrayImage::zeros(0, 0), 0); self.world.objects.len()];
         }
+        // One world for each object alone, the floor cloned once.
+        let mut alone = World {
+            floor: self.world.floor.clone(),
+            objects: Vec::with_capacity(1),
+        };
         self.world
             .objects
             .iter()
             .map(|o| {
-                let alone = World {
-                    floor: self.world.floor.clone(),
-                    objects: vec![o.clone()],
-                };
+                alone.objects.clear();
+                alone.objects.push(o.clone());
                 let d = render::depth(&alone, &k, &pose);
                 let (own, _) = height_mask(&d, &k, &pose);
                 let mut n = 0;
@@ -207,18 +210,6 @@ impl Simulator {
                 (img, n)
             })
             .collect()
-    }
-
-    /// The mask of what camera `cam` (0 left, 1 right) sees of the objects at `t` seconds with a
-    /// global shutter: 255 where a pixel's centre sees an object's surface (more than 2 mm above
-    /// the floor), 0 where it sees the floor or nothing. Matches [`Self::render_depth`].
-    pub fn object_mask(&self, cam: usize, t: f64) -> GrayImage {
-        let k = self.intrinsics(cam);
-        let pose = self.camera_pose_parts(cam, t);
-        let depth = render::depth(&self.world, &k, &pose);
-        let data = height_mask(&depth, &k, &pose).0;
-        GrayImage::new(k.width as u32, k.height as u32, data)
-            .unwrap_or_else(|_| GrayImage::zeros(k.width as u32, k.height as u32))
     }
 }
 

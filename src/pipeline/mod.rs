@@ -298,7 +298,7 @@ pub struct Pipeline {
 }
 
 /// A candidate's accumulated views: per classifier the sums of their probabilities.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 struct ViewSums {
     views: usize,
     sums: Vec<Vec<f64>>,
@@ -1431,16 +1431,23 @@ impl Pipeline {
         // Each candidate with its own cluster: the tracker returns them in id order.
         for (cand, k) in out.iter_mut() {
             let pts = &point_lists[*k];
+            // Each point projected once: its pixel, and whether it stands off the support plane.
+            let seen: Vec<(Option<[f64; 2]>, bool)> = pts
+                .iter()
+                .map(|p| {
+                    let off = signed_distance(support.0, support.1, *p).abs() > HULL_MIN_HEIGHT_M;
+                    (pixel(p), off)
+                })
+                .collect();
+            cand.in_view = !seen.is_empty() && seen.iter().all(|(q, _)| q.is_some());
             // The hull outlines the object, not its shadow: points on the support plane (a
             // shadow's edge, the floor at its foot) stay out when enough points stand above it.
-            let above: Vec<[f32; 3]> = pts
+            let use_all = seen.iter().filter(|(_, off)| *off).count() < 3;
+            let px: Vec<[f64; 2]> = seen
                 .iter()
-                .copied()
-                .filter(|p| signed_distance(support.0, support.1, *p).abs() > HULL_MIN_HEIGHT_M)
+                .filter(|(_, off)| use_all || *off)
+                .filter_map(|(q, _)| *q)
                 .collect();
-            let outline = if above.len() >= 3 { &above } else { pts };
-            cand.in_view = !pts.is_empty() && pts.iter().all(|p| pixel(p).is_some());
-            let px: Vec<[f64; 2]> = outline.iter().filter_map(pixel).collect();
             if px.len() >= 3 {
                 cand.hull = candidates::convex_hull(&px);
             }
@@ -1469,11 +1476,15 @@ impl Pipeline {
                     }
                 }
             }
-            let sums = self.views.entry(cand.id).or_default();
+            let sums = self.views.entry(cand.id).or_insert_with(|| ViewSums {
+                views: 0,
+                sums: r
+                    .classifiers
+                    .iter()
+                    .map(|c| vec![0.0; c.classes.len()])
+                    .collect(),
+            });
             if !frame.is_empty() {
-                if sums.sums.len() != frame.len() {
-                    sums.sums = frame.iter().map(|p| vec![0.0; p.len()]).collect();
-                }
                 for (s, p) in sums.sums.iter_mut().zip(&frame) {
                     for (a, b) in s.iter_mut().zip(p) {
                         *a += b;
@@ -1506,26 +1517,22 @@ fn summarise(
     if sums.views == 0 {
         return out;
     }
-    let mut decided = false;
-    for (c, s) in r.classifiers.iter().zip(&sums.sums) {
+    // The objects classifier decides confidence and rejection when there is one.
+    let lead = r
+        .classifiers
+        .iter()
+        .position(|c| c.granularity == Granularity::Objects)
+        .unwrap_or(0);
+    for (i, (c, s)) in r.classifiers.iter().zip(&sums.sums).enumerate() {
         let (best, total) = crate::stages::svm::argmax(s);
         let name = c.classes.get(best).cloned().unwrap_or_default();
-        let mean = total / sums.views as f64;
-        let rejected = name == NOT_AN_OBJECT;
-        // The objects classifier decides confidence and rejection when there is one.
-        let leads = c.granularity == Granularity::Objects
-            || !r
-                .classifiers
-                .iter()
-                .any(|o| o.granularity == Granularity::Objects);
+        if i == lead {
+            out.confidence = total / sums.views as f64;
+            out.rejected = name == NOT_AN_OBJECT;
+        }
         match c.granularity {
             Granularity::Objects => out.label = Some(name),
             Granularity::Categories => out.category = Some(name),
-        }
-        if leads && !decided {
-            out.confidence = mean;
-            out.rejected = rejected;
-            decided = true;
         }
     }
     out

@@ -75,7 +75,11 @@ impl Default for SvmParams {
 }
 
 impl SvmParams {
-    fn validate(&self) -> Result<()> {
+    /// Checks the ranges of the fields' docs.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the field out of range.
+    pub fn validate(&self) -> Result<()> {
         if !(MIN_C..=MAX_C).contains(&self.c) {
             return Err(Error::param(
                 "c",

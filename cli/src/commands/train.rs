@@ -190,7 +190,13 @@ fn scene_samples(
                     descriptors: describe_patch(engine, &img, &patch, features)?,
                 });
             }
-            let any = sim.object_mask(0, spec.t);
+            // Where any object is seen: the union of the objects' masks.
+            let mut any = vec![false; w * h];
+            for (mask, _) in masks.iter().filter(|(_, n)| *n > 0) {
+                for (a, &m) in any.iter_mut().zip(mask.data()) {
+                    *a |= m != 0;
+                }
+            }
             let (fw, fh) = (w as f64, h as f64);
             let mut found = 0;
             for _ in 0..PATCHES_PER_FRAME * 20 {
@@ -211,10 +217,10 @@ fn scene_samples(
                 let (inside, on_objects) = patch
                     .data()
                     .iter()
-                    .zip(any.data())
+                    .zip(&any)
                     .filter(|(m, _)| **m != 0)
                     .fold((0usize, 0usize), |(a, b), (_, o)| {
-                        (a + 1, b + usize::from(*o != 0))
+                        (a + 1, b + usize::from(*o))
                     });
                 if inside < 400 || on_objects * 10 > inside {
                     continue;
@@ -260,7 +266,7 @@ pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
         ..SvmParams::default()
     };
     // Check the SVM's parameters before minutes of rendering.
-    Svm::train(&[vec![0.0], vec![1.0]], &[0, 1], 2, &svm_params)?;
+    svm_params.validate()?;
     let mut engine = Engine::new(Backend::Cpu)?;
     let mut rng = SplitMix64(a.seed);
     let sim = Simulator::new(&SimParams {
