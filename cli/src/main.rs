@@ -63,8 +63,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Trains the recognition model (Bag of Words of SIFT descriptors + RBF SVMs, paper
     /// Section 2.8) on simulator renders: each object alone on a plain floor from many
-    /// viewpoints, and floor patches of the four scenarios as "not an object"; writes one
-    /// versioned model file for `run --model`. The same seed gives the same file.
+    /// viewpoints, the objects in other scenes of the four scenarios, and floor patches of
+    /// those scenes as "not an object"; writes one versioned model file for `run --model`. The
+    /// same seed gives the same file.
     Train(train::TrainArgs),
     /// The pipeline's configuration: `--default` prints the defaults (the paper's Appendix A)
     /// with a comment per key; `--check FILE` validates a file.

@@ -1,6 +1,7 @@
 //! `aerograsp train`: the recognition model (paper Section 2.8) from simulator renders: each
-//! object alone on a plain floor from many viewpoints, as the paper trained, and negatives
-//! ("not an object") from patches of the four scenarios' floors.
+//! object alone on a plain floor from many viewpoints, as the paper trained, the objects in
+//! other scenes of the four scenarios, and negatives ("not an object") from patches of those
+//! scenes' floors.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -65,10 +66,10 @@ pub struct TrainArgs {
     /// Words of the vocabulary.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u32).range(2..=10000))]
     words: u32,
-    /// SVM cost C.
+    /// SVM cost C, in [1e-6, 1e6].
     #[arg(long, default_value_t = SvmParams::default().c)]
     c: f64,
-    /// RBF width gamma.
+    /// RBF width gamma, in [1e-9, 1e9].
     #[arg(long, default_value_t = SvmParams::default().gamma)]
     gamma: f64,
     /// The patch: the hull of the object's pixels, or its bounding box.
