@@ -326,3 +326,28 @@ pub fn emit(mut lines: impl Iterator<Item = String>) -> Result<()> {
         _ => Ok(()),
     }
 }
+
+/// Refuses an output file path before minutes of work: a folder, something that is not a
+/// plain file (a device, a pipe: an atomic write would replace it) or a path whose folder does
+/// not exist. `what` ends the message ("--out names the model file").
+pub fn check_out_file(path: &Path, what: &str) -> Result<()> {
+    if path.is_dir() {
+        return Err(Error::file(path, format!("is a folder; {what}")));
+    }
+    if let Ok(m) = std::fs::symlink_metadata(path) {
+        if !m.file_type().is_file() {
+            return Err(Error::file(
+                path,
+                format!("exists and is not a plain file; {what}"),
+            ));
+        }
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !parent.is_dir() {
+        return Err(Error::file(path, "its folder does not exist"));
+    }
+    Ok(())
+}

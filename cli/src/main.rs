@@ -74,6 +74,11 @@ enum Command {
     /// evaluation against its ground truth; `--stereo`: corners, matching and triangulation on
     /// the built-in Middlebury "Motorcycle" pair with their accuracy.
     Demo(demo::DemoArgs),
+    /// Times the whole loop per stage (median, min, max) and in frames per second on the CPU
+    /// and the GPU, on a simulated recording rendered in memory (default street1, 200 pairs)
+    /// or a given recording read into memory first; with both backends, the GPU/CPU speed-up
+    /// and whether their reports are identical. --json and --plot write the same results.
+    Bench(bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -87,6 +92,7 @@ fn main() -> ExitCode {
         Command::Cluster(a) => cluster::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Bench(a) => bench::run(a),
         Command::Run(a) => run::run(a),
         Command::Config(a) => config::run(a),
         Command::Eval(a) => eval::run(a),

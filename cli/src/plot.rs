@@ -106,3 +106,96 @@ pub fn errors_png(path: &Path, series: &[ErrorSeries], radius: f64) -> Result<()
     }
     Ok(())
 }
+
+/// The bar chart of `aerograsp bench --plot`: each stage's median time, one bar per backend.
+pub fn stages_png(path: &Path, r: &crate::commands::bench::BenchResult) -> Result<()> {
+    let labels = font();
+    let names: Vec<String> = r
+        .backends
+        .first()
+        .map(|b| {
+            b.stages
+                .iter()
+                .map(|(n, _)| n.clone())
+                .filter(|n| n != "total")
+                .collect()
+        })
+        .unwrap_or_default();
+    let median = |b: &crate::commands::bench::BackendResult, n: &str| {
+        b.stages
+            .iter()
+            .find(|(m, _)| m == n)
+            .map_or(0.0, |(_, s)| s.median_ms)
+    };
+    let y_max = r
+        .backends
+        .iter()
+        .flat_map(|b| names.iter().map(move |n| median(b, n)))
+        .fold(0.1_f64, f64::max)
+        * 1.1;
+    let groups = names.len().max(1);
+    let bars = r.backends.len().max(1);
+    {
+        let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let mut b = ChartBuilder::on(&root);
+        b.margin(10);
+        if labels {
+            b.caption(
+                format!("median stage time per frame [ms]: {}", r.input),
+                ("sans-serif", 18),
+            )
+            .x_label_area_size(40)
+            .y_label_area_size(55);
+        }
+        let mut chart = b
+            .build_cartesian_2d(0.0..groups as f64, 0.0..y_max)
+            .map_err(|e| err(path, e))?;
+        let stage_at = |x: &f64| {
+            let k = x.floor();
+            if (x - k - 0.5).abs() < 1e-6 && k >= 0.0 {
+                names.get(k as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        };
+        let mut mesh = chart.configure_mesh();
+        if labels {
+            mesh.disable_x_mesh()
+                .x_labels(groups * 2 + 1)
+                .x_label_formatter(&stage_at);
+        } else {
+            mesh.disable_x_axis().disable_y_axis();
+        }
+        mesh.draw().map_err(|e| err(path, e))?;
+        for (i, backend) in r.backends.iter().enumerate() {
+            let colour = Palette99::pick(i).to_rgba();
+            let w = 0.8 / bars as f64;
+            let rects = names.iter().enumerate().map(|(k, n)| {
+                let x0 = k as f64 + 0.1 + w * i as f64;
+                Rectangle::new([(x0, 0.0), (x0 + w, median(backend, n))], colour.filled())
+            });
+            let drawn = chart.draw_series(rects).map_err(|e| err(path, e))?;
+            if labels {
+                drawn
+                    .label(format!(
+                        "{} ({:.1} frames/s)",
+                        backend.description, backend.fps
+                    ))
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled())
+                    });
+            }
+        }
+        if labels && !r.backends.is_empty() {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| err(path, e))?;
+        }
+        root.present().map_err(|e| err(path, e))?;
+    }
+    Ok(())
+}

@@ -998,3 +998,133 @@ fn train_run_model_and_eval_labels() {
         assert_error(&r, &["model-bad.json", needle]);
     }
 }
+
+/// `bench` on a few simulated pairs: the table, the JSON (per backend, per stage, medians
+/// between their extremes) and the chart; on a GPU both backends, their speed-up and
+/// identical reports; a recording's folder too; bad options fail before the measurement.
+#[test]
+fn bench_times_the_stages_on_each_backend() {
+    let dir = root().join("bench");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (json, png) = (dir.join("bench.json"), dir.join("bench.png"));
+    let backend = if has_gpu() { "both" } else { "cpu" };
+    let out = ok(&bin()
+        .args([
+            "bench",
+            "--frames",
+            "5",
+            "--backend",
+            backend,
+            "--scenario",
+            "laboratory",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .arg("--plot")
+        .arg(&png)
+        .output()
+        .unwrap());
+    assert!(
+        out.contains("simulated laboratory, seed 0 (640x480)"),
+        "{out}"
+    );
+    assert!(out.contains("cpu: 5 pairs"), "{out}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let backends = r["backends"].as_array().unwrap();
+    assert_eq!(backends.len(), if has_gpu() { 2 } else { 1 });
+    for b in backends {
+        assert_eq!(b["frames"], 5);
+        let vision = b["vision_frames"].as_u64().unwrap();
+        assert!((1..=5).contains(&vision), "{b}");
+        assert!(b["fps"].as_f64().unwrap() > 0.0);
+        let stages = b["stages"].as_array().unwrap();
+        let names: Vec<&str> = stages.iter().map(|s| s[0].as_str().unwrap()).collect();
+        for n in [
+            "blur",
+            "rectify",
+            "corners",
+            "matching",
+            "icp",
+            "map",
+            "candidates",
+            "total",
+        ] {
+            assert!(names.contains(&n), "{n} missing: {names:?}");
+        }
+        for s in stages {
+            let (med, min, max) = (
+                s[1]["median_ms"].as_f64().unwrap(),
+                s[1]["min_ms"].as_f64().unwrap(),
+                s[1]["max_ms"].as_f64().unwrap(),
+            );
+            assert!(min <= med && med <= max && min >= 0.0, "{s}");
+        }
+        let total = stages.iter().find(|s| s[0] == "total").unwrap()[1]["median_ms"]
+            .as_f64()
+            .unwrap();
+        let corners = stages.iter().find(|s| s[0] == "corners").unwrap()[1]["median_ms"]
+            .as_f64()
+            .unwrap();
+        assert!(corners > 0.0 && corners < total, "{b}");
+    }
+    if has_gpu() {
+        assert_eq!(r["identical"], true, "{r}");
+        assert!(
+            out.contains("reports identical on both backends: yes"),
+            "{out}"
+        );
+        let speedup = r["speedup"].as_array().unwrap();
+        assert!(speedup
+            .iter()
+            .any(|s| s[0] == "fps" && s[1].as_f64().unwrap() > 0.0));
+    } else {
+        assert_eq!(r["identical"], serde_json::Value::Null);
+    }
+    let chart = image::open(&png).unwrap();
+    assert_eq!((chart.width(), chart.height()), (1000, 500));
+
+    // A recording's folder, read into memory first.
+    let rec = recording("laboratory", "0.5");
+    let out = ok(&bin()
+        .args(["bench", "--frames", "3", "--backend", "cpu"])
+        .arg(&rec)
+        .output()
+        .unwrap());
+    assert!(
+        out.contains("recording ") && out.contains("cpu: 3 pairs"),
+        "{out}"
+    );
+
+    // Bad options: one clear error, nothing measured.
+    let missing = dir.join("no-such-folder").join("b.json");
+    let e = bin()
+        .args(["bench", "--backend", "cpu", "--json"])
+        .arg(&missing)
+        .output()
+        .unwrap();
+    assert_error(&e, &["b.json", "its folder does not exist"]);
+    let e = bin()
+        .args(["bench", "--backend", "cpu", "--plot"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_error(&e, &["is a folder"]);
+    for bad in [
+        ["--frames", "0"],
+        ["--frames", "2001"],
+        ["--backend", "fpga"],
+    ] {
+        let e = run(&["bench", bad[0], bad[1]]);
+        assert!(!e.status.success());
+        let err = String::from_utf8_lossy(&e.stderr);
+        assert!(err.contains(bad[1]) && !err.contains("panicked"), "{err}");
+    }
+    let e = bin()
+        .args(["bench", "--frames", "2"])
+        .arg(dir.join("nothing"))
+        .output()
+        .unwrap();
+    assert_error(&e, &["nothing"]);
+}

@@ -1,5 +1,6 @@
 //! One module per command: its arguments and its `run`.
 
+pub mod bench;
 pub mod cluster;
 pub mod config;
 pub mod corners;

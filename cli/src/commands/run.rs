@@ -105,7 +105,7 @@ impl RunSummary {
 
 /// The IMU samples of `rec` in the body frame, each with the IMU's attitude nearest in time
 /// (within 10 ms) when the recording has `orientation.csv`.
-fn imu_samples(rec: &Recording) -> Result<Vec<ImuSample>> {
+pub fn imu_samples(rec: &Recording) -> Result<Vec<ImuSample>> {
     let Some((info, samples)) = &rec.imu else {
         return Err(Error::param(
             "dataset",
@@ -144,7 +144,7 @@ fn imu_samples(rec: &Recording) -> Result<Vec<ImuSample>> {
 
 /// A report as `frames.jsonl` holds it: everything but the timings (which go to
 /// `timings.csv`), so that equal inputs give byte-identical files on every backend.
-fn report_line(r: &FrameReport) -> Result<String> {
+pub fn report_line(r: &FrameReport) -> Result<String> {
     let mut v = serde_json::to_value(r)
         .map_err(|e| Error::param("frames.jsonl", format!("cannot encode: {e}")))?;
     if let Some(m) = v.as_object_mut() {

@@ -15,11 +15,11 @@ use aerograsp::stages::recognition::{
     NOT_AN_OBJECT,
 };
 use aerograsp::stages::svm::{Svm, SvmParams};
-use aerograsp::{Backend, Engine, Error, Result};
+use aerograsp::{Backend, Engine, Result};
 use aerograsp_sim::{mask_hull, Scenario, SimParams, Simulator, ViewPoint};
 use clap::{Args, ValueEnum};
 
-use crate::common::emit;
+use crate::common::{check_out_file, emit};
 use crate::model::to_file;
 
 /// `--granularity`.
@@ -362,29 +362,8 @@ pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
 
 /// Trains and writes the model; prints a summary.
 pub fn run(a: TrainArgs) -> Result<()> {
-    // Refuse a bad --out before minutes of rendering: a folder, something that is not a
-    // plain file (a device, a pipe: the atomic write would replace it), a missing folder.
-    if a.out.is_dir() {
-        return Err(Error::file(
-            &a.out,
-            "is a folder; --out names the model file",
-        ));
-    }
-    if let Ok(m) = std::fs::symlink_metadata(&a.out) {
-        if !m.file_type().is_file() {
-            return Err(Error::file(
-                &a.out,
-                "exists and is not a plain file; --out names the model file",
-            ));
-        }
-    }
-    let parent = match a.out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !parent.is_dir() {
-        return Err(Error::file(&a.out, "its folder does not exist"));
-    }
+    // Refuse a bad --out before minutes of rendering.
+    check_out_file(&a.out, "--out names the model file")?;
     let t0 = Instant::now();
     let s = train(&a)?;
     let training = TrainingRecord {
