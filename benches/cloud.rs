@@ -92,6 +92,7 @@ fn icp(c: &mut Criterion) {
         max_correspondence: 50.0,
         iterations: 30,
         epsilon: 0.0,
+        rotation_epsilon: 0.0,
         rejection: Rejection::NONE,
         mode: IcpMode::Rigid,
         median_factor: None,
@@ -163,6 +164,15 @@ fn cpu_stages(c: &mut Criterion) {
         });
         let pp = plane::PlaneParams {
             threshold: 5.0,
+            probability: plane::PCL_PROBABILITY,
+            ..plane::PlaneParams::default()
+        };
+        g.bench_function(BenchmarkId::new("plane_adaptive/cpu", name), |b| {
+            b.iter(|| plane::ransac_plane(&cloud, &pp).map(|m| m.inliers.len()))
+        });
+        // The fixed count (the default).
+        let pp = plane::PlaneParams {
+            threshold: 5.0,
             ..plane::PlaneParams::default()
         };
         g.bench_function(BenchmarkId::new("plane/cpu", name), |b| {
@@ -180,9 +190,36 @@ fn cpu_stages(c: &mut Criterion) {
     g.finish();
 }
 
+/// Reading the 200k cloud from each file format (written once into a temporary folder).
+fn read_formats(c: &mut Criterion) {
+    use aerograsp::formats::cloud::{read_cloud, write_cloud};
+    let cloud = PointCloud::new(clouds().swap_remove(1).1);
+    let dir = std::env::temp_dir().join(format!("aerograsp-bench-io-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let mut g = c.benchmark_group("read");
+    for name in ["ascii.ply", "binary.ply", "ascii.pcd", "binary.pcd"] {
+        let path = dir.join(name);
+        if name == "ascii.ply" {
+            aerograsp::formats::cloud::write_ply_ascii(&cloud, &path)
+        } else if name == "ascii.pcd" {
+            aerograsp::formats::cloud::write_pcd_ascii(&cloud, &path)
+        } else {
+            write_cloud(&cloud, &path)
+        }
+        .unwrap_or_else(|e| panic!("{e}"));
+        let mb = std::fs::metadata(&path).map_or(0, |m| m.len()) as f64 / 1e6;
+        eprintln!("{name}: {mb:.1} MB");
+        g.bench_function(BenchmarkId::new("cpu", format!("200k/{name}")), |b| {
+            b.iter(|| read_cloud(&path).map(|c| c.len()))
+        });
+    }
+    g.finish();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_secs(1));
-    targets = voxelize, tcvf, icp, cpu_stages
+    targets = voxelize, tcvf, icp, cpu_stages, read_formats
 }
 criterion_main!(benches);

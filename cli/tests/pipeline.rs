@@ -393,12 +393,19 @@ fn tracking_keeps_the_position_from_sliding_over_gravel() {
 /// candidate points against 273).
 #[test]
 fn the_map_keeps_the_sparse_object_points_the_paper_threshold_drops() {
+    // The floor's RANSAC at its fixed count in both runs (its adaptive stop, the default,
+    // changes the floor plane of some frames, and then which points reach the map: this test
+    // measures the outlier threshold alone).
     let rec = seeded_recording("street1", "1", "4");
-    let loose = replay(&rec, "street1-seed1-entry-default", "cpu", &[]);
+    let loose = replay_with(
+        &rec,
+        "street1-seed1-entry-default",
+        "[floor]\nprobability = 1.0\n",
+    );
     let paper = replay_with(
         &rec,
         "street1-seed1-entry-paper",
-        "[map]\nentry_std_dev = 0.1\n",
+        "[floor]\nprobability = 1.0\n[map]\nentry_std_dev = 0.1\n",
     );
     let points = |out: &Path| -> u64 {
         let text = std::fs::read_to_string(out.join("objects.json")).unwrap();

@@ -127,6 +127,7 @@ fn cloud_stages(b: &mut Bytes<'_>, engine: &mut Engine) {
     let plane = PlaneParams {
         threshold: b.f64(-0.01, 0.2),
         iterations: usize::from(b.u8()),
+        probability: b.f64(-0.1, 1.1),
         seed: b.u64(),
         expected_normal,
         angle_tolerance_deg: b.f64(-10.0, 190.0),
@@ -158,6 +159,7 @@ fn cloud_stages(b: &mut Bytes<'_>, engine: &mut Engine) {
         max_correspondence: b.f64(-0.1, 2.0),
         iterations: usize::from(b.u8() % 32),
         epsilon: b.f64(-1e-6, 1e-3),
+        rotation_epsilon: b.f64(-1e-6, 1e-3),
         rejection,
         mode: if b.u8() % 2 == 0 {
             IcpMode::Rigid

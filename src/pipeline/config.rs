@@ -256,8 +256,11 @@ impl Default for EkfConfig {
 pub struct FloorConfig {
     /// RANSAC inlier distance, metres.
     pub threshold: f64,
-    /// RANSAC iterations.
+    /// RANSAC iterations at most.
     pub iterations: usize,
+    /// RANSAC stops early once it has, with this probability, sampled three floor points
+    /// (PCL's adaptive rule; 1: always `iterations`), in (0, 1].
+    pub probability: f64,
     /// The floor's normal is within this of gravity, degrees.
     pub gravity_tolerance_deg: f64,
     /// The floor is textured (cases 2 and 3) when at least this fraction of the map lies on it;
@@ -280,6 +283,7 @@ impl Default for FloorConfig {
         Self {
             threshold: 0.01,
             iterations: 500,
+            probability: crate::stages::plane::PCL_PROBABILITY,
             gravity_tolerance_deg: 10.0,
             textured_fraction: 0.4,
             min_map_points: 200,
@@ -503,7 +507,8 @@ icp_noise = 0.01               # standard deviation of an ICP position, metres
 
 [floor]
 threshold = 0.01               # RANSAC inlier distance, metres
-iterations = 500               # RANSAC iterations
+iterations = 500               # RANSAC iterations at most
+probability = 0.99             # RANSAC stops once it drew 3 floor points with this probability (1: never early)
 gravity_tolerance_deg = 10.0   # the floor's normal is within this of gravity
 textured_fraction = 0.4        # below this fraction of the map on the floor, the floor is uniform
 min_map_points = 200           # the floor is decided on once the map holds this many points
@@ -682,6 +687,11 @@ impl Config {
                 f.iterations,
                 crate::stages::plane::MAX_ITERATIONS
             ),
+        )?;
+        check(
+            "floor.probability",
+            f.probability > 0.0 && f.probability <= 1.0,
+            &format!("{} is not in (0, 1]", f.probability),
         )?;
         check(
             "floor.gravity_tolerance_deg",

@@ -933,6 +933,7 @@ impl Pipeline {
                 max_correspondence: c.max_correspondence,
                 iterations: c.max_iterations,
                 epsilon: c.max_epsilon * c.max_epsilon,
+                rotation_epsilon: crate::stages::icp::DEFAULT_ROTATION_EPSILON,
                 rejection: Rejection {
                     max_fitness: c.max_fitness,
                     max_translation: c.max_translation,
@@ -1096,6 +1097,7 @@ impl Pipeline {
             let p = PlaneParams {
                 threshold: f.threshold,
                 iterations: f.iterations,
+                probability: f.probability,
                 seed: 1,
                 expected_normal: Some([0.0, 0.0, 1.0]),
                 angle_tolerance_deg: f.gravity_tolerance_deg,

@@ -15,16 +15,29 @@ use crate::{Error, Result};
 /// of 10^5 points; PCL's default is 10^4).
 pub const MAX_ITERATIONS: usize = 1_000_000;
 
+/// PCL's `SampleConsensus` probability, the pipeline's default (`floor.probability`).
+pub const PCL_PROBABILITY: f64 = 0.99;
+
+/// Points counted between two checks of whether a plane can still beat the best one.
+const COUNT_CHUNK: usize = 1024;
+
 /// Parameters of [`ransac_plane`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlaneParams {
     /// Inlier distance: a point is an inlier when its distance to the plane is `<= threshold`,
     /// in the cloud's units (metres in the pipeline), finite and > 0. Default 0.01.
     pub threshold: f64,
-    /// Number of RANSAC iterations (samples of three points); fixed, without PCL's adaptive early
-    /// stop, so the result does not depend on luck in the first samples; 1..=[`MAX_ITERATIONS`].
-    /// Default 1000.
+    /// Most RANSAC iterations (samples of three points, degenerate ones included),
+    /// 1..=[`MAX_ITERATIONS`]. Default 1000.
     pub iterations: usize,
+    /// PCL's adaptive stop: sampling ends once, with this probability, one sample of three
+    /// inliers of the best plane so far has been drawn (after `k = ln(1 − p) / ln(1 − w³)`
+    /// samples, `w` the best plane's inlier fraction), `iterations` being the bound; in
+    /// (0, 1]. Default 1: never early, exactly `iterations` samples (the most thorough search,
+    /// whose refit lands within 0.01° of PCL's plane on the real scan of the tests; PCL's own
+    /// 0.99, [`PCL_PROBABILITY`], samples far less and lands within 0.03°). Seeded either
+    /// way: the same input gives the same plane.
+    pub probability: f64,
     /// Seed of the sampler. Default 1.
     pub seed: u64,
     /// When set, candidate planes whose unit normal makes an angle larger than
@@ -41,6 +54,7 @@ impl Default for PlaneParams {
         Self {
             threshold: 0.01,
             iterations: 1000,
+            probability: 1.0,
             seed: 1,
             expected_normal: None,
             angle_tolerance_deg: 10.0,
@@ -58,6 +72,9 @@ pub struct PlaneModel {
     pub d: f64,
     /// Indices of the cloud points within the threshold of the plane, ascending.
     pub inliers: Vec<usize>,
+    /// Samples drawn (degenerate ones included): [`PlaneParams::iterations`], or fewer after
+    /// the adaptive stop.
+    pub samples: usize,
 }
 
 impl PlaneModel {
@@ -76,6 +93,7 @@ impl PlaneModel {
                 normal: self.normal.map(|c| -c),
                 d: -self.d,
                 inliers: self.inliers.clone(),
+                samples: self.samples,
             }
         } else {
             self.clone()
@@ -173,6 +191,12 @@ fn validate(p: &PlaneParams) -> Result<Option<([f64; 3], f64)>> {
             format!("{} is outside 1..={MAX_ITERATIONS}", p.iterations),
         ));
     }
+    if !(p.probability > 0.0 && p.probability <= 1.0) {
+        return Err(Error::param(
+            "probability",
+            format!("{} is outside (0, 1]", p.probability),
+        ));
+    }
     let Some(e) = p.expected_normal else {
         return Ok(None);
     };
@@ -221,10 +245,11 @@ fn sample_triple(rng: &mut SplitMix64, n: usize) -> [usize; 3] {
 
 /// Finds the plane with the most inliers in `cloud` by RANSAC, then refines it by least squares.
 ///
-/// Each of `p.iterations` iterations samples three distinct points (uniformly, among the points
-/// with finite coordinates), skips collinear samples and, with `p.expected_normal`, samples
-/// whose plane is off by more than the angle tolerance; counts the points within
-/// `p.threshold`; and keeps the plane with the most inliers (ties: the earlier iteration). The
+/// Each iteration samples three distinct points (uniformly, among the points with finite
+/// coordinates), skips collinear samples and, with `p.expected_normal`, samples whose plane
+/// is off by more than the angle tolerance; counts the points within `p.threshold`; and keeps
+/// the plane with the most inliers (ties: the earlier iteration). Sampling stops after
+/// `p.iterations` samples, or earlier by PCL's adaptive rule ([`PlaneParams::probability`]). The
 /// winner is refitted to its inliers by PCA (as PCL with `setOptimizeCoefficients(true)`), the
 /// refit kept unless it is degenerate or leaves the angle tolerance, and the inliers are
 /// recounted with the final plane. The normal's sign is canonical (largest component positive);
@@ -232,7 +257,7 @@ fn sample_triple(rng: &mut SplitMix64, n: usize) -> [usize; 3] {
 ///
 /// # Errors
 /// [`Error::InvalidParameter`] for a threshold that is not finite and > 0, iterations outside
-/// 1..=[`MAX_ITERATIONS`], a zero or non-finite expected normal or a bad angle tolerance (names
+/// 1..=[`MAX_ITERATIONS`], a probability outside (0, 1], a zero or non-finite expected normal or a bad angle tolerance (names
 /// `threshold`, `iterations`, `expected_normal`, `angle_tolerance_deg`); for a threshold too small
 /// for the cloud's coordinates to resolve (the plane found has fewer than three inliers, named
 /// `threshold`); also (named `cloud`) when the cloud has fewer than three finite points or no
@@ -250,27 +275,48 @@ pub fn ransac_plane(cloud: &PointCloud, p: &PlaneParams) -> Result<PlaneModel> {
             format!("a plane needs at least 3 finite points, the cloud has {n}"),
         ));
     }
-    let count = |normal: [f64; 3], d: f64| {
-        finite
-            .iter()
-            .filter(|&&i| signed_distance(normal, d, pts[i]).abs() <= p.threshold)
-            .count()
+    // The finite points, contiguous: the count below is the hot loop.
+    let points: Vec<[f32; 3]> = finite.iter().map(|&i| pts[i]).collect();
+    // Points within the threshold, or any number not above `beat` once the plane cannot have
+    // more than `beat` (the rest could not lift it): exact for the comparison with the best.
+    let count = |normal: [f64; 3], d: f64, beat: usize| -> usize {
+        let mut c = 0;
+        let mut left = points.len();
+        for chunk in points.chunks(COUNT_CHUNK) {
+            c += chunk
+                .iter()
+                .map(|&q| usize::from(signed_distance(normal, d, q).abs() <= p.threshold))
+                .sum::<usize>();
+            left -= chunk.len();
+            if c + left <= beat {
+                break;
+            }
+        }
+        c
     };
 
+    let log_miss = (1.0 - p.probability).ln();
+    let mut needed = f64::INFINITY;
     let mut rng = SplitMix64(p.seed);
     let mut best: Option<([f64; 3], f64, usize)> = None;
-    for _ in 0..p.iterations {
+    let mut samples = 0;
+    while samples < p.iterations && (samples as f64) < needed {
+        samples += 1;
         let [i0, i1, i2] = sample_triple(&mut rng, n);
-        let Some((normal, d)) = plane_through(pts[finite[i0]], pts[finite[i1]], pts[finite[i2]])
-        else {
+        let Some((normal, d)) = plane_through(points[i0], points[i1], points[i2]) else {
             continue;
         };
         if !within_angle(normal, axis) {
             continue;
         }
-        let c = count(normal, d);
-        if best.is_none_or(|b| c > b.2) {
+        let beat = best.map_or(0, |b| b.2);
+        let c = count(normal, d, beat);
+        if best.is_none() || c > beat {
             best = Some((normal, d, c));
+            // PCL's k, its probability of a sample with an outlier kept inside (0, 1).
+            let w = c as f64 / n as f64;
+            let miss = (1.0 - w * w * w).clamp(f64::EPSILON, 1.0 - f64::EPSILON);
+            needed = log_miss / miss.ln();
         }
     }
     let Some((normal, d, _)) = best else {
@@ -315,7 +361,12 @@ pub fn ransac_plane(cloud: &PointCloud, p: &PlaneParams) -> Result<PlaneModel> {
             ),
         ));
     }
-    Ok(PlaneModel { normal, d, inliers })
+    Ok(PlaneModel {
+        normal,
+        d,
+        inliers,
+        samples,
+    })
 }
 
 /// The points of `cloud` whose indices are not in `indices`, in cloud order. `indices` is
@@ -348,6 +399,7 @@ mod tests {
             normal: [0.48, 0.6, -0.64],
             d: 0.5,
             inliers: vec![3, 1],
+            samples: 7,
         };
         let flipped = [-0.48, -0.6, 0.64];
         // Each term of the dot product counts: -0.64 (z alone), +0.48 (x), +0.6 (y),
@@ -406,6 +458,141 @@ mod tests {
         assert!(flipped.signed_distance([0.0, 0.0, 0.0]) > 0.0);
     }
 
+    /// The algorithm as documented, counting every point of every sample (no early end of a
+    /// count), to check the chunked count with its early end against.
+    fn reference(cloud: &PointCloud, p: &PlaneParams) -> Option<([f64; 3], f64, usize)> {
+        let axis = validate(p).unwrap();
+        let pts = &cloud.points;
+        let count = |n: [f64; 3], d: f64| {
+            pts.iter()
+                .filter(|&&q| signed_distance(n, d, q).abs() <= p.threshold)
+                .count()
+        };
+        let mut rng = SplitMix64(p.seed);
+        let mut best: Option<([f64; 3], f64, usize)> = None;
+        let mut k = f64::INFINITY;
+        let mut samples = 0;
+        while samples < p.iterations && (samples as f64) < k {
+            samples += 1;
+            let [a, b, c] = sample_triple(&mut rng, pts.len());
+            let Some((n, d)) = plane_through(pts[a], pts[b], pts[c]) else {
+                continue;
+            };
+            if !within_angle(n, axis) {
+                continue;
+            }
+            let c = count(n, d);
+            if best.is_none_or(|b| c > b.2) {
+                best = Some((n, d, c));
+                let w = c as f64 / pts.len() as f64;
+                k = (1.0 - p.probability).ln()
+                    / (1.0 - w.powi(3))
+                        .clamp(f64::EPSILON, 1.0 - f64::EPSILON)
+                        .ln();
+            }
+        }
+        best.map(|(n, d, _)| (n, d, samples))
+    }
+
+    /// A tilted floor of `n` points with `outliers` points scattered above it.
+    fn noisy_floor(n: usize, outliers: usize, seed: u64) -> PointCloud {
+        let mut rng = SplitMix64(seed);
+        let mut u = || (rng.next() >> 11) as f32 / (1u64 << 53) as f32;
+        let mut pts = Vec::new();
+        for _ in 0..n {
+            let (x, y) = (u() * 4.0 - 2.0, u() * 4.0 - 2.0);
+            pts.push([x, y, 0.1 * x - 0.05 * y + 0.004 * (u() - 0.5)]);
+        }
+        for _ in 0..outliers {
+            pts.push([u() * 4.0 - 2.0, u() * 4.0 - 2.0, u() * 2.0]);
+        }
+        PointCloud::new(pts)
+    }
+
+    #[test]
+    fn adaptive_stop_samples_few_planes_and_finds_the_fixed_counts_plane() {
+        let cloud = floor_and_wall();
+        let fixed = ransac_plane(&cloud, &PlaneParams::default()).unwrap();
+        assert_eq!(fixed.samples, 1000);
+        let pcl = PlaneParams {
+            probability: PCL_PROBABILITY,
+            ..PlaneParams::default()
+        };
+        let adaptive = ransac_plane(&cloud, &pcl).unwrap();
+        // 900 of 1280 points on the floor: k = ln(0.01) / ln(1 - 0.703^3) = 10.9 samples
+        // once the floor is the best plane.
+        assert!(
+            (11..=40).contains(&adaptive.samples),
+            "{}",
+            adaptive.samples
+        );
+        assert_eq!(adaptive.inliers, fixed.inliers);
+        assert_eq!((adaptive.normal, adaptive.d), (fixed.normal, fixed.d));
+        // A higher probability samples more.
+        let sure = ransac_plane(
+            &cloud,
+            &PlaneParams {
+                probability: 0.999999,
+                ..pcl
+            },
+        )
+        .unwrap();
+        assert!(
+            sure.samples > adaptive.samples && sure.samples < 1000,
+            "{}",
+            sure.samples
+        );
+        // The bound holds.
+        let few = ransac_plane(
+            &cloud,
+            &PlaneParams {
+                iterations: 3,
+                ..pcl
+            },
+        )
+        .unwrap();
+        assert!(few.samples <= 3);
+    }
+
+    #[test]
+    fn the_chunked_count_with_its_early_end_finds_the_reference_plane() {
+        // Clouds of several count chunks, floors from a quarter to most of the points, every
+        // probability regime; normal, offset and samples equal to the reference's.
+        for (seed, (n, outliers)) in [(3000, 1000), (900, 2700), (5000, 200), (1500, 1500)]
+            .into_iter()
+            .enumerate()
+        {
+            let cloud = noisy_floor(n, outliers, seed as u64);
+            for probability in [0.5, 0.99, 0.999999, 1.0] {
+                for expected_normal in [None, Some([0.0, 0.0, 1.0])] {
+                    let p = PlaneParams {
+                        threshold: 0.01,
+                        iterations: 300,
+                        probability,
+                        seed: 7 + seed as u64,
+                        expected_normal,
+                        angle_tolerance_deg: 10.0,
+                    };
+                    let (rn, rd, rs) = reference(&cloud, &p).unwrap();
+                    // The plane before the refit: the refit of the same inliers.
+                    let inliers: Vec<usize> = (0..cloud.len())
+                        .filter(|&i| signed_distance(rn, rd, cloud.points[i]).abs() <= p.threshold)
+                        .collect();
+                    let m = ransac_plane(&cloud, &p).unwrap();
+                    assert_eq!(m.samples, rs, "{n} {outliers} {probability}");
+                    let axis = validate(&p).unwrap();
+                    let refit = match fit_plane(&cloud.points, &inliers) {
+                        Some((fn_, fd)) if within_angle(fn_, axis) => (fn_, fd),
+                        _ => (rn, rd),
+                    };
+                    let (fn_, fd) = canonical(refit.0, refit.1);
+                    assert_eq!((m.normal, m.d), (fn_, fd), "{n} {outliers} {probability}");
+                    assert!(m.inliers.len() * 10 >= n * 9, "{} of {n}", m.inliers.len());
+                }
+            }
+        }
+    }
+
     #[test]
     fn degenerate_inputs_error() {
         let line = PointCloud::new((0..50).map(|i| [i as f32, 2.0 * i as f32, 0.0]).collect());
@@ -429,6 +616,14 @@ mod tests {
             ..PlaneParams::default()
         };
         assert!(ransac_plane(&cloud, &p).is_err());
+        for probability in [0.0, -0.1, 1.0 + 1e-12, f64::NAN, f64::INFINITY] {
+            let p = PlaneParams {
+                probability,
+                ..PlaneParams::default()
+            };
+            let e = ransac_plane(&cloud, &p).unwrap_err().to_string();
+            assert!(e.contains("probability"), "{e}");
+        }
     }
 
     #[test]

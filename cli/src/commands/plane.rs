@@ -17,9 +17,14 @@ pub struct PlaneArgs {
     /// Largest point-to-plane distance of an inlier, cloud units, finite and > 0.
     #[arg(long, default_value_t = PlaneParams::default().threshold, value_parser = positive, allow_negative_numbers = true)]
     threshold: f64,
-    /// RANSAC iterations, 1..=1000000.
+    /// RANSAC iterations at most, 1..=1000000.
     #[arg(long, default_value_t = PlaneParams::default().iterations, value_parser = iterations, allow_negative_numbers = true)]
     iterations: usize,
+    /// Stop early once three inliers of the best plane were sampled with this probability
+    /// (PCL's adaptive rule; PCL's default is 0.99), in (0, 1]; 1 (the default) samples
+    /// exactly --iterations times.
+    #[arg(long, default_value_t = PlaneParams::default().probability, value_parser = probability, allow_negative_numbers = true)]
+    probability: f64,
     /// Seed of the sampling: equal seeds give equal planes.
     #[arg(long, default_value_t = PlaneParams::default().seed)]
     seed: u64,
@@ -49,6 +54,15 @@ fn iterations(s: &str) -> std::result::Result<usize, String> {
     }
 }
 
+/// `--probability`: (0, 1].
+fn probability(s: &str) -> std::result::Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(p) if p > 0.0 && p <= 1.0 => Ok(p),
+        Ok(_) => Err("must be in (0, 1]".into()),
+        Err(_) => Err("not a number".into()),
+    }
+}
+
 /// Prints `a b c d` and `inliers N`, and writes the inliers and outliers when asked.
 pub fn run(a: PlaneArgs) -> Result<()> {
     let outputs: Vec<&std::path::Path> = a
@@ -62,6 +76,7 @@ pub fn run(a: PlaneArgs) -> Result<()> {
     let p = PlaneParams {
         threshold: a.threshold,
         iterations: a.iterations,
+        probability: a.probability,
         seed: a.seed,
         expected_normal: a.normal,
         angle_tolerance_deg: a.angle,
