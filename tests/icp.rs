@@ -41,6 +41,7 @@ fn recovers_known_transforms_within_a_ten_thousandth_of_a_millimetre_and_degree(
                 max_correspondence: max_corr,
                 iterations: 100,
                 epsilon: 1e-12 * unit * unit,
+                rotation_epsilon: 1e-5,
                 rejection: Rejection::NONE,
                 mode: IcpMode::Rigid,
                 median_factor: None,
@@ -70,6 +71,7 @@ fn results_outside_the_thresholds_are_rejected_with_the_reason() {
         max_correspondence: 0.05,
         iterations: 100,
         epsilon: 1e-14,
+        rotation_epsilon: 1e-5,
         rejection: Rejection::NONE,
         mode: IcpMode::Rigid,
         median_factor: None,
@@ -182,6 +184,7 @@ fn matches_pcl_and_open3d_on_their_oracle_runs() {
             max_correspondence: max_corr,
             iterations: 50,
             epsilon: 1e-14 * unit * unit,
+            rotation_epsilon: 1e-5,
             rejection: Rejection::NONE,
             mode: IcpMode::Rigid,
             median_factor: None,
@@ -218,6 +221,7 @@ fn translation_only_keeps_the_guess_rotation_and_recovers_the_offset() {
         max_correspondence: 0.05,
         iterations: 100,
         epsilon: 1e-14,
+        rotation_epsilon: 1e-5,
         rejection: Rejection::NONE,
         mode: IcpMode::TranslationOnly,
         median_factor: None,
@@ -250,6 +254,7 @@ fn the_translation_threshold_measures_the_camera_not_the_world_origin() {
         max_correspondence: 0.05,
         iterations: 100,
         epsilon: 1e-14,
+        rotation_epsilon: 1e-5,
         rejection: Rejection {
             max_translation: 0.015,
             ..Rejection::NONE
@@ -302,6 +307,7 @@ fn over_a_known_floor_the_plane_holds_height_and_the_objects_the_rest() {
         max_correspondence: 0.05,
         iterations: 100,
         epsilon: 1e-14,
+        rotation_epsilon: 1e-5,
         rejection: Rejection::NONE,
         mode: IcpMode::TranslationOnPlane {
             normal: [0.0, 0.0, 1.0],
@@ -367,5 +373,65 @@ fn over_a_known_floor_the_plane_holds_height_and_the_objects_the_rest() {
         .unwrap_err()
         .to_string();
         assert!(e.contains("plane"), "{e}");
+    }
+}
+
+#[test]
+fn the_default_rotation_epsilon_goes_on_where_pcls_threshold_stops() {
+    // A tiny translation epsilon: the rotation criterion decides. PCL's cos >= 0.99999 stops
+    // while the steps still turn by up to 0.26 degrees; the default goes on and lands five
+    // times closer to where the iterations lead.
+    // Two disjoint halves of the scan: no exact correspondences, a slow last approach.
+    let all = common::ply_xyz("clouds/bunny.ply");
+    let map: Vec<[f32; 3]> = all.iter().step_by(2).copied().collect();
+    let half: Vec<[f32; 3]> = all.iter().skip(1).step_by(2).copied().collect();
+    let truth = common::rigid([1.0, 2.0, 3.0], 6.0, [0.01, -0.005, 0.008]);
+    let source = common::apply(&truth.try_inverse().unwrap(), &half);
+    let run = |rotation_epsilon: f64, iterations: usize| {
+        let p = IcpParams {
+            max_correspondence: 0.05,
+            iterations,
+            epsilon: 1e-10,
+            rotation_epsilon,
+            rejection: Rejection::NONE,
+            mode: IcpMode::Rigid,
+            median_factor: None,
+        };
+        align_cpu(&source, &map, &Matrix4::identity(), &p).unwrap()
+    };
+    // Where the iterations lead: 500 of them without the rotation criterion.
+    let limit = run(0.0, 500).transform;
+    let off = |t: &Matrix4<f64>| {
+        let d = t * limit.try_inverse().unwrap();
+        let cos = 0.5 * (d[(0, 0)] + d[(1, 1)] + d[(2, 2)] - 1.0);
+        cos.clamp(-1.0, 1.0).acos().to_degrees()
+    };
+    let pcl = run(1e-5, 500);
+    let ours = run(aerograsp::stages::icp::DEFAULT_ROTATION_EPSILON, 500);
+    assert!(pcl.converged && ours.converged);
+    assert!(
+        ours.iterations > pcl.iterations,
+        "{} vs {}",
+        ours.iterations,
+        pcl.iterations
+    );
+    let (e_pcl, e_ours) = (off(&pcl.transform), off(&ours.transform));
+    assert!(
+        e_ours < 0.2 * e_pcl && e_pcl > 0.01,
+        "{e_ours} vs {e_pcl} degrees"
+    );
+    for bad in [-1e-9, f64::NAN, f64::INFINITY] {
+        let p = IcpParams {
+            rotation_epsilon: bad,
+            ..IcpParams::default()
+        };
+        let e = align_cpu(&source, &map, &Matrix4::identity(), &p).unwrap_err();
+        assert!(e.to_string().contains("rotation_epsilon"), "{e}");
+        let p = IcpParams {
+            epsilon: bad,
+            ..IcpParams::default()
+        };
+        let e = align_cpu(&source, &map, &Matrix4::identity(), &p).unwrap_err();
+        assert!(e.to_string().contains("epsilon"), "{e}");
     }
 }

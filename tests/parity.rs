@@ -477,6 +477,7 @@ fn icp_engine_cpu_equals_gpu_on_real_cloud() {
         max_correspondence: 0.05,
         iterations: 50,
         epsilon: 1e-14,
+        rotation_epsilon: 1e-5,
         ..Default::default()
     };
     let init = nalgebra::Matrix4::identity();

@@ -44,6 +44,9 @@ impl Default for Rejection {
     }
 }
 
+/// [`IcpParams::rotation_epsilon`]'s default: 1 − cos θ for θ ≈ 0.0001° (1.5e-12).
+pub const DEFAULT_ROTATION_EPSILON: f64 = 1.5e-12;
+
 /// ICP parameters (Appendix A: max epsilon 0.001, iterations 10–50, max correspondence
 /// distance 0.1–0.2 m).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -53,8 +56,13 @@ pub struct IcpParams {
     /// Largest number of iterations.
     pub iterations: usize,
     /// Converged when an iteration moves the estimate by at most this squared translation
-    /// (PCL's transformation epsilon) and rotates it by at most `acos(0.99999)` (≈ 0.26°).
+    /// (PCL's transformation epsilon), >= 0, and rotates it by at most `rotation_epsilon`.
     pub epsilon: f64,
+    /// Converged needs also `1 − cos θ <= rotation_epsilon` for the iteration's rotation
+    /// angle θ, >= 0. PCL's rotation threshold (cos θ >= 0.99999) is 1e-5 (θ ≈ 0.26°), which
+    /// stops a rigid alignment early (25 iterations, 0.028° off on a real scan where 30 reach
+    /// 0.011°); the default [`DEFAULT_ROTATION_EPSILON`] is stricter.
+    pub rotation_epsilon: f64,
     /// Rejection thresholds, relative to the initial guess.
     pub rejection: Rejection,
     /// What the alignment may change.
@@ -140,6 +148,7 @@ impl Default for IcpParams {
             max_correspondence: 0.1,
             iterations: 30,
             epsilon: 1e-8,
+            rotation_epsilon: DEFAULT_ROTATION_EPSILON,
             rejection: Rejection::NONE,
             mode: IcpMode::Rigid,
             median_factor: None,
@@ -286,6 +295,14 @@ pub fn align(
     params: &IcpParams,
 ) -> Result<IcpResult> {
     let max = check_max_correspondence(params.max_correspondence)?;
+    for (name, v) in [
+        ("epsilon", params.epsilon),
+        ("rotation_epsilon", params.rotation_epsilon),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Error::param(name, format!("{v} is not finite and >= 0")));
+        }
+    }
     if let IcpMode::TranslationOnPlane {
         normal,
         offset,
@@ -368,7 +385,7 @@ pub fn align(
         t = step * t;
         let cos = 0.5 * (step[(0, 0)] + step[(1, 1)] + step[(2, 2)] - 1.0);
         let dt2 = step[(0, 3)].powi(2) + step[(1, 3)].powi(2) + step[(2, 3)].powi(2);
-        if cos >= 0.99999 && dt2 <= params.epsilon {
+        if 1.0 - cos <= params.rotation_epsilon && dt2 <= params.epsilon {
             converged = true;
             break;
         }

@@ -25,6 +25,10 @@ pub struct IcpArgs {
     /// Convergence: squared translation of an iteration at most this (>= 0).
     #[arg(long, default_value_t = IcpParams::default().epsilon, value_parser = non_negative, allow_negative_numbers = true)]
     epsilon: f64,
+    /// Convergence: and 1 − cos of the iteration's rotation angle at most this (>= 0; PCL's
+    /// 0.99999 threshold is 1e-5).
+    #[arg(long, default_value_t = IcpParams::default().rotation_epsilon, value_parser = non_negative, allow_negative_numbers = true)]
+    rotation_epsilon: f64,
     /// Initial guess, 16 numbers row-major.
     #[arg(
         long,
@@ -67,6 +71,7 @@ pub fn run(a: IcpArgs) -> Result<()> {
         max_correspondence: a.max_correspondence,
         iterations: a.iterations,
         epsilon: a.epsilon,
+        rotation_epsilon: a.rotation_epsilon,
         rejection: Rejection {
             max_fitness: a.max_fitness.unwrap_or(none.max_fitness),
             max_translation: a.max_translation.unwrap_or(none.max_translation),
