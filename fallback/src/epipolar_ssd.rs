@@ -232,6 +232,51 @@ pub fn cost_row(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32, ro
     }
 }
 
+/// [`cost_row`]'s entries, equal to it, computed template pixel by template pixel across all
+/// the disparities at once: for one pixel of the template of `a`, the pixels of `b` that it
+/// meets at consecutive disparities are consecutive in memory, so the innermost loop is a
+/// plain sweep over two arrays that the compiler vectorises. The sums are the same integers
+/// in another order (exact: at most `225 · 255² < 2^24`). The CPU backend's passes 1 and 3.
+#[inline]
+pub fn cost_row_swept(
+    p: &SsdParams,
+    a: &[u8],
+    b: &[u8],
+    x: i32,
+    y: i32,
+    sign: i32,
+    row: &mut [u32],
+) {
+    row.fill(NO_COST);
+    let (lo, hi) = valid_range(p, x, sign);
+    if lo > hi {
+        return;
+    }
+    let acc = &mut row[(lo - p.min_disparity) as usize..=(hi - p.min_disparity) as usize];
+    acc.fill(0);
+    let h = p.half as i32;
+    let w = p.width as usize;
+    let len = acc.len();
+    for dy in -h..=h {
+        let r = (y + dy) as usize * w;
+        for dx in -h..=h {
+            let u = i32::from(a[r + (x + dx) as usize]);
+            // Forward (sign 1) the pixel of `b` for disparity d is x + dx − d: ascending from
+            // d = hi, so the sweep fills `acc` backwards and it is reversed below; backward
+            // (sign −1) it is x + dx + d, ascending from d = lo.
+            let start = if sign > 0 { x + dx - hi } else { x + dx + lo };
+            let seg = &b[r + start as usize..][..len];
+            for (c, &v) in acc.iter_mut().zip(seg) {
+                let d = u - i32::from(v);
+                *c += (d * d) as u32;
+            }
+        }
+    }
+    if sign > 0 {
+        acc.reverse();
+    }
+}
+
 /// Lowest cost of `row` over the disparities `lo..=hi`, ties to the lower disparity:
 /// `(best d, best cost)`.
 #[inline]
@@ -282,7 +327,7 @@ pub const OUT_OF_IMAGE: SsdMatch = SsdMatch {
 /// all [`NO_COST`] when the template does not fit the left image.
 pub fn costs_forward(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint, row: &mut [u32]) {
     if template_fits(p, pt) {
-        cost_row(p, left, right, pt.x as i32, pt.y as i32, 1, row);
+        cost_row_swept(p, left, right, pt.x as i32, pt.y as i32, 1, row);
     } else {
         row.fill(NO_COST);
     }
@@ -326,7 +371,7 @@ pub fn costs_backward(
     row: &mut [u32],
 ) {
     if m.status == STATUS_PENDING {
-        cost_row(
+        cost_row_swept(
             p,
             right,
             left,
@@ -448,6 +493,60 @@ pub fn max_ssd_for_score(score: f64, half: u32) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_swept_cost_row_equals_the_reference_over_the_parameter_space() {
+        // Every template size, disparity ranges from one value to the limit (negative ones
+        // too), both directions, every column of a row (the borders cut the range), images of
+        // extreme and random bytes.
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut byte = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            match state % 7 {
+                0 => 0,
+                1 => 255,
+                _ => (state >> 24) as u8,
+            }
+        };
+        for (w, h, min_d, max_d) in [
+            (40u32, 17u32, 0i32, 20i32),
+            (64, 16, -30, 30),
+            (640, 15, 50, 300),
+            (1100, 15, 0, 1023),
+            (50, 15, 7, 7),
+            (30, 15, -5, 40),
+        ] {
+            let a: Vec<u8> = (0..w * h).map(|_| byte()).collect();
+            let b: Vec<u8> = (0..w * h).map(|_| byte()).collect();
+            for half in 0..=MAX_HALF {
+                if 2 * half + 1 > h {
+                    continue;
+                }
+                let p = SsdParams {
+                    half,
+                    min_disparity: min_d,
+                    max_disparity: max_d,
+                    ..params(w, h)
+                };
+                let n = num_disparities(&p);
+                let (mut reference, mut swept) = (vec![0; n], vec![0; n]);
+                let y = half as i32 + (h as i32 - 2 * half as i32 - 1) / 2;
+                let step = if w > 200 { 7 } else { 1 };
+                for x in (half as i32..w as i32 - half as i32).step_by(step) {
+                    for sign in [1, -1] {
+                        cost_row(&p, &a, &b, x, y, sign, &mut reference);
+                        cost_row_swept(&p, &a, &b, x, y, sign, &mut swept);
+                        assert_eq!(
+                            swept, reference,
+                            "w {w} half {half} d {min_d}..={max_d} x {x} sign {sign}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 
     fn params(w: u32, h: u32) -> SsdParams {
         SsdParams {

@@ -60,6 +60,76 @@ pub fn features(img: &GrayImage, x: u32, y: u32) -> [f64; 2] {
     [s / n, g / n]
 }
 
+/// The window sums behind [`features`] for every pixel at once: integral images of the grey
+/// level and of the gradient magnitude over the image replicated beyond its border (as
+/// [`features`] clamps), so that [`WindowSums::features`] equals [`features`] bit for bit: both
+/// sums are integers (the gradient's halves are taken after the sum), and a window's sum is
+/// below 2^32, so the integrals may wrap. Built once per image; a lookup is four reads per sum.
+#[derive(Clone, Debug)]
+pub struct WindowSums {
+    /// Width of an integral row: the padded width plus one.
+    stride: usize,
+    grey: Vec<u32>,
+    grad: Vec<u32>,
+}
+
+impl WindowSums {
+    /// The integrals of `img` (empty for an empty image).
+    pub fn new(img: &GrayImage) -> WindowSums {
+        let (w, h) = (i64::from(img.width()), i64::from(img.height()));
+        if w == 0 || h == 0 {
+            return WindowSums {
+                stride: 1,
+                grey: vec![0],
+                grad: vec![0],
+            };
+        }
+        // Window pixels reach HALF beyond the image on every side.
+        let (dw, dh) = ((w + 2 * HALF) as usize, (h + 2 * HALF) as usize);
+        let stride = dw + 1;
+        let data = img.data();
+        let at = |x: i64, y: i64| -> i64 {
+            i64::from(data[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize])
+        };
+        let mut grey = vec![0u32; stride * (dh + 1)];
+        let mut grad = vec![0u32; stride * (dh + 1)];
+        for j in 0..dh {
+            let yy = j as i64 - HALF;
+            let (mut rs, mut rg) = (0u32, 0u32);
+            for i in 0..dw {
+                let xx = i as i64 - HALF;
+                rs = rs.wrapping_add(at(xx, yy) as u32);
+                let g = (at(xx + 1, yy) - at(xx - 1, yy)).abs()
+                    + (at(xx, yy + 1) - at(xx, yy - 1)).abs();
+                rg = rg.wrapping_add(g as u32);
+                let k = (j + 1) * stride + i + 1;
+                grey[k] = grey[k - stride].wrapping_add(rs);
+                grad[k] = grad[k - stride].wrapping_add(rg);
+            }
+        }
+        WindowSums { stride, grey, grad }
+    }
+
+    /// [`features`] of pixel (x, y) of the image these sums were built from.
+    pub fn features(&self, x: u32, y: u32) -> [f64; 2] {
+        let side = (2 * HALF + 1) as usize;
+        let (x0, y0) = (x as usize, y as usize);
+        let (x1, y1) = (x0 + side, y0 + side);
+        let s = self.stride;
+        let sum = |t: &[u32]| {
+            t[y1 * s + x1]
+                .wrapping_sub(t[y0 * s + x1])
+                .wrapping_sub(t[y1 * s + x0])
+                .wrapping_add(t[y0 * s + x0])
+        };
+        let n = (side * side) as f64;
+        [
+            f64::from(sum(&self.grey)) / n,
+            0.5 * f64::from(sum(&self.grad)) / n,
+        ]
+    }
+}
+
 /// A mixture of Gaussians with diagonal covariances over 2-D features.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Gmm {
@@ -208,14 +278,11 @@ impl FloorModel {
     pub fn mask(&self, img: &GrayImage) -> GrayImage {
         let (w, h) = (img.width(), img.height());
         let (gw, gh) = (w.div_ceil(4), h.div_ceil(4));
+        let sums = WindowSums::new(img);
         let keep: Vec<bool> = (0..gh)
             .flat_map(|gy| (0..gw).map(move |gx| (gx, gy)))
             .map(|(gx, gy)| {
-                !self.is_floor(&features(
-                    img,
-                    (gx * 4 + 2).min(w - 1),
-                    (gy * 4 + 2).min(h - 1),
-                ))
+                !self.is_floor(&sums.features((gx * 4 + 2).min(w - 1), (gy * 4 + 2).min(h - 1)))
             })
             .collect();
         // A 3x3 majority removes the scattered floor cells the model misses (5 % by design),
@@ -297,6 +364,37 @@ mod tests {
             FloorModel::learn(&floor[..10], &objects, 3, 0.5),
             Learned::TooFewPixels
         );
+    }
+
+    #[test]
+    fn window_sums_give_the_features_of_every_pixel_exactly() {
+        // Random and extreme bytes, images from 1x1 to wider than the window, every pixel
+        // (the border's clamping included).
+        let mut seed = 11u64;
+        let mut byte = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            match seed % 5 {
+                0 => 0u8,
+                1 => 255,
+                _ => (seed >> 32) as u8,
+            }
+        };
+        for (w, h) in [(1, 1), (2, 7), (9, 9), (13, 5), (40, 31), (64, 48)] {
+            let mut img = GrayImage::zeros(w, h);
+            img.data_mut().iter_mut().for_each(|p| *p = byte());
+            let sums = WindowSums::new(&img);
+            for y in 0..h {
+                for x in 0..w {
+                    assert_eq!(
+                        sums.features(x, y),
+                        features(&img, x, y),
+                        "{w}x{h} at ({x}, {y})"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
