@@ -237,7 +237,9 @@ pub fn cost_row(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32, ro
 /// meets at consecutive disparities are consecutive in memory, so the innermost loop is a
 /// plain sweep over two arrays that the compiler vectorises. The sums are the same integers
 /// in another order (exact: at most `225 · 255² < 2^24`). The CPU backend's passes 1 and 3.
-#[inline]
+/// Compiled also for AVX2 and SSE4.1, picked at run time by the CPU's features (the same
+/// integers on every path).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 pub fn cost_row_swept(
     p: &SsdParams,
     a: &[u8],
