@@ -90,9 +90,24 @@ pub fn edge_width(img: &GrayImage) -> EdgeWidth {
         hs += s;
         hn += n;
     }
+    // The columns, read from a transposed copy of every second one (a column walk through
+    // the image touches a cache line per pixel).
+    let cols = w.div_ceil(2);
+    let mut t = vec![0u8; cols * h];
+    const TILE: usize = 32;
+    for y0 in (0..h).step_by(TILE) {
+        for c0 in (0..cols).step_by(TILE) {
+            for y in y0..(y0 + TILE).min(h) {
+                let row = &d[y * w..(y + 1) * w];
+                for c in c0..(c0 + TILE).min(cols) {
+                    t[c * h + y] = row[2 * c];
+                }
+            }
+        }
+    }
     let (mut vs, mut vn) = (0u64, 0u64);
-    for x in (0..w).step_by(2) {
-        let (s, n) = profile_widths(h, |y| i32::from(d[y * w + x]));
+    for col in t.chunks_exact(h.max(1)) {
+        let (s, n) = profile_widths(h, |y| i32::from(col[y]));
         vs += s;
         vn += n;
     }
@@ -181,6 +196,58 @@ mod tests {
             }
         }
         img
+    }
+
+    /// The columns walked in place, as before the transposed copy.
+    fn edge_width_in_place(img: &GrayImage) -> EdgeWidth {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let d = img.data();
+        let (mut hs, mut hn) = (0u64, 0u64);
+        for y in (0..h).step_by(2) {
+            let (s, n) = profile_widths(w, |x| i32::from(d[y * w + x]));
+            hs += s;
+            hn += n;
+        }
+        let (mut vs, mut vn) = (0u64, 0u64);
+        for x in (0..w).step_by(2) {
+            let (s, n) = profile_widths(h, |y| i32::from(d[y * w + x]));
+            vs += s;
+            vn += n;
+        }
+        let mean = |s: u64, n: u64| if n == 0 { 0.0 } else { s as f64 / n as f64 };
+        EdgeWidth {
+            horizontal: mean(hs, hn),
+            vertical: mean(vs, vn),
+            edges: (hn + vn) as usize,
+        }
+    }
+
+    #[test]
+    fn the_transposed_columns_give_the_same_widths() {
+        let mut seed = 3u64;
+        for (w, h) in [
+            (1, 1),
+            (1, 9),
+            (9, 1),
+            (33, 17),
+            (64, 65),
+            (97, 40),
+            (640, 48),
+        ] {
+            let mut img = GrayImage::zeros(w, h);
+            // Smooth blobs and steps with noise: edges of many widths.
+            for (i, p) in img.data_mut().iter_mut().enumerate() {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                let (x, y) = ((i as u32 % w) as f64, (i as u32 / w) as f64);
+                let base = 128.0 + 100.0 * ((x / 7.0).sin() * (y / 5.0).cos());
+                *p = (base + (seed % 9) as f64) as u8;
+            }
+            let (a, b) = (edge_width(&img), edge_width_in_place(&img));
+            assert_eq!(a, b, "{w}x{h}");
+            assert!(w < 33 || a.edges > 0, "{w}x{h}: no edges");
+        }
     }
 
     #[test]
