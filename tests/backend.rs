@@ -122,3 +122,62 @@ fn a_failed_integrate_leaves_the_map_as_it_was() {
         assert_eq!(map.points(), want.points());
     }
 }
+
+/// The CPU's matching split over threads gives the same results as on one, for the Middlebury
+/// pair's corners at the CLI's default range and at a range near the limit; the thread count
+/// is checked.
+#[test]
+fn threads_do_not_change_the_matches() {
+    use aerograsp::stages::corners::{self, CornerParams};
+    use aerograsp::stages::stereo::{points_of, MatchParams};
+    let left = common::gray("corners/motorcycle_left.png");
+    let right = common::gray("corners/motorcycle_right.png");
+    let mut one = Engine::new(Backend::Cpu).unwrap();
+    assert_eq!(one.threads(), 1);
+    let found = corners::detect(&mut one, &left, None, &CornerParams::default()).unwrap();
+    let points = points_of(&found);
+    assert!(points.len() > 1000, "{}", points.len());
+    for (lo, hi) in [(50, 300), (-200, 800)] {
+        let kp = MatchParams {
+            min_disparity: lo,
+            max_disparity: hi,
+            ..MatchParams::default()
+        }
+        .kernel_params(left.width(), left.height(), points.len())
+        .unwrap();
+        let reference = one
+            .epipolar_ssd(&kp, &left, &right, &points)
+            .unwrap()
+            .to_vec();
+        assert!(reference.iter().filter(|m| m.status == 0).count() > 100);
+        for n in [2, 3, 7, 64, aerograsp::compute::engine::MAX_THREADS] {
+            let mut e = Engine::new(Backend::Cpu).unwrap();
+            e.set_threads(n).unwrap();
+            assert_eq!(e.threads(), n);
+            let got = e.epipolar_ssd(&kp, &left, &right, &points).unwrap();
+            assert!(got == reference.as_slice(), "{n} threads, {lo}..={hi}");
+            // Few points stay on one thread; a wrong count is still the kernel's error.
+            let few = e.epipolar_ssd(
+                &aerograsp::fallback::epipolar_ssd::SsdParams {
+                    num_points: 5,
+                    ..kp
+                },
+                &left,
+                &right,
+                &points[..5],
+            );
+            assert!(few.unwrap() == &reference[..5]);
+            let bad = e.epipolar_ssd(&kp, &left, &right, &points[..points.len() - 1]);
+            assert!(bad.is_err());
+        }
+    }
+    let mut e = Engine::new(Backend::Cpu).unwrap();
+    for bad in [0, aerograsp::compute::engine::MAX_THREADS + 1] {
+        let err = e.set_threads(bad).unwrap_err().to_string();
+        assert!(
+            err.contains("threads") && err.contains(&bad.to_string()),
+            "{err}"
+        );
+    }
+    assert_eq!(e.threads(), 1);
+}

@@ -351,3 +351,13 @@ pub fn check_out_file(path: &Path, what: &str) -> Result<()> {
     }
     Ok(())
 }
+
+/// `--threads`: 1..=[`aerograsp::compute::engine::MAX_THREADS`].
+pub fn threads(s: &str) -> std::result::Result<usize, String> {
+    let max = aerograsp::compute::engine::MAX_THREADS;
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        Ok(_) => Err(format!("must be in 1..={max}")),
+        Err(_) => Err("not a whole number".into()),
+    }
+}

@@ -235,6 +235,27 @@ fn laboratory_outputs_parse_and_are_byte_identical_on_both_backends() {
 }
 
 #[test]
+fn the_thread_count_does_not_change_the_outputs() {
+    let rec = recording("laboratory", "3");
+    let one = replay(&rec, "lab-threads-1", "cpu", &["--frames", "30"]);
+    let three = replay(
+        &rec,
+        "lab-threads-3",
+        "cpu",
+        &["--frames", "30", "--threads", "3"],
+    );
+    assert_identical(&one, &three);
+    for bad in ["0", "257", "two"] {
+        let e = run(&["run", "--threads", bad, "--out", "/nonexistent", "x"]);
+        let err = String::from_utf8_lossy(&e.stderr);
+        assert!(
+            !e.status.success() && err.contains("--threads") && !err.contains("panicked"),
+            "{err}"
+        );
+    }
+}
+
+#[test]
 fn a_textured_floor_is_masked_and_identical_on_both_backends() {
     let rec = recording("street1", "4");
     let cpu = replay(&rec, "street1-cpu", "cpu", &[]);

@@ -31,10 +31,18 @@ struct GpuKernels {
     icp_nn: GpuIcpNn,
 }
 
+/// Most CPU threads an engine splits a kernel over ([`Engine::set_threads`]).
+pub const MAX_THREADS: usize = 256;
+
+/// Fewest points per thread for `epipolar_ssd` to be split (smaller inputs run on one).
+const MIN_POINTS_PER_THREAD: usize = 64;
+
 /// Every kernel on one backend. Build it once and feed it frames.
 pub struct Engine {
     scratch: ShiTomasiScratch,
     matches: Vec<SsdMatch>,
+    /// CPU threads for the kernels that split (1: the calling thread alone).
+    threads: usize,
     #[cfg(feature = "gpu")]
     gpu: Option<GpuKernels>,
     /// The GPU's last `shi_tomasi` candidates (the CPU's stay in `scratch`).
@@ -97,6 +105,7 @@ impl Engine {
         Ok(Self {
             scratch: ShiTomasiScratch::default(),
             matches: Vec::new(),
+            threads: 1,
             #[cfg(feature = "gpu")]
             gpu,
             #[cfg(feature = "gpu")]
@@ -113,6 +122,7 @@ impl Engine {
         Ok(Self {
             scratch: ShiTomasiScratch::default(),
             matches: Vec::new(),
+            threads: 1,
             gpu: Some(Self::kernels(ctx)?),
             gpu_candidates: Vec::new(),
             warning: None,
@@ -152,6 +162,29 @@ impl Engine {
             tcvf,
             icp_nn,
         })
+    }
+
+    /// Splits the CPU's `epipolar_ssd` over `n` threads (scoped, per call; the points in `n`
+    /// consecutive runs, the results joined in order), 1..=[`MAX_THREADS`]. Every point is
+    /// matched alone, so the results are the same for any `n`. 1 (the default) runs on the
+    /// calling thread. The GPU backend ignores it.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`threads`) outside 1..=[`MAX_THREADS`].
+    pub fn set_threads(&mut self, n: usize) -> Result<()> {
+        if !(1..=MAX_THREADS).contains(&n) {
+            return Err(Error::param(
+                "threads",
+                format!("{n} is outside 1..={MAX_THREADS}"),
+            ));
+        }
+        self.threads = n;
+        Ok(())
+    }
+
+    /// The CPU threads of [`Engine::set_threads`].
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     /// Why this engine runs on the CPU although `Auto` found a GPU (the GPU failed its
@@ -247,7 +280,39 @@ impl Engine {
         if let Some(g) = &mut self.gpu {
             return g.epipolar_ssd.match_raw(left, right, points, p);
         }
-        es::epipolar_ssd(p, left.data(), right.data(), points, &mut self.matches)?;
+        let n = self
+            .threads
+            .min(points.len() / MIN_POINTS_PER_THREAD)
+            .max(1);
+        // A wrong point count is the kernel's error, from the single-thread call.
+        if n == 1 || points.len() != p.num_points as usize {
+            es::epipolar_ssd(p, left.data(), right.data(), points, &mut self.matches)?;
+            return Ok(&self.matches);
+        }
+        let (l, r) = (left.data(), right.data());
+        let parts: Vec<std::thread::Result<std::result::Result<Vec<SsdMatch>, _>>> =
+            std::thread::scope(|s| {
+                let handles: Vec<_> = points
+                    .chunks(points.len().div_ceil(n))
+                    .map(|part| {
+                        s.spawn(move || {
+                            let q = SsdParams {
+                                num_points: part.len() as u32,
+                                ..*p
+                            };
+                            let mut out = Vec::with_capacity(part.len());
+                            es::epipolar_ssd(&q, l, r, part, &mut out).map(|()| out)
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join()).collect()
+            });
+        self.matches.clear();
+        for part in parts {
+            let part = part
+                .map_err(|_| Error::param("threads", "a matching thread stopped unexpectedly"))?;
+            self.matches.extend(part?);
+        }
         Ok(&self.matches)
     }
 

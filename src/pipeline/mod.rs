@@ -440,6 +440,15 @@ impl Pipeline {
         self.engine.description()
     }
 
+    /// CPU threads for the stages that split ([`Engine::set_threads`]: the matching), kept
+    /// when a GPU fault moves the pipeline to the CPU. The reports are the same for any count.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`threads`) outside 1..=[`crate::compute::engine::MAX_THREADS`].
+    pub fn set_threads(&mut self, n: usize) -> Result<()> {
+        self.engine.set_threads(n)
+    }
+
     /// Sets the recogniser that labels the candidates (`aerograsp run --model`): from the next
     /// frame on, every sharp frame in which a candidate is wholly in view adds its hull
     /// patch's class probabilities to the candidate's mean.
@@ -1022,7 +1031,8 @@ impl Pipeline {
     /// Gives the GPU up after a fault: a CPU engine and the rectifier on it. The CPU computes
     /// the same results as the GPU, so the flight goes on as if nothing had happened.
     fn fall_back_to_cpu(&mut self) -> Result<()> {
-        let engine = Engine::new(Backend::Cpu)?;
+        let mut engine = Engine::new(Backend::Cpu)?;
+        engine.set_threads(self.engine.threads())?;
         let rect = self.rig.calibration.rectify()?;
         self.rig.rectifier = Rectifier::new(&engine, &rect)?;
         self.engine = engine;

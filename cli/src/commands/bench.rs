@@ -82,6 +82,9 @@ pub struct BenchArgs {
     /// ones included), cpu, gpu or both (an error without a GPU).
     #[arg(long, default_value = "auto", value_parser = parse_backends)]
     backend: BenchBackends,
+    /// CPU threads for the matching, 1..=256 (the reports are the same for any count).
+    #[arg(long, default_value_t = 1, value_parser = crate::common::threads)]
+    threads: usize,
     /// Pipeline configuration (TOML). Default: the paper's.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -270,7 +273,11 @@ fn replay(
     name: &str,
     model: Option<&Path>,
 ) -> Result<(BackendResult, Vec<String>)> {
-    let description = engine.description();
+    let description = match (engine.is_gpu(), engine.threads()) {
+        (false, n) if n > 1 => format!("{} ({n} threads)", engine.description()),
+        (false, _) => format!("{} (1 thread)", engine.description()),
+        (true, _) => engine.description(),
+    };
     let mut pipeline = Pipeline::with_engine(config.clone(), engine, &input.calibration)?;
     if let Some(p) = model {
         pipeline.set_recogniser(crate::model::from_file(&read_model(p)?, p)?)?;
@@ -337,7 +344,12 @@ fn replay(
 type Engines = Vec<(&'static str, Engine)>;
 
 /// The engines to measure, and why the GPU is not one of them when `auto` left it out.
-fn engines(which: BenchBackends) -> Result<(Engines, Option<String>)> {
+fn engines(which: BenchBackends, threads: usize) -> Result<(Engines, Option<String>)> {
+    let cpu = || -> Result<Engine> {
+        let mut e = Engine::new(Backend::Cpu)?;
+        e.set_threads(threads)?;
+        Ok(e)
+    };
     let gpu = || -> Result<Engine> {
         let e = Engine::new(Backend::Gpu)?;
         if let Some(w) = e.warning() {
@@ -346,18 +358,12 @@ fn engines(which: BenchBackends) -> Result<(Engines, Option<String>)> {
         Ok(e)
     };
     Ok(match which {
-        BenchBackends::Cpu => (vec![("cpu", Engine::new(Backend::Cpu)?)], None),
+        BenchBackends::Cpu => (vec![("cpu", cpu()?)], None),
         BenchBackends::Gpu => (vec![("gpu", gpu()?)], None),
-        BenchBackends::Both => (
-            vec![("cpu", Engine::new(Backend::Cpu)?), ("gpu", gpu()?)],
-            None,
-        ),
+        BenchBackends::Both => (vec![("cpu", cpu()?), ("gpu", gpu()?)], None),
         BenchBackends::Auto => match gpu() {
-            Ok(g) => (vec![("cpu", Engine::new(Backend::Cpu)?), ("gpu", g)], None),
-            Err(e) => (
-                vec![("cpu", Engine::new(Backend::Cpu)?)],
-                Some(e.to_string()),
-            ),
+            Ok(g) => (vec![("cpu", cpu()?), ("gpu", g)], None),
+            Err(e) => (vec![("cpu", cpu()?)], Some(e.to_string())),
         },
     })
 }
@@ -375,6 +381,7 @@ fn measure(
     input: &Input,
     config: &Config,
     which: BenchBackends,
+    threads: usize,
     model: Option<&Path>,
 ) -> Result<BenchResult> {
     let (width, height) = input
@@ -387,7 +394,7 @@ fn measure(
             format!("{}: no stereo pairs to replay", input.name),
         ));
     }
-    let (engines, gpu_skipped) = engines(which)?;
+    let (engines, gpu_skipped) = engines(which, threads)?;
     let mut backends = Vec::new();
     let mut outputs = Vec::new();
     for (name, engine) in engines {
@@ -519,7 +526,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         Some(d) => recorded(d, a.frames)?,
         None => simulated(a.scenario, a.seed, a.frames)?,
     };
-    let result = measure(&input, &config, a.backend, a.model.as_deref())?;
+    let result = measure(&input, &config, a.backend, a.threads, a.model.as_deref())?;
     emit(table(&result).into_iter())?;
     if let Some(p) = &a.json {
         let text = serde_json::to_string_pretty(&result)

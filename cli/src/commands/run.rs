@@ -38,6 +38,9 @@ pub struct RunArgs {
     /// Process only the first N stereo pairs.
     #[arg(long)]
     frames: Option<usize>,
+    /// CPU threads for the matching, 1..=256 (the outputs are the same for any count).
+    #[arg(long, default_value_t = 1, value_parser = crate::common::threads)]
+    threads: usize,
     #[command(flatten)]
     backend: BackendArg,
 }
@@ -352,7 +355,8 @@ pub fn run(a: RunArgs) -> Result<()> {
         Some(p) => Some(crate::model::from_file(&read_model(p)?, p)?),
         None => None,
     };
-    let engine = a.backend.engine()?;
+    let mut engine = a.backend.engine()?;
+    engine.set_threads(a.threads)?;
     let progress = std::io::stderr().is_terminal();
     let s = replay(
         &a.dataset, &a.out, config, engine, a.frames, progress, recogniser,
