@@ -121,9 +121,168 @@ pub fn rectify(
     Ok(())
 }
 
+/// One destination pixel of a [`ResolvedMap`]: the source index of its top-left bilinear
+/// neighbour and the four weights of [`sample`], or [`BORDER`] when a neighbour is outside the
+/// source (then [`sample`] itself runs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Resolved {
+    index: u32,
+    /// Weights of p00, p10, p01, p11, summing to 1 << 10.
+    weights: [u16; 4],
+}
+
+/// [`Resolved::index`] of a pixel sampled through [`sample`].
+const BORDER: u32 = u32::MAX;
+
+/// A remap table resolved once for the CPU: per destination pixel where [`sample`] reads and
+/// with which weights, so that [`rectify_resolved`] runs without bounds tests inside the
+/// source. The results equal [`rectify`]'s (the same integer formula; tested).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ResolvedMap {
+    params: RemapParams,
+    pixels: Vec<Resolved>,
+    /// The table's positions, for the border pixels.
+    map: Vec<i32>,
+}
+
+impl ResolvedMap {
+    /// Resolves `map` for sources of `params`' size.
+    pub fn new(params: &RemapParams, map: &[i32]) -> Result<ResolvedMap, KernelError> {
+        check_table(params, map)?;
+        let one = 1i32 << REMAP_FRAC_BITS;
+        let mask = one - 1;
+        let (w, h) = (params.src_width as i64, params.src_height as i64);
+        let pixels = map
+            .chunks_exact(2)
+            .map(|xy| {
+                let (sx, sy) = (xy[0], xy[1]);
+                let (x0, y0) = (
+                    i64::from(sx >> REMAP_FRAC_BITS),
+                    i64::from(sy >> REMAP_FRAC_BITS),
+                );
+                if x0 < 0 || y0 < 0 || x0 + 1 >= w || y0 + 1 >= h {
+                    return Resolved {
+                        index: BORDER,
+                        weights: [0; 4],
+                    };
+                }
+                let (fx, fy) = ((sx & mask) as u32, (sy & mask) as u32);
+                let one = one as u32;
+                Resolved {
+                    index: (y0 * w + x0) as u32,
+                    weights: [
+                        ((one - fx) * (one - fy)) as u16,
+                        (fx * (one - fy)) as u16,
+                        ((one - fx) * fy) as u16,
+                        (fx * fy) as u16,
+                    ],
+                }
+            })
+            .collect();
+        Ok(ResolvedMap {
+            params: *params,
+            pixels,
+            map: map.to_vec(),
+        })
+    }
+
+    /// The sizes it was resolved for.
+    pub fn params(&self) -> &RemapParams {
+        &self.params
+    }
+}
+
+/// [`rectify`] through a [`ResolvedMap`]: the same pixels.
+pub fn rectify_resolved(
+    resolved: &ResolvedMap,
+    src: &[u8],
+    dst: &mut [u8],
+) -> Result<(), KernelError> {
+    let params = &resolved.params;
+    let src_len = params.src_width as usize * params.src_height as usize;
+    let dst_len = params.dst_width as usize * params.dst_height as usize;
+    if src.len() != src_len {
+        return Err(KernelError::BadLength {
+            what: "remap source",
+            expected: src_len,
+            got: src.len(),
+        });
+    }
+    if dst.len() != dst_len {
+        return Err(KernelError::BadLength {
+            what: "remap destination",
+            expected: dst_len,
+            got: dst.len(),
+        });
+    }
+    let w = params.src_width as usize;
+    let shift = 2 * REMAP_FRAC_BITS;
+    for (i, (out, r)) in dst.iter_mut().zip(&resolved.pixels).enumerate() {
+        *out = if r.index == BORDER {
+            sample(params, src, resolved.map[2 * i], resolved.map[2 * i + 1])
+        } else {
+            let k = r.index as usize;
+            let [a, b, c, d] = r.weights.map(u32::from);
+            let (p00, p10) = (u32::from(src[k]), u32::from(src[k + 1]));
+            let (p01, p11) = (u32::from(src[k + w]), u32::from(src[k + w + 1]));
+            let acc = a * p00 + b * p10 + c * p01 + d * p11;
+            ((acc + (1 << (shift - 1))) >> shift) as u8
+        };
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_resolved_map_gives_the_same_pixels() {
+        // Positions inside, on the last row and column, half and one pixel outside, far
+        // outside, negative, at every sub-pixel fraction; sources from 1x1 up.
+        let mut seed = 7u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for (sw, sh, dw, dh) in [
+            (1, 1, 3, 2),
+            (2, 2, 5, 5),
+            (17, 9, 13, 11),
+            (64, 48, 70, 50),
+        ] {
+            let params = RemapParams {
+                src_width: sw,
+                src_height: sh,
+                dst_width: dw,
+                dst_height: dh,
+            };
+            let src: Vec<u8> = (0..sw * sh).map(|_| next() as u8).collect();
+            let span = |n: u32| (i64::from(n) + 4) * 32;
+            let map: Vec<i32> = (0..dw * dh)
+                .flat_map(|_| {
+                    let k = next();
+                    if k % 11 == 0 {
+                        [REMAP_OUTSIDE, REMAP_OUTSIDE]
+                    } else {
+                        [
+                            ((next() as i64).rem_euclid(span(sw)) - 64) as i32,
+                            ((next() as i64).rem_euclid(span(sh)) - 64) as i32,
+                        ]
+                    }
+                })
+                .collect();
+            let (mut a, mut b) = (vec![0u8; (dw * dh) as usize], vec![1u8; (dw * dh) as usize]);
+            rectify(&params, &src, &map, &mut a).unwrap();
+            let resolved = ResolvedMap::new(&params, &map).unwrap();
+            rectify_resolved(&resolved, &src, &mut b).unwrap();
+            assert_eq!(a, b, "{sw}x{sh} -> {dw}x{dh}");
+            assert!(rectify_resolved(&resolved, &src[1..], &mut b).is_err());
+            assert!(rectify_resolved(&resolved, &src, &mut b[1..]).is_err());
+        }
+    }
 
     fn params(w: u32, h: u32) -> RemapParams {
         RemapParams {

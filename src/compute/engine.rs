@@ -359,11 +359,7 @@ impl Engine {
                 &g.ctx, p, map,
             )?))));
         }
-        remap::check_table(p, map)?;
-        Ok(Remap(RemapInner::Cpu {
-            params: *p,
-            map: map.to_vec(),
-        }))
+        Ok(Remap(RemapInner::Cpu(remap::ResolvedMap::new(p, map)?)))
     }
 }
 
@@ -395,10 +391,8 @@ impl IcpNn<'_> {
 }
 
 enum RemapInner {
-    Cpu {
-        params: RemapParams,
-        map: Vec<i32>,
-    },
+    /// The table resolved once ([`remap::ResolvedMap`]; the same pixels as [`remap::rectify`]).
+    Cpu(remap::ResolvedMap),
     #[cfg(feature = "gpu")]
     Gpu(Box<GpuRectify>),
 }
@@ -409,7 +403,7 @@ pub struct Remap(RemapInner);
 impl std::fmt::Debug for Remap {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match &self.0 {
-            RemapInner::Cpu { .. } => "Remap(cpu)",
+            RemapInner::Cpu(_) => "Remap(cpu)",
             #[cfg(feature = "gpu")]
             RemapInner::Gpu(_) => "Remap(gpu)",
         })
@@ -420,7 +414,8 @@ impl Remap {
     /// Remaps `src` through the table.
     pub fn apply(&self, src: &GrayImage) -> Result<GrayImage> {
         match &self.0 {
-            RemapInner::Cpu { params: p, map } => {
+            RemapInner::Cpu(resolved) => {
+                let p = resolved.params();
                 if (src.width(), src.height()) != (p.src_width, p.src_height) {
                     return Err(Error::size_mismatch(
                         (p.src_width, p.src_height),
@@ -428,7 +423,7 @@ impl Remap {
                     ));
                 }
                 let mut out = GrayImage::zeros(p.dst_width, p.dst_height);
-                remap::rectify(p, src.data(), map, out.data_mut())?;
+                remap::rectify_resolved(resolved, src.data(), out.data_mut())?;
                 Ok(out)
             }
             #[cfg(feature = "gpu")]
