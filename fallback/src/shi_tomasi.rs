@@ -325,6 +325,32 @@ fn check_score_rows(p: &ShiTomasiParams, end: u32, scores: &[u32]) -> Result<(),
     Ok(())
 }
 
+/// The [`score`] of each window sum into `out`: a loop of independent integer square roots,
+/// compiled also for AVX-512 and AVX2 (picked at run time; the same integers on every path).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn scores_row(sums: &[[i32; 4]], out: &mut [u32]) {
+    for (o, s) in out.iter_mut().zip(sums) {
+        *o = score_branchless(s[0], s[1], s[2]);
+    }
+}
+
+/// [`score`] without branches (the root's corrections as 0/1 terms), for the vector unit;
+/// equal to it (tested).
+#[inline]
+pub fn score_branchless(a: i32, b: i32, c: i32) -> u32 {
+    let amc = (i64::from(a) - i64::from(c)).unsigned_abs();
+    let b2 = (2 * i64::from(b)).unsigned_abs();
+    let d = amc * amc + b2 * b2;
+    // d < 2^62: through i64 to f64, the root as i64 (in range), then corrected exactly.
+    let mut r = ((d as i64) as f64).sqrt() as i64 as u64;
+    r -= u64::from(r * r > d);
+    r += u64::from((r + 1) * (r + 1) <= d);
+    (i64::from(a) + i64::from(c) - r as i64).max(0) as u32
+}
+
 /// Pass 3: horizontal box sum of the band's `vsum`, the score per pixel, written to
 /// `scores[(y - scores_y0) · width + x]` for the band's rows, and the maximum score over the
 /// band's allowed pixels (returned; the shader keeps it in an atomic).
@@ -378,9 +404,7 @@ pub fn box_horizontal_score(
         }
         let o = (y - p.scores_y0) as usize * w as usize;
         let out = &mut scores[o..o + w as usize];
-        for (o, s) in out.iter_mut().zip(&sums) {
-            *o = score(s[0], s[1], s[2]);
-        }
+        scores_row(&sums, out);
         for (x, &v) in out.iter().enumerate() {
             if v > max && allowed(p, mask, x as u32, y) {
                 max = v;
@@ -845,6 +869,48 @@ mod tests {
             x ^= x << 17;
             let d = x >> (2 + x % 40);
             assert_eq!(isqrt(d), isqrt_bitwise(d), "{d}");
+        }
+    }
+
+    #[test]
+    fn the_branchless_score_equals_the_score() {
+        // Random window sums (b² <= a·c as for real windows, and beyond it), the extremes, and
+        // tensors whose discriminant is a perfect square or one off it.
+        let mut x = 11u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let max = (1i32 << 30) - 1;
+        let mut cases = vec![
+            (0, 0, 0),
+            (max, 0, max),
+            (max, max, max),
+            (max, -max, max),
+            (0, 0, max),
+        ];
+        for _ in 0..200_000 {
+            let a = (next() % (max as u64 + 1)) as i32 >> (next() % 31);
+            let c = (next() % (max as u64 + 1)) as i32 >> (next() % 31);
+            let bound = ((a as f64) * (c as f64)).sqrt() as i64;
+            let b = (next() as i64 % (bound + 1)) as i32 * if next() % 2 == 0 { 1 } else { -1 };
+            cases.push((a, b, c));
+        }
+        for k in 1..2000i32 {
+            // (a − c)² + 4b² = (k²)² ± small: a − c = k², b = 0, 1.
+            cases.push((k * k + 5, 0, 5));
+            cases.push((k * k + 5, 1, 5));
+        }
+        for (a, b, c) in cases {
+            assert_eq!(score_branchless(a, b, c), score(a, b, c), "{a} {b} {c}");
+        }
+        let sums: Vec<[i32; 4]> = (0..1000).map(|i| [i * 37, i - 500, i * 11, 0]).collect();
+        let mut out = vec![0; 1000];
+        scores_row(&sums, &mut out);
+        for (o, s) in out.iter().zip(&sums) {
+            assert_eq!(*o, score(s[0], s[1], s[2]));
         }
     }
 
