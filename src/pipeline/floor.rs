@@ -84,24 +84,40 @@ impl WindowSums {
                 grad: vec![0],
             };
         }
-        // Window pixels reach HALF beyond the image on every side.
+        // Window pixels reach HALF beyond the image on every side, their central differences
+        // one more: a copy of the image replicated PAD pixels beyond its border (what the
+        // clamped reads of `features` see).
+        const PAD: i64 = HALF + 1;
         let (dw, dh) = ((w + 2 * HALF) as usize, (h + 2 * HALF) as usize);
-        let stride = dw + 1;
+        let pw = (w + 2 * PAD) as usize;
         let data = img.data();
-        let at = |x: i64, y: i64| -> i64 {
-            i64::from(data[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize])
-        };
+        let mut padded = vec![0u8; pw * (h + 2 * PAD) as usize];
+        for (j, out) in padded.chunks_exact_mut(pw).enumerate() {
+            let y = (j as i64 - PAD).clamp(0, h - 1) as usize;
+            let row = &data[y * w as usize..(y + 1) * w as usize];
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = row[(i as i64 - PAD).clamp(0, w - 1) as usize];
+            }
+        }
+        let stride = dw + 1;
         let mut grey = vec![0u32; stride * (dh + 1)];
         let mut grad = vec![0u32; stride * (dh + 1)];
         for j in 0..dh {
-            let yy = j as i64 - HALF;
+            // Padded row of window row j (image row j − HALF), and its neighbours.
+            let c = (j + 1) * pw;
+            let (up, mid, down) = (
+                &padded[c - pw..c],
+                &padded[c..c + pw],
+                &padded[c + pw..c + 2 * pw],
+            );
             let (mut rs, mut rg) = (0u32, 0u32);
             for i in 0..dw {
-                let xx = i as i64 - HALF;
-                rs = rs.wrapping_add(at(xx, yy) as u32);
-                let g = (at(xx + 1, yy) - at(xx - 1, yy)).abs()
-                    + (at(xx, yy + 1) - at(xx, yy - 1)).abs();
-                rg = rg.wrapping_add(g as u32);
+                // Padded column of window column i.
+                let x = i + 1;
+                rs = rs.wrapping_add(u32::from(mid[x]));
+                let g =
+                    u32::from(mid[x + 1].abs_diff(mid[x - 1])) + u32::from(down[x].abs_diff(up[x]));
+                rg = rg.wrapping_add(g);
                 let k = (j + 1) * stride + i + 1;
                 grey[k] = grey[k - stride].wrapping_add(rs);
                 grad[k] = grad[k - stride].wrapping_add(rg);
