@@ -36,6 +36,19 @@ fn err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::io(path, std::io::Error::other(e.to_string()))
 }
 
+/// Draws the series' labels in a box (the charts' common legend).
+fn legend<'a, X: Ranged, Y: Ranged>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<X, Y>>,
+    path: &Path,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))
+}
+
 /// One true object's errors over time: its id, and per matched frame (time s, centroid error
 /// m, axis error rad).
 pub type ErrorSeries = (u32, Vec<(f64, f64, f64)>);
@@ -94,12 +107,7 @@ pub fn errors_png(path: &Path, series: &[ErrorSeries], radius: f64) -> Result<()
                 }
             }
             if labels && !series.is_empty() {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(|e| err(path, e))?;
+                legend(&mut chart, path)?;
             }
         }
         root.present().map_err(|e| err(path, e))?;
@@ -188,12 +196,7 @@ pub fn stages_png(path: &Path, r: &crate::commands::bench::BenchResult) -> Resul
             }
         }
         if labels && !r.backends.is_empty() {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| err(path, e))?;
+            legend(&mut chart, path)?;
         }
         root.present().map_err(|e| err(path, e))?;
     }

@@ -66,6 +66,27 @@ pub fn sample(params: &RemapParams, src: &[u8], sx: i32, sy: i32) -> u8 {
     ((acc + (1 << (shift - 1))) >> shift) as u8
 }
 
+/// Checks that `src` and `dst` hold the images of `params`' sizes.
+fn check_images(params: &RemapParams, src: &[u8], dst: &[u8]) -> Result<(), KernelError> {
+    let src_len = params.src_width as usize * params.src_height as usize;
+    let dst_len = params.dst_width as usize * params.dst_height as usize;
+    if src.len() != src_len {
+        return Err(KernelError::BadLength {
+            what: "remap source",
+            expected: src_len,
+            got: src.len(),
+        });
+    }
+    if dst.len() != dst_len {
+        return Err(KernelError::BadLength {
+            what: "remap destination",
+            expected: dst_len,
+            got: dst.len(),
+        });
+    }
+    Ok(())
+}
+
 /// Checks a remap's sizes ([`crate::image::check_size`]) and that `map` holds two `i32` per
 /// destination pixel.
 pub fn check_table(params: &RemapParams, map: &[i32]) -> Result<(), KernelError> {
@@ -96,22 +117,7 @@ pub fn rectify(
     dst: &mut [u8],
 ) -> Result<(), KernelError> {
     check_table(params, map)?;
-    let src_len = params.src_width as usize * params.src_height as usize;
-    let dst_len = params.dst_width as usize * params.dst_height as usize;
-    if src.len() != src_len {
-        return Err(KernelError::BadLength {
-            what: "remap source",
-            expected: src_len,
-            got: src.len(),
-        });
-    }
-    if dst.len() != dst_len {
-        return Err(KernelError::BadLength {
-            what: "remap destination",
-            expected: dst_len,
-            got: dst.len(),
-        });
-    }
+    check_images(params, src, dst)?;
     // Same order as the shader: one destination pixel after the other, row-major.
     for (i, out) in dst.iter_mut().enumerate() {
         let sx = map[2 * i];
@@ -199,22 +205,7 @@ pub fn rectify_resolved(
     dst: &mut [u8],
 ) -> Result<(), KernelError> {
     let params = &resolved.params;
-    let src_len = params.src_width as usize * params.src_height as usize;
-    let dst_len = params.dst_width as usize * params.dst_height as usize;
-    if src.len() != src_len {
-        return Err(KernelError::BadLength {
-            what: "remap source",
-            expected: src_len,
-            got: src.len(),
-        });
-    }
-    if dst.len() != dst_len {
-        return Err(KernelError::BadLength {
-            what: "remap destination",
-            expected: dst_len,
-            got: dst.len(),
-        });
-    }
+    check_images(params, src, dst)?;
     let w = params.src_width as usize;
     let shift = 2 * REMAP_FRAC_BITS;
     for (i, (out, r)) in dst.iter_mut().zip(&resolved.pixels).enumerate() {
