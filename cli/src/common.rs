@@ -357,7 +357,6 @@ pub fn threads(s: &str) -> std::result::Result<usize, String> {
     let max = aerograsp::compute::engine::MAX_THREADS;
     match s.trim().parse::<usize>() {
         Ok(n) if (1..=max).contains(&n) => Ok(n),
-        Ok(_) => Err(format!("must be in 1..={max}")),
-        Err(_) => Err("not a whole number".into()),
+        _ => Err(format!("must be a whole number in 1..={max}")),
     }
 }

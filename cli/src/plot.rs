@@ -32,6 +32,17 @@ fn font() -> bool {
     })
 }
 
+/// Encodes an RGB buffer of `size` as PNG and writes it atomically (a failed write leaves what
+/// `path` held).
+fn write_png(path: &Path, pixels: Vec<u8>, size: (u32, u32)) -> Result<()> {
+    let img = image::RgbImage::from_raw(size.0, size.1, pixels)
+        .ok_or_else(|| err(path, "the chart's buffer does not match its size"))?;
+    let mut png = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut png, image::ImageFormat::Png)
+        .map_err(|e| err(path, e))?;
+    aerograsp::formats::write_atomic(path, &png.into_inner())
+}
+
 fn err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::io(path, std::io::Error::other(e.to_string()))
 }
@@ -65,8 +76,9 @@ pub fn errors_png(path: &Path, series: &[ErrorSeries], radius: f64) -> Result<()
         .flat_map(|(_, s)| s.iter().map(|p| p.2))
         .fold(0.1_f64, f64::max)
         .min(std::f64::consts::FRAC_PI_2);
+    let mut pixels = vec![0u8; 900 * 700 * 3];
     {
-        let root = BitMapBackend::new(path, (900, 700)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut pixels, (900, 700)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(path, e))?;
         let panels = root.split_evenly((2, 1));
         for (k, panel) in panels.iter().enumerate() {
@@ -112,7 +124,7 @@ pub fn errors_png(path: &Path, series: &[ErrorSeries], radius: f64) -> Result<()
         }
         root.present().map_err(|e| err(path, e))?;
     }
-    Ok(())
+    write_png(path, pixels, (900, 700))
 }
 
 /// The bar chart of `aerograsp bench --plot`: each stage's median time, one bar per backend.
@@ -143,8 +155,9 @@ pub fn stages_png(path: &Path, r: &crate::commands::bench::BenchResult) -> Resul
         * 1.1;
     let groups = names.len().max(1);
     let bars = r.backends.len().max(1);
+    let mut pixels = vec![0u8; 1000 * 500 * 3];
     {
-        let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut pixels, (1000, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(path, e))?;
         let mut b = ChartBuilder::on(&root);
         b.margin(10);
@@ -200,5 +213,5 @@ pub fn stages_png(path: &Path, r: &crate::commands::bench::BenchResult) -> Resul
         }
         root.present().map_err(|e| err(path, e))?;
     }
-    Ok(())
+    write_png(path, pixels, (1000, 500))
 }

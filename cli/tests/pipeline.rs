@@ -1155,4 +1155,89 @@ fn bench_times_the_stages_on_each_backend() {
         .output()
         .unwrap();
     assert_error(&e, &["nothing"]);
+    // The chart is a PNG; one path for both outputs is refused; both before the measurement.
+    let e = bin()
+        .args(["bench", "--plot"])
+        .arg(dir.join("chart.jpg"))
+        .output()
+        .unwrap();
+    assert_error(&e, &["chart.jpg", ".png"]);
+    let same = dir.join("same.png");
+    let e = bin()
+        .args(["bench", "--json"])
+        .arg(&same)
+        .arg("--plot")
+        .arg(dir.join(".").join("same.png"))
+        .output()
+        .unwrap();
+    assert_error(&e, &["same.png", "both --json and --plot"]);
+    assert!(!same.exists());
+    // The chart replaces an existing file whole.
+    std::fs::write(&same, b"old").unwrap();
+    ok(&bin()
+        .args([
+            "bench",
+            "--frames",
+            "2",
+            "--backend",
+            "cpu",
+            "--scenario",
+            "laboratory",
+            "--plot",
+        ])
+        .arg(&same)
+        .output()
+        .unwrap());
+    assert!(image::open(&same).is_ok());
+    // A pair that never reaches the vision stages: said so, no stage times.
+    let out = ok(&run(&[
+        "bench",
+        "--frames",
+        "1",
+        "--backend",
+        "cpu",
+        "--scenario",
+        "laboratory",
+    ]));
+    assert!(
+        out.contains("none reached the vision stages") && !out.contains("stage [ms]"),
+        "{out}"
+    );
+}
+
+/// `run` refuses `--frames 0` and a recording whose IMU file holds no samples, naming it.
+#[test]
+fn run_refuses_no_frames_and_an_empty_imu() {
+    let rec = recording("laboratory", "0.5");
+    let e = bin()
+        .arg("run")
+        .arg(&rec)
+        .args(["--out", "/nonexistent/x", "--frames", "0"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&e.stderr);
+    assert!(
+        !e.status.success() && err.contains("--frames") && err.contains(">= 1"),
+        "{err}"
+    );
+    let copy = root().join("rec-empty-imu");
+    let _ = std::fs::remove_dir_all(&copy);
+    copy_dir(&rec, &copy);
+    let csv = copy.join("mav0/imu0/data.csv");
+    let header = std::fs::read_to_string(&csv)
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
+    std::fs::write(&csv, header + "\n").unwrap();
+    let out = root().join("run-empty-imu");
+    let e = bin()
+        .arg("run")
+        .arg(&copy)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_error(&e, &["imu0/data.csv", "no IMU samples"]);
 }

@@ -183,8 +183,9 @@ pub struct BackendResult {
     pub seconds: f64,
     /// Pairs per second over all pairs (blurry ones included, as `run` counts them).
     pub fps: f64,
-    /// Pairs per second at the median time of a pair that reached the vision stages.
-    pub vision_fps: f64,
+    /// Pairs per second at the median time of a pair that reached the vision stages (none
+    /// when no pair did).
+    pub vision_fps: Option<f64>,
     /// Per stage, over the pairs that reached the vision stages (`total`: the whole pair).
     pub stages: Vec<(String, StageStats)>,
 }
@@ -324,7 +325,7 @@ fn replay(
     let vision_fps = stages
         .iter()
         .find(|(n, _)| n == "total")
-        .map_or(0.0, |(_, s)| 1e3 / s.median_ms.max(1e-9));
+        .map(|(_, s)| 1e3 / s.median_ms.max(1e-9));
     Ok((
         BackendResult {
             backend: name.to_owned(),
@@ -443,7 +444,11 @@ pub fn table(r: &BenchResult) -> Vec<String> {
         r.input, r.width, r.height, r.settings
     )];
     for b in &r.backends {
-        out.push(format!("{}: {}", b.backend, b.description));
+        out.push(if b.description.starts_with(&b.backend) {
+            b.description.clone()
+        } else {
+            format!("{}: {}", b.backend, b.description)
+        });
     }
     if let Some(why) = &r.gpu_skipped {
         out.push(format!("gpu: not measured: {why}"));
@@ -460,7 +465,9 @@ pub fn table(r: &BenchResult) -> Vec<String> {
     if r.speedup.is_some() {
         head.push_str(" | gpu/cpu");
     }
-    out.push(head);
+    if r.backends.iter().any(|b| !b.stages.is_empty()) {
+        out.push(head);
+    }
     let names: Vec<String> = r
         .backends
         .first()
@@ -486,10 +493,16 @@ pub fn table(r: &BenchResult) -> Vec<String> {
         out.push(line);
     }
     for b in &r.backends {
-        out.push(format!(
-            "{}: {} pairs ({} through the vision stages) in {:.3} s: {:.1} frames/s, {:.1} frames/s at the median vision pair",
-            b.backend, b.frames, b.vision_frames, b.seconds, b.fps, b.vision_fps
-        ));
+        out.push(match b.vision_fps {
+            Some(v) => format!(
+                "{}: {} pairs ({} through the vision stages) in {:.3} s: {:.1} frames/s, {v:.1} frames/s at the median vision pair",
+                b.backend, b.frames, b.vision_frames, b.seconds, b.fps
+            ),
+            None => format!(
+                "{}: {} pairs in {:.3} s: {:.1} frames/s; none reached the vision stages (blurry, or skipped while the velocity was unknown): no stage times",
+                b.backend, b.frames, b.seconds, b.fps
+            ),
+        });
     }
     if let Some(s) = r
         .speedup
@@ -517,6 +530,19 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     if let Some(p) = &a.plot {
         check_out_file(p, "--plot names the chart's PNG file")?;
+        let png = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
+        if !png {
+            return Err(Error::file(
+                p,
+                "--plot writes a PNG: the name must end in .png",
+            ));
+        }
+    }
+    if let (Some(j), Some(p)) = (&a.json, &a.plot) {
+        let abs = |q: &Path| std::path::absolute(q).unwrap_or_else(|_| q.to_path_buf());
+        if abs(j) == abs(p) {
+            return Err(Error::file(j, "given to both --json and --plot"));
+        }
     }
     if let Some(p) = &a.model {
         // Checked before the frames are rendered.
@@ -531,7 +557,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if let Some(p) = &a.json {
         let text = serde_json::to_string_pretty(&result)
             .map_err(|e| Error::param("json", format!("cannot encode: {e}")))?;
-        std::fs::write(p, text + "\n").map_err(|e| Error::io(p, e))?;
+        aerograsp::formats::write_atomic(p, (text + "\n").as_bytes())?;
     }
     if let Some(p) = &a.plot {
         crate::plot::stages_png(p, &result)?;

@@ -35,14 +35,22 @@ pub struct RunArgs {
     /// frames.jsonl each frame's probabilities.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Process only the first N stereo pairs.
-    #[arg(long)]
+    /// Process only the first N stereo pairs (N >= 1).
+    #[arg(long, value_parser = at_least_one)]
     frames: Option<usize>,
     /// CPU threads for the matching, 1..=256 (the outputs are the same for any count).
     #[arg(long, default_value_t = 1, value_parser = crate::common::threads)]
     threads: usize,
     #[command(flatten)]
     backend: BackendArg,
+}
+
+/// `--frames`: a whole number >= 1.
+fn at_least_one(s: &str) -> std::result::Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err("must be a whole number >= 1".into()),
+    }
 }
 
 /// Environment variable `AEROGRASP_GPU_LOSS_AT_FRAME=N`: the GPU behaves as lost from pair N
@@ -118,6 +126,12 @@ pub fn imu_samples(rec: &Recording) -> Result<Vec<ImuSample>> {
             ),
         ));
     };
+    if samples.is_empty() {
+        return Err(Error::file(
+            rec.root.join("mav0/imu0/data.csv"),
+            "holds no IMU samples; the pipeline needs the IMU",
+        ));
+    }
     let r_bs: Matrix3<f64> = info.t_bs.fixed_view::<3, 3>(0, 0).into_owned();
     let ori = &rec.orientation;
     let mut j = 0;
@@ -276,7 +290,24 @@ pub fn replay(
             }
             next_imu += 1;
         }
-        let report = pipeline.push_stereo(&left, &right, t_left, t_right)?;
+        let report = pipeline
+            .push_stereo(&left, &right, t_left, t_right)
+            .map_err(|e| {
+                // Name the image at fault: one of another size than its camera, else the left.
+                let (l, r) = (&rec.cam0, &rec.cam1);
+                let wrong_right = (right.width(), right.height())
+                    != (r.sensor.width, r.sensor.height)
+                    && (left.width(), left.height()) == (l.sensor.width, l.sensor.height);
+                let (cam, frame) = if wrong_right {
+                    (1, &r.frames[pair.right])
+                } else {
+                    (0, &l.frames[pair.left])
+                };
+                match rec.frame_path(cam, frame) {
+                    Ok(path) => e.in_file(path),
+                    Err(_) => e,
+                }
+            })?;
         summary.pipeline_seconds += start.elapsed().as_secs_f64();
         summary.frames += 1;
         summary.blurry += usize::from(report.blur.blurry);
