@@ -393,11 +393,83 @@ pub fn nearest(
     answer(&st)
 }
 
-/// Correspondences of every source point (CPU backend): `out[i] = (map index or NO_MATCH, d²)`.
+/// [`nearest`]'s answer without its resumable state: the same shells, cells and stopping rule as
+/// loops, and each run of cells along z (consecutive in memory) as one slice of points. The
+/// best is the least `(d², index)` over the points visited, whatever their order, so the answer
+/// is the same (tested). The CPU backend's search, compiled also for AVX-512 and AVX2.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+pub fn nearest_direct(
+    p: &IcpNnParams,
+    points: &[[f32; 4]],
+    cell_start: &[u32],
+    s: [f32; 3],
+) -> (u32, f32) {
+    let c = home_cell(p, s);
+    // (best index, its d²).
+    let mut b = (NO_MATCH, p.max_dist2);
+    let dims = p.dims.map(|d| d as i32);
+    // The points of cells (x, y, z0..=z1), clipped to the grid.
+    let visit = |b: &mut (u32, f32), x: i32, y: i32, z0: i32, z1: i32| {
+        let (z0, z1) = (z0.max(0), z1.min(dims[2] - 1));
+        if x < 0 || y < 0 || x >= dims[0] || y >= dims[1] || z0 > z1 {
+            return;
+        }
+        let row = (x as u32 * p.dims[1] + y as u32) * p.dims[2];
+        let (lo, hi) = (
+            cell_start[(row + z0 as u32) as usize] as usize,
+            cell_start[(row + z1 as u32) as usize + 1] as usize,
+        );
+        // (d², index) as one integer: d² >= 0, so its bits order as the number (a NaN above
+        // everything, never taken, as the comparisons of `resume` never take it), and the
+        // least key is the least d² with the least index: a reduction the vector unit does.
+        let key = points[lo..hi]
+            .iter()
+            .map(|m| {
+                (u64::from(dist2(s, [m[0], m[1], m[2]]).to_bits()) << 32)
+                    | u64::from(m[3].to_bits())
+            })
+            .min()
+            .unwrap_or(u64::MAX);
+        let (d, idx) = (f32::from_bits((key >> 32) as u32), key as u32);
+        if d < b.1 || (d == b.1 && idx < b.0) {
+            *b = (idx, d);
+        }
+    };
+    let mut r = 0i32;
+    loop {
+        for dx in -r..=r {
+            for dy in -r..=r {
+                let (x, y) = (c[0] + dx, c[1] + dy);
+                if dx.abs() == r || dy.abs() == r {
+                    visit(&mut b, x, y, c[2] - r, c[2] + r);
+                } else {
+                    visit(&mut b, x, y, c[2] - r, c[2] - r);
+                    visit(&mut b, x, y, c[2] + r, c[2] + r);
+                }
+            }
+        }
+        let reach = r as f32 * p.cell * SHELL_MARGIN;
+        if (b.0 != NO_MATCH && b.1 < reach * reach) || r >= p.max_shell as i32 {
+            break;
+        }
+        r += 1;
+    }
+    if b.0 == NO_MATCH {
+        (NO_MATCH, 0.0)
+    } else {
+        b
+    }
+}
+
+/// Correspondences of every source point (CPU backend): `out[i] = (map index or NO_MATCH, d²)`,
+/// [`nearest`]'s answers found by [`nearest_direct`].
 pub fn icp_nn(p: &IcpNnParams, grid: &MapGrid, source: &[[f32; 3]], out: &mut Vec<(u32, f32)>) {
     out.clear();
     out.extend(source.iter().map(|&s| {
-        nearest(
+        nearest_direct(
             p,
             &grid.points,
             &grid.cell_start,
@@ -409,6 +481,52 @@ pub fn icp_nn(p: &IcpNnParams, grid: &MapGrid, source: &[[f32; 3]], out: &mut Ve
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_direct_search_answers_as_the_resumable_one() {
+        // Surfaces and volumes, sparse and dense, with duplicated points (ties by index),
+        // sources near, far and off the grid, max distances from a fraction of the spacing to
+        // the whole map; every source point's answer equal.
+        let mut seed = 5u64;
+        let mut u = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f32 / (1u64 << 53) as f32
+        };
+        for (n, flat, max_dist) in [
+            (2000, true, 0.05f32),
+            (2000, false, 0.05),
+            (500, true, 0.001),
+            (3000, true, 0.3),
+            (50, false, 2.0),
+            (1, false, 0.1),
+        ] {
+            let mut map: Vec<[f32; 3]> = (0..n)
+                .map(|_| [u(), u(), if flat { 0.01 * u() } else { u() }])
+                .collect();
+            let dup: Vec<[f32; 3]> = map.iter().step_by(7).copied().collect();
+            map.extend(dup);
+            let grid = MapGrid::new(&map, max_dist).unwrap();
+            let t = [
+                [1.0, 0.01, 0.0, 0.003],
+                [-0.01, 1.0, 0.0, -0.002],
+                [0.0, 0.0, 1.0, 0.001],
+            ];
+            let p = grid.params(t, 0, max_dist);
+            let mut sources: Vec<[f32; 3]> = map.iter().step_by(3).copied().collect();
+            sources.extend((0..300).map(|_| [3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0]));
+            sources.push([1e6, -1e6, 0.0]);
+            for s in sources {
+                let s = transform_point(&p.transform, s);
+                assert_eq!(
+                    nearest_direct(&p, &grid.points, &grid.cell_start, s),
+                    nearest(&p, &grid.points, &grid.cell_start, s),
+                    "n {n} flat {flat} max {max_dist} at {s:?}"
+                );
+            }
+        }
+    }
 
     /// Issue 12: a tiny distance or a far point made the cell count overflow and the bucketing
     /// index out of bounds; both are now refused, and every grid the checks allow is searchable.
