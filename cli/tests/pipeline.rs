@@ -481,6 +481,9 @@ fn config_default_round_trips_and_bad_keys_are_named() {
         .output()
         .unwrap();
     assert_error(&r, &["map.history", "bad.toml"]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(err.matches("bad.toml").count(), 1, "{err}");
+    assert!(!err.contains("invalid parameter config"), "{err}");
     assert!(!out.exists(), "nothing is written for a bad configuration");
 }
 

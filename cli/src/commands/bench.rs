@@ -427,7 +427,13 @@ fn measure(
         height,
         settings: format!(
             "{} corners, disparities {}..={}, template {}",
-            config.corners.max_corners, m.min_disparity, m.max_disparity, m.template
+            match config.corners.max_corners {
+                0 => "all".to_string(),
+                n => n.to_string(),
+            },
+            m.min_disparity,
+            m.max_disparity,
+            m.template
         ),
         backends,
         speedup,

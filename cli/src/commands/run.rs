@@ -64,8 +64,17 @@ pub fn load_config(path: Option<&Path>) -> Result<Config> {
         None => Ok(Config::default()),
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-            Config::from_toml(&text)
-                .map_err(|e| Error::param("config", format!("{}: {e}", p.display())))
+            Config::from_toml(&text).map_err(|e| match e {
+                // The file named once, then the key (or the TOML error) and the problem.
+                Error::InvalidParameter {
+                    name: "config",
+                    message,
+                } => Error::file(p, message),
+                Error::InvalidParameter { name, message } => {
+                    Error::file(p, format!("{name}: {message}"))
+                }
+                other => other.in_file(p),
+            })
         }
     }
 }
