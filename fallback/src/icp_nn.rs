@@ -438,8 +438,20 @@ pub fn nearest_direct(
             *b = (idx, d);
         }
     };
-    let mut r = 0i32;
+    // Shell 0 never stops the search (its reach is 0): it and shell 1 are the 3x3 columns of
+    // three cells around the point's own.
+    for dx in -1..=1 {
+        for dy in -1..=1 {
+            visit(&mut b, c[0] + dx, c[1] + dy, c[2] - 1, c[2] + 1);
+        }
+    }
+    let mut r = 1i32;
     loop {
+        let reach = r as f32 * p.cell * SHELL_MARGIN;
+        if (b.0 != NO_MATCH && b.1 < reach * reach) || r >= p.max_shell as i32 {
+            break;
+        }
+        r += 1;
         for dx in -r..=r {
             for dy in -r..=r {
                 let (x, y) = (c[0] + dx, c[1] + dy);
@@ -451,11 +463,6 @@ pub fn nearest_direct(
                 }
             }
         }
-        let reach = r as f32 * p.cell * SHELL_MARGIN;
-        if (b.0 != NO_MATCH && b.1 < reach * reach) || r >= p.max_shell as i32 {
-            break;
-        }
-        r += 1;
     }
     if b.0 == NO_MATCH {
         (NO_MATCH, 0.0)
