@@ -501,11 +501,9 @@ mod tests {
         // Every template size, disparity ranges from one value to the limit (negative ones
         // too), both directions, every column of a row (the borders cut the range), images of
         // extreme and random bytes.
-        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rng = crate::rng::SplitMix64(0x2545_f491_4f6c_dd1d);
         let mut byte = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
+            let state = rng.next();
             match state % 7 {
                 0 => 0,
                 1 => 255,

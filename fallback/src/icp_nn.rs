@@ -494,13 +494,8 @@ mod tests {
         // Surfaces and volumes, sparse and dense, with duplicated points (ties by index),
         // sources near, far and off the grid, max distances from a fraction of the spacing to
         // the whole map; every source point's answer equal.
-        let mut seed = 5u64;
-        let mut u = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f32 / (1u64 << 53) as f32
-        };
+        let mut rng = crate::rng::SplitMix64(5);
+        let mut u = || rng.unit();
         for (n, flat, max_dist) in [
             (2000, true, 0.05f32),
             (2000, false, 0.05),

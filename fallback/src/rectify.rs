@@ -231,13 +231,8 @@ mod tests {
     fn the_resolved_map_gives_the_same_pixels() {
         // Positions inside, on the last row and column, half and one pixel outside, far
         // outside, negative, at every sub-pixel fraction; sources from 1x1 up.
-        let mut seed = 7u64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            seed
-        };
+        let mut rng = crate::rng::SplitMix64(7);
+        let mut next = || rng.next();
         for (sw, sh, dw, dh) in [
             (1, 1, 3, 2),
             (2, 2, 5, 5),

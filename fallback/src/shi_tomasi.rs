@@ -876,13 +876,8 @@ mod tests {
     fn the_branchless_score_equals_the_score() {
         // Random window sums (b² <= a·c as for real windows, and beyond it), the extremes, and
         // tensors whose discriminant is a perfect square or one off it.
-        let mut x = 11u64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rng = crate::rng::SplitMix64(11);
+        let mut next = || rng.next();
         let max = (1i32 << 30) - 1;
         let mut cases = vec![
             (0, 0, 0),

@@ -224,7 +224,7 @@ mod tests {
 
     #[test]
     fn the_transposed_columns_give_the_same_widths() {
-        let mut seed = 3u64;
+        let mut rng = crate::fallback::rng::SplitMix64(3);
         for (w, h) in [
             (1, 1),
             (1, 9),
@@ -237,12 +237,9 @@ mod tests {
             let mut img = GrayImage::zeros(w, h);
             // Smooth blobs and steps with noise: edges of many widths.
             for (i, p) in img.data_mut().iter_mut().enumerate() {
-                seed ^= seed << 13;
-                seed ^= seed >> 7;
-                seed ^= seed << 17;
                 let (x, y) = ((i as u32 % w) as f64, (i as u32 / w) as f64);
                 let base = 128.0 + 100.0 * ((x / 7.0).sin() * (y / 5.0).cos());
-                *p = (base + (seed % 9) as f64) as u8;
+                *p = (base + (rng.next() % 9) as f64) as u8;
             }
             let (a, b) = (edge_width(&img), edge_width_in_place(&img));
             assert_eq!(a, b, "{w}x{h}");

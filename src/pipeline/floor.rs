@@ -386,11 +386,9 @@ mod tests {
     fn window_sums_give_the_features_of_every_pixel_exactly() {
         // Random and extreme bytes, images from 1x1 to wider than the window, every pixel
         // (the border's clamping included).
-        let mut seed = 11u64;
+        let mut rng = crate::fallback::rng::SplitMix64(11);
         let mut byte = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
+            let seed = rng.next();
             match seed % 5 {
                 0 => 0u8,
                 1 => 255,
