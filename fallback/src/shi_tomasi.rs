@@ -448,24 +448,35 @@ pub fn select_candidates(
     // (score is an integer), so the CPU compares with a precomputed threshold; the shader does
     // the 64-bit comparison itself.
     let threshold = ((max as u64 * p.quality_fp as u64) >> QUALITY_SHIFT) as u32;
+    // "Not below any of its 8 neighbours" is "at least the largest of its 3x3 block": the
+    // largest of three along each row first (a loop the compiler vectorises), then of three
+    // such rows. The same test as the shader's eight comparisons.
+    let row_max = |r: usize, out: &mut Vec<u32>| {
+        let s = &scores[r * w..(r + 1) * w];
+        out.clear();
+        out.push(0);
+        out.extend(s.windows(3).map(|t| t[0].max(t[1]).max(t[2])));
+    };
+    let (mut up, mut mid, mut down) = (Vec::new(), Vec::new(), Vec::new());
+    let r0 = (y0 - 1 - p.scores_y0) as usize;
+    row_max(r0, &mut mid);
+    row_max(r0 + 1, &mut down);
     for y in y0..y1 {
-        let row = (y - p.scores_y0) as usize * w;
+        let r = (y - p.scores_y0) as usize;
+        std::mem::swap(&mut up, &mut mid);
+        std::mem::swap(&mut mid, &mut down);
+        row_max(r + 1, &mut down);
+        let row = r * w;
         for x in 1..p.width.saturating_sub(1) {
-            let i = row + x as usize;
+            let (i, k) = (row + x as usize, x as usize);
             let v = scores[i];
-            if v <= threshold || !allowed(p, mask, x, y) {
+            if v <= threshold || v < up[k].max(mid[k]).max(down[k]) || !allowed(p, mask, x, y) {
                 continue;
             }
-            let up = &scores[i - w - 1..i - w + 2];
-            let mid = &scores[i - 1..i + 2];
-            let down = &scores[i + w - 1..i + w + 2];
-            let is_max = up.iter().chain(mid).chain(down).all(|&n| n <= v);
-            if is_max {
-                out.push(Candidate {
-                    score: v,
-                    index: y * p.width + x,
-                });
-            }
+            out.push(Candidate {
+                score: v,
+                index: y * p.width + x,
+            });
         }
     }
     Ok(())
