@@ -81,17 +81,28 @@ fn profile_widths(len: usize, at: impl Fn(usize) -> i32) -> (u64, u64) {
 
 /// Marziliano's edge width of `img` per axis, over every second row and column.
 pub fn edge_width(img: &GrayImage) -> EdgeWidth {
+    widths(row_sums(img), column_sums(img))
+}
+
+/// The summed edge widths and the edge count over every second row.
+fn row_sums(img: &GrayImage) -> (u64, u64) {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let d = img.data();
-    let (mut hs, mut hn) = (0u64, 0u64);
+    let (mut sum, mut n) = (0u64, 0u64);
     for y in (0..h).step_by(2) {
         let row = &d[y * w..(y + 1) * w];
-        let (s, n) = profile_widths(w, |x| i32::from(row[x]));
-        hs += s;
-        hn += n;
+        let (s, k) = profile_widths(w, |x| i32::from(row[x]));
+        sum += s;
+        n += k;
     }
-    // The columns, read from a transposed copy of every second one (a column walk through
-    // the image touches a cache line per pixel).
+    (sum, n)
+}
+
+/// The summed edge widths and the edge count over every second column, read from a transposed
+/// copy of those columns (a column walk through the image touches a cache line per pixel).
+fn column_sums(img: &GrayImage) -> (u64, u64) {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let d = img.data();
     let cols = w.div_ceil(2);
     let mut t = vec![0u8; cols * h];
     const TILE: usize = 32;
@@ -105,12 +116,17 @@ pub fn edge_width(img: &GrayImage) -> EdgeWidth {
             }
         }
     }
-    let (mut vs, mut vn) = (0u64, 0u64);
+    let (mut sum, mut n) = (0u64, 0u64);
     for col in t.chunks_exact(h.max(1)) {
-        let (s, n) = profile_widths(h, |y| i32::from(col[y]));
-        vs += s;
-        vn += n;
+        let (s, k) = profile_widths(h, |y| i32::from(col[y]));
+        sum += s;
+        n += k;
     }
+    (sum, n)
+}
+
+/// The mean widths of the rows' and the columns' `(sum, count)`.
+fn widths((hs, hn): (u64, u64), (vs, vn): (u64, u64)) -> EdgeWidth {
     let mean = |s: u64, n: u64| if n == 0 { 0.0 } else { s as f64 / n as f64 };
     EdgeWidth {
         horizontal: mean(hs, hn),
@@ -199,27 +215,13 @@ mod tests {
     }
 
     /// The columns walked in place, as before the transposed copy.
-    fn edge_width_in_place(img: &GrayImage) -> EdgeWidth {
+    fn column_sums_in_place(img: &GrayImage) -> (u64, u64) {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let d = img.data();
-        let (mut hs, mut hn) = (0u64, 0u64);
-        for y in (0..h).step_by(2) {
-            let (s, n) = profile_widths(w, |x| i32::from(d[y * w + x]));
-            hs += s;
-            hn += n;
-        }
-        let (mut vs, mut vn) = (0u64, 0u64);
-        for x in (0..w).step_by(2) {
-            let (s, n) = profile_widths(h, |y| i32::from(d[y * w + x]));
-            vs += s;
-            vn += n;
-        }
-        let mean = |s: u64, n: u64| if n == 0 { 0.0 } else { s as f64 / n as f64 };
-        EdgeWidth {
-            horizontal: mean(hs, hn),
-            vertical: mean(vs, vn),
-            edges: (hn + vn) as usize,
-        }
+        (0..w)
+            .step_by(2)
+            .map(|x| profile_widths(h, |y| i32::from(d[y * w + x])))
+            .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
     }
 
     #[test]
@@ -241,7 +243,10 @@ mod tests {
                 let base = 128.0 + 100.0 * ((x / 7.0).sin() * (y / 5.0).cos());
                 *p = (base + (rng.next() % 9) as f64) as u8;
             }
-            let (a, b) = (edge_width(&img), edge_width_in_place(&img));
+            let (a, b) = (
+                edge_width(&img),
+                widths(row_sums(&img), column_sums_in_place(&img)),
+            );
             assert_eq!(a, b, "{w}x{h}");
             assert!(w < 33 || a.edges > 0, "{w}x{h}: no edges");
         }
