@@ -19,7 +19,7 @@ use aerograsp_sim::{Scenario, SimParams, Simulator};
 use clap::Args;
 use serde::Serialize;
 
-use crate::commands::run::{imu_samples, load_config, report_line};
+use crate::commands::run::{imu_samples, load_config, push_imu_until, report_line};
 use crate::common::{check_out_file, emit};
 
 /// Stage medians below this (a stage with nothing to do, recognition without a model) get
@@ -289,14 +289,7 @@ fn replay(
     let mut timings: Vec<Timings> = Vec::with_capacity(input.pairs.len());
     for pair in &input.pairs {
         let start = Instant::now();
-        while next < input.imu.len() && input.imu[next].t_ns <= pair.t_left {
-            // A refused sample changes nothing (the report lists it), as in `run`.
-            match pipeline.push_imu(input.imu[next]) {
-                Ok(()) | Err(Error::InvalidParameter { .. }) => {}
-                Err(e) => return Err(e),
-            }
-            next += 1;
-        }
+        push_imu_until(&mut pipeline, &input.imu, &mut next, pair.t_left)?;
         let report: FrameReport =
             pipeline.push_stereo(&pair.left, &pair.right, pair.t_left, pair.t_right)?;
         seconds += start.elapsed().as_secs_f64();
@@ -315,10 +308,13 @@ fn replay(
         }
         lines.push(report_line(&report)?);
     }
-    let stages = (0..stage_times(&Timings::default()).len())
-        .filter_map(|k| {
+    let names = stage_times(&Timings::default()).map(|(n, _)| n);
+    let stages = names
+        .iter()
+        .enumerate()
+        .filter_map(|(k, name)| {
             let times: Vec<f64> = timings.iter().map(|t| stage_times(t)[k].1).collect();
-            StageStats::of(&times).map(|s| (stage_times(&Timings::default())[k].0.to_owned(), s))
+            StageStats::of(&times).map(|s| ((*name).to_owned(), s))
         })
         .collect::<Vec<_>>();
     let frames = input.pairs.len();

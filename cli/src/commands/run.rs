@@ -168,6 +168,24 @@ pub fn imu_samples(rec: &Recording) -> Result<Vec<ImuSample>> {
     Ok(out)
 }
 
+/// Pushes the samples of `imu` from `*next` on up to time `t_ns` (inclusive) and moves `*next`
+/// past them. A sample the pipeline refuses changes nothing (the next report lists it).
+pub fn push_imu_until(
+    pipeline: &mut Pipeline,
+    imu: &[ImuSample],
+    next: &mut usize,
+    t_ns: i64,
+) -> Result<()> {
+    while let Some(s) = imu.get(*next).filter(|s| s.t_ns <= t_ns) {
+        match pipeline.push_imu(*s) {
+            Ok(()) | Err(Error::InvalidParameter { .. }) => {}
+            Err(e) => return Err(e),
+        }
+        *next += 1;
+    }
+    Ok(())
+}
+
 /// A report as `frames.jsonl` holds it: everything but the timings (which go to
 /// `timings.csv`), so that equal inputs give byte-identical files on every backend.
 pub fn report_line(r: &FrameReport) -> Result<String> {
@@ -291,14 +309,7 @@ pub fn replay(
         let left = rec.load_frame(0, pair.left)?;
         let right = rec.load_frame(1, pair.right)?;
         let start = Instant::now();
-        while next_imu < imu.len() && imu[next_imu].t_ns <= t_left {
-            // A sample the pipeline refuses changes nothing; the next report lists it.
-            match pipeline.push_imu(imu[next_imu]) {
-                Ok(()) | Err(Error::InvalidParameter { .. }) => {}
-                Err(e) => return Err(e),
-            }
-            next_imu += 1;
-        }
+        push_imu_until(&mut pipeline, &imu, &mut next_imu, t_left)?;
         let report = pipeline
             .push_stereo(&left, &right, t_left, t_right)
             .map_err(|e| {
