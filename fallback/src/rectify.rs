@@ -147,8 +147,8 @@ const BORDER: u32 = u32::MAX;
 pub struct ResolvedMap {
     params: RemapParams,
     pixels: Vec<Resolved>,
-    /// The table's positions, for the border pixels.
-    map: Vec<i32>,
+    /// The table's positions of the [`BORDER`] pixels, in destination order.
+    border: Vec<[i32; 2]>,
 }
 
 impl ResolvedMap {
@@ -158,6 +158,7 @@ impl ResolvedMap {
         let one = 1i32 << REMAP_FRAC_BITS;
         let mask = one - 1;
         let (w, h) = (params.src_width as i64, params.src_height as i64);
+        let mut border = Vec::new();
         let pixels = map
             .chunks_exact(2)
             .map(|xy| {
@@ -167,6 +168,7 @@ impl ResolvedMap {
                     i64::from(sy >> REMAP_FRAC_BITS),
                 );
                 if x0 < 0 || y0 < 0 || x0 + 1 >= w || y0 + 1 >= h {
+                    border.push([sx, sy]);
                     return Resolved {
                         index: BORDER,
                         weights: [0; 4],
@@ -188,7 +190,7 @@ impl ResolvedMap {
         Ok(ResolvedMap {
             params: *params,
             pixels,
-            map: map.to_vec(),
+            border,
         })
     }
 
@@ -208,9 +210,12 @@ pub fn rectify_resolved(
     check_images(params, src, dst)?;
     let w = params.src_width as usize;
     let shift = 2 * REMAP_FRAC_BITS;
-    for (i, (out, r)) in dst.iter_mut().zip(&resolved.pixels).enumerate() {
+    let mut border = resolved.border.iter();
+    for (out, r) in dst.iter_mut().zip(&resolved.pixels) {
         *out = if r.index == BORDER {
-            sample(params, src, resolved.map[2 * i], resolved.map[2 * i + 1])
+            // One position per border pixel, in the same order (built together).
+            let [sx, sy] = border.next().copied().unwrap_or([REMAP_OUTSIDE; 2]);
+            sample(params, src, sx, sy)
         } else {
             let k = r.index as usize;
             let [a, b, c, d] = r.weights.map(u32::from);
