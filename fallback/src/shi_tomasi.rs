@@ -994,6 +994,80 @@ mod tests {
         }
     }
 
+    /// Pass 4 as the shader writes it: each pixel compared with its eight neighbours. The
+    /// reference of [`select_candidates`]'s 3x3 maximum.
+    fn select_candidates_reference(
+        p: &ShiTomasiParams,
+        scores: &[u32],
+        mask: &[u8],
+        max: u32,
+    ) -> Vec<Candidate> {
+        let w = p.width as usize;
+        let mut out = Vec::new();
+        for y in p.band_y0.max(1)..p.band_y1.min(p.height - 1) {
+            for x in 1..p.width - 1 {
+                let i = (y - p.scores_y0) as usize * w + x as usize;
+                let v = scores[i];
+                if !(((v as u64) << QUALITY_SHIFT) > max as u64 * p.quality_fp as u64)
+                    || !allowed(p, mask, x, y)
+                {
+                    continue;
+                }
+                let mut is_max = true;
+                for dy in [-1i64, 0, 1] {
+                    for dx in [-1i64, 0, 1] {
+                        let j = (i as i64 + dy * w as i64 + dx) as usize;
+                        is_max &= scores[j] <= v;
+                    }
+                }
+                if is_max {
+                    out.push(Candidate {
+                        score: v,
+                        index: y * p.width + x,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_3x3_maximum_selects_what_the_eight_comparisons_select() {
+        // Scores from a handful of values (plateaus: equal neighbours everywhere), bands, a
+        // region of interest and a mask; the whole candidate list equal.
+        let mut rng = crate::rng::SplitMix64(21);
+        let mut found = 0;
+        for (w, h, levels) in [(3u32, 3u32, 2u64), (17, 11, 3), (40, 30, 5), (64, 20, 1000)] {
+            let scores: Vec<u32> = (0..w * h).map(|_| (rng.next() % levels) as u32).collect();
+            let mask: Vec<u8> = (0..w * h)
+                .map(|_| (rng.next() % 4 != 0) as u8 * 255)
+                .collect();
+            let max = scores.iter().copied().max().unwrap_or(0);
+            for (band, roi, use_mask) in [
+                ((0, h), (0, 0, w, h), 0),
+                ((1, h / 2 + 1), (1, 1, w - 1, h), 1),
+                ((h / 3, h), (w / 3, 0, w, h - 1), 1),
+            ] {
+                let p = ShiTomasiParams {
+                    band_y0: band.0,
+                    band_y1: band.1,
+                    roi_x0: roi.0,
+                    roi_y0: roi.1,
+                    roi_x1: roi.2,
+                    roi_y1: roi.3,
+                    use_mask,
+                    ..params(w, h, 3)
+                };
+                let mut got = Vec::new();
+                select_candidates(&p, &scores, &mask, max, &mut got).unwrap();
+                let want = select_candidates_reference(&p, &scores, &mask, max);
+                assert_eq!(got, want, "{w}x{h}, {levels} levels, band {band:?}");
+                found += got.len();
+            }
+        }
+        assert!(found > 100, "{found} candidates in all");
+    }
+
     #[test]
     fn cov_window_is_the_rows_the_windows_read() {
         // Interior band: the band widened by the anchor above and block_size - 1 - anchor below.
