@@ -1008,9 +1008,7 @@ mod tests {
             for x in 1..p.width - 1 {
                 let i = (y - p.scores_y0) as usize * w + x as usize;
                 let v = scores[i];
-                if !(((v as u64) << QUALITY_SHIFT) > max as u64 * p.quality_fp as u64)
-                    || !allowed(p, mask, x, y)
-                {
+                if !above_threshold(v, max, p.quality_fp) || !allowed(p, mask, x, y) {
                     continue;
                 }
                 let mut is_max = true;
@@ -1040,7 +1038,7 @@ mod tests {
         for (w, h, levels) in [(3u32, 3u32, 2u64), (17, 11, 3), (40, 30, 5), (64, 20, 1000)] {
             let scores: Vec<u32> = (0..w * h).map(|_| (rng.next() % levels) as u32).collect();
             let mask: Vec<u8> = (0..w * h)
-                .map(|_| (rng.next() % 4 != 0) as u8 * 255)
+                .map(|_| u8::from(!rng.next().is_multiple_of(4)) * 255)
                 .collect();
             let max = scores.iter().copied().max().unwrap_or(0);
             for (band, roi, use_mask) in [
