@@ -115,3 +115,10 @@ fn stages_and_compute_do_not_reach_up_to_the_pipeline() {
     forbid("src/stages", &["crate::pipeline", "crate::evaluation"]);
     forbid("src/compute", &["crate::pipeline", "crate::evaluation"]);
 }
+
+#[test]
+fn the_bindings_drive_the_pipeline_never_the_kernels() {
+    // The C ABI (and the Python bindings) sit beside the CLI: they call the pipeline, the
+    // stages' public functions and formats, never wgpu nor the GPU host code.
+    forbid("capi/src", &["wgpu", "compute::gpu"]);
+}

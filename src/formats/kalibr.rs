@@ -78,9 +78,21 @@ pub fn parse_kalibr_yaml(path: &Path, doc: &Yaml<'_>) -> Result<PinholeCamera> {
 /// and checks that they form a horizontal stereo pair
 /// ([`StereoCalibration::geometry_problem`]); a problem is reported against `right`.
 pub fn read_kalibr_pair(left: &Path, right: &Path) -> Result<StereoCalibration> {
+    let text = |p: &Path| std::fs::read_to_string(p).map_err(|e| Error::io(p, e));
+    parse_kalibr_pair(left, &text(left)?, right, &text(right)?)
+}
+
+/// Parses the texts of a left and a right camera `sensor.yaml` into a stereo pair, like
+/// [`read_kalibr_pair`]; `left` and `right` name the texts in errors.
+pub fn parse_kalibr_pair(
+    left: &Path,
+    left_text: &str,
+    right: &Path,
+    right_text: &str,
+) -> Result<StereoCalibration> {
     let pair = StereoCalibration {
-        left: read_kalibr(left)?,
-        right: read_kalibr(right)?,
+        left: parse_kalibr(left, left_text)?,
+        right: parse_kalibr(right, right_text)?,
     };
     let (l, r) = (&pair.left, &pair.right);
     if (l.width, l.height) != (r.width, r.height) {

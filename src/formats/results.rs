@@ -15,6 +15,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::write_atomic;
+use crate::pipeline::{Candidate, FrameReport};
 use crate::{Error, Result};
 
 /// One object of `objects.json`.
@@ -54,6 +55,45 @@ pub struct ObjectRecord {
     pub views: Option<usize>,
 }
 
+impl From<&Candidate> for ObjectRecord {
+    /// The candidate as `objects.json` lists it (its recognition, if any, included).
+    fn from(c: &Candidate) -> ObjectRecord {
+        let r = c.recognition.as_ref();
+        ObjectRecord {
+            id: c.id,
+            centroid: c.centroid,
+            axis: c.axis,
+            eigenvalues: c.eigenvalues,
+            covariance: c.covariance,
+            points: c.points,
+            first_seen: c.first_seen,
+            last_seen: c.last_seen,
+            label: r.and_then(|r| r.label.clone()),
+            category: r.and_then(|r| r.category.clone()),
+            confidence: r.map(|r| r.confidence),
+            rejected: r.map(|r| r.rejected),
+            views: r.map(|r| r.views),
+        }
+    }
+}
+
+/// The records of `candidates`, in order.
+pub fn object_records(candidates: &[Candidate]) -> Vec<ObjectRecord> {
+    candidates.iter().map(ObjectRecord::from).collect()
+}
+
+/// A report as `frames.jsonl` holds it, one line of JSON: every field but the timings (which
+/// `run` writes to `timings.csv`), so that equal inputs give byte-identical text on every
+/// backend.
+pub fn report_json(r: &FrameReport) -> Result<String> {
+    let mut v = serde_json::to_value(r)
+        .map_err(|e| Error::param("frames.jsonl", format!("cannot encode: {e}")))?;
+    if let Some(m) = v.as_object_mut() {
+        m.remove("timings");
+    }
+    Ok(v.to_string())
+}
+
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ObjectsFile {
@@ -61,15 +101,21 @@ struct ObjectsFile {
     objects: Vec<ObjectRecord>,
 }
 
-/// Writes `objects.json` (pretty-printed, world frame).
-pub fn write_objects(path: &Path, objects: &[ObjectRecord]) -> Result<()> {
+/// The text of `objects.json` (pretty-printed, world frame, a final newline).
+pub fn objects_json(objects: &[ObjectRecord]) -> Result<String> {
     let file = ObjectsFile {
         frame: "world".into(),
         objects: objects.to_vec(),
     };
     let mut text = serde_json::to_string_pretty(&file)
-        .map_err(|e| Error::parse(path, 0, format!("cannot encode: {e}")))?;
+        .map_err(|e| Error::param("objects.json", format!("cannot encode: {e}")))?;
     text.push('\n');
+    Ok(text)
+}
+
+/// Writes `objects.json` ([`objects_json`]), replacing the file atomically.
+pub fn write_objects(path: &Path, objects: &[ObjectRecord]) -> Result<()> {
+    let text = objects_json(objects).map_err(|e| e.in_file(path))?;
     write_atomic(path, text.as_bytes())
 }
 

@@ -19,8 +19,9 @@ use aerograsp_sim::{Scenario, SimParams, Simulator};
 use clap::Args;
 use serde::Serialize;
 
-use crate::commands::run::{imu_samples, load_config, push_imu_until, report_line};
+use crate::commands::run::{load_config, push_imu_until};
 use crate::common::{check_out_file, emit};
+use aerograsp::formats::results::report_json;
 
 /// Stage medians below this (a stage with nothing to do, recognition without a model) get
 /// no speed-up: their ratio is the clock's noise.
@@ -241,7 +242,7 @@ fn simulated(scenario: Scenario, seed: u64, frames: usize) -> Result<Input> {
 
 fn recorded(dataset: &Path, frames: usize) -> Result<Input> {
     let rec = read_recording(dataset)?;
-    let imu = imu_samples(&rec)?;
+    let imu = rec.pipeline_imu()?;
     let mut index = pair_frames(&rec.cam0.frames, &rec.cam1.frames);
     index.truncate(frames);
     let pairs = index
@@ -257,10 +258,7 @@ fn recorded(dataset: &Path, frames: usize) -> Result<Input> {
         .collect::<Result<Vec<Pair>>>()?;
     Ok(Input {
         name: format!("recording {}", dataset.display()),
-        calibration: StereoCalibration {
-            left: rec.cam0.sensor.clone(),
-            right: rec.cam1.sensor.clone(),
-        },
+        calibration: rec.stereo_calibration(),
         imu,
         pairs,
     })
@@ -306,7 +304,7 @@ fn replay(
         if report.timings.rectify > 0.0 {
             timings.push(report.timings.clone());
         }
-        lines.push(report_line(&report)?);
+        lines.push(report_json(&report)?);
     }
     let names = stage_times(&Timings::default()).map(|(n, _)| n);
     let stages = names

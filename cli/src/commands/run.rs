@@ -5,15 +5,14 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use aerograsp::formats::cloud::write_cloud;
-use aerograsp::formats::euroc::{pair_frames, read_recording, Recording};
+use aerograsp::formats::euroc::{pair_frames, read_recording};
 use aerograsp::formats::model::read_model;
-use aerograsp::formats::results::{write_objects, write_tum, ObjectRecord, TumPose};
-use aerograsp::geometry::{PointCloud, StereoCalibration};
+use aerograsp::formats::results::{object_records, report_json, write_objects, write_tum, TumPose};
+use aerograsp::geometry::PointCloud;
 use aerograsp::pipeline::{Config, FrameReport, IcpOutcome, ImuSample, Pipeline};
 use aerograsp::stages::recognition::Recogniser;
 use aerograsp::{Engine, Error, Result};
 use clap::Args;
-use nalgebra::{Matrix3, Vector3};
 
 use crate::common::{emit, BackendArg};
 use crate::overlay;
@@ -123,51 +122,6 @@ impl RunSummary {
     }
 }
 
-/// The IMU samples of `rec` in the body frame, each with the IMU's attitude nearest in time
-/// (within 10 ms) when the recording has `orientation.csv`.
-pub fn imu_samples(rec: &Recording) -> Result<Vec<ImuSample>> {
-    let Some((info, samples)) = &rec.imu else {
-        return Err(Error::param(
-            "dataset",
-            format!(
-                "{}: no mav0/imu0/data.csv; the pipeline needs the IMU",
-                rec.root.display()
-            ),
-        ));
-    };
-    if samples.is_empty() {
-        return Err(Error::file(
-            rec.root.join("mav0/imu0/data.csv"),
-            "holds no IMU samples; the pipeline needs the IMU",
-        ));
-    }
-    let r_bs: Matrix3<f64> = info.t_bs.fixed_view::<3, 3>(0, 0).into_owned();
-    let ori = &rec.orientation;
-    let mut j = 0;
-    let mut out = Vec::with_capacity(samples.len());
-    for s in samples {
-        while j + 1 < ori.len() && ori[j + 1].t_ns <= s.t_ns {
-            j += 1;
-        }
-        let near = [j, j + 1]
-            .into_iter()
-            .filter_map(|k| ori.get(k))
-            .min_by_key(|o| (o.t_ns - s.t_ns).unsigned_abs())
-            .filter(|o| (o.t_ns - s.t_ns).unsigned_abs() <= 10_000_000);
-        let body = |v: [f64; 3]| {
-            let b = r_bs * Vector3::from(v);
-            [b.x, b.y, b.z]
-        };
-        out.push(ImuSample {
-            t_ns: s.t_ns,
-            gyro: body(s.gyro),
-            accel: body(s.accel),
-            orientation: near.map(|o| o.q_wxyz),
-        });
-    }
-    Ok(out)
-}
-
 /// Pushes the samples of `imu` from `*next` on up to time `t_ns` (inclusive) and moves `*next`
 /// past them. A sample the pipeline refuses changes nothing (the next report lists it).
 pub fn push_imu_until(
@@ -184,17 +138,6 @@ pub fn push_imu_until(
         *next += 1;
     }
     Ok(())
-}
-
-/// A report as `frames.jsonl` holds it: everything but the timings (which go to
-/// `timings.csv`), so that equal inputs give byte-identical files on every backend.
-pub fn report_line(r: &FrameReport) -> Result<String> {
-    let mut v = serde_json::to_value(r)
-        .map_err(|e| Error::param("frames.jsonl", format!("cannot encode: {e}")))?;
-    if let Some(m) = v.as_object_mut() {
-        m.remove("timings");
-    }
-    Ok(v.to_string())
 }
 
 const TIMINGS_HEADER: &str =
@@ -241,11 +184,8 @@ pub fn replay(
     recogniser: Option<Recogniser>,
 ) -> Result<RunSummary> {
     let rec = read_recording(dataset)?;
-    let imu = imu_samples(&rec)?;
-    let calibration = StereoCalibration {
-        left: rec.cam0.sensor.clone(),
-        right: rec.cam1.sensor.clone(),
-    };
+    let imu = rec.pipeline_imu()?;
+    let calibration = rec.stereo_calibration();
     let mut pairs = pair_frames(&rec.cam0.frames, &rec.cam1.frames);
     if let Some(n) = max_frames {
         pairs.truncate(n);
@@ -350,7 +290,7 @@ pub fn replay(
                 report.frame
             );
         }
-        writeln!(frames_file, "{}", report_line(&report)?)
+        writeln!(frames_file, "{}", report_json(&report)?)
             .map_err(|e| Error::io(&frames_path, e))?;
         writeln!(timings_file, "{}", timings_line(&report))
             .map_err(|e| Error::io(&timings_path, e))?;
@@ -371,25 +311,7 @@ pub fn replay(
         .flush()
         .map_err(|e| Error::io(&timings_path, e))?;
 
-    let objects: Vec<ObjectRecord> = pipeline
-        .candidates()
-        .iter()
-        .map(|c| ObjectRecord {
-            id: c.id,
-            centroid: c.centroid,
-            axis: c.axis,
-            eigenvalues: c.eigenvalues,
-            covariance: c.covariance,
-            points: c.points,
-            first_seen: c.first_seen,
-            last_seen: c.last_seen,
-            label: c.recognition.as_ref().and_then(|r| r.label.clone()),
-            category: c.recognition.as_ref().and_then(|r| r.category.clone()),
-            confidence: c.recognition.as_ref().map(|r| r.confidence),
-            rejected: c.recognition.as_ref().map(|r| r.rejected),
-            views: c.recognition.as_ref().map(|r| r.views),
-        })
-        .collect();
+    let objects = object_records(pipeline.candidates());
     summary.objects = objects.len();
     write_objects(&out.join("objects.json"), &objects)?;
     write_tum(&out.join("trajectory.txt"), &trajectory)?;

@@ -35,12 +35,13 @@ mod writer;
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Matrix4;
+use nalgebra::{Matrix3, Matrix4, Vector3};
 
 use crate::fallback::GrayImage;
 use crate::formats::kalibr::parse_kalibr_yaml;
 use crate::formats::yaml::{t_bs_block, Yaml};
-use crate::geometry::PinholeCamera;
+use crate::geometry::{PinholeCamera, StereoCalibration};
+use crate::pipeline::ImuSample as PipelineImu;
 use crate::{Error, Result};
 
 pub use writer::RecordingWriter;
@@ -223,6 +224,54 @@ fn cam_name(cam: usize) -> Result<&'static str> {
 }
 
 impl Recording {
+    /// The IMU samples in the body frame, as the pipeline takes them, each with the IMU's
+    /// attitude nearest in time (within 10 ms) when the recording has `orientation.csv`.
+    pub fn pipeline_imu(&self) -> Result<Vec<PipelineImu>> {
+        let Some((info, samples)) = &self.imu else {
+            return Err(Error::param(
+                "dataset",
+                format!(
+                    "{}: no mav0/imu0/data.csv; the pipeline needs the IMU",
+                    self.root.display()
+                ),
+            ));
+        };
+        if samples.is_empty() {
+            return Err(Error::file(
+                self.root.join("mav0/imu0/data.csv"),
+                "holds no IMU samples; the pipeline needs the IMU",
+            ));
+        }
+        let ori = &self.orientation;
+        let mut j = 0;
+        let mut out = Vec::with_capacity(samples.len());
+        for s in samples {
+            while j + 1 < ori.len() && ori[j + 1].t_ns <= s.t_ns {
+                j += 1;
+            }
+            let near = [j, j + 1]
+                .into_iter()
+                .filter_map(|k| ori.get(k))
+                .min_by_key(|o| (o.t_ns - s.t_ns).unsigned_abs())
+                .filter(|o| (o.t_ns - s.t_ns).unsigned_abs() <= 10_000_000);
+            out.push(PipelineImu {
+                t_ns: s.t_ns,
+                gyro: imu_to_body(&info.t_bs, s.gyro),
+                accel: imu_to_body(&info.t_bs, s.accel),
+                orientation: near.map(|o| o.q_wxyz),
+            });
+        }
+        Ok(out)
+    }
+
+    /// The left and right cameras' calibration, as the pipeline takes it.
+    pub fn stereo_calibration(&self) -> StereoCalibration {
+        StereoCalibration {
+            left: self.cam0.sensor.clone(),
+            right: self.cam1.sensor.clone(),
+        }
+    }
+
     /// Camera `cam` (0 = left `cam0`, 1 = right `cam1`).
     pub fn camera(&self, cam: usize) -> Result<&Camera> {
         match cam_name(cam)? {
@@ -397,6 +446,14 @@ pub fn parse_imu_yaml(text: &str, path: &Path) -> Result<ImuInfo> {
         accelerometer_noise_density: doc.number("accelerometer_noise_density", false)?,
         accelerometer_random_walk: doc.number("accelerometer_random_walk", false)?,
     })
+}
+
+/// A vector measured by the IMU (angular velocity, specific force) in the body frame: the
+/// rotation of the IMU's `T_BS` applied to it.
+pub fn imu_to_body(t_bs: &Matrix4<f64>, v: [f64; 3]) -> [f64; 3] {
+    let r_bs: Matrix3<f64> = t_bs.fixed_view::<3, 3>(0, 0).into_owned();
+    let b = r_bs * Vector3::from(v);
+    [b.x, b.y, b.z]
 }
 
 /// Writes an IMU `sensor.yaml` in EuRoC's layout: `sensor_type: imu`, `comment`, `T_BS`,
