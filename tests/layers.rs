@@ -121,4 +121,5 @@ fn the_bindings_drive_the_pipeline_never_the_kernels() {
     // The C ABI (and the Python bindings) sit beside the CLI: they call the pipeline, the
     // stages' public functions and formats, never wgpu nor the GPU host code.
     forbid("capi/src", &["wgpu", "compute::gpu"]);
+    forbid("python/src", &["wgpu", "compute::gpu"]);
 }

@@ -205,9 +205,9 @@ unsafe fn numbers<const N: usize>(v: *const f64, what: &str) -> Result<Option<[f
 
 fn pipeline_error(e: aerograsp::Error) -> Failure {
     let code = match e {
-        aerograsp::Error::InvalidParameter { .. } | aerograsp::Error::SizeMismatch { .. } => {
-            AG_ERR_INVALID
-        }
+        aerograsp::Error::InvalidParameter { .. }
+        | aerograsp::Error::SizeMismatch { .. }
+        | aerograsp::Error::Kernel(_) => AG_ERR_INVALID,
         _ => AG_ERR_PIPELINE,
     };
     Failure(code, e.to_string())
