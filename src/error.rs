@@ -130,6 +130,14 @@ pub enum Error {
     /// The GPU reported an error: validation, out of memory, or device loss.
     #[error("GPU error: {0}")]
     Gpu(String),
+    /// Something outside aerograsp failed: the middleware a result is published on, ...
+    #[error("{what}: {message}")]
+    External {
+        /// What failed (`"zenoh"`, ...).
+        what: &'static str,
+        /// Why.
+        message: String,
+    },
 }
 
 /// Shorthand for results of this crate.

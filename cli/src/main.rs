@@ -7,6 +7,7 @@ mod demo_data;
 mod model;
 mod overlay;
 mod plot;
+mod zenoh_io;
 
 use std::process::ExitCode;
 
@@ -56,6 +57,10 @@ enum Command {
     /// survives (refused IMU samples, a lost GPU: it goes on on the CPU) is a warning line and
     /// the frame's `faults`; AEROGRASP_GPU_LOSS_AT_FRAME=N simulates losing the GPU at pair N.
     Run(run::RunArgs),
+    /// Subscribes to Zenoh (feature `zenoh`) and prints one JSON line per sample,
+    /// `{"key": K, "payload": P}`: what `run --publish` sends (aerograsp/ROBOT/frame, the
+    /// frames.jsonl lines; aerograsp/ROBOT/objects, objects.json after each frame).
+    Listen(listen::ListenArgs),
     /// Compares a run's outputs with the recording's ground truth: aligns the trajectory
     /// (Umeyama, SE(3); --align yaw: yaw and translation), matches the candidates to the true objects the left camera saw, and
     /// prints ATE RMSE, precision / recall / F-score and centroid and axis errors (the paper's
@@ -94,6 +99,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Run(a) => run::run(a),
+        Command::Listen(a) => listen::run(a),
         Command::Config(a) => config::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Train(a) => train::run(a),

@@ -92,7 +92,16 @@ fn whole_loop(a: &DemoArgs, engine: aerograsp::Engine, root: &Path) -> Result<()
         sim.frames, sim.render_seconds
     );
     let config = aerograsp::pipeline::Config::default();
-    let summary = replay(&recording, &out, config.clone(), engine, None, false, None)?;
+    let summary = replay(
+        &recording,
+        &out,
+        config.clone(),
+        engine,
+        None,
+        false,
+        None,
+        None,
+    )?;
     let report = evaluate(&recording, &out, 0.05, AlignKind::Se3, &config)?;
     let mut lines = vec![
         format!("scenario {} ({} s, seed {})", a.scenario, a.seconds, a.seed),

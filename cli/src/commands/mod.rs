@@ -7,6 +7,7 @@ pub mod corners;
 pub mod demo;
 pub mod eval;
 pub mod icp;
+pub mod listen;
 pub mod matching;
 pub mod outliers;
 pub mod plane;

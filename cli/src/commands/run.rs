@@ -7,7 +7,9 @@ use std::time::Instant;
 use aerograsp::formats::cloud::write_cloud;
 use aerograsp::formats::euroc::{pair_frames, read_recording};
 use aerograsp::formats::model::read_model;
-use aerograsp::formats::results::{object_records, report_json, write_objects, write_tum, TumPose};
+use aerograsp::formats::results::{
+    object_records, objects_json, report_json, write_objects, write_tum, TumPose,
+};
 use aerograsp::geometry::PointCloud;
 use aerograsp::pipeline::{Config, FrameReport, IcpOutcome, ImuSample, Pipeline};
 use aerograsp::stages::recognition::Recogniser;
@@ -42,6 +44,22 @@ pub struct RunArgs {
     threads: usize,
     #[command(flatten)]
     backend: BackendArg,
+    /// Also publish over Zenoh (feature `zenoh`): each report on aerograsp/ROBOT/frame (the
+    /// frames.jsonl line) and the objects after it on aerograsp/ROBOT/objects (objects.json),
+    /// JSON text.
+    #[arg(long)]
+    publish: bool,
+    /// Zenoh configuration (JSON5) for --publish; default: Zenoh's (a peer scouting by
+    /// multicast).
+    #[arg(long, requires = "publish")]
+    zenoh_config: Option<PathBuf>,
+    /// The robot's name in the key expressions (one key chunk: letters, digits, _ - .).
+    #[arg(long, default_value = "drone", requires = "publish")]
+    robot: String,
+    /// Before the first frame, wait up to this many seconds for a subscriber of both keys
+    /// (0: publish at once; samples nobody subscribes to are lost).
+    #[arg(long, default_value_t = 0.0, requires = "publish", value_parser = crate::common::non_negative)]
+    wait_subscribers: f64,
 }
 
 /// `--frames`: a whole number >= 1.
@@ -173,7 +191,16 @@ fn tum(r: &FrameReport) -> TumPose {
     }
 }
 
-/// Replays `dataset` through a pipeline on `engine` and writes the outputs into `out`.
+/// Receives each frame as `run` writes it: the report's `frames.jsonl` line, then the
+/// candidates after it as `objects.json` text (`run --publish` sends both over Zenoh).
+pub trait FrameSink {
+    /// One frame.
+    fn frame(&mut self, report_line: &str, objects_json: &str) -> Result<()>;
+}
+
+/// Replays `dataset` through a pipeline on `engine` and writes the outputs into `out`; each
+/// frame goes to `sink` too.
+#[expect(clippy::too_many_arguments, reason = "the run's inputs")]
 pub fn replay(
     dataset: &Path,
     out: &Path,
@@ -182,6 +209,7 @@ pub fn replay(
     max_frames: Option<usize>,
     progress: bool,
     recogniser: Option<Recogniser>,
+    mut sink: Option<&mut dyn FrameSink>,
 ) -> Result<RunSummary> {
     let rec = read_recording(dataset)?;
     let imu = rec.pipeline_imu()?;
@@ -290,8 +318,14 @@ pub fn replay(
                 report.frame
             );
         }
-        writeln!(frames_file, "{}", report_json(&report)?)
-            .map_err(|e| Error::io(&frames_path, e))?;
+        let line = report_json(&report)?;
+        writeln!(frames_file, "{line}").map_err(|e| Error::io(&frames_path, e))?;
+        if let Some(sink) = sink.as_deref_mut() {
+            sink.frame(
+                &line,
+                &objects_json(&object_records(pipeline.candidates()))?,
+            )?;
+        }
         writeln!(timings_file, "{}", timings_line(&report))
             .map_err(|e| Error::io(&timings_path, e))?;
         trajectory.push(tum(&report));
@@ -331,8 +365,28 @@ pub fn run(a: RunArgs) -> Result<()> {
     let mut engine = a.backend.engine()?;
     engine.set_threads(a.threads)?;
     let progress = std::io::stderr().is_terminal();
+    let mut sink = if a.publish {
+        let prefix = crate::zenoh_io::robot_prefix(&a.robot)?;
+        Some(crate::zenoh_io::ZenohSink::open(
+            a.zenoh_config.as_deref(),
+            &prefix,
+            a.wait_subscribers,
+        )?)
+    } else {
+        None
+    };
     let s = replay(
-        &a.dataset, &a.out, config, engine, a.frames, progress, recogniser,
+        &a.dataset,
+        &a.out,
+        config,
+        engine,
+        a.frames,
+        progress,
+        recogniser,
+        sink.as_mut().map(|s| s as &mut dyn FrameSink),
     )?;
+    if let Some(sink) = sink {
+        sink.close()?;
+    }
     emit(std::iter::once(s.line()))
 }
