@@ -57,13 +57,13 @@ extern "C" {
 #endif // __cplusplus
 
 /*
- The version of aerograsp, e.g. `"0.1.0"`; a static string.
+ The version of aerograsp, e.g. `"0.1.0"`; a static string. Threads: any thread.
  */
 const char *ag_version(void);
 
 /*
  The last error of this thread as one line, or NULL when the last call succeeded; valid until
- the next call on this thread.
+ the next call on this thread. Threads: any thread (each has its own last error).
  */
 const char *ag_last_error(void);
 
@@ -74,6 +74,8 @@ const char *ag_last_error(void);
  `"gpu"`). The pipeline needs a calibration ([`ag_pipeline_set_calibration`]) before the
  first push. Free it with [`ag_pipeline_free`].
 
+ Threads: any thread; the new pipeline belongs to the caller's.
+
  # Safety
  `config_toml` and `backend` are NULL or NUL-terminated strings.
  */
@@ -82,6 +84,8 @@ AgPipeline *ag_pipeline_new(const char *config_toml, const char *backend);
 /*
  Frees a pipeline from [`ag_pipeline_new`]; NULL is ignored. Every string it returned becomes
  invalid.
+
+ Threads: the thread that owns the pipeline, when no other call on it runs.
 
  # Safety
  `p` is NULL or a pipeline from `ag_pipeline_new` not yet freed, not in use by another thread.
@@ -94,6 +98,8 @@ void ag_pipeline_free(AgPipeline *p);
  before the first push (a later call is [`AG_ERR_STATE`]). The IMU is the body frame: IMU
  samples are pushed in it. Images pushed must have the calibration's size.
 
+ Threads: the thread that owns the pipeline, one call on it at a time.
+
  # Safety
  `p` is a live pipeline (or NULL); the texts are NULL or NUL-terminated strings.
  */
@@ -105,6 +111,8 @@ int ag_pipeline_set_calibration(AgPipeline *p, const char *left_yaml, const char
  body frame, as `aerograsp run` does with a recording's `imu0/sensor.yaml`. Without it the
  IMU is the body frame. Any time; NULL restores the identity.
 
+ Threads: the thread that owns the pipeline, one call on it at a time.
+
  # Safety
  `p` is a live pipeline (or NULL); `imu_yaml` is NULL or a NUL-terminated string.
  */
@@ -113,6 +121,8 @@ int ag_pipeline_set_imu_calibration(AgPipeline *p, const char *imu_yaml);
 /*
  Splits the matching over `threads` compute threads (1 to [`AG_MAX_THREADS`]); the results
  are identical for any count. The default is 1.
+
+ Threads: the thread that owns the pipeline, one call on it at a time.
 
  # Safety
  `p` is a live pipeline (or NULL).
@@ -124,6 +134,8 @@ int ag_pipeline_set_threads(AgPipeline *p, uint32_t threads);
  (m/s², gravity included) in the body frame, and optionally the IMU's attitude estimate
  (world ← body, `w, x, y, z`; NULL: the gyro is integrated). 0 on success, negative on
  error (a sample older than the previous one is [`AG_ERR_INVALID`] and changes nothing).
+
+ Threads: the thread that owns the pipeline, one call on it at a time.
 
  # Safety
  `p` is a live pipeline (or NULL); `gyro` and `accel` point to 3 doubles, `q_wxyz` to 4 or
@@ -142,6 +154,8 @@ int ag_push_imu(AgPipeline *p,
  Push the IMU samples up to `t_left_ns` first. 0 on success; the report is then
  [`ag_report_json`]. A pair not after the previous one, or of another size, is
  [`AG_ERR_INVALID`] and changes nothing.
+
+ Threads: the thread that owns the pipeline, one call on it at a time.
 
  # Safety
  `p` is a live pipeline (or NULL); `left` and `right` are NULL or point to
@@ -163,6 +177,8 @@ int ag_push_stereo(AgPipeline *p,
  candidates, faults); NULL before the first successful [`ag_push_stereo`]. Valid until the
  next push or [`ag_pipeline_free`].
 
+ Threads: the thread that owns the pipeline, one call on it at a time.
+
  # Safety
  `p` is a live pipeline (or NULL).
  */
@@ -173,6 +189,8 @@ const char *ag_report_json(const AgPipeline *p);
  eigenvalues, covariance, points, first and last seen). Valid until the next push, the next
  call of this function or [`ag_pipeline_free`].
 
+ Threads: the thread that owns the pipeline, one call on it at a time.
+
  # Safety
  `p` is a live pipeline (or NULL).
  */
@@ -181,6 +199,8 @@ const char *ag_objects_json(const AgPipeline *p);
 /*
  What computes, e.g. `"cpu"` or the GPU adapter's name (after a GPU fault the pipeline goes
  on on the CPU and this says so). Valid until the next call on the pipeline.
+
+ Threads: the thread that owns the pipeline, one call on it at a time.
 
  # Safety
  `p` is a live pipeline (or NULL).
@@ -193,6 +213,8 @@ const char *ag_pipeline_backend(const AgPipeline *p);
  bytes (rows packed, stride = width) and writes the size, or NULL on error. Free the pixels
  with [`ag_image_free`].
 
+ Threads: any thread.
+
  # Safety
  `path` is a NUL-terminated string; `width` and `height` point to writable `uint32_t`s.
  */
@@ -200,6 +222,8 @@ uint8_t *ag_image_load_gray(const char *path, uint32_t *width, uint32_t *height)
 
 /*
  Frees pixels from [`ag_image_load_gray`], given the size it wrote; NULL is ignored.
+
+ Threads: any thread.
 
  # Safety
  `pixels` is NULL or from `ag_image_load_gray` with this `width` and `height`, not yet freed.

@@ -213,14 +213,14 @@ fn pipeline_error(e: aerograsp::Error) -> Failure {
     Failure(code, e.to_string())
 }
 
-/// The version of aerograsp, e.g. `"0.1.0"`; a static string.
+/// The version of aerograsp, e.g. `"0.1.0"`; a static string. Threads: any thread.
 #[no_mangle]
 pub extern "C" fn ag_version() -> *const c_char {
     concat!(env!("CARGO_PKG_VERSION"), "\0").as_ptr().cast()
 }
 
 /// The last error of this thread as one line, or NULL when the last call succeeded; valid until
-/// the next call on this thread.
+/// the next call on this thread. Threads: any thread (each has its own last error).
 #[no_mangle]
 pub extern "C" fn ag_last_error() -> *const c_char {
     LAST_ERROR.with(|e| e.borrow().as_ref().map_or(std::ptr::null(), |c| c.as_ptr()))
@@ -231,6 +231,8 @@ pub extern "C" fn ag_last_error() -> *const c_char {
 /// `"cpu"` or `"gpu"` (NULL means `"auto"`). NULL on error (a bad key or value, no GPU for
 /// `"gpu"`). The pipeline needs a calibration ([`ag_pipeline_set_calibration`]) before the
 /// first push. Free it with [`ag_pipeline_free`].
+///
+/// Threads: any thread; the new pipeline belongs to the caller's.
 ///
 /// # Safety
 /// `config_toml` and `backend` are NULL or NUL-terminated strings.
@@ -276,6 +278,8 @@ pub unsafe extern "C" fn ag_pipeline_new(
 /// Frees a pipeline from [`ag_pipeline_new`]; NULL is ignored. Every string it returned becomes
 /// invalid.
 ///
+/// Threads: the thread that owns the pipeline, when no other call on it runs.
+///
 /// # Safety
 /// `p` is NULL or a pipeline from `ag_pipeline_new` not yet freed, not in use by another thread.
 #[no_mangle]
@@ -294,6 +298,8 @@ pub unsafe extern "C" fn ag_pipeline_free(p: *mut AgPipeline) {
 /// `sensor.yaml` (pinhole, radial-tangential, `T_BS` camera to body, metres); it must come
 /// before the first push (a later call is [`AG_ERR_STATE`]). The IMU is the body frame: IMU
 /// samples are pushed in it. Images pushed must have the calibration's size.
+///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
 ///
 /// # Safety
 /// `p` is a live pipeline (or NULL); the texts are NULL or NUL-terminated strings.
@@ -344,6 +350,8 @@ pub unsafe extern "C" fn ag_pipeline_set_calibration(
 /// body frame, as `aerograsp run` does with a recording's `imu0/sensor.yaml`. Without it the
 /// IMU is the body frame. Any time; NULL restores the identity.
 ///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
+///
 /// # Safety
 /// `p` is a live pipeline (or NULL); `imu_yaml` is NULL or a NUL-terminated string.
 #[no_mangle]
@@ -368,6 +376,8 @@ pub unsafe extern "C" fn ag_pipeline_set_imu_calibration(
 /// Splits the matching over `threads` compute threads (1 to [`AG_MAX_THREADS`]); the results
 /// are identical for any count. The default is 1.
 ///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
+///
 /// # Safety
 /// `p` is a live pipeline (or NULL).
 #[no_mangle]
@@ -391,6 +401,8 @@ pub unsafe extern "C" fn ag_pipeline_set_threads(p: *mut AgPipeline, threads: u3
 /// (m/s², gravity included) in the body frame, and optionally the IMU's attitude estimate
 /// (world ← body, `w, x, y, z`; NULL: the gyro is integrated). 0 on success, negative on
 /// error (a sample older than the previous one is [`AG_ERR_INVALID`] and changes nothing).
+///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
 ///
 /// # Safety
 /// `p` is a live pipeline (or NULL); `gyro` and `accel` point to 3 doubles, `q_wxyz` to 4 or
@@ -490,6 +502,8 @@ unsafe fn image_from(
 /// [`ag_report_json`]. A pair not after the previous one, or of another size, is
 /// [`AG_ERR_INVALID`] and changes nothing.
 ///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
+///
 /// # Safety
 /// `p` is a live pipeline (or NULL); `left` and `right` are NULL or point to
 /// `stride * (height - 1) + width * channels` readable bytes each.
@@ -544,6 +558,8 @@ fn owned_text(
 /// candidates, faults); NULL before the first successful [`ag_push_stereo`]. Valid until the
 /// next push or [`ag_pipeline_free`].
 ///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
+///
 /// # Safety
 /// `p` is a live pipeline (or NULL).
 #[no_mangle]
@@ -559,6 +575,8 @@ pub unsafe extern "C" fn ag_report_json(p: *const AgPipeline) -> *const c_char {
 /// The current candidates as the text of `objects.json` (world frame: id, centroid, axis,
 /// eigenvalues, covariance, points, first and last seen). Valid until the next push, the next
 /// call of this function or [`ag_pipeline_free`].
+///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
 ///
 /// # Safety
 /// `p` is a live pipeline (or NULL).
@@ -579,6 +597,8 @@ pub unsafe extern "C" fn ag_objects_json(p: *const AgPipeline) -> *const c_char 
 /// What computes, e.g. `"cpu"` or the GPU adapter's name (after a GPU fault the pipeline goes
 /// on on the CPU and this says so). Valid until the next call on the pipeline.
 ///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
+///
 /// # Safety
 /// `p` is a live pipeline (or NULL).
 #[no_mangle]
@@ -598,6 +618,8 @@ pub unsafe extern "C" fn ag_pipeline_backend(p: *const AgPipeline) -> *const c_c
 /// recording's frames, for C programs without an image library. Returns `width * height`
 /// bytes (rows packed, stride = width) and writes the size, or NULL on error. Free the pixels
 /// with [`ag_image_free`].
+///
+/// Threads: any thread.
 ///
 /// # Safety
 /// `path` is a NUL-terminated string; `width` and `height` point to writable `uint32_t`s.
@@ -630,6 +652,8 @@ pub unsafe extern "C" fn ag_image_load_gray(
 
 /// Frees pixels from [`ag_image_load_gray`], given the size it wrote; NULL is ignored.
 ///
+/// Threads: any thread.
+///
 /// # Safety
 /// `pixels` is NULL or from `ag_image_load_gray` with this `width` and `height`, not yet freed.
 #[no_mangle]
@@ -640,4 +664,46 @@ pub unsafe extern "C" fn ag_image_free(pixels: *mut u8, width: u32, height: u32)
     let len = width as usize * height as usize;
     // SAFETY: a boxed slice of `len` bytes from `ag_image_load_gray` (the caller's contract).
     drop(unsafe { Box::from_raw(std::ptr::slice_from_raw_parts_mut(pixels, len)) });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A panic inside a call is caught: the code is `AG_ERR_INTERNAL`, the last error says
+    /// what panicked, and the pipeline refuses every later call.
+    #[test]
+    fn a_panic_becomes_an_error_and_breaks_the_pipeline() {
+        assert_eq!(status(|| panic!("boom")), AG_ERR_INTERNAL);
+        let e = ag_last_error();
+        assert!(!e.is_null());
+        // SAFETY: a NUL-terminated string from the thread's last error.
+        let msg = unsafe { CStr::from_ptr(e) }.to_string_lossy().into_owned();
+        assert!(
+            msg.contains("internal error") && msg.contains("boom"),
+            "{msg}"
+        );
+
+        // SAFETY: NULL config and backend are allowed.
+        let p = unsafe { ag_pipeline_new(std::ptr::null(), c"cpu".as_ptr()) };
+        assert!(!p.is_null());
+        assert_eq!(on_pipeline(p, |_| panic!("inside")), AG_ERR_INTERNAL);
+        assert_eq!(on_pipeline(p, |_| Ok(())), AG_ERR_STATE);
+        // SAFETY: a live pipeline.
+        assert_eq!(unsafe { ag_pipeline_set_threads(p, 2) }, AG_ERR_STATE);
+        // SAFETY: a live pipeline, freed once.
+        unsafe { ag_pipeline_free(p) };
+    }
+
+    #[test]
+    fn messages_are_one_line_without_nul() {
+        set_error("first\nsecond\r\nthird\0end");
+        // SAFETY: set just above.
+        let msg = unsafe { CStr::from_ptr(ag_last_error()) }
+            .to_string_lossy()
+            .into_owned();
+        assert_eq!(msg, "first; second; third end");
+        clear_error();
+        assert!(ag_last_error().is_null());
+    }
 }
