@@ -12,15 +12,27 @@ use aerograsp::pipeline::{Config, Pipeline};
 use aerograsp::Backend;
 use aerograsp_sim::{simulate, Scenario, SimParams};
 
-/// The folder of the test binary's profile (`target/release`), where cargo puts the static
-/// library.
-fn profile_dir() -> PathBuf {
+/// The static library cargo built with this test: beside the test binary (`target/<profile>/
+/// deps/`, where `cargo test` leaves it), else in `target/<profile>/` (after `cargo build`);
+/// the newer when both exist.
+fn static_library() -> PathBuf {
     let exe = std::env::current_exe().expect("test binary path");
-    // target/<profile>/deps/c_example-<hash>
-    exe.parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>")
-        .to_path_buf()
+    let deps = exe.parent().expect("target/<profile>/deps");
+    let candidates = [
+        deps.to_path_buf(),
+        deps.parent().unwrap_or(deps).to_path_buf(),
+    ];
+    let found = candidates
+        .iter()
+        .map(|d| d.join("libaerograsp_capi.a"))
+        .filter_map(|p| Some((std::fs::metadata(&p).ok()?.modified().ok()?, p)))
+        .max();
+    match found {
+        Some((_, p)) => p,
+        None => panic!(
+            "libaerograsp_capi.a is in none of {candidates:?}: cargo builds it with the crate"
+        ),
+    }
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -69,12 +81,7 @@ fn c_replay_equals_the_rust_pipeline() {
     simulate(&params, &dataset).expect("simulated recording");
 
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let lib = profile_dir().join("libaerograsp_capi.a");
-    assert!(
-        lib.exists(),
-        "{} is missing: cargo builds it with the crate",
-        lib.display()
-    );
+    let lib = static_library();
     let exe = dir.join("replay");
     let out = Command::new("gcc")
         .args(["-O2", "-Wall", "-Wextra", "-Werror", "-std=c11", "-I"])
