@@ -198,9 +198,15 @@ fn bad_images_are_refused_and_change_nothing() {
     assert!(last_error().expect("message").contains("stride"));
     assert_eq!(push(1, img.as_ptr(), 0, h, w, 1), AG_ERR_INVALID);
     assert_eq!(push(1, null(), w, h, w, 1), AG_ERR_NULL);
-    // Another size than the calibration's.
+    // Another size than the calibration's, refused before the buffer is read (a 4-byte
+    // buffer would be overrun by a 100000 x 100000 image otherwise).
     assert_eq!(push(1, img.as_ptr(), w / 2, h, w, 1), AG_ERR_INVALID);
-    assert!(last_error().is_some());
+    let tiny = [0u8; 4];
+    assert_eq!(
+        push(1, tiny.as_ptr(), 100_000, 100_000, 100_000, 1),
+        AG_ERR_INVALID
+    );
+    assert!(last_error().expect("message").contains("calibration"));
     // Nothing was processed.
     // SAFETY: a live pipeline.
     assert!(unsafe { ag_report_json(p) }.is_null());
