@@ -206,6 +206,13 @@ impl Engine {
         false
     }
 
+    /// The GPU objects (buffers, bind groups, pipelines) this engine's device has created so
+    /// far; `None` on the CPU.
+    #[cfg(feature = "gpu")]
+    pub fn gpu_creations(&self) -> Option<crate::compute::GpuCreations> {
+        self.gpu.as_ref().map(|g| g.ctx.creations())
+    }
+
     /// True when the kernels run on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
         #[cfg(feature = "gpu")]

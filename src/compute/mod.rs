@@ -6,6 +6,8 @@ pub mod backend;
 pub mod engine;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+#[cfg(feature = "gpu")]
+pub use gpu::GpuCreations;
 
 pub use backend::Backend;
 pub use engine::{Engine, IcpNn, Remap};

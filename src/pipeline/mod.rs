@@ -440,6 +440,12 @@ impl Pipeline {
         self.engine.description()
     }
 
+    /// The GPU objects created so far ([`Engine::gpu_creations`]); `None` on the CPU.
+    #[cfg(feature = "gpu")]
+    pub fn gpu_creations(&self) -> Option<crate::compute::GpuCreations> {
+        self.engine.gpu_creations()
+    }
+
     /// CPU threads for the stages that split ([`Engine::set_threads`]: the matching), kept
     /// when a GPU fault moves the pipeline to the CPU. The reports are the same for any count.
     ///

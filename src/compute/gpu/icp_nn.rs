@@ -9,11 +9,19 @@ use crate::{Error, Result};
 const KERNEL: &str = "icp_nn";
 const STATE_BYTES: u64 = std::mem::size_of::<NnState>() as u64;
 
+/// The buffers of the last [`GpuIcpNn::set_clouds`], kept (with their bind groups) while the
+/// next clouds fit: capacities grow in powers of two, so a flight creates them a few times, not
+/// once a frame.
 #[derive(Debug)]
 struct Buffers {
     num_source: usize,
     num_map: usize,
+    /// Capacities: source points, map points, grid cells.
+    caps: [usize; 3],
     params: wgpu::Buffer,
+    src: wgpu::Buffer,
+    map: wgpu::Buffer,
+    starts: wgpu::Buffer,
     out: wgpu::Buffer,
     pending: wgpu::Buffer,
     staging: wgpu::Buffer,
@@ -45,51 +53,77 @@ impl GpuIcpNn {
         ctx.check_binding(KERNEL, "search states", n * STATE_BYTES)?;
         ctx.check_binding(KERNEL, "map points", grid.points.len() as u64 * 16)?;
         ctx.check_binding(KERNEL, "grid cells", grid.cell_start.len() as u64 * 4)?;
-        let b = ctx.scoped("icp_nn buffers", || {
-            let params = ctx.uniform(
-                "icp_nn params",
-                &<IcpNnParams as bytemuck::Zeroable>::zeroed(),
-            );
-            let src = ctx.storage("icp source", n * 12);
-            let map = ctx.storage("icp map", grid.points.len() as u64 * 16);
-            let starts = ctx.storage("icp cells", grid.cell_start.len() as u64 * 4);
-            let out = ctx.storage("icp matches", n * 8);
-            let states = ctx.storage("icp states", n * STATE_BYTES);
-            let pending = ctx.storage("icp pending", 4);
-            let staging = ctx.staging("icp staging", n * 8);
-            ctx.queue()
-                .write_buffer(&src, 0, bytemuck::cast_slice(source));
-            ctx.queue()
-                .write_buffer(&map, 0, bytemuck::cast_slice(&grid.points));
-            ctx.queue()
-                .write_buffer(&starts, 0, bytemuck::cast_slice(&grid.cell_start));
-            let groups = [
-                self.k
-                    .bind(0, &[(0, &params), (1, &src), (3, &starts), (5, &states)]),
-                self.k.bind(
-                    1,
-                    &[
-                        (0, &params),
-                        (1, &src),
-                        (2, &map),
-                        (3, &starts),
-                        (4, &out),
-                        (5, &states),
-                        (6, &pending),
-                    ],
-                ),
+        let need = [source.len(), grid.points.len(), grid.cell_start.len()];
+        let fits =
+            matches!(&self.buffers, Some(b) if b.caps.iter().zip(&need).all(|(c, n)| c >= n));
+        if !fits {
+            // Powers of two for reuse, never above what one binding holds.
+            let limit = ctx.limits().max_alloc();
+            let cap = |n: usize, elem: u64| {
+                (n.next_power_of_two() as u64)
+                    .min(limit / elem)
+                    .max(n as u64) as usize
+            };
+            let caps = [
+                cap(need[0], STATE_BYTES.max(12)),
+                cap(need[1], 16),
+                cap(need[2], 4),
             ];
-            Buffers {
-                num_source: source.len(),
-                num_map: grid.points.len(),
-                params,
-                out,
-                pending,
-                staging,
-                groups,
-            }
-        })?;
-        self.buffers = Some(b);
+            let b = ctx.scoped("icp_nn buffers", || {
+                let params = ctx.uniform(
+                    "icp_nn params",
+                    &<IcpNnParams as bytemuck::Zeroable>::zeroed(),
+                );
+                let ns = caps[0] as u64;
+                let src = ctx.storage("icp source", ns * 12);
+                let map = ctx.storage("icp map", caps[1] as u64 * 16);
+                let starts = ctx.storage("icp cells", caps[2] as u64 * 4);
+                let out = ctx.storage("icp matches", ns * 8);
+                let states = ctx.storage("icp states", ns * STATE_BYTES);
+                let pending = ctx.storage("icp pending", 4);
+                let staging = ctx.staging("icp staging", ns * 8);
+                let groups = [
+                    self.k
+                        .bind(0, &[(0, &params), (1, &src), (3, &starts), (5, &states)]),
+                    self.k.bind(
+                        1,
+                        &[
+                            (0, &params),
+                            (1, &src),
+                            (2, &map),
+                            (3, &starts),
+                            (4, &out),
+                            (5, &states),
+                            (6, &pending),
+                        ],
+                    ),
+                ];
+                Buffers {
+                    num_source: 0,
+                    num_map: 0,
+                    caps,
+                    params,
+                    src,
+                    map,
+                    starts,
+                    out,
+                    pending,
+                    staging,
+                    groups,
+                }
+            })?;
+            self.buffers = Some(b);
+        }
+        let b = self
+            .buffers
+            .as_mut()
+            .ok_or_else(|| Error::Gpu("icp_nn: buffers missing".into()))?;
+        let q = ctx.queue();
+        q.write_buffer(&b.src, 0, bytemuck::cast_slice(source));
+        q.write_buffer(&b.map, 0, bytemuck::cast_slice(&grid.points));
+        q.write_buffer(&b.starts, 0, bytemuck::cast_slice(&grid.cell_start));
+        b.num_source = source.len();
+        b.num_map = grid.points.len();
         Ok(())
     }
 

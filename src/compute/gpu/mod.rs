@@ -139,6 +139,32 @@ impl Kernel {
 /// Smallest storage buffer: one element of the largest array element type of any shader.
 pub(crate) const MIN_STORAGE: u64 = 64;
 
+/// How many GPU objects a context has created so far: buffers, bind groups and compute
+/// pipelines (each shader module with them). A frame after the first creates none of them
+/// (`tests/gpu_resources.rs` counts).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GpuCreations {
+    /// Buffers (storage, uniform, staging).
+    pub buffers: u64,
+    /// Bind groups.
+    pub bind_groups: u64,
+    /// Compute pipelines.
+    pub pipelines: u64,
+}
+
+#[derive(Debug, Default)]
+struct CreationCounts {
+    buffers: std::sync::atomic::AtomicU64,
+    bind_groups: std::sync::atomic::AtomicU64,
+    pipelines: std::sync::atomic::AtomicU64,
+}
+
+impl CreationCounts {
+    fn add(counter: &std::sync::atomic::AtomicU64, n: u64) {
+        counter.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// Device, queue and the adapter they came from. Cheap to clone (wgpu handles are shared).
 #[derive(Clone, Debug)]
 pub struct GpuContext {
@@ -147,6 +173,8 @@ pub struct GpuContext {
     info: wgpu::AdapterInfo,
     lost: Arc<Mutex<Option<String>>>,
     limits: GpuLimits,
+    /// Shared by the clones: one count per device.
+    created: Arc<CreationCounts>,
 }
 
 /// Keeps the Vulkan loader's implicit `VK_LAYER_MESA_device_select` layer from probing Wayland
@@ -254,7 +282,19 @@ impl GpuContext {
             info,
             lost,
             limits,
+            created: Arc::default(),
         })
+    }
+
+    /// The GPU objects created on this device so far.
+    pub fn creations(&self) -> GpuCreations {
+        use std::sync::atomic::Ordering::Relaxed;
+        let c = &self.created;
+        GpuCreations {
+            buffers: c.buffers.load(Relaxed),
+            bind_groups: c.bind_groups.load(Relaxed),
+            pipelines: c.pipelines.load(Relaxed),
+        }
     }
 
     /// The limits the kernels plan against.
@@ -408,6 +448,7 @@ impl GpuContext {
                     label: Some(label),
                     source: wgpu::ShaderSource::Wgsl(source.into()),
                 });
+            CreationCounts::add(&self.created.pipelines, entries.len() as u64);
             entries
                 .iter()
                 .map(|entry| {
@@ -428,6 +469,7 @@ impl GpuContext {
     /// A storage buffer of `size` bytes that can be copied from and written to; at least
     /// [`MIN_STORAGE`] bytes, so that an empty input still binds one element of any array.
     pub(crate) fn storage(&self, label: &str, size: u64) -> wgpu::Buffer {
+        CreationCounts::add(&self.created.buffers, 1);
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: size.max(MIN_STORAGE).next_multiple_of(4),
@@ -440,6 +482,7 @@ impl GpuContext {
 
     /// A uniform buffer holding `value`.
     pub(crate) fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        CreationCounts::add(&self.created.buffers, 1);
         self.device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -451,6 +494,7 @@ impl GpuContext {
     /// A readback buffer of `size` bytes (at least [`MIN_STORAGE`], so that it also holds any
     /// kernel's small state).
     pub(crate) fn staging(&self, label: &str, size: u64) -> wgpu::Buffer {
+        CreationCounts::add(&self.created.buffers, 1);
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: size.max(MIN_STORAGE).next_multiple_of(4),
@@ -535,6 +579,7 @@ impl GpuContext {
                 resource: buffer.as_entire_binding(),
             })
             .collect();
+        CreationCounts::add(&self.created.bind_groups, 1);
         self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(label),
             layout: &pipeline.get_bind_group_layout(0),

@@ -11,8 +11,9 @@ const ENTRIES: [&str; 3] = ["clear", "mark", "test_all"];
 #[derive(Debug)]
 pub struct GpuTcvf {
     k: Kernel,
-    /// (voxel capacity, bitset words, buffers: params, voxels, bits, passing, staging).
-    buffers: Option<(usize, usize, [wgpu::Buffer; 5])>,
+    /// (voxel capacity, bitset words, buffers: params, voxels, bits, passing, staging, and the
+    /// three passes' bind groups on them), kept while the next clouds fit.
+    buffers: Option<(usize, usize, [wgpu::Buffer; 5], [wgpu::BindGroup; 3])>,
 }
 
 impl GpuTcvf {
@@ -35,7 +36,7 @@ impl GpuTcvf {
         ctx.check_binding("tcvf", "voxels", voxels.len() as u64 * 16)?;
         ctx.check_binding("tcvf", "bitsets", words as u64 * 4)?;
         ctx.check_binding("tcvf", "passing list", 4 + u64::from(p.smallest_len) * 4)?;
-        if !matches!(&self.buffers, Some((v, w, _)) if *v >= voxels.len() && *w >= words) {
+        if !matches!(&self.buffers, Some((v, w, _, _)) if *v >= voxels.len() && *w >= words) {
             // Powers of two for reuse, but never above what one binding holds.
             let cap = |n: usize, elem: u64| {
                 (n.next_power_of_two() as u64)
@@ -43,30 +44,32 @@ impl GpuTcvf {
                     .max(n as u64) as usize
             };
             let (vc, wc) = (cap(voxels.len(), 16), cap(words, 4));
-            let bufs = ctx.scoped("tcvf buffers", || {
-                [
+            let (bufs, groups) = ctx.scoped("tcvf buffers", || {
+                let bufs = [
                     ctx.uniform("tcvf params", &p),
                     ctx.storage("tcvf voxels", vc as u64 * 16),
                     ctx.storage("tcvf bits", wc as u64 * 4),
                     ctx.storage("tcvf passing", 4 + vc as u64 * 4),
                     ctx.staging("tcvf staging", 4 + vc as u64 * 4),
-                ]
+                ];
+                let [params, vbuf, bits, passing, _] = &bufs;
+                let groups = [
+                    self.k.bind(0, &[(0, params), (2, bits), (3, passing)]),
+                    self.k.bind(1, &[(0, params), (1, vbuf), (2, bits)]),
+                    self.k
+                        .bind(2, &[(0, params), (1, vbuf), (2, bits), (3, passing)]),
+                ];
+                (bufs, groups)
             })?;
-            self.buffers = Some((vc, wc, bufs));
+            self.buffers = Some((vc, wc, bufs, groups));
         }
-        let Some((_, _, [params, vbuf, bits, passing, staging])) = &self.buffers else {
+        let Some((_, _, [params, vbuf, _, passing, staging], groups)) = &self.buffers else {
             return Err(Error::Gpu("buffers missing".into()));
         };
         let q = ctx.queue();
         q.write_buffer(params, 0, bytemuck::bytes_of::<TcvfParams>(&p));
         q.write_buffer(vbuf, 0, bytemuck::cast_slice(&voxels));
         let pl = &self.k.entries;
-        let groups = [
-            self.k.bind(0, &[(0, params), (2, bits), (3, passing)]),
-            self.k.bind(1, &[(0, params), (1, vbuf), (2, bits)]),
-            self.k
-                .bind(2, &[(0, params), (1, vbuf), (2, bits), (3, passing)]),
-        ];
         let sizes = [
             ctx.groups_1d(words as u32)?,
             ctx.groups_1d(p.num_voxels)?,
@@ -74,7 +77,7 @@ impl GpuTcvf {
         ];
         let passes: Vec<_> = pl
             .iter()
-            .zip(&groups)
+            .zip(groups.iter())
             .zip(sizes)
             .map(|((a, b), s)| (a, b, s))
             .collect();
