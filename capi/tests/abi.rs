@@ -27,8 +27,11 @@ fn text(p: *const c_char) -> String {
 fn calibration() -> (CString, CString, u32, u32) {
     let sim = Simulator::new(&SimParams::new(Scenario::Laboratory)).expect("simulator");
     let [l, r] = sim.cameras();
+    // Tests run on parallel threads: a folder of its own per call.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
     let yaml = |cam: &aerograsp::geometry::PinholeCamera| {
-        let dir = std::env::temp_dir().join(format!("aerograsp-abi-{}", std::process::id()));
+        let k = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("aerograsp-abi-{}-{k}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
         let path = dir.join("sensor.yaml");
         aerograsp::formats::euroc::write_camera_yaml(&path, cam, 20.0, "test").expect("write yaml");
