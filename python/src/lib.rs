@@ -322,6 +322,22 @@ impl Pipeline {
     }
 }
 
+/// The detector's parameters from the keywords (no region of interest).
+fn corner_params(
+    max_corners: usize,
+    quality: f64,
+    min_distance: f64,
+    block_size: u32,
+) -> CornerParams {
+    CornerParams {
+        max_corners,
+        quality,
+        min_distance,
+        block_size,
+        roi: None,
+    }
+}
+
 /// Shi–Tomasi corners of an 8-bit image, as `aerograsp corners` finds them: an `(N, 3)` float64
 /// array of `x, y, score` (the minimal eigenvalue), strongest first.
 #[pyfunction(name = "corners")]
@@ -336,13 +352,7 @@ fn corners_py<'py>(
     backend: &str,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let img = gray(image, "image")?;
-    let params = CornerParams {
-        max_corners,
-        quality,
-        min_distance,
-        block_size,
-        roi: None,
-    };
+    let params = corner_params(max_corners, quality, min_distance, block_size);
     let mut e = engine(backend)?;
     let found = py
         .detach(|| corners::detect(&mut e, &img, None, &params))
@@ -394,13 +404,7 @@ fn match_corners<'py>(
         )));
     }
     let cal = Calibration::load(Path::new(calib), right_calib.map(Path::new)).map_err(py_err)?;
-    let corner_params = CornerParams {
-        max_corners,
-        quality,
-        min_distance,
-        block_size,
-        roi: None,
-    };
+    let detector = corner_params(max_corners, quality, min_distance, block_size);
     let match_params = MatchParams {
         template,
         min_disparity,
@@ -429,7 +433,7 @@ fn match_corners<'py>(
                     (l, r, rect.rectified)
                 }
             };
-            let found = corners::detect(&mut e, &l, None, &corner_params)?;
+            let found = corners::detect(&mut e, &l, None, &detector)?;
             stereo::match_corners(&mut e, &l, &r, &found, &match_params, &geometry)
         })
         .map_err(py_err)?;
