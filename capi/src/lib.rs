@@ -72,8 +72,6 @@ pub struct AgPipeline {
     /// The IMU's pose on the body (`T_BS`), when not the identity.
     imu_t_bs: Option<nalgebra::Matrix4<f64>>,
     pipeline: Option<Pipeline>,
-    /// The calibration's image size, once set.
-    size: Option<(u32, u32)>,
     /// Something was pushed: the calibration is fixed.
     pushed: bool,
     /// An internal error happened in a call on this pipeline.
@@ -266,7 +264,6 @@ pub unsafe extern "C" fn ag_pipeline_new(
                 threads: 1,
                 imu_t_bs: None,
                 pipeline: None,
-                size: None,
                 pushed: false,
                 broken: false,
                 report: None,
@@ -344,7 +341,6 @@ pub unsafe extern "C" fn ag_pipeline_set_calibration(
             .set_threads(p.threads)
             .map_err(|e| Failure::invalid(e.to_string()))?;
         p.pipeline = Some(pipeline);
-        p.size = Some((calibration.left.width, calibration.left.height));
         Ok(())
     })
 }
@@ -525,7 +521,7 @@ pub unsafe extern "C" fn ag_push_stereo(
 ) -> c_int {
     on_pipeline(p, |p| {
         // The size first: a wrong one must not make us read past the caller's buffers.
-        let size = p.size.ok_or_else(no_calibration)?;
+        let size = p.pipeline.as_ref().ok_or_else(no_calibration)?.image_size();
         if (width, height) != size {
             return Err(Failure::invalid(format!(
                 "the images are {width}x{height}, the calibration's {}x{}",

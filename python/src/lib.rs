@@ -283,19 +283,10 @@ impl Pipeline {
     ) -> PyResult<Bound<'py, PyAny>> {
         let (l, r) = (gray(left, "left")?, gray(right, "right")?);
         let mut s = locked(self)?;
-        if s.pipeline.is_none() {
-            return Err(no_calibration());
-        }
-        s.pushed = true;
         let state = &mut *s;
-        let text = py.detach(|| {
-            let p = state
-                .pipeline
-                .as_mut()
-                .ok_or_else(|| Error::param("pipeline", "no calibration".to_string()))?;
-            let report = p.push_stereo(&l, &r, t_left, t_right)?;
-            report_json(&report)
-        });
+        let p = state.pipeline.as_mut().ok_or_else(no_calibration)?;
+        state.pushed = true;
+        let text = py.detach(|| report_json(&p.push_stereo(&l, &r, t_left, t_right)?));
         json_loads(py, &text.map_err(py_err)?)
     }
 

@@ -753,9 +753,15 @@ impl Pipeline {
         Ok(report)
     }
 
+    /// The images' size the calibration is for, `(width, height)`: what
+    /// [`Pipeline::push_stereo`] takes.
+    pub fn image_size(&self) -> (u32, u32) {
+        (self.rig.left.width, self.rig.left.height)
+    }
+
     /// A pair's images have the calibration's size and it comes after the previous pair.
     fn check_pair(&self, left: &GrayImage, right: &GrayImage, t_left_ns: i64) -> Result<()> {
-        let size = (self.rig.left.width, self.rig.left.height);
+        let size = self.image_size();
         for img in [left, right] {
             if (img.width(), img.height()) != size {
                 return Err(Error::size_mismatch((img.width(), img.height()), size));

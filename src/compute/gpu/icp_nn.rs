@@ -57,17 +57,10 @@ impl GpuIcpNn {
         let fits =
             matches!(&self.buffers, Some(b) if b.caps.iter().zip(&need).all(|(c, n)| c >= n));
         if !fits {
-            // Powers of two for reuse, never above what one binding holds.
-            let limit = ctx.limits().max_alloc();
-            let cap = |n: usize, elem: u64| {
-                (n.next_power_of_two() as u64)
-                    .min(limit / elem)
-                    .max(n as u64) as usize
-            };
             let caps = [
-                cap(need[0], STATE_BYTES.max(12)),
-                cap(need[1], 16),
-                cap(need[2], 4),
+                ctx.capacity(need[0], STATE_BYTES.max(12)),
+                ctx.capacity(need[1], 16),
+                ctx.capacity(need[2], 4),
             ];
             let b = ctx.scoped("icp_nn buffers", || {
                 let params = ctx.uniform(

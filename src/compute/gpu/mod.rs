@@ -297,6 +297,14 @@ impl GpuContext {
         }
     }
 
+    /// A capacity for `n` elements of `elem` bytes that later inputs can reuse: the next power
+    /// of two, but never above what one allocation holds (and never below `n`).
+    pub(crate) fn capacity(&self, n: usize, elem: u64) -> usize {
+        (n.next_power_of_two() as u64)
+            .min(self.limits.max_alloc() / elem.max(1))
+            .max(n as u64) as usize
+    }
+
     /// The limits the kernels plan against.
     pub fn limits(&self) -> GpuLimits {
         self.limits

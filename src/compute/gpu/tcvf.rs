@@ -37,13 +37,7 @@ impl GpuTcvf {
         ctx.check_binding("tcvf", "bitsets", words as u64 * 4)?;
         ctx.check_binding("tcvf", "passing list", 4 + u64::from(p.smallest_len) * 4)?;
         if !matches!(&self.buffers, Some((v, w, _, _)) if *v >= voxels.len() && *w >= words) {
-            // Powers of two for reuse, but never above what one binding holds.
-            let cap = |n: usize, elem: u64| {
-                (n.next_power_of_two() as u64)
-                    .min(ctx.limits().max_alloc() / elem)
-                    .max(n as u64) as usize
-            };
-            let (vc, wc) = (cap(voxels.len(), 16), cap(words, 4));
+            let (vc, wc) = (ctx.capacity(voxels.len(), 16), ctx.capacity(words, 4));
             let (bufs, groups) = ctx.scoped("tcvf buffers", || {
                 let bufs = [
                     ctx.uniform("tcvf params", &p),
