@@ -8,6 +8,9 @@
 //! The margin `SHELL_MARGIN` keeps that test safe against rounding at cell boundaries, so the
 //! answer is exactly the brute-force nearest neighbour.
 //!
+//! [`MapTree`] answers the same searches from a KD-tree of the same points: the CPU backend's
+//! structure (fewer points visited per query), tested equal to the grid and to brute force.
+//!
 //! Twin of `shaders/icp_nn.wgsl`. The transformed coordinates and distances are `f32`, computed
 //! without fused multiply-adds on the CPU. lavapipe computes the same bits; a GPU that contracts
 //! `a * b + c` may round a transformed coordinate differently, which can only change the answer
@@ -485,6 +488,155 @@ pub fn icp_nn(p: &IcpNnParams, grid: &MapGrid, source: &[[f32; 3]], out: &mut Ve
     }));
 }
 
+/// Points per leaf of a [`MapTree`].
+const LEAF: usize = 32;
+
+/// The least `(d², index)` key of `points` for `s` (as [`nearest_direct`] keys them).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn leaf_min(points: &[[f32; 4]], s: [f32; 3]) -> u64 {
+    points
+        .iter()
+        .map(|m| {
+            (u64::from(dist2(s, [m[0], m[1], m[2]]).to_bits()) << 32) | u64::from(m[3].to_bits())
+        })
+        .min()
+        .unwrap_or(u64::MAX)
+}
+
+/// The map as a KD-tree, the CPU backend's faster structure for the same search: the answer of
+/// [`MapTree::nearest`] is [`nearest`]'s (the least `(d², index)` within the distance, `d²` by
+/// [`dist2`]), whatever the structure (tested against it and against brute force).
+///
+/// Built once per alignment: each node splits its points at their median along the axis of
+/// their widest extent; a leaf holds at most `LEAF` points. A far child is skipped only when
+/// `(q − split)²` exceeds the best `d²`: with the coordinates and squares rounded monotonically
+/// and the other two terms non-negative, every point beyond the split has a `d²` at least that,
+/// so no candidate (nor a tie with a lower index) is lost.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapTree {
+    /// Map points in tree order, `[x, y, z, original index as f32 bits]`.
+    points: Vec<[f32; 4]>,
+    /// Per node (heap order: root 1, children `2n` and `2n + 1`), the split value.
+    split: Vec<f32>,
+    /// Per node, the split axis.
+    axis: Vec<u8>,
+}
+
+impl MapTree {
+    /// The tree over the points of `grid` (checked when the grid was built), for the same
+    /// searches.
+    pub fn from_grid(grid: &MapGrid) -> Self {
+        let mut points = grid.points.clone();
+        // Nodes: a complete binary tree deep enough for leaves of at most LEAF points.
+        let mut depth = 0;
+        while (points.len() >> depth) > LEAF {
+            depth += 1;
+        }
+        let nodes = 1usize << (depth + 1);
+        let mut tree = Self {
+            points: Vec::new(),
+            split: vec![0.0; nodes],
+            axis: vec![0; nodes],
+        };
+        tree.build(&mut points, 1);
+        tree.points = points;
+        tree
+    }
+
+    fn build(&mut self, pts: &mut [[f32; 4]], node: usize) {
+        if pts.len() <= LEAF {
+            return;
+        }
+        let (lo, hi) = pts
+            .iter()
+            .fold(([f32::MAX; 3], [f32::MIN; 3]), |(lo, hi), p| {
+                (
+                    [0, 1, 2].map(|c| lo[c].min(p[c])),
+                    [0, 1, 2].map(|c| hi[c].max(p[c])),
+                )
+            });
+        let ext = [0, 1, 2].map(|c| hi[c] - lo[c]);
+        let axis = if ext[0] >= ext[1] && ext[0] >= ext[2] {
+            0
+        } else if ext[1] >= ext[2] {
+            1
+        } else {
+            2
+        };
+        let mid = pts.len() / 2;
+        // Ties by original index: the same tree whatever the sort's internals.
+        pts.select_nth_unstable_by(mid, |a, b| {
+            a[axis]
+                .total_cmp(&b[axis])
+                .then(a[3].to_bits().cmp(&b[3].to_bits()))
+        });
+        self.split[node] = pts[mid][axis];
+        self.axis[node] = axis as u8;
+        let (left, right) = pts.split_at_mut(mid);
+        self.build(left, 2 * node);
+        self.build(right, 2 * node + 1);
+    }
+
+    /// The least `(d², map index)` with `d² <= max_dist2` for `s` (already transformed), or
+    /// `(NO_MATCH, 0.0)`.
+    pub fn nearest(&self, max_dist2: f32, s: [f32; 3]) -> (u32, f32) {
+        let mut b = (NO_MATCH, max_dist2);
+        // (node, start, end) still to visit.
+        let mut stack: [(usize, usize, usize); 64] = [(0, 0, 0); 64];
+        let mut top = 0;
+        let (mut node, mut lo, mut hi) = (1usize, 0usize, self.points.len());
+        loop {
+            if hi - lo <= LEAF {
+                let key = leaf_min(&self.points[lo..hi], s);
+                let (d, idx) = (f32::from_bits((key >> 32) as u32), key as u32);
+                if d < b.1 || (d == b.1 && idx < b.0) {
+                    b = (idx, d);
+                }
+                // The next pending subtree that may still hold a better point.
+                loop {
+                    if top == 0 {
+                        return if b.0 == NO_MATCH { (NO_MATCH, 0.0) } else { b };
+                    }
+                    top -= 1;
+                    let (n, l, h) = stack[top];
+                    let parent = n / 2;
+                    let diff = s[self.axis[parent] as usize] - self.split[parent];
+                    // (A NaN source point skips it: it matches nothing anyway.)
+                    if diff * diff <= b.1 {
+                        (node, lo, hi) = (n, l, h);
+                        break;
+                    }
+                }
+                continue;
+            }
+            let axis = self.axis[node] as usize;
+            let mid = lo + (hi - lo) / 2;
+            let (near, far) = if s[axis] < self.split[node] {
+                ((2 * node, lo, mid), (2 * node + 1, mid, hi))
+            } else {
+                ((2 * node + 1, mid, hi), (2 * node, lo, mid))
+            };
+            stack[top] = far;
+            top += 1;
+            (node, lo, hi) = near;
+        }
+    }
+
+    /// Correspondences of every source point under the transform of `p` (only its transform
+    /// and `max_dist2` are read): `out[i] = (map index or NO_MATCH, d²)`, [`icp_nn`]'s answers.
+    pub fn correspondences(&self, p: &IcpNnParams, source: &[[f32; 3]], out: &mut Vec<(u32, f32)>) {
+        out.clear();
+        out.extend(
+            source
+                .iter()
+                .map(|&s| self.nearest(p.max_dist2, transform_point(&p.transform, s))),
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -526,6 +678,89 @@ mod tests {
                     nearest(&p, &grid.points, &grid.cell_start, s),
                     "n {n} flat {flat} max {max_dist} at {s:?}"
                 );
+            }
+        }
+    }
+
+    /// The KD-tree gives the grid's answer and the brute-force one: surfaces and volumes,
+    /// duplicates (ties by index), points on split planes (a lattice), sources on and off the
+    /// map, distances from below the spacing to the whole map, one point and none.
+    #[test]
+    fn the_tree_answers_as_the_grid_and_brute_force() {
+        let mut rng = crate::rng::SplitMix64(9);
+        let mut u = || rng.unit();
+        let lattice: Vec<[f32; 3]> = (0..1000)
+            .map(|i| {
+                [
+                    (i % 10) as f32 * 0.01,
+                    (i / 10 % 10) as f32 * 0.01,
+                    (i / 100) as f32 * 0.01,
+                ]
+            })
+            .collect();
+        for (case, (n, flat, max_dist)) in [
+            (2000, true, 0.05f32),
+            (2000, false, 0.05),
+            (500, true, 0.001),
+            (3000, true, 0.3),
+            (50, false, 2.0),
+            (1, false, 0.1),
+            (0, false, 0.1),
+            (1000, false, 0.015),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let mut map: Vec<[f32; 3]> = if case == 7 {
+                lattice.clone()
+            } else {
+                (0..n)
+                    .map(|_| [u(), u(), if flat { 0.01 * u() } else { u() }])
+                    .collect()
+            };
+            let dup: Vec<[f32; 3]> = map.iter().step_by(7).copied().collect();
+            map.extend(dup);
+            let grid = MapGrid::new(&map, max_dist).unwrap();
+            let tree = MapTree::from_grid(&grid);
+            let t = [
+                [1.0, 0.01, 0.0, 0.003],
+                [-0.01, 1.0, 0.0, -0.002],
+                [0.0, 0.0, 1.0, 0.001],
+            ];
+            let mut sources: Vec<[f32; 3]> = map.iter().step_by(3).copied().collect();
+            sources.extend(
+                lattice
+                    .iter()
+                    .step_by(11)
+                    .map(|p| [p[0] + 0.005, p[1], p[2]]),
+            );
+            sources.extend((0..300).map(|_| [3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0]));
+            sources.push([1e6, -1e6, 0.0]);
+            sources.push([f32::NAN, 0.5, 0.5]);
+            for t in [
+                t,
+                [
+                    [1.0, 0.0, 0.0, 0.0],
+                    [0.0, 1.0, 0.0, 0.0],
+                    [0.0, 0.0, 1.0, 0.0],
+                ],
+            ] {
+                let p = grid.params(t, sources.len(), max_dist);
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                tree.correspondences(&p, &sources, &mut a);
+                icp_nn(&p, &grid, &sources, &mut b);
+                assert_eq!(a, b, "case {case}");
+                for (s, got) in sources.iter().zip(&a) {
+                    let s = transform_point(&p.transform, *s);
+                    let brute = map
+                        .iter()
+                        .enumerate()
+                        .map(|(i, m)| (dist2(s, *m), i as u32))
+                        .filter(|&(d, _)| d <= p.max_dist2)
+                        .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
+                        .map_or((NO_MATCH, 0.0), |(d, i)| (i, d));
+                    assert_eq!(*got, brute, "case {case} at {s:?}");
+                }
             }
         }
     }

@@ -355,7 +355,10 @@ impl Engine {
             g.icp_nn.set_clouds(grid, source)?;
             return Ok(IcpNn(NnInner::Gpu(&mut g.icp_nn)));
         }
-        Ok(IcpNn(NnInner::Cpu { grid, source }))
+        Ok(IcpNn(NnInner::Cpu {
+            tree: nn::MapTree::from_grid(grid),
+            source,
+        }))
     }
 
     /// Kernel `rectify`: a remap table held by this engine's backend, to apply to frames.
@@ -371,8 +374,10 @@ impl Engine {
 }
 
 enum NnInner<'a> {
+    /// The CPU searches a KD-tree of the grid's points: the same answers as the grid's search
+    /// ([`nn::MapTree`]), in fewer steps.
     Cpu {
-        grid: &'a MapGrid,
+        tree: nn::MapTree,
         source: &'a [[f32; 3]],
     },
     #[cfg(feature = "gpu")]
@@ -387,8 +392,8 @@ impl IcpNn<'_> {
     /// source point.
     pub fn correspondences(&mut self, p: &IcpNnParams, out: &mut Vec<(u32, f32)>) -> Result<()> {
         match &mut self.0 {
-            NnInner::Cpu { grid, source } => {
-                nn::icp_nn(p, grid, source, out);
+            NnInner::Cpu { tree, source } => {
+                tree.correspondences(p, source, out);
                 Ok(())
             }
             #[cfg(feature = "gpu")]
