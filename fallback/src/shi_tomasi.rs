@@ -351,6 +351,11 @@ pub fn score_branchless(a: i32, b: i32, c: i32) -> u32 {
     (i64::from(a) + i64::from(c) - r as i64).max(0) as u32
 }
 
+/// Largest window [`box_horizontal_score`] sums directly, one shifted pass per column of the
+/// window; wider ones slide (add the entering column, subtract the leaving one). The same
+/// integers either way.
+const DIRECT_BOX_MAX: i32 = 9;
+
 /// Pass 3: horizontal box sum of the band's `vsum`, the score per pixel, written to
 /// `scores[(y - scores_y0) · width + x]` for the band's rows, and the maximum score over the
 /// band's allowed pixels (returned; the shader keeps it in an atomic).
@@ -379,35 +384,69 @@ pub fn box_horizontal_score(
         let row = &vsum[b..b + w as usize];
         // Sliding window along the row, as in box_vertical; the scores follow in a second loop
         // whose iterations are independent, so the square roots overlap.
-        let mut s = [0i32; 4];
-        for k in 0..bs {
-            let c = row[reflect101(k - anchor, w) as usize];
-            s = [s[0] + c[0], s[1] + c[1], s[2] + c[2], 0];
-        }
-        sums[0] = s;
-        for x in 1..w {
-            let (enter, leave) = (x - anchor + bs - 1, x - 1 - anchor);
-            // Reflection only where the window crosses the row's ends.
-            let (enter, leave) = if leave >= 0 && enter < w {
-                (enter as usize, leave as usize)
-            } else {
-                (reflect101(enter, w) as usize, reflect101(leave, w) as usize)
-            };
-            let (e, l) = (row[enter], row[leave]);
-            s = [
-                s[0] + e[0] - l[0],
-                s[1] + e[1] - l[1],
-                s[2] + e[2] - l[2],
-                0,
-            ];
-            sums[x as usize] = s;
+        if bs <= DIRECT_BOX_MAX && w >= bs {
+            // A small window: the pixels whose window lies inside the row sum `bs` shifted
+            // copies of it, one pass each (independent iterations the vector unit runs), and
+            // the few at the ends reflect.
+            let inner = anchor as usize..(w - bs + anchor + 1) as usize;
+            sums[inner.clone()].copy_from_slice(&row[..inner.len()]);
+            for k in 1..bs as usize {
+                add_row(&mut sums[inner.clone()], &row[k..k + inner.len()], 1);
+            }
+            for x in (0..anchor).chain(w - bs + anchor + 1..w) {
+                let mut s = [0i32; 4];
+                for k in 0..bs {
+                    let c = row[reflect101(x - anchor + k, w) as usize];
+                    s = [s[0] + c[0], s[1] + c[1], s[2] + c[2], 0];
+                }
+                sums[x as usize] = s;
+            }
+        } else {
+            let mut s = [0i32; 4];
+            for k in 0..bs {
+                let c = row[reflect101(k - anchor, w) as usize];
+                s = [s[0] + c[0], s[1] + c[1], s[2] + c[2], 0];
+            }
+            sums[0] = s;
+            for x in 1..w {
+                let (enter, leave) = (x - anchor + bs - 1, x - 1 - anchor);
+                // Reflection only where the window crosses the row's ends.
+                let (enter, leave) = if leave >= 0 && enter < w {
+                    (enter as usize, leave as usize)
+                } else {
+                    (reflect101(enter, w) as usize, reflect101(leave, w) as usize)
+                };
+                let (e, l) = (row[enter], row[leave]);
+                s = [
+                    s[0] + e[0] - l[0],
+                    s[1] + e[1] - l[1],
+                    s[2] + e[2] - l[2],
+                    0,
+                ];
+                sums[x as usize] = s;
+            }
         }
         let o = (y - p.scores_y0) as usize * w as usize;
         let out = &mut scores[o..o + w as usize];
         scores_row(&sums, out);
-        for (x, &v) in out.iter().enumerate() {
-            if v > max && allowed(p, mask, x as u32, y) {
-                max = v;
+        // The maximum over the row's allowed pixels: the ROI's columns of an ROI row, those
+        // the mask allows among them (`allowed`, by ranges: without a mask a reduction the
+        // vector unit does).
+        if y >= p.roi_y0 && y < p.roi_y1 {
+            let (x0, x1) = (p.roi_x0 as usize, (p.roi_x1 as usize).min(out.len()));
+            if x0 < x1 {
+                let part = &out[x0..x1];
+                let m = if p.use_mask == 0 {
+                    part.iter().copied().max().unwrap_or(0)
+                } else {
+                    let mrow = &mask[y as usize * w as usize + x0..y as usize * w as usize + x1];
+                    part.iter()
+                        .zip(mrow)
+                        .map(|(&v, &k)| if k != 0 { v } else { 0 })
+                        .max()
+                        .unwrap_or(0)
+                };
+                max = max.max(m);
             }
         }
     }
