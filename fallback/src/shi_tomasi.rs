@@ -389,9 +389,16 @@ pub fn box_horizontal_score(
             // copies of it, one pass each (independent iterations the vector unit runs), and
             // the few at the ends reflect.
             let inner = anchor as usize..(w - bs + anchor + 1) as usize;
-            sums[inner.clone()].copy_from_slice(&row[..inner.len()]);
-            for k in 1..bs as usize {
-                add_row(&mut sums[inner.clone()], &row[k..k + inner.len()], 1);
+            let n = inner.len();
+            // The first two columns in one pass (a plain copy would be a call to memcpy).
+            let second = &row[(bs as usize).min(2) - 1..];
+            for ((s, a), b) in sums[inner.clone()].iter_mut().zip(&row[..n]).zip(second) {
+                for l in 0..4 {
+                    s[l] = a[l] + if bs > 1 { b[l] } else { 0 };
+                }
+            }
+            for k in 2..bs as usize {
+                add_row(&mut sums[inner.clone()], &row[k..k + n], 1);
             }
             for x in (0..anchor).chain(w - bs + anchor + 1..w) {
                 let mut s = [0i32; 4];
