@@ -425,21 +425,7 @@ pub fn nearest_direct(
             cell_start[(row + z0 as u32) as usize] as usize,
             cell_start[(row + z1 as u32) as usize + 1] as usize,
         );
-        // (d², index) as one integer: d² >= 0, so its bits order as the number (a NaN above
-        // everything, never taken, as the comparisons of `resume` never take it), and the
-        // least key is the least d² with the least index: a reduction the vector unit does.
-        let key = points[lo..hi]
-            .iter()
-            .map(|m| {
-                (u64::from(dist2(s, [m[0], m[1], m[2]]).to_bits()) << 32)
-                    | u64::from(m[3].to_bits())
-            })
-            .min()
-            .unwrap_or(u64::MAX);
-        let (d, idx) = (f32::from_bits((key >> 32) as u32), key as u32);
-        if d < b.1 || (d == b.1 && idx < b.0) {
-            *b = (idx, d);
-        }
+        take(b, min_key(&points[lo..hi], s));
     };
     // Shell 0 never stops the search (its reach is 0): it and shell 1 are the 3x3 columns of
     // three cells around the point's own.
@@ -491,12 +477,12 @@ pub fn icp_nn(p: &IcpNnParams, grid: &MapGrid, source: &[[f32; 3]], out: &mut Ve
 /// Points per leaf of a [`MapTree`].
 const LEAF: usize = 32;
 
-/// The least `(d², index)` key of `points` for `s` (as [`nearest_direct`] keys them).
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-fn leaf_min(points: &[[f32; 4]], s: [f32; 3]) -> u64 {
+/// The least `(d², index)` of `points` for `s` as one integer (`u64::MAX` for none): `d² >= 0`,
+/// so its bits order as the number (a NaN above everything, never taken, as the comparisons of
+/// `resume` never take it), and the least key is the least `d²` with the least index: a
+/// reduction the vector unit does. Inlined into the multiversioned searches.
+#[inline(always)]
+fn min_key(points: &[[f32; 4]], s: [f32; 3]) -> u64 {
     points
         .iter()
         .map(|m| {
@@ -504,6 +490,26 @@ fn leaf_min(points: &[[f32; 4]], s: [f32; 3]) -> u64 {
         })
         .min()
         .unwrap_or(u64::MAX)
+}
+
+/// Takes the candidate `key` ([`min_key`]) into the best `b = (index, d²)` when it is nearer,
+/// or as near with a lower index (the starting bound `(NO_MATCH, max_dist2)` admits `d² <=
+/// max_dist2`).
+#[inline(always)]
+fn take(b: &mut (u32, f32), key: u64) {
+    let (d, idx) = (f32::from_bits((key >> 32) as u32), key as u32);
+    if d < b.1 || (d == b.1 && idx < b.0) {
+        *b = (idx, d);
+    }
+}
+
+/// [`min_key`] of one leaf of a [`MapTree`], compiled also for AVX-512 and AVX2.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn leaf_min(points: &[[f32; 4]], s: [f32; 3]) -> u64 {
+    min_key(points, s)
 }
 
 /// The map as a KD-tree, the CPU backend's faster structure for the same search: the answer of
@@ -536,17 +542,17 @@ impl MapTree {
             depth += 1;
         }
         let nodes = 1usize << (depth + 1);
-        let mut tree = Self {
-            points: Vec::new(),
-            split: vec![0.0; nodes],
-            axis: vec![0; nodes],
-        };
-        tree.build(&mut points, 1);
-        tree.points = points;
-        tree
+        let (mut split, mut axis) = (vec![0.0; nodes], vec![0; nodes]);
+        Self::build(&mut points, 1, &mut split, &mut axis);
+        Self {
+            points,
+            split,
+            axis,
+        }
     }
 
-    fn build(&mut self, pts: &mut [[f32; 4]], node: usize) {
+    /// Orders `pts`, the points of `node`, into its subtree and records its splits.
+    fn build(pts: &mut [[f32; 4]], node: usize, split: &mut [f32], axes: &mut [u8]) {
         if pts.len() <= LEAF {
             return;
         }
@@ -573,11 +579,11 @@ impl MapTree {
                 .total_cmp(&b[axis])
                 .then(a[3].to_bits().cmp(&b[3].to_bits()))
         });
-        self.split[node] = pts[mid][axis];
-        self.axis[node] = axis as u8;
+        split[node] = pts[mid][axis];
+        axes[node] = axis as u8;
         let (left, right) = pts.split_at_mut(mid);
-        self.build(left, 2 * node);
-        self.build(right, 2 * node + 1);
+        Self::build(left, 2 * node, split, axes);
+        Self::build(right, 2 * node + 1, split, axes);
     }
 
     /// The least `(d², map index)` with `d² <= max_dist2` for `s` (already transformed), or
@@ -590,11 +596,7 @@ impl MapTree {
         let (mut node, mut lo, mut hi) = (1usize, 0usize, self.points.len());
         loop {
             if hi - lo <= LEAF {
-                let key = leaf_min(&self.points[lo..hi], s);
-                let (d, idx) = (f32::from_bits((key >> 32) as u32), key as u32);
-                if d < b.1 || (d == b.1 && idx < b.0) {
-                    b = (idx, d);
-                }
+                take(&mut b, leaf_min(&self.points[lo..hi], s));
                 // The next pending subtree that may still hold a better point.
                 loop {
                     if top == 0 {
@@ -641,6 +643,37 @@ impl MapTree {
 mod tests {
     use super::*;
 
+    /// The small rotation and shift the search tests move their sources by.
+    const NUDGE: [[f32; 4]; 3] = [
+        [1.0, 0.01, 0.0, 0.003],
+        [-0.01, 1.0, 0.0, -0.002],
+        [0.0, 0.0, 1.0, 0.001],
+    ];
+
+    /// `n` random points in the unit cube, or in a 1 cm slab of it (`flat`).
+    fn random_map(u: &mut impl FnMut() -> f32, n: usize, flat: bool) -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|_| [u(), u(), if flat { 0.01 * u() } else { u() }])
+            .collect()
+    }
+
+    /// `map` with every 7th point repeated at its end (ties broken by index).
+    fn with_duplicates(mut map: Vec<[f32; 3]>) -> Vec<[f32; 3]> {
+        let dup: Vec<[f32; 3]> = map.iter().step_by(7).copied().collect();
+        map.extend(dup);
+        map
+    }
+
+    /// Every third map point, then `extra`, then 300 random points around and beyond the map
+    /// and one far away.
+    fn sources(map: &[[f32; 3]], extra: &[[f32; 3]], u: &mut impl FnMut() -> f32) -> Vec<[f32; 3]> {
+        let mut out: Vec<[f32; 3]> = map.iter().step_by(3).copied().collect();
+        out.extend_from_slice(extra);
+        out.extend((0..300).map(|_| [3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0]));
+        out.push([1e6, -1e6, 0.0]);
+        out
+    }
+
     #[test]
     fn the_direct_search_answers_as_the_resumable_one() {
         // Surfaces and volumes, sparse and dense, with duplicated points (ties by index),
@@ -656,22 +689,10 @@ mod tests {
             (50, false, 2.0),
             (1, false, 0.1),
         ] {
-            let mut map: Vec<[f32; 3]> = (0..n)
-                .map(|_| [u(), u(), if flat { 0.01 * u() } else { u() }])
-                .collect();
-            let dup: Vec<[f32; 3]> = map.iter().step_by(7).copied().collect();
-            map.extend(dup);
+            let map = with_duplicates(random_map(&mut u, n, flat));
             let grid = MapGrid::new(&map, max_dist).unwrap();
-            let t = [
-                [1.0, 0.01, 0.0, 0.003],
-                [-0.01, 1.0, 0.0, -0.002],
-                [0.0, 0.0, 1.0, 0.001],
-            ];
-            let p = grid.params(t, 0, max_dist);
-            let mut sources: Vec<[f32; 3]> = map.iter().step_by(3).copied().collect();
-            sources.extend((0..300).map(|_| [3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0]));
-            sources.push([1e6, -1e6, 0.0]);
-            for s in sources {
+            let p = grid.params(NUDGE, 0, max_dist);
+            for s in sources(&map, &[], &mut u) {
                 let s = transform_point(&p.transform, s);
                 assert_eq!(
                     nearest_direct(&p, &grid.points, &grid.cell_start, s),
@@ -698,6 +719,11 @@ mod tests {
                 ]
             })
             .collect();
+        let off_lattice: Vec<[f32; 3]> = lattice
+            .iter()
+            .step_by(11)
+            .map(|p| [p[0] + 0.005, p[1], p[2]])
+            .collect();
         for (case, (n, flat, max_dist)) in [
             (2000, true, 0.05f32),
             (2000, false, 0.05),
@@ -711,40 +737,16 @@ mod tests {
         .into_iter()
         .enumerate()
         {
-            let mut map: Vec<[f32; 3]> = if case == 7 {
+            let map = with_duplicates(if case == 7 {
                 lattice.clone()
             } else {
-                (0..n)
-                    .map(|_| [u(), u(), if flat { 0.01 * u() } else { u() }])
-                    .collect()
-            };
-            let dup: Vec<[f32; 3]> = map.iter().step_by(7).copied().collect();
-            map.extend(dup);
+                random_map(&mut u, n, flat)
+            });
             let grid = MapGrid::new(&map, max_dist).unwrap();
             let tree = MapTree::from_grid(&grid);
-            let t = [
-                [1.0, 0.01, 0.0, 0.003],
-                [-0.01, 1.0, 0.0, -0.002],
-                [0.0, 0.0, 1.0, 0.001],
-            ];
-            let mut sources: Vec<[f32; 3]> = map.iter().step_by(3).copied().collect();
-            sources.extend(
-                lattice
-                    .iter()
-                    .step_by(11)
-                    .map(|p| [p[0] + 0.005, p[1], p[2]]),
-            );
-            sources.extend((0..300).map(|_| [3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0]));
-            sources.push([1e6, -1e6, 0.0]);
+            let mut sources = sources(&map, &off_lattice, &mut u);
             sources.push([f32::NAN, 0.5, 0.5]);
-            for t in [
-                t,
-                [
-                    [1.0, 0.0, 0.0, 0.0],
-                    [0.0, 1.0, 0.0, 0.0],
-                    [0.0, 0.0, 1.0, 0.0],
-                ],
-            ] {
+            for t in [NUDGE, IDENTITY] {
                 let p = grid.params(t, sources.len(), max_dist);
                 let (mut a, mut b) = (Vec::new(), Vec::new());
                 tree.correspondences(&p, &sources, &mut a);
@@ -752,14 +754,11 @@ mod tests {
                 assert_eq!(a, b, "case {case}");
                 for (s, got) in sources.iter().zip(&a) {
                     let s = transform_point(&p.transform, *s);
-                    let brute = map
-                        .iter()
-                        .enumerate()
-                        .map(|(i, m)| (dist2(s, *m), i as u32))
-                        .filter(|&(d, _)| d <= p.max_dist2)
-                        .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
-                        .map_or((NO_MATCH, 0.0), |(d, i)| (i, d));
-                    assert_eq!(*got, brute, "case {case} at {s:?}");
+                    assert_eq!(
+                        *got,
+                        brute_force(&map, s, p.max_dist2),
+                        "case {case} at {s:?}"
+                    );
                 }
             }
         }

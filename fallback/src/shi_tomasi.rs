@@ -356,6 +356,16 @@ pub fn score_branchless(a: i32, b: i32, c: i32) -> u32 {
 /// integers either way.
 const DIRECT_BOX_MAX: i32 = 9;
 
+/// The sum of `row[start..start + len]`, reflect-101 at the row's ends (three lanes; the
+/// fourth is 0).
+fn reflected_window(row: &[[i32; 4]], start: i32, len: i32) -> [i32; 4] {
+    let w = row.len() as i32;
+    (start..start + len).fold([0; 4], |s, k| {
+        let c = row[reflect101(k, w) as usize];
+        [s[0] + c[0], s[1] + c[1], s[2] + c[2], 0]
+    })
+}
+
 /// Pass 3: horizontal box sum of the band's `vsum`, the score per pixel, written to
 /// `scores[(y - scores_y0) · width + x]` for the band's rows, and the maximum score over the
 /// band's allowed pixels (returned; the shader keeps it in an atomic).
@@ -382,38 +392,34 @@ pub fn box_horizontal_score(
     for y in p.band_y0..p.band_y1 {
         let b = (y - p.band_y0) as usize * w as usize;
         let row = &vsum[b..b + w as usize];
-        // Sliding window along the row, as in box_vertical; the scores follow in a second loop
-        // whose iterations are independent, so the square roots overlap.
+        // The window sums along the row; the scores follow in a second loop whose iterations
+        // are independent, so the square roots overlap.
         if bs <= DIRECT_BOX_MAX && w >= bs {
             // A small window: the pixels whose window lies inside the row sum `bs` shifted
             // copies of it, one pass each (independent iterations the vector unit runs), and
             // the few at the ends reflect.
             let inner = anchor as usize..(w - bs + anchor + 1) as usize;
             let n = inner.len();
-            // The first two columns in one pass (a plain copy would be a call to memcpy).
-            let second = &row[(bs as usize).min(2) - 1..];
-            for ((s, a), b) in sums[inner.clone()].iter_mut().zip(&row[..n]).zip(second) {
-                for l in 0..4 {
-                    s[l] = a[l] + if bs > 1 { b[l] } else { 0 };
+            let first = &row[..n];
+            if bs == 1 {
+                sums[inner.clone()].copy_from_slice(first);
+            } else {
+                // The first two columns in one pass (a copy, then an add, would call memcpy);
+                // all four lanes, one SIMD add (the fourth is 0 in both).
+                for ((s, a), b) in sums[inner.clone()].iter_mut().zip(first).zip(&row[1..]) {
+                    *s = [0, 1, 2, 3].map(|l| a[l] + b[l]);
                 }
             }
             for k in 2..bs as usize {
                 add_row(&mut sums[inner.clone()], &row[k..k + n], 1);
             }
             for x in (0..anchor).chain(w - bs + anchor + 1..w) {
-                let mut s = [0i32; 4];
-                for k in 0..bs {
-                    let c = row[reflect101(x - anchor + k, w) as usize];
-                    s = [s[0] + c[0], s[1] + c[1], s[2] + c[2], 0];
-                }
-                sums[x as usize] = s;
+                sums[x as usize] = reflected_window(row, x - anchor, bs);
             }
         } else {
-            let mut s = [0i32; 4];
-            for k in 0..bs {
-                let c = row[reflect101(k - anchor, w) as usize];
-                s = [s[0] + c[0], s[1] + c[1], s[2] + c[2], 0];
-            }
+            // Sliding, as in box_vertical: add the column entering the window, subtract the
+            // one leaving it.
+            let mut s = reflected_window(row, -anchor, bs);
             sums[0] = s;
             for x in 1..w {
                 let (enter, leave) = (x - anchor + bs - 1, x - 1 - anchor);
