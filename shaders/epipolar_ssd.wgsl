@@ -1,10 +1,14 @@
 // Epipolar SSD template matching on a rectified pair, in exact integer arithmetic.
-// Twin of fallback/src/epipolar_ssd.rs: the four entry points are its passes, with the same
-// loops, bounds and tie-breaks (lowest cost, ties to the lower disparity).
+// Twin of fallback/src/epipolar_ssd.rs. One entry point, `match_points`: one workgroup per
+// point, its four steps the twin's functions of the same names (costs_forward, select_forward,
+// costs_backward, select_backward), with the same bounds and tie-breaks (lowest cost, ties to
+// the lower disparity). The template sits in workgroup memory, a point's cost row too; the
+// disparities are spread over the 64 invocations (invocation i takes entries i, i + 64, …) and
+// the best and second-best costs are tree reductions over the workgroup.
 //
-// No invocation loops more than one template ((2·half + 1)² ≤ 225 steps) or one scan of a cost
-// row (2 · 1024 steps): software adapters cap the loop iterations of an invocation (lavapipe:
-// 65535 for all loops together, then every loop exits silently).
+// No invocation loops more than 16 templates ((2·half + 1)² ≤ 225 steps each) per direction,
+// whatever the parameters: software adapters cap the loop iterations of an invocation
+// (lavapipe: 65535 for all loops together, then every loop exits silently).
 
 // Kept in sync with aerograsp_fallback::epipolar_ssd::SsdParams.
 struct SsdParams {
@@ -48,15 +52,19 @@ const NO_COST: u32 = 0xffffffffu;
 @group(0) @binding(2) var<storage, read> right: array<u32>;
 @group(0) @binding(3) var<storage, read> points: array<vec2<u32>>;
 @group(0) @binding(4) var<storage, read_write> matches: array<SsdMatch>;
-// One row of num_disparities() costs per point.
-@group(0) @binding(5) var<storage, read_write> costs: array<u32>;
+
+// Invocations per workgroup, the stride over a cost row.
+const WG: u32 = 64u;
+// The template of the point being matched (image a's pixels, row by row, side 2·half + 1 ≤ 15).
+var<workgroup> tmpl: array<i32, 225>;
+// The point's cost row: entry j for disparity min_disparity + j (at most 1024 disparities).
+var<workgroup> row: array<u32, 1024>;
+// Scratch of the reductions: one (cost, disparity) per invocation.
+var<workgroup> red_cost: array<u32, 64>;
+var<workgroup> red_d: array<i32, 64>;
 
 fn num_disparities() -> u32 {
     return u32(params.max_disparity - params.min_disparity + 1);
-}
-
-fn linear_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * 64u;
 }
 
 // Pixel (x, y) of the left image (`which == 0`) or the right one.
@@ -71,17 +79,28 @@ fn px(which: u32, x: i32, y: i32) -> i32 {
     return i32((word >> ((i & 3u) * 8u)) & 0xffu);
 }
 
-// SSD between the template of image `a` at (xa, y) and image `1 - a` at (xb, y).
-fn ssd(a: u32, xa: i32, xb: i32, y: i32) -> u32 {
+// SSD between the template in `tmpl` (centred at y) and image `b`'s template at (xb, y): the
+// twin's ssd(a, b, xa, xb, y) with image a's pixels read from workgroup memory.
+fn ssd(b: u32, xb: i32, y: i32) -> u32 {
     let h = i32(params.half);
+    let n = 2 * h + 1;
     var sum = 0u;
-    for (var dy = -h; dy <= h; dy++) {
-        for (var dx = -h; dx <= h; dx++) {
-            let diff = px(a, xa + dx, y + dy) - px(1u - a, xb + dx, y + dy);
+    for (var dy = 0; dy < n; dy++) {
+        for (var dx = 0; dx < n; dx++) {
+            let diff = tmpl[dy * n + dx] - px(b, xb - h + dx, y - h + dy);
             sum += u32(diff * diff);
         }
     }
     return sum;
+}
+
+// Image `a`'s template at (x, y) into `tmpl`, its pixels spread over the invocations.
+fn load_template(lid: u32, a: u32, x: i32, y: i32) {
+    let h = i32(params.half);
+    let n = u32(2 * h + 1);
+    for (var i = lid; i < n * n; i += WG) {
+        tmpl[i] = px(a, x - h + i32(i % n), y - h + i32(i / n));
+    }
 }
 
 // Disparities keeping the template at x - sign·d inside the image: (lo, hi), empty if lo > hi.
@@ -99,25 +118,19 @@ fn template_fits(pt: vec2<u32>) -> bool {
     return pt.x >= h && pt.y >= h && pt.x + h < params.width && pt.y + h < params.height;
 }
 
-// One entry of a cost row: image `a`'s template at (x, y) against x - sign·d.
-fn cost_entry(a: u32, x: i32, y: i32, sign: i32, d: i32) -> u32 {
-    let r = valid_range(x, sign);
-    if (d < r.x || d > r.y) {
-        return NO_COST;
-    }
-    return ssd(a, x, x - sign * d, y);
-}
-
-fn cost_at(k: u32, d: i32) -> u32 {
-    return costs[k * num_disparities() + u32(d - params.min_disparity)];
-}
-
-// Lowest cost of point k's row over lo..=hi, ties to the lower disparity: (best d, best cost).
-fn best_of(k: u32, lo: i32, hi: i32) -> vec2<u32> {
-    var best_d = lo;
+// This invocation's entries of the cost row of the template in `tmpl` (image a's at (x, y))
+// against image `b` at x − sign·d: NO_COST outside the valid range r. Returns its lowest
+// (disparity, cost), ties to the lower disparity, (i32 max, NO_COST) when it has none.
+fn cost_row(lid: u32, b: u32, x: i32, y: i32, sign: i32, r: vec2<i32>) -> vec2<u32> {
+    var best_d = 0x7fffffff;
     var best = NO_COST;
-    for (var d = lo; d <= hi; d++) {
-        let c = cost_at(k, d);
+    for (var j = lid; j < num_disparities(); j += WG) {
+        let d = params.min_disparity + i32(j);
+        var c = NO_COST;
+        if (d >= r.x && d <= r.y) {
+            c = ssd(b, x - sign * d, y);
+        }
+        row[j] = c;
         if (c < best) {
             best = c;
             best_d = d;
@@ -126,61 +139,60 @@ fn best_of(k: u32, lo: i32, hi: i32) -> vec2<u32> {
     return vec2<u32>(bitcast<u32>(best_d), best);
 }
 
-// Costs at best_d - 1 and best_d + 1, and the lowest cost two or more disparities away.
-fn neighbours(k: u32, lo: i32, hi: i32, best_d: i32) -> vec3<u32> {
-    var prev = NO_COST;
-    var next = NO_COST;
-    var second = NO_COST;
-    for (var d = lo; d <= hi; d++) {
-        let c = cost_at(k, d);
-        if (d == best_d - 1) {
-            prev = c;
-        } else if (d == best_d + 1) {
-            next = c;
-        } else if (d != best_d) {
-            second = min(second, c);
+// The lowest (disparity, cost) over the workgroup, ties to the lower disparity: with each
+// invocation's lowest from cost_row, the twin's best_of over the whole row. The result is
+// uniform (every invocation gets it).
+fn reduce_best(lid: u32, mine: vec2<u32>) -> vec2<u32> {
+    red_d[lid] = bitcast<i32>(mine.x);
+    red_cost[lid] = mine.y;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            let c = red_cost[lid + s];
+            let d = red_d[lid + s];
+            if (c < red_cost[lid] || (c == red_cost[lid] && d < red_d[lid])) {
+                red_cost[lid] = c;
+                red_d[lid] = d;
+            }
         }
+        workgroupBarrier();
     }
-    return vec3<u32>(prev, next, second);
+    let best = vec2<u32>(bitcast<u32>(workgroupUniformLoad(&red_d[0])), workgroupUniformLoad(&red_cost[0]));
+    // No invocation overwrites the scratch before every one has read it.
+    workgroupBarrier();
+    return best;
 }
 
-// Pass 1: one invocation per (disparity index gid.x, point gid.y).
-@compute @workgroup_size(64)
-fn costs_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let j = gid.x;
-    let k = gid.y;
-    if (j >= num_disparities() || k >= params.num_points) {
-        return;
-    }
-    let pt = points[k];
-    var c = NO_COST;
-    if (template_fits(pt)) {
-        c = cost_entry(0u, i32(pt.x), i32(pt.y), 1, params.min_disparity + i32(j));
-    }
-    costs[k * num_disparities() + j] = c;
+// Step 1: the left template at pt against the right image; this invocation's lowest entry.
+fn costs_forward(lid: u32, pt: vec2<u32>, r: vec2<i32>) -> vec2<u32> {
+    load_template(lid, 0u, i32(pt.x), i32(pt.y));
+    workgroupBarrier();
+    return cost_row(lid, 1u, i32(pt.x), i32(pt.y), 1, r);
 }
 
-// Pass 2: one invocation per point.
-@compute @workgroup_size(64)
-fn select_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let k = linear_index(gid, nwg);
-    if (k >= params.num_points) {
-        return;
-    }
+// Step 2: the best disparity, its neighbours' costs, the second best (the lowest cost two or
+// more disparities away) and the score and uniqueness tests.
+fn select_forward(lid: u32, mine: vec2<u32>, r: vec2<i32>) -> SsdMatch {
     var m = SsdMatch(0, STATUS_OUT_OF_IMAGE, NO_COST, NO_COST, NO_COST, NO_COST, 0, 0u);
-    let pt = points[k];
-    let r = valid_range(i32(pt.x), 1);
-    if (!template_fits(pt) || r.x > r.y) {
-        matches[k] = m;
-        return;
-    }
-    let b = best_of(k, r.x, r.y);
+    let b = reduce_best(lid, mine);
     m.disparity = bitcast<i32>(b.x);
     m.cost = b.y;
-    let nb = neighbours(k, r.x, r.y, m.disparity);
-    m.cost_prev = nb.x;
-    m.cost_next = nb.y;
-    m.second = nb.z;
+    let j = u32(m.disparity - params.min_disparity);
+    if (m.disparity - 1 >= r.x) {
+        m.cost_prev = row[j - 1u];
+    }
+    if (m.disparity + 1 <= r.y) {
+        m.cost_next = row[j + 1u];
+    }
+    // Entries outside r are NO_COST, so the minimum over the whole row is the twin's.
+    var second = NO_COST;
+    for (var i = lid; i < num_disparities(); i += WG) {
+        let d = params.min_disparity + i32(i);
+        if (d < m.disparity - 1 || d > m.disparity + 1) {
+            second = min(second, row[i]);
+        }
+    }
+    m.second = reduce_best(lid, vec2<u32>(0u, second)).y;
     m.lr_disparity = m.disparity;
     if (m.cost > params.max_ssd) {
         m.status = STATUS_SCORE;
@@ -191,49 +203,55 @@ fn select_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     } else {
         m.status = STATUS_OK;
     }
-    matches[k] = m;
+    return m;
 }
 
-// Pass 3: one invocation per (disparity index gid.x, point gid.y); pending matches only.
-@compute @workgroup_size(64)
-fn costs_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let j = gid.x;
-    let k = gid.y;
-    if (j >= num_disparities() || k >= params.num_points) {
-        return;
-    }
-    let m = matches[k];
-    var c = NO_COST;
-    if (m.status == STATUS_PENDING) {
-        let pt = points[k];
-        c = cost_entry(1u, i32(pt.x) - m.disparity, i32(pt.y), -1, params.min_disparity + i32(j));
-    }
-    costs[k * num_disparities() + j] = c;
+// Step 3: the right template at xr = x − disparity against the left image at xr + d'.
+fn costs_backward(lid: u32, pt: vec2<u32>, m: SsdMatch, r: vec2<i32>) -> vec2<u32> {
+    let xr = i32(pt.x) - m.disparity;
+    load_template(lid, 1u, xr, i32(pt.y));
+    workgroupBarrier();
+    return cost_row(lid, 0u, xr, i32(pt.y), -1, r);
 }
 
-// Pass 4: one invocation per point.
+// Step 4: the disparity found from the right image, and the left–right decision.
+fn select_backward(lid: u32, m: ptr<function, SsdMatch>, mine: vec2<u32>) {
+    (*m).lr_disparity = bitcast<i32>(reduce_best(lid, mine).x);
+    if (u32(abs((*m).lr_disparity - (*m).disparity)) > params.lr_tolerance) {
+        (*m).status = STATUS_LEFT_RIGHT;
+    } else {
+        (*m).status = STATUS_OK;
+    }
+}
+
+// One workgroup per point: point k = wid.x + wid.y · num_workgroups.x.
 @compute @workgroup_size(64)
-fn select_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let k = linear_index(gid, nwg);
+fn match_points(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let k = wid.x + wid.y * nwg.x;
     if (k >= params.num_points) {
         return;
     }
-    var m = matches[k];
-    if (m.status != STATUS_PENDING) {
-        return;
-    }
     let pt = points[k];
-    let r = valid_range(i32(pt.x) - m.disparity, -1);
-    if (r.x > r.y) {
-        m.status = STATUS_LEFT_RIGHT;
+    let r = valid_range(i32(pt.x), 1);
+    var m = SsdMatch(0, STATUS_OUT_OF_IMAGE, NO_COST, NO_COST, NO_COST, NO_COST, 0, 0u);
+    if (template_fits(pt) && r.x <= r.y) {
+        m = select_forward(lid, costs_forward(lid, pt, r), r);
+        if (m.status == STATUS_PENDING) {
+            let rb = valid_range(i32(pt.x) - m.disparity, -1);
+            if (rb.x > rb.y) {
+                m.status = STATUS_LEFT_RIGHT;
+            } else {
+                // Every invocation is done with the forward row and template.
+                workgroupBarrier();
+                select_backward(lid, &m, costs_backward(lid, pt, m, rb));
+            }
+        }
+    }
+    if (lid == 0u) {
         matches[k] = m;
-        return;
     }
-    m.lr_disparity = bitcast<i32>(best_of(k, r.x, r.y).x);
-    if (u32(abs(m.lr_disparity - m.disparity)) > params.lr_tolerance) {
-        m.status = STATUS_LEFT_RIGHT;
-    } else {
-        m.status = STATUS_OK;
-    }
-    matches[k] = m;
 }

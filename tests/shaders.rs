@@ -125,15 +125,7 @@ fn epipolar_ssd_shader_matches_rust() {
             ("_pad", offset_of!(M, _pad)),
         ],
     );
-    assert_eq!(
-        entry_points(&m),
-        [
-            "costs_forward",
-            "select_forward",
-            "costs_backward",
-            "select_backward"
-        ]
-    );
+    assert_eq!(entry_points(&m), ["match_points"]);
     assert_eq!(size_of::<aerograsp::fallback::epipolar_ssd::SsdPoint>(), 8);
 }
 

@@ -17,22 +17,30 @@
 //! The costs at `d − 1` and `d + 1` are returned so that the host fits a parabola for sub-pixel
 //! disparity from integers, identically for both backends ([`subpixel_offset`]).
 //!
-//! The work is four passes, the shader's entry points, so that no GPU invocation does more
-//! than one template or one scan of a cost row (see [`MAX_DISPARITIES`]):
-//! 1. [`costs_forward`]: one cost per (point, disparity), the left template against the right
-//!    image;
-//! 2. [`select_forward`]: per point, the best disparity, its neighbours, the second best, and the
-//!    score and uniqueness tests;
-//! 3. [`costs_backward`]: for matches pending the left–right check, one cost per (point,
-//!    disparity) of the right template against the left image;
+//! The work is four steps, which the shader's one entry point `match_points` runs in one
+//! workgroup per point (functions of the same names there):
+//! 1. [`costs_forward`]: the cost row, one cost per disparity, of the left template against the
+//!    right image;
+//! 2. [`select_forward`]: the best disparity, its neighbours, the second best, and the score
+//!    and uniqueness tests;
+//! 3. [`costs_backward`]: for a match pending the left–right check, the cost row of the right
+//!    template against the left image;
 //! 4. [`select_backward`]: the disparity found from the right, and the left–right decision.
 //!
-//! Why passes: a software adapter caps the loop iterations of one invocation. lavapipe
-//! (Mesa's llvmpipe) shares one counter of 65535 iterations between all loops of a shader
-//! invocation and silently leaves every loop once it runs out (`LP_MAX_TGSI_LOOP_ITERATIONS`
-//! in gallivm). A kernel whose invocation loops over disparities × template² therefore returned
-//! cut-short searches at large ranges. Here an invocation loops at most `(2·half + 1)² + 15`
-//! times (a cost) or `2 · 1024` times (a row scan), whatever the parameters.
+//! In the shader the template and the cost row sit in workgroup memory, the row's entries are
+//! spread over the workgroup's 64 invocations (invocation `i` computes entries `i`, `i + 64`,
+//! …), and [`best_of`] and the second best of [`neighbours`] are tree reductions over the
+//! workgroup, each invocation's lowest `(cost, disparity)` compared with ties to the lower
+//! disparity: the same integers as the serial scans here.
+//!
+//! Why the work is spread so: a software adapter caps the loop iterations of one invocation.
+//! lavapipe (Mesa's llvmpipe) shares one counter of 65535 iterations between all loops of a
+//! shader invocation and silently leaves every loop once it runs out
+//! (`LP_MAX_TGSI_LOOP_ITERATIONS` in gallivm). A kernel whose invocation looped over
+//! disparities × template² therefore returned cut-short searches at large ranges. Here an
+//! invocation computes at most `1024 / 64 = 16` costs of at most `(2·half + 1)² = 225` steps
+//! per direction (7,200 steps in all, plus a few hundred for the template and the
+//! reductions), whatever the parameters.
 use crate::KernelError;
 
 /// Accepted match.
@@ -45,12 +53,12 @@ pub const STATUS_SCORE: u32 = 2;
 pub const STATUS_AMBIGUOUS: u32 = 3;
 /// The left–right consistency check failed.
 pub const STATUS_LEFT_RIGHT: u32 = 4;
-/// Internal: the forward search passed and the left–right check is still to run (passes 3 and
+/// Internal: the forward search passed and the left–right check is still to run (steps 3 and
 /// 4). Never part of a returned result.
 pub const STATUS_PENDING: u32 = 5;
 /// Largest number of disparities searched (`max_disparity − min_disparity + 1`): 0..=1023. It
-/// bounds the work of one GPU invocation (a cost row of at most 1024 entries is scanned twice),
-/// which software adapters such as lavapipe cap per invocation.
+/// bounds the work of one GPU invocation (at most 16 entries of a cost row of 1024, spread
+/// over a workgroup of 64) and the cost row in workgroup memory (4 KiB).
 pub const MAX_DISPARITIES: u32 = 1024;
 /// Cost reported for a disparity outside the searched range.
 pub const NO_COST: u32 = u32::MAX;
@@ -236,7 +244,7 @@ pub fn cost_row(p: &SsdParams, a: &[u8], b: &[u8], x: i32, y: i32, sign: i32, ro
 /// the disparities at once: for one pixel of the template of `a`, the pixels of `b` that it
 /// meets at consecutive disparities are consecutive in memory, so the innermost loop is a
 /// plain sweep over two arrays that the compiler vectorises. The sums are the same integers
-/// in another order (exact: at most `225 · 255² < 2^24`). The CPU backend's passes 1 and 3.
+/// in another order (exact: at most `225 · 255² < 2^24`). The CPU backend's steps 1 and 3.
 /// Compiled also for AVX2 and SSE4.1, picked at run time by the CPU's features (the same
 /// integers on every path).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
@@ -325,7 +333,7 @@ pub const OUT_OF_IMAGE: SsdMatch = SsdMatch {
     _pad: 0,
 };
 
-/// Pass 1 (`costs_forward`): the cost row of the left template at `pt` against the right image,
+/// Step 1 (`costs_forward`): the cost row of the left template at `pt` against the right image,
 /// all [`NO_COST`] when the template does not fit the left image.
 pub fn costs_forward(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint, row: &mut [u32]) {
     if template_fits(p, pt) {
@@ -335,9 +343,9 @@ pub fn costs_forward(p: &SsdParams, left: &[u8], right: &[u8], pt: SsdPoint, row
     }
 }
 
-/// Pass 2 (`select_forward`): best disparity, neighbours and second best from the forward cost
+/// Step 2 (`select_forward`): best disparity, neighbours and second best from the forward cost
 /// row, and the score and uniqueness tests. With the left–right check on, a match that passes
-/// them is [`STATUS_PENDING`] for passes 3 and 4.
+/// them is [`STATUS_PENDING`] for steps 3 and 4.
 pub fn select_forward(p: &SsdParams, pt: SsdPoint, row: &[u32]) -> SsdMatch {
     let mut m = OUT_OF_IMAGE;
     if !template_fits(p, pt) {
@@ -362,7 +370,7 @@ pub fn select_forward(p: &SsdParams, pt: SsdPoint, row: &[u32]) -> SsdMatch {
     m
 }
 
-/// Pass 3 (`costs_backward`): for a pending match, the cost row of the right template at
+/// Step 3 (`costs_backward`): for a pending match, the cost row of the right template at
 /// `xr = x − disparity` against the left image at `xr + d'`; all [`NO_COST`] otherwise.
 pub fn costs_backward(
     p: &SsdParams,
@@ -387,7 +395,7 @@ pub fn costs_backward(
     }
 }
 
-/// Pass 4 (`select_backward`): the disparity found from the right image, and the left–right
+/// Step 4 (`select_backward`): the disparity found from the right image, and the left–right
 /// decision for a pending match.
 pub fn select_backward(p: &SsdParams, pt: SsdPoint, m: &mut SsdMatch, row: &[u32]) {
     if m.status != STATUS_PENDING {
@@ -406,7 +414,7 @@ pub fn select_backward(p: &SsdParams, pt: SsdPoint, m: &mut SsdMatch, row: &[u32
     };
 }
 
-/// Matches one point: the four passes in order. `row` is scratch space.
+/// Matches one point: the four steps in order. `row` is scratch space.
 pub fn match_point(
     p: &SsdParams,
     left: &[u8],

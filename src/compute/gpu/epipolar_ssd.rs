@@ -1,22 +1,17 @@
 //! Host side of `shaders/epipolar_ssd.wgsl`: [`aerograsp_fallback::epipolar_ssd`] on the GPU,
-//! its four passes in one submission per chunk of points, with buffers kept between frames.
+//! one workgroup per point (its template and cost row in workgroup memory), one dispatch and
+//! one readback per chunk of points, with buffers kept between frames.
 //!
-//! The points are processed in chunks small enough that a chunk's cost rows
-//! (`points × disparities × 4` bytes) fit one storage binding and its points one dispatch
-//! dimension; usually the whole frame is one chunk.
+//! A chunk holds as many points as one binding of results and a two-dimensional dispatch of
+//! workgroups allow; usually the whole frame is one chunk.
 
-use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext, Kernel};
-use crate::fallback::epipolar_ssd::{self as es, SsdMatch, SsdParams, SsdPoint};
+use crate::compute::gpu::{pack_bytes, shaders, GpuContext, Kernel};
+use crate::fallback::epipolar_ssd::{SsdMatch, SsdParams, SsdPoint};
 use crate::fallback::GrayImage;
 use crate::{Error, Result};
 
 const KERNEL: &str = "epipolar_ssd";
-const ENTRIES: [&str; 4] = [
-    "costs_forward",
-    "select_forward",
-    "costs_backward",
-    "select_backward",
-];
+const ENTRIES: [&str; 1] = ["match_points"];
 const MATCH_BYTES: u64 = std::mem::size_of::<SsdMatch>() as u64;
 
 #[derive(Debug)]
@@ -24,18 +19,17 @@ struct Buffers {
     pixels: usize,
     /// Points per chunk.
     chunk: usize,
-    /// Disparities per cost row.
-    disparities: usize,
     params: wgpu::Buffer,
     left: wgpu::Buffer,
     right: wgpu::Buffer,
     pts: wgpu::Buffer,
     matches: wgpu::Buffer,
     staging: wgpu::Buffer,
-    groups: [wgpu::BindGroup; 4],
+    group: wgpu::BindGroup,
 }
 
-/// GPU epipolar matcher: the four passes of [`aerograsp_fallback::epipolar_ssd`], the same
+/// GPU epipolar matcher: [`aerograsp_fallback::epipolar_ssd::match_point`] in one workgroup per
+/// point, the same
 /// results as [`aerograsp_fallback::epipolar_ssd::epipolar_ssd`].
 #[derive(Debug)]
 pub struct GpuEpipolarSsd {
@@ -54,26 +48,17 @@ impl GpuEpipolarSsd {
         })
     }
 
-    /// Points per chunk for `points` points and rows of `disparities` costs: as many as one
-    /// binding and one dispatch dimension hold.
-    fn chunk_size(&self, points: usize, disparities: usize) -> Result<usize> {
+    /// Points per chunk for `points` points: as many as one binding of results and one
+    /// dispatch folded into two dimensions (`max_groups²` workgroups) hold.
+    fn chunk_size(&self, points: usize) -> usize {
         let l = self.k.ctx.limits();
-        let row = disparities as u64 * 4;
-        let fit = (l.max_alloc() / row)
-            .min(l.max_alloc() / MATCH_BYTES)
-            .min(u64::from(l.max_groups));
-        if fit == 0 {
-            return Err(self.k.ctx.limit_error(KERNEL, "one cost row", row));
-        }
-        self.k.ctx.check_groups(
-            KERNEL,
-            "workgroups per cost row",
-            groups(disparities as u32, 64),
-        )?;
-        Ok((points as u64).min(fit) as usize)
+        let fit = (l.max_alloc() / MATCH_BYTES)
+            .min(u64::from(l.max_groups) * u64::from(l.max_groups))
+            .max(1);
+        (points as u64).min(fit) as usize
     }
 
-    fn alloc(&self, pixels: usize, chunk: usize, disparities: usize) -> Result<Buffers> {
+    fn alloc(&self, pixels: usize, chunk: usize) -> Result<Buffers> {
         let ctx = &self.k.ctx;
         let image_bytes = pixels.div_ceil(4) as u64 * 4;
         ctx.check_binding(KERNEL, "an image", image_bytes)?;
@@ -82,46 +67,27 @@ impl GpuEpipolarSsd {
         let right = ctx.storage("right", image_bytes);
         let pts = ctx.storage("points", chunk as u64 * 8);
         let matches = ctx.storage("matches", chunk as u64 * MATCH_BYTES);
-        let costs = ctx.storage("costs", chunk as u64 * disparities as u64 * 4);
         let staging = ctx.staging("matches staging", chunk as u64 * MATCH_BYTES);
-        let groups = [
-            self.k.bind(
-                0,
-                &[
-                    (0, &params),
-                    (1, &left),
-                    (2, &right),
-                    (3, &pts),
-                    (5, &costs),
-                ],
-            ),
-            self.k
-                .bind(1, &[(0, &params), (3, &pts), (4, &matches), (5, &costs)]),
-            self.k.bind(
-                2,
-                &[
-                    (0, &params),
-                    (1, &left),
-                    (2, &right),
-                    (3, &pts),
-                    (4, &matches),
-                    (5, &costs),
-                ],
-            ),
-            self.k
-                .bind(3, &[(0, &params), (3, &pts), (4, &matches), (5, &costs)]),
-        ];
+        let group = self.k.bind(
+            0,
+            &[
+                (0, &params),
+                (1, &left),
+                (2, &right),
+                (3, &pts),
+                (4, &matches),
+            ],
+        );
         Ok(Buffers {
             pixels,
             chunk,
-            disparities,
             params,
             left,
             right,
             pts,
             matches,
             staging,
-            groups,
+            group,
         })
     }
 
@@ -154,18 +120,14 @@ impl GpuEpipolarSsd {
         if points.is_empty() {
             return Ok(&self.raw);
         }
-        let disparities = es::num_disparities(kp);
-        let chunk = self.chunk_size(points.len(), disparities)?;
-        let fits = matches!(&self.buffers, Some(b) if b.pixels == pixels
-            && b.chunk >= chunk && b.disparities == disparities);
+        let chunk = self.chunk_size(points.len());
+        let fits = matches!(&self.buffers, Some(b) if b.pixels == pixels && b.chunk >= chunk);
         if !fits {
             // Grow the chunk in powers of two so that a varying corner count reuses buffers.
-            let cap = chunk
-                .next_power_of_two()
-                .min(self.chunk_size(usize::MAX, disparities)?);
+            let cap = chunk.next_power_of_two().min(self.chunk_size(usize::MAX));
             let ctx = self.k.ctx.clone();
             self.buffers = Some(ctx.scoped("epipolar_ssd buffers", || {
-                self.alloc(pixels, cap.max(chunk), disparities)
+                self.alloc(pixels, cap.max(chunk))
             })??);
         }
         let b = self
@@ -175,9 +137,9 @@ impl GpuEpipolarSsd {
         let q = self.k.ctx.queue();
         q.write_buffer(&b.left, 0, bytemuck::cast_slice(&pack_bytes(left.data())));
         q.write_buffer(&b.right, 0, bytemuck::cast_slice(&pack_bytes(right.data())));
-        let row_groups = groups(disparities as u32, 64);
+        let max_groups = self.k.ctx.limits().max_groups;
         for part in points.chunks(chunk) {
-            // `chunk` fits in one dispatch dimension, hence in u32.
+            // A chunk has at most max_groups² points, hence fits in u32.
             let n = part.len() as u32;
             let p = SsdParams {
                 num_points: n,
@@ -185,18 +147,9 @@ impl GpuEpipolarSsd {
             };
             q.write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
             q.write_buffer(&b.pts, 0, bytemuck::cast_slice(part));
-            let per_point = self.k.ctx.groups_1d(n)?;
-            let sizes = [[row_groups, n, 1], per_point, [row_groups, n, 1], per_point];
-            let passes: Vec<_> = self
-                .k
-                .entries
-                .iter()
-                .zip(&b.groups)
-                .zip(sizes)
-                .take(if kp.lr_check != 0 { 4 } else { 2 })
-                .map(|((pl, g), s)| (pl, g, s))
-                .collect();
-            self.k.dispatch(&passes)?;
+            // One workgroup per point, folded into a second dimension past the limit.
+            let size = [n.min(max_groups), n.div_ceil(max_groups), 1];
+            self.k.dispatch(&[(&self.k.entries[0], &b.group, size)])?;
             let bytes = self
                 .k
                 .ctx
