@@ -993,6 +993,82 @@ fn train_run_model_and_eval_labels() {
         assert_eq!(labels[0], labels[1], "the backends label alike");
     }
 
+    // The per-frame budget: at most `recognition.max_per_frame` candidates described a frame
+    // (the default, 4, and 1), those with the fewest views first; with no budget (0) more.
+    let described = |out: &Path| -> Vec<Vec<(u64, u64)>> {
+        reports(out)
+            .iter()
+            .map(|r| {
+                r["candidates"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter(|c| {
+                        !c["recognition"]["frame_probabilities"]
+                            .as_array()
+                            .unwrap()
+                            .is_empty()
+                    })
+                    .map(|c| {
+                        (
+                            c["id"].as_u64().unwrap(),
+                            c["recognition"]["views"].as_u64().unwrap(),
+                        )
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    let cpu = root().join("labelled-cpu");
+    let most = |d: &[Vec<(u64, u64)>]| d.iter().map(Vec::len).max().unwrap_or(0);
+    assert!(most(&described(&cpu)) <= 4);
+    let model_arg = format!("--model={model}");
+    let one = root().join("one-a-frame.toml");
+    std::fs::write(&one, "[recognition]\nmax_per_frame = 1\n").unwrap();
+    let out = replay(
+        &rec,
+        "labelled-one",
+        "cpu",
+        &[&model_arg, "--config", one.to_str().unwrap()],
+    );
+    let d = described(&out);
+    assert_eq!(most(&d), 1);
+    // In turn: the described candidate had the fewest views (then the lowest id) of the frame's
+    // candidates wholly in view.
+    for (r, chosen) in reports(&out).iter().zip(&d) {
+        let Some(&(id, views)) = chosen.first() else {
+            continue;
+        };
+        for c in r["candidates"].as_array().unwrap() {
+            let other = c["id"].as_u64().unwrap();
+            if other == id
+                || c["in_view"] != serde_json::Value::Bool(true)
+                || c["hull"].as_array().unwrap().len() < 3
+            {
+                continue;
+            }
+            let key = (c["recognition"]["views"].as_u64().unwrap(), other);
+            assert!(
+                key > (views - 1, id),
+                "{other} {key:?} before {id} ({views} views)"
+            );
+        }
+    }
+    let ids: std::collections::BTreeSet<u64> = d.iter().flatten().map(|&(id, _)| id).collect();
+    assert!(ids.len() >= 2, "only {ids:?} described");
+    let all = root().join("all-a-frame.toml");
+    std::fs::write(&all, "[recognition]\nmax_per_frame = 0\n").unwrap();
+    let out = replay(
+        &rec,
+        "labelled-all",
+        "cpu",
+        &[&model_arg, "--config", all.to_str().unwrap()],
+    );
+    assert!(
+        most(&described(&out)) > 4,
+        "the recording has 5+ candidates in view"
+    );
+
     // A bad --out is refused before any rendering: a missing folder, a device.
     for (out, needle) in [
         (

@@ -398,6 +398,26 @@ impl Default for TrackingConfig {
     }
 }
 
+/// Recognition of the candidates (Section 2.8), when a recogniser is set
+/// ([`crate::pipeline::Pipeline::set_recogniser`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecognitionConfig {
+    /// Candidates described in one frame at most (0: every candidate wholly in view). Each
+    /// frame takes those with the fewest views so far (ties: the lower id), so that all of them
+    /// gather views in turn and a new one is described at once. Describing a patch (corners,
+    /// SIFT, histogram, both SVMs) costs a few milliseconds, and every candidate in every frame
+    /// cost 50–70 ms a frame on street1; the label is the mean over the views, which a few
+    /// views a second already settle (measured in the README, "Recognition").
+    pub max_per_frame: usize,
+}
+
+impl Default for RecognitionConfig {
+    fn default() -> Self {
+        Self { max_per_frame: 4 }
+    }
+}
+
 /// What `aerograsp run` writes besides the results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -434,6 +454,8 @@ pub struct Config {
     pub floor: FloorConfig,
     /// Candidate objects.
     pub candidates: CandidatesConfig,
+    /// Recognition of the candidates.
+    pub recognition: RecognitionConfig,
     /// Outputs of `aerograsp run`.
     pub output: OutputConfig,
 }
@@ -527,6 +549,9 @@ footprint_margin = 0.02        # footprints this close still merge, metres
 shape = "prism"                # grasp data of "prism" (the solid on the floor) or "points"
 footprint_from = 0.5           # a prism's footprint from the points above this fraction of its height
 top_quantile = 0.9             # a prism's top: this quantile of its points' heights (1: the highest)
+
+[recognition]
+max_per_frame = 4              # candidates described per frame at most, fewest views first (0: all)
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)

@@ -1488,9 +1488,23 @@ impl Pipeline {
             return Ok(());
         };
         let live: std::collections::BTreeSet<u32> = self.candidates.iter().map(|c| c.id).collect();
+        // This frame's share: the candidates wholly in view, those with the fewest views first
+        // (ties: the lower id), at most `recognition.max_per_frame` of them (0: all).
+        let mut eligible: Vec<(usize, u32)> = self
+            .candidates
+            .iter()
+            .filter(|c| c.in_view && c.hull.len() >= 3)
+            .map(|c| (self.views.get(&c.id).map_or(0, |v| v.views), c.id))
+            .collect();
+        eligible.sort_unstable();
+        let cap = self.config.recognition.max_per_frame;
+        if cap > 0 {
+            eligible.truncate(cap);
+        }
+        let chosen: std::collections::BTreeSet<u32> = eligible.iter().map(|&(_, id)| id).collect();
         for cand in &mut self.candidates {
             let mut frame = Vec::new();
-            if cand.in_view && cand.hull.len() >= 3 {
+            if chosen.contains(&cand.id) {
                 let mask = patch_mask(left.width(), left.height(), &cand.hull, &r.features)?;
                 let descriptors = describe_patch(&mut self.engine, left, &mask, &r.features)?;
                 if !descriptors.is_empty() {
