@@ -62,12 +62,18 @@ pub struct Keypoint {
     pub angle: f32,
 }
 
-/// The image SIFT samples: the grey image as `f32`, blurred to the scale-space base.
+/// The image SIFT samples: the grey image as `f32`, blurred to the scale-space base, with the
+/// gradient's magnitude and direction of every inner pixel computed once (the windows of a
+/// patch's keypoints overlap many times over; the same `f32` operations as per sample).
 #[derive(Clone, Debug)]
 pub struct SiftImage {
     width: usize,
     height: usize,
     data: Vec<f32>,
+    /// `sqrt(dx² + dy²)` per pixel (0 on the border, where no gradient is taken).
+    magnitude: Vec<f32>,
+    /// [`degrees`]`(dy, dx)` per pixel.
+    direction: Vec<f32>,
 }
 
 impl SiftImage {
@@ -81,11 +87,21 @@ impl SiftImage {
             .sqrt();
         let kernel = gaussian_kernel(sigma);
         let data = blur(&src, width, height, &kernel);
-        Self {
+        let mut img = Self {
             width,
             height,
             data,
+            magnitude: vec![0.0; width * height],
+            direction: vec![0.0; width * height],
+        };
+        for y in 1..height.saturating_sub(1) {
+            for x in 1..width.saturating_sub(1) {
+                let (dx, dy) = img.gradient(x, y);
+                img.magnitude[y * width + x] = (dx * dx + dy * dy).sqrt();
+                img.direction[y * width + x] = degrees(dy, dx);
+            }
         }
+        img
     }
 
     /// Width, pixels.
@@ -109,6 +125,12 @@ impl SiftImage {
             self.at(x + 1, y) - self.at(x - 1, y),
             self.at(x, y - 1) - self.at(x, y + 1),
         )
+    }
+
+    /// The gradient's magnitude and [`degrees`] direction at an inner pixel.
+    fn polar(&self, x: usize, y: usize) -> (f32, f32) {
+        let i = y * self.width + x;
+        (self.magnitude[i], self.direction[i])
     }
 
     /// Whether `(x, y)` has four neighbours (gradients are taken there only).
@@ -140,13 +162,12 @@ pub fn orientation(img: &SiftImage, x: f32, y: f32, size: f32) -> Result<Option<
             if !img.inner(cx, cy) {
                 continue;
             }
-            let (dx, dy) = img.gradient(cx as usize, cy as usize);
+            let (mag, direction) = img.polar(cx as usize, cy as usize);
             let w = ((i * i + j * j) as f32 * exp_scale).exp();
-            let mag = (dx * dx + dy * dy).sqrt();
             if mag > 0.0 {
                 any = true;
             }
-            let mut bin = round_half_even(ORI_BINS as f32 / 360.0 * degrees(dy, dx));
+            let mut bin = round_half_even(ORI_BINS as f32 / 360.0 * direction);
             if bin >= ORI_BINS as i64 {
                 bin -= ORI_BINS as i64;
             }
@@ -237,10 +258,10 @@ pub fn describe(img: &SiftImage, kp: &Keypoint) -> Result<[f32; DESCRIPTOR_LEN]>
             if !(rbin > -1.0 && rbin < d && cbin > -1.0 && cbin < d && img.inner(cx, cy)) {
                 continue;
             }
-            let (dx, dy) = img.gradient(cx as usize, cy as usize);
+            let (magnitude, direction) = img.polar(cx as usize, cy as usize);
             let w = ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
-            let mag = (dx * dx + dy * dy).sqrt() * w;
-            let obin = (degrees(dy, dx) - ori) * bins_per_deg;
+            let mag = magnitude * w;
+            let obin = (direction - ori) * bins_per_deg;
             let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
             let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
             let mut o0 = o0 as i64;
@@ -411,6 +432,32 @@ fn blur(src: &[f32], w: usize, h: usize, kernel: &[f32]) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cached_gradients_are_the_per_sample_ones() {
+        let mut rng = crate::fallback::rng::SplitMix64(5);
+        for (w, h) in [(1, 1), (1, 7), (7, 1), (2, 2), (3, 3), (40, 23)] {
+            let data: Vec<u8> = (0..w * h).map(|_| (rng.next() % 256) as u8).collect();
+            let img = SiftImage::new(&GrayImage::new(w, h, data).unwrap());
+            let mut inner = 0;
+            for y in 0..h as usize {
+                for x in 0..w as usize {
+                    if !img.inner(x as i64, y as i64) {
+                        continue;
+                    }
+                    inner += 1;
+                    let (dx, dy) = img.gradient(x, y);
+                    let (m, d) = img.polar(x, y);
+                    assert_eq!(m.to_bits(), (dx * dx + dy * dy).sqrt().to_bits());
+                    assert_eq!(d.to_bits(), degrees(dy, dx).to_bits());
+                }
+            }
+            assert_eq!(
+                inner,
+                (w as usize).saturating_sub(2) * (h as usize).saturating_sub(2)
+            );
+        }
+    }
 
     #[test]
     fn reflect101_mirrors_without_repeating_the_edge() {
