@@ -994,7 +994,8 @@ fn train_run_model_and_eval_labels() {
     }
 
     // The per-frame budget: at most `recognition.max_per_frame` candidates described a frame
-    // (the default, 4, and 1), those with the fewest views first; with no budget (0) more.
+    // (the default, 8, and 1), those with the fewest views first; with no budget (0) more
+    // than 4 (this recording has 5 or more candidates in view at once).
     let described = |out: &Path| -> Vec<Vec<(u64, u64)>> {
         reports(out)
             .iter()
@@ -1021,7 +1022,7 @@ fn train_run_model_and_eval_labels() {
     };
     let cpu = root().join("labelled-cpu");
     let most = |d: &[Vec<(u64, u64)>]| d.iter().map(Vec::len).max().unwrap_or(0);
-    assert!(most(&described(&cpu)) <= 4);
+    assert!(most(&described(&cpu)) <= 8);
     let model_arg = format!("--model={model}");
     let one = root().join("one-a-frame.toml");
     std::fs::write(&one, "[recognition]\nmax_per_frame = 1\n").unwrap();

@@ -405,16 +405,17 @@ impl Default for TrackingConfig {
 pub struct RecognitionConfig {
     /// Candidates described in one frame at most (0: every candidate wholly in view). Each
     /// frame takes those with the fewest views so far (ties: the lower id), so that all of them
-    /// gather views in turn and a new one is described at once. Describing a patch (corners,
-    /// SIFT, histogram, both SVMs) costs a few milliseconds, and every candidate in every frame
-    /// cost 50–70 ms a frame on street1; the label is the mean over the views, which a few
-    /// views a second already settle (measured in the README, "Recognition").
+    /// gather views in turn and a new one is described at once. 8: a bound on the worst frame
+    /// (describing a patch, its corners, SIFT, histogram and both SVMs, costs a few
+    /// milliseconds) that changed no label on the simulated recordings (four scenarios, seeds
+    /// 0–3: at most 10 candidates were in view at once); 4 cut the recognition time by about
+    /// 40 % and moved the testbed's category F from 0.377 to 0.315 (see the README).
     pub max_per_frame: usize,
 }
 
 impl Default for RecognitionConfig {
     fn default() -> Self {
-        Self { max_per_frame: 4 }
+        Self { max_per_frame: 8 }
     }
 }
 
@@ -551,7 +552,7 @@ footprint_from = 0.5           # a prism's footprint from the points above this 
 top_quantile = 0.9             # a prism's top: this quantile of its points' heights (1: the highest)
 
 [recognition]
-max_per_frame = 4              # candidates described per frame at most, fewest views first (0: all)
+max_per_frame = 8              # candidates described per frame at most, fewest views first (0: all)
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)
