@@ -1023,15 +1023,15 @@ fn train_run_model_and_eval_labels() {
     let cpu = root().join("labelled-cpu");
     let most = |d: &[Vec<(u64, u64)>]| d.iter().map(Vec::len).max().unwrap_or(0);
     assert!(most(&described(&cpu)) <= 8);
-    let model_arg = format!("--model={model}");
-    let one = root().join("one-a-frame.toml");
-    std::fs::write(&one, "[recognition]\nmax_per_frame = 1\n").unwrap();
-    let out = replay(
-        &rec,
-        "labelled-one",
-        "cpu",
-        &[&model_arg, "--config", one.to_str().unwrap()],
-    );
+    // `run --model` on the CPU with the budget `cap`.
+    let budget = |cap: u32| {
+        let name = format!("labelled-budget-{cap}");
+        let cfg = root().join(format!("{name}.toml"));
+        std::fs::write(&cfg, format!("[recognition]\nmax_per_frame = {cap}\n")).unwrap();
+        let config = cfg.to_str().unwrap().to_string();
+        replay(&rec, &name, "cpu", &["--model", model, "--config", &config])
+    };
+    let out = budget(1);
     let d = described(&out);
     assert_eq!(most(&d), 1);
     // In turn: the described candidate had the fewest views (then the lowest id) of the frame's
@@ -1057,16 +1057,8 @@ fn train_run_model_and_eval_labels() {
     }
     let ids: std::collections::BTreeSet<u64> = d.iter().flatten().map(|&(id, _)| id).collect();
     assert!(ids.len() >= 2, "only {ids:?} described");
-    let all = root().join("all-a-frame.toml");
-    std::fs::write(&all, "[recognition]\nmax_per_frame = 0\n").unwrap();
-    let out = replay(
-        &rec,
-        "labelled-all",
-        "cpu",
-        &[&model_arg, "--config", all.to_str().unwrap()],
-    );
     assert!(
-        most(&described(&out)) > 4,
+        most(&described(&budget(0))) > 4,
         "the recording has 5+ candidates in view"
     );
 
