@@ -674,6 +674,17 @@ mod tests {
         out
     }
 
+    /// Random maps of the search tests: (points, flat, max distance). Surfaces and volumes,
+    /// sparse and dense, max distances from a fraction of the spacing to the whole map.
+    const MAPS: [(usize, bool, f32); 6] = [
+        (2000, true, 0.05),
+        (2000, false, 0.05),
+        (500, true, 0.001),
+        (3000, true, 0.3),
+        (50, false, 2.0),
+        (1, false, 0.1),
+    ];
+
     #[test]
     fn the_direct_search_answers_as_the_resumable_one() {
         // Surfaces and volumes, sparse and dense, with duplicated points (ties by index),
@@ -681,14 +692,7 @@ mod tests {
         // the whole map; every source point's answer equal.
         let mut rng = crate::rng::SplitMix64(5);
         let mut u = || rng.unit();
-        for (n, flat, max_dist) in [
-            (2000, true, 0.05f32),
-            (2000, false, 0.05),
-            (500, true, 0.001),
-            (3000, true, 0.3),
-            (50, false, 2.0),
-            (1, false, 0.1),
-        ] {
+        for (n, flat, max_dist) in MAPS {
             let map = with_duplicates(random_map(&mut u, n, flat));
             let grid = MapGrid::new(&map, max_dist).unwrap();
             let p = grid.params(NUDGE, 0, max_dist);
@@ -724,20 +728,12 @@ mod tests {
             .step_by(11)
             .map(|p| [p[0] + 0.005, p[1], p[2]])
             .collect();
-        for (case, (n, flat, max_dist)) in [
-            (2000, true, 0.05f32),
-            (2000, false, 0.05),
-            (500, true, 0.001),
-            (3000, true, 0.3),
-            (50, false, 2.0),
-            (1, false, 0.1),
-            (0, false, 0.1),
-            (1000, false, 0.015),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let map = with_duplicates(if case == 7 {
+        // MAPS, no point, and the lattice (case 7).
+        let cases = MAPS
+            .into_iter()
+            .chain([(0, false, 0.1), (1000, false, 0.015)]);
+        for (case, (n, flat, max_dist)) in cases.enumerate() {
+            let map = with_duplicates(if case == MAPS.len() + 1 {
                 lattice.clone()
             } else {
                 random_map(&mut u, n, flat)
