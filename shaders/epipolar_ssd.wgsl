@@ -215,8 +215,13 @@ fn costs_backward(lid: u32, pt: vec2<u32>, m: SsdMatch, r: vec2<i32>) -> vec2<u3
 }
 
 // Step 4: the disparity found from the right image, and the left–right decision.
-fn select_backward(lid: u32, m: ptr<function, SsdMatch>, mine: vec2<u32>) {
-    (*m).lr_disparity = bitcast<i32>(reduce_best(lid, mine).x);
+fn select_backward(lid: u32, m: ptr<function, SsdMatch>, mine: vec2<u32>, r: vec2<i32>) {
+    let lr = bitcast<i32>(reduce_best(lid, mine).x);
+    if (r.x > r.y) {
+        (*m).status = STATUS_LEFT_RIGHT;
+        return;
+    }
+    (*m).lr_disparity = lr;
     if (u32(abs((*m).lr_disparity - (*m).disparity)) > params.lr_tolerance) {
         (*m).status = STATUS_LEFT_RIGHT;
     } else {
@@ -242,13 +247,9 @@ fn match_points(
         m = select_forward(lid, costs_forward(lid, pt, r), r);
         if (m.status == STATUS_PENDING) {
             let rb = valid_range(i32(pt.x) - m.disparity, -1);
-            if (rb.x > rb.y) {
-                m.status = STATUS_LEFT_RIGHT;
-            } else {
-                // Every invocation is done with the forward row and template.
-                workgroupBarrier();
-                select_backward(lid, &m, costs_backward(lid, pt, m, rb));
-            }
+            // Every invocation is done with the forward row and template.
+            workgroupBarrier();
+            select_backward(lid, &m, costs_backward(lid, pt, m, rb), rb);
         }
     }
     if (lid == 0u) {

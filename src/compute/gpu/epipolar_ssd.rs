@@ -137,7 +137,6 @@ impl GpuEpipolarSsd {
         let q = self.k.ctx.queue();
         q.write_buffer(&b.left, 0, bytemuck::cast_slice(&pack_bytes(left.data())));
         q.write_buffer(&b.right, 0, bytemuck::cast_slice(&pack_bytes(right.data())));
-        let max_groups = self.k.ctx.limits().max_groups;
         for part in points.chunks(chunk) {
             // A chunk has at most max_groups² points, hence fits in u32.
             let n = part.len() as u32;
@@ -147,8 +146,8 @@ impl GpuEpipolarSsd {
             };
             q.write_buffer(&b.params, 0, bytemuck::bytes_of(&p));
             q.write_buffer(&b.pts, 0, bytemuck::cast_slice(part));
-            // One workgroup per point, folded into a second dimension past the limit.
-            let size = [n.min(max_groups), n.div_ceil(max_groups), 1];
+            // One workgroup per point.
+            let size = self.k.ctx.fold_groups(n)?;
             self.k.dispatch(&[(&self.k.entries[0], &b.group, size)])?;
             let bytes = self
                 .k

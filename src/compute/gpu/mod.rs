@@ -371,7 +371,12 @@ impl GpuContext {
     /// the per-dimension limit; shaders rebuild the index as
     /// `gid.x + gid.y · num_workgroups.x · 64`.
     pub(crate) fn groups_1d(&self, n: u32) -> Result<[u32; 3]> {
-        let g = groups(n, 64);
+        self.fold_groups(groups(n, 64))
+    }
+
+    /// `g` workgroups in one dimension, folded into a second past the per-dimension limit;
+    /// shaders rebuild the workgroup's index as `wid.x + wid.y · num_workgroups.x`.
+    pub(crate) fn fold_groups(&self, g: u32) -> Result<[u32; 3]> {
         let m = self.limits.max_groups;
         if g <= m {
             Ok([g, 1, 1])
