@@ -268,7 +268,8 @@ pub struct FloorConfig {
     pub textured_fraction: f64,
     /// The floor is decided on once the map holds this many points.
     pub min_map_points: usize,
-    /// A plane with more than this fraction of the map below it is not the floor.
+    /// A plane with more than this fraction of the map below it is not the floor (the points
+    /// on floor planes found before do not count: [`crate::pipeline::floor::FloorPlanes`]).
     pub max_below_fraction: f64,
     /// Gaussian components of the appearance model.
     pub components: usize,
@@ -535,7 +536,7 @@ probability = 0.99             # RANSAC stops once it drew 3 floor points with t
 gravity_tolerance_deg = 10.0   # the floor's normal is within this of gravity
 textured_fraction = 0.4        # below this fraction of the map on the floor, the floor is uniform
 min_map_points = 200           # the floor is decided on once the map holds this many points
-max_below_fraction = 0.05      # a plane with more of the map below it is not the floor
+max_below_fraction = 0.05      # a plane with more of the map below it (off earlier floors) is not the floor
 components = 3                 # Gaussian components of the floor appearance model
 min_object_rejection = 0.5     # a floor model rejecting less of 50+ object pixels is refused
 

@@ -19,6 +19,7 @@
 use serde::Serialize;
 
 use crate::fallback::GrayImage;
+use crate::stages::plane::signed_distance;
 
 /// The paper's floor cases, and the state before the decision.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -345,9 +346,125 @@ impl FloorModel {
     }
 }
 
+/// The floor planes found so far, the latest last: the floor in use and the layers of floor
+/// mapped before a drift of the trajectory was corrected. Once the floor is masked in the image
+/// its points stop entering the map, and such a layer, never refreshed, would keep every later
+/// plane from being the floor (something below it) and the first plane in use for good.
+#[derive(Clone, Debug, Default)]
+pub struct FloorPlanes {
+    planes: Vec<([f64; 3], f64)>,
+}
+
+impl FloorPlanes {
+    /// Planes remembered at most; the oldest goes first.
+    pub const MAX: usize = 8;
+
+    /// The floor in use, if one was found.
+    pub fn current(&self) -> Option<([f64; 3], f64)> {
+        self.planes.last().copied()
+    }
+
+    /// Whether `plane` (`normal`, `d`), holding `inliers` of the `map`'s points, is the floor:
+    /// it holds at least `min_fraction` of the map, and at most `max_below` of the map lies
+    /// more than `2 threshold` below it, not counting the points within `threshold` of a
+    /// floor plane found before (a plane through the tops of objects of one height has the
+    /// floor below it).
+    pub fn is_floor(
+        &self,
+        map: &[[f32; 3]],
+        plane: ([f64; 3], f64),
+        inliers: usize,
+        threshold: f64,
+        min_fraction: f64,
+        max_below: f64,
+    ) -> bool {
+        if map.is_empty() {
+            return false;
+        }
+        let on_earlier = |q: &[f32; 3]| {
+            self.planes
+                .iter()
+                .any(|&(n, d)| signed_distance(n, d, *q).abs() <= threshold)
+        };
+        let below = map
+            .iter()
+            .filter(|q| signed_distance(plane.0, plane.1, **q) < -2.0 * threshold && !on_earlier(q))
+            .count() as f64
+            / map.len() as f64;
+        inliers as f64 / map.len() as f64 >= min_fraction && below <= max_below
+    }
+
+    /// Makes `plane` the floor in use; a remembered plane within `threshold` of it (in offset)
+    /// is replaced by it.
+    pub fn push(&mut self, plane: ([f64; 3], f64), threshold: f64) {
+        self.planes
+            .retain(|&(_, d)| (d - plane.1).abs() > threshold);
+        if self.planes.len() == Self::MAX {
+            self.planes.remove(0);
+        }
+        self.planes.push(plane);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A map whose floor moved up 8 cm (a drift corrected): the floor it holds now is refused
+    /// while the old layer below it is unexplained, and accepted once the old layer is a floor
+    /// plane found before; a plane through object tops stays refused either way.
+    #[test]
+    fn a_layer_of_floor_left_by_a_drift_does_not_hold_the_plane() {
+        let grid = |z: f32, n: usize, x0: f32| -> Vec<[f32; 3]> {
+            (0..n)
+                .map(|i| [x0 + (i % 40) as f32 * 0.01, (i / 40) as f32 * 0.01, z])
+                .collect()
+        };
+        let up = [0.0, 0.0, 1.0];
+        // Floor now at z = 0 (1200 points), the old layer at z = −0.08 (200), objects: tops at
+        // z = 0.1 (400 points) over short objects whose points reach down to z = 0.03 (150).
+        let mut map = grid(0.0, 1200, 0.0);
+        map.extend(grid(-0.08, 200, 1.0));
+        map.extend(grid(0.1, 400, 2.0));
+        map.extend(grid(0.03, 150, 3.0));
+        let (floor, old, tops) = ((up, 0.0), (up, 0.08), (up, -0.1));
+        let mut planes = FloorPlanes::default();
+        let accept = |planes: &FloorPlanes, plane, inliers| {
+            planes.is_floor(&map, plane, inliers, 0.01, 0.4, 0.05)
+        };
+        assert!(
+            !accept(&planes, floor, 1200),
+            "200 of 1950 below, unexplained"
+        );
+        planes.push(old, 0.01);
+        assert_eq!(planes.current(), Some(old));
+        assert!(accept(&planes, floor, 1200));
+        planes.push(floor, 0.01);
+        assert_eq!(planes.current(), Some(floor));
+        // The tops hold enough of this map; below them, the floor and the old layer are on
+        // planes found before, but the short objects are not (150 of 1950).
+        assert!(!accept(&planes, tops, 1200));
+        // Too little of the map on the plane.
+        assert!(!accept(&planes, floor, 700));
+        assert!(!planes.is_floor(&[], floor, 0, 0.01, 0.4, 0.05));
+    }
+
+    /// A plane within the threshold of a remembered one replaces it; at most `MAX` are kept,
+    /// the oldest dropped first.
+    #[test]
+    fn floor_planes_replace_close_ones_and_keep_the_latest() {
+        let up = [0.0, 0.0, 1.0];
+        let mut planes = FloorPlanes::default();
+        planes.push((up, 0.0), 0.01);
+        planes.push((up, 0.005), 0.01);
+        assert_eq!(planes.planes, vec![(up, 0.005)]);
+        for k in 1..=10 {
+            planes.push((up, 0.1 * f64::from(k)), 0.01);
+        }
+        assert_eq!(planes.planes.len(), FloorPlanes::MAX);
+        assert_eq!(planes.planes[0], (up, 0.1 * 3.0));
+        assert_eq!(planes.current(), Some((up, 0.1 * 10.0)));
+    }
 
     /// A gravel-like texture is learned against flat, bright objects; a floor that looks like
     /// the objects is not.

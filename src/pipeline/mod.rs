@@ -262,7 +262,8 @@ pub struct Pipeline {
     frames: usize,
     floor_case: FloorCase,
     floor_model: Option<floor::FloorModel>,
-    floor_plane: Option<([f64; 3], f64)>,
+    /// The floor plane in use and those before it.
+    floor_planes: floor::FloorPlanes,
     /// Consecutive pairs skipped because the right camera's compensated position was too
     /// uncertain.
     uncertain_skips: usize,
@@ -405,7 +406,7 @@ impl Pipeline {
             frames: 0,
             floor_case: FloorCase::Undecided,
             floor_model: None,
-            floor_plane: None,
+            floor_planes: floor::FloorPlanes::default(),
             uncertain_skips: 0,
             floor_rejection: None,
             object_samples: Vec::new(),
@@ -667,7 +668,7 @@ impl Pipeline {
             floor: FloorReport {
                 case: self.floor_case,
                 masked: false,
-                plane: self.floor_plane,
+                plane: self.floor_planes.current(),
                 object_rejection: self.floor_rejection,
             },
             corners: 0,
@@ -744,7 +745,7 @@ impl Pipeline {
 
         report.pose = self.pose();
         report.floor.case = self.floor_case;
-        report.floor.plane = self.floor_plane;
+        report.floor.plane = self.floor_planes.current();
         report.floor.object_rejection = self.floor_rejection;
         report.candidates = self.candidates.clone();
         timings.total = ms(t_all);
@@ -924,7 +925,8 @@ impl Pipeline {
         // below), or its points are left out of the alignment. The objects fix the rest.
         let band = 2.0 * self.config.floor.threshold;
         let textured_floor = self
-            .floor_plane
+            .floor_planes
+            .current()
             .filter(|_| self.floor_case != FloorCase::Uniform);
         let mut source: Vec<[f32; 3]> = cloud.clone();
         if let (Some(plane), false) = (textured_floor, self.config.icp.floor_constraint) {
@@ -1129,15 +1131,16 @@ impl Pipeline {
                 // The floor holds a good part of the map and has (almost) nothing below it;
                 // a plane through the tops of objects of one height has.
                 let fraction = plane.inliers.len() as f64 / map.len() as f64;
-                let below = map
-                    .points
-                    .iter()
-                    .filter(|q| plane.signed_distance(**q) < -2.0 * f.threshold)
-                    .count() as f64
-                    / map.len() as f64;
-                let is_floor = fraction >= f.textured_fraction && below <= f.max_below_fraction;
+                let is_floor = self.floor_planes.is_floor(
+                    &map.points,
+                    (plane.normal, plane.d),
+                    plane.inliers.len(),
+                    f.threshold,
+                    f.textured_fraction,
+                    f.max_below_fraction,
+                );
                 if is_floor {
-                    self.floor_plane = Some((plane.normal, plane.d));
+                    self.floor_planes.push((plane.normal, plane.d), f.threshold);
                 }
                 if self.floor_case == FloorCase::Undecided {
                     if is_floor {
@@ -1170,7 +1173,7 @@ impl Pipeline {
         // Cases 2 and 3 remove the floor plane's points from the map before clustering; case 1
         // processes the whole map.
         if let (Some((n, d)), FloorCase::Learnable | FloorCase::Unlearnable) =
-            (self.floor_plane, self.floor_case)
+            (self.floor_planes.current(), self.floor_case)
         {
             for (i, q) in map.points.iter().enumerate() {
                 on_floor[i] = signed_distance(n, d, *q) <= margin;
@@ -1188,7 +1191,8 @@ impl Pipeline {
         left_rect: &GrayImage,
         world_from_cam: &Matrix4<f64>,
     ) -> FloorCase {
-        let (Some(plane), Some(cam_from_world)) = (self.floor_plane, world_from_cam.try_inverse())
+        let (Some(plane), Some(cam_from_world)) =
+            (self.floor_planes.current(), world_from_cam.try_inverse())
         else {
             return FloorCase::Undecided;
         };
@@ -1411,7 +1415,7 @@ impl Pipeline {
         }
         // The support plane of the prisms: the floor, or where it is not seen (a uniform
         // floor gives no points) the horizontal plane through the lowest map points.
-        let support = self.floor_plane.unwrap_or_else(|| {
+        let support = self.floor_planes.current().unwrap_or_else(|| {
             let mut z: Vec<f32> = map.points.iter().map(|p| p[2]).collect();
             let k = z.len() / 100;
             let low = if z.is_empty() {
