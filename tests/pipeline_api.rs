@@ -219,3 +219,33 @@ fn a_lost_gpu_is_listed_even_after_a_flood_of_refusals() {
         .unwrap();
     assert!(next.faults.is_empty(), "{:?}", next.faults);
 }
+
+/// Gyro readings ahead of the IMU: a bad reading or samples out of order are errors that keep
+/// nothing; good ones (those not after the latest IMU sample ignored) are taken.
+#[test]
+fn gyro_ahead_refuses_bad_readings_and_disorder() {
+    let mut p = pipeline();
+    p.push_imu(imu(1_000_000, [0.0, 0.0, 9.81])).unwrap();
+    let g = |t_ns: i64, gyro: [f64; 3]| ImuSample {
+        t_ns,
+        gyro,
+        accel: [0.0, 0.0, 9.81],
+        orientation: None,
+    };
+    for bad in [
+        vec![g(2_000_000, [f64::NAN, 0.0, 0.0])],
+        vec![g(2_000_000, [0.0, 1e9, 0.0])],
+        vec![g(3_000_000, [0.1; 3]), g(2_000_000, [0.1; 3])],
+        vec![g(500_000, [0.1; 3])],
+    ] {
+        assert!(
+            matches!(p.push_gyro_ahead(&bad), Err(Error::InvalidParameter { .. })),
+            "{bad:?}"
+        );
+    }
+    p.push_gyro_ahead(&[g(1_000_000, [0.1; 3]), g(6_000_000, [0.1; 3])])
+        .unwrap();
+    p.push_gyro_ahead(&[]).unwrap();
+    // The filter is where the IMU left it.
+    p.push_imu(imu(6_000_000, [0.0, 0.0, 9.81])).unwrap();
+}

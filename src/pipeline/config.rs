@@ -36,6 +36,17 @@ pub struct CameraConfig {
     /// gyro's noise and, in flight, the motors' vibration (40-110 Hz), which extrapolated over
     /// a 50 ms offset turns the right camera by degrees that never happened.
     pub gyro_window_s: f64,
+    /// Turn the right camera by the gyro's integral between the pair's captures (each IMU
+    /// sample is the mean rate over its period, so the sum is the turn, vibration included)
+    /// when the gyro's samples over `gyro_window_s` spread more than this (the norm of their
+    /// standard deviations, rad/s), and the samples cover the captures
+    /// ([`crate::Pipeline::push_gyro_ahead`]). Below it, the mean: on smooth motion the few
+    /// samples inside a pair carry their noise, which the mean averages away. 0: the integral
+    /// whenever covered.
+    pub gyro_integral_spread: f64,
+    /// The cameras' rolling-shutter readout, seconds (0: a global shutter). The integral is
+    /// taken over the middle row's interval, half the readout after the captures' stamps.
+    pub readout_s: f64,
 }
 
 impl Default for CameraConfig {
@@ -48,6 +59,8 @@ impl Default for CameraConfig {
             compensate_offset: true,
             max_right_uncertainty: 0.005,
             gyro_window_s: 0.05,
+            gyro_integral_spread: 0.2,
+            readout_s: 0.03,
         }
     }
 }
@@ -475,6 +488,8 @@ max_stereo_offset_s = 0.06     # pairs further apart than this are not matched, 
 compensate_offset = true       # undo the rig's motion between the left and right captures
 max_right_uncertainty = 0.005  # skip pairs whose compensated right camera is less sure than this, metres (0: none)
 gyro_window_s = 0.05           # compensate the offset with the mean gyro of this many last seconds (0: the latest sample)
+gyro_integral_spread = 0.2     # above this gyro spread (rad/s) turn the right camera by the gyro's integral between the captures
+readout_s = 0.03               # the cameras' rolling-shutter readout, seconds (0: global shutter)
 
 [corners]
 max_corners = 2000             # strongest corners kept
@@ -612,6 +627,16 @@ impl Config {
             "camera.gyro_window_s",
             (0.0..=1.0).contains(&c.gyro_window_s),
             &format!("{} is not in 0..=1", c.gyro_window_s),
+        )?;
+        check(
+            "camera.gyro_integral_spread",
+            c.gyro_integral_spread.is_finite() && c.gyro_integral_spread >= 0.0,
+            &format!("{} is not a finite value >= 0", c.gyro_integral_spread),
+        )?;
+        check(
+            "camera.readout_s",
+            (0.0..=1.0).contains(&c.readout_s),
+            &format!("{} is not in 0..=1", c.readout_s),
         )?;
         let k = &self.corners;
         check(

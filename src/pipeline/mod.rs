@@ -222,6 +222,23 @@ impl GyroWindow {
         self.samples.push_back((t_ns, w));
     }
 
+    /// The spread of the samples held: the norm of their per-axis standard deviations, rad/s
+    /// (zero for fewer than two).
+    fn spread(&self) -> f64 {
+        if self.samples.len() < 2 {
+            return 0.0;
+        }
+        let mean = self.mean();
+        let n = self.samples.len() as f64;
+        let var = self
+            .samples
+            .iter()
+            .map(|(_, w)| (w - mean).component_mul(&(w - mean)))
+            .sum::<Vector3<f64>>()
+            / n;
+        var.map(f64::sqrt).norm()
+    }
+
     /// The mean of the samples held (zero when none is).
     fn mean(&self) -> Vector3<f64> {
         if self.samples.is_empty() {
@@ -229,6 +246,45 @@ impl GyroWindow {
         }
         self.samples.iter().map(|(_, w)| w).sum::<Vector3<f64>>() / self.samples.len() as f64
     }
+}
+
+/// The body's turn from `from_ns` to `to_ns` (body frame) by gyro samples in time order,
+/// `(t_ns, rate)`: the product of each sample's turn over its share of the interval, a sample
+/// being the mean rate between the midpoints to its neighbours (the first and the last as far
+/// out as to their one neighbour), as an IMU's anti-alias filter makes it. `None` unless the
+/// samples cover the interval.
+fn gyro_turn(samples: &[(i64, Vector3<f64>)], from_ns: i64, to_ns: i64) -> Option<Rotation3<f64>> {
+    let (lo, hi) = (from_ns.min(to_ns), from_ns.max(to_ns));
+    let n = samples.len();
+    if n < 2 {
+        return None;
+    }
+    let t = |i: usize| samples[i].0;
+    // The boundary below sample k (k = n: above the last).
+    let bound = |k: usize| -> i64 {
+        if k == 0 {
+            t(0) - (t(1) - t(0)) / 2
+        } else if k == n {
+            t(n - 1) + (t(n - 1) - t(n - 2)) / 2
+        } else {
+            t(k - 1) + (t(k) - t(k - 1)) / 2
+        }
+    };
+    if bound(0) > lo || bound(n) < hi {
+        return None;
+    }
+    let mut turn = Rotation3::identity();
+    for (k, (_, w)) in samples.iter().enumerate() {
+        let share = (bound(k + 1).min(hi) - bound(k).max(lo)).max(0) as f64 * 1e-9;
+        if share > 0.0 {
+            turn *= Rotation3::from_scaled_axis(w * share);
+        }
+    }
+    Some(if to_ns < from_ns {
+        turn.inverse()
+    } else {
+        turn
+    })
 }
 
 /// The camera rig: rectification and the rectified left camera's place on the body.
@@ -267,6 +323,9 @@ pub struct Pipeline {
     /// Consecutive pairs skipped because the right camera's compensated position was too
     /// uncertain.
     uncertain_skips: usize,
+    /// Gyro samples after the latest IMU sample, for the coming pair's turn
+    /// ([`Pipeline::push_gyro_ahead`]); [`Pipeline::push_imu`] drops those it passes.
+    gyro_ahead: Vec<(i64, Vector3<f64>)>,
     floor_rejection: Option<f64>,
     /// Object pixels' features gathered from the frames while the floor case is undecided
     /// (few object points reach one frame's cloud on a textured floor).
@@ -408,6 +467,7 @@ impl Pipeline {
             floor_model: None,
             floor_planes: floor::FloorPlanes::default(),
             uncertain_skips: 0,
+            gyro_ahead: Vec::new(),
             floor_rejection: None,
             object_samples: Vec::new(),
             previous_high: Vec::new(),
@@ -494,6 +554,7 @@ impl Pipeline {
     /// taken (an IMU's data may arrive late) without moving the filter back in time.
     /// A refused sample is also listed in the next [`FrameReport::faults`].
     pub fn push_imu(&mut self, s: ImuSample) -> Result<()> {
+        self.gyro_ahead.retain(|a| a.0 > s.t_ns);
         let r = self.take_imu(s);
         if let Err(e) = &r {
             self.note_fault(format!("IMU sample refused: {e}"));
@@ -624,6 +685,48 @@ impl Pipeline {
             self.orientation.to_rotation_matrix().matrix(),
             &self.ekf.position(),
         )
+    }
+
+    /// Gives the gyro readings of IMU samples not yet pushed, taken after the latest one (in
+    /// time order): the coming pair's right camera is then turned by the gyro's integral
+    /// between the captures (`camera.gyro_integral_spread`, `camera.readout_s`) rather than by
+    /// the recent mean. Nothing else uses them; [`Self::push_imu`] still takes each sample,
+    /// and drops those ahead that it passes. A flight stack that can wait for the IMU to reach
+    /// a pair's right capture plus half the readout (a few tens of ms) gives them before
+    /// [`Self::push_stereo`]; without them the mean is used.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`imu`), with nothing kept, for a non-finite or
+    /// out-of-range reading or samples out of time order.
+    pub fn push_gyro_ahead(&mut self, samples: &[ImuSample]) -> Result<()> {
+        let last = self.gyro.samples.back().map_or(i64::MIN, |s| s.0);
+        let mut previous = last;
+        for s in samples {
+            if s.gyro.iter().any(|v| !v.is_finite() || v.abs() > MAX_GYRO) {
+                return Err(Error::param(
+                    "imu",
+                    format!(
+                        "gyro ahead at {} ns: {:?} is not a gyro reading",
+                        s.t_ns, s.gyro
+                    ),
+                ));
+            }
+            if s.t_ns < previous {
+                return Err(Error::param(
+                    "imu",
+                    format!("gyro ahead at {} ns: before the sample before it", s.t_ns),
+                ));
+            }
+            previous = s.t_ns;
+        }
+        self.gyro_ahead.clear();
+        self.gyro_ahead.extend(
+            samples
+                .iter()
+                .filter(|s| s.t_ns > last)
+                .map(|s| (s.t_ns, Vector3::from(s.gyro))),
+        );
+        Ok(())
     }
 
     /// Processes one stereo pair (8-bit grey, raw, as captured) whose left image was taken at
@@ -824,7 +927,7 @@ impl Pipeline {
             &self.rig.rectified,
         )?;
         let motion = if self.config.camera.compensate_offset {
-            self.right_motion((t_right_ns - t_left_ns) as f64 * 1e-9)
+            self.right_motion(t_left_ns, t_right_ns)
         } else {
             RightMotion::NONE
         };
@@ -1068,7 +1171,8 @@ impl Pipeline {
 
     /// How the right camera moves in `dt` seconds at the current velocity and angular velocity
     /// (the unsynchronised pair of Section 2.5), in the rectified left camera frame.
-    fn right_motion(&self, dt: f64) -> RightMotion {
+    fn right_motion(&self, t_left_ns: i64, t_right_ns: i64) -> RightMotion {
+        let dt = (t_right_ns - t_left_ns) as f64 * 1e-9;
         let r_wb = *self.orientation.to_rotation_matrix().matrix();
         let body_from_cam = &self.rig.body_from_cam;
         let r_bc: Matrix3<f64> = body_from_cam.fixed_view::<3, 3>(0, 0).into_owned();
@@ -1084,10 +1188,39 @@ impl Pipeline {
         let gyro = self.angular_velocity();
         let v = self.ekf.velocity() + r_wb * gyro.cross(&right_body);
         let omega_cam = r_bc.transpose() * gyro;
+        let cam = &self.config.camera;
+        let half_readout = (cam.readout_s * 0.5e9) as i64;
+        let turn = (self.gyro.spread() > cam.gyro_integral_spread)
+            .then(|| {
+                self.gyro_turn(
+                    t_left_ns.saturating_add(half_readout),
+                    t_right_ns.saturating_add(half_readout),
+                )
+            })
+            .flatten();
+        let rotation = match turn {
+            // Body frame to the camera's.
+            Some(r) => r_bc.transpose() * r.matrix() * r_bc,
+            None => *Rotation3::from_scaled_axis(omega_cam * dt).matrix(),
+        };
         RightMotion {
-            rotation: *Rotation3::from_scaled_axis(omega_cam * dt).matrix(),
+            rotation,
             translation: r_cw * v * dt,
         }
+    }
+
+    /// The body's turn from `from_ns` to `to_ns` (body frame) by the gyro samples held and
+    /// those pushed ahead ([`gyro_turn`]).
+    fn gyro_turn(&self, from_ns: i64, to_ns: i64) -> Option<Rotation3<f64>> {
+        let last = self.gyro.samples.back().map_or(i64::MIN, |s| s.0);
+        let samples: Vec<(i64, Vector3<f64>)> = self
+            .gyro
+            .samples
+            .iter()
+            .copied()
+            .chain(self.gyro_ahead.iter().copied().filter(|s| s.0 > last))
+            .collect();
+        gyro_turn(&samples, from_ns, to_ns)
     }
 
     /// Rectified-camera pixel of world point `p`, or `None` behind the camera or outside.
@@ -1623,6 +1756,59 @@ mod tests {
             g.push(3_000_000_000 + k * 1_000_000, Vector3::x(), 1_000_000_000);
         }
         assert_eq!(g.samples.len(), MAX_GYRO_SAMPLES);
+    }
+
+    /// A 50 Hz vibration sampled at 200 Hz, each sample the mean rate over its 5 ms: the turn
+    /// over whole sample periods is the vibration's own (1e-12), where the window's mean times
+    /// the interval is far off; the spread tells the vibration from noise-free smooth motion;
+    /// an interval the samples do not cover, or fewer than two samples, gives `None`; a
+    /// reversed interval gives the inverse.
+    #[test]
+    fn the_gyro_integral_turns_with_a_vibration() {
+        let (amp, f) = (0.002f64, 50.0f64);
+        let w = std::f64::consts::TAU * f;
+        let angle = |t: f64| amp * (w * t).sin();
+        let h = 0.0025;
+        let samples: Vec<(i64, Vector3<f64>)> = (0..40i64)
+            .map(|k| {
+                let t = k as f64 * 0.005;
+                (
+                    k * 5_000_000,
+                    Vector3::new((angle(t + h) - angle(t - h)) / (2.0 * h), 0.0, 0.0),
+                )
+            })
+            .collect();
+        // From the boundary below sample 10 to that above sample 16.
+        let (from, to) = (50_000_000 - 2_500_000, 80_000_000 + 2_500_000);
+        let turn = gyro_turn(&samples, from, to).unwrap();
+        let truth = angle(0.0825) - angle(0.0475);
+        assert!(
+            (turn.scaled_axis().x - truth).abs() < 1e-12,
+            "{} vs {truth}",
+            turn.scaled_axis()
+        );
+        let back = gyro_turn(&samples, to, from).unwrap();
+        assert!((back.scaled_axis().x + truth).abs() < 1e-12);
+        // The mean of the 50 ms before, times the interval.
+        let mut g = GyroWindow::default();
+        for &(t, r) in &samples[..11] {
+            g.push(t, r, 50_000_000);
+        }
+        let mean_turn = g.mean().x * 0.035;
+        assert!(
+            (mean_turn - truth).abs() > 0.5 * truth.abs(),
+            "{mean_turn} vs {truth}"
+        );
+        assert!(g.spread() > 0.2, "{}", g.spread());
+        let mut smooth = GyroWindow::default();
+        for k in 0..11i64 {
+            smooth.push(k * 5_000_000, Vector3::new(0.3, 0.0, 0.1), 50_000_000);
+        }
+        assert!(smooth.spread() < 1e-12);
+        // Not covered, at either end; too few samples.
+        assert!(gyro_turn(&samples, -3_000_000, 10_000_000).is_none());
+        assert!(gyro_turn(&samples, 100_000_000, 198_000_000).is_none());
+        assert!(gyro_turn(&samples[..1], 0, 1).is_none());
     }
 
     #[test]

@@ -19,7 +19,7 @@ use aerograsp_sim::{Scenario, SimParams, Simulator};
 use clap::Args;
 use serde::Serialize;
 
-use crate::commands::run::{load_config, push_imu_until};
+use crate::commands::run::{load_config, push_gyro_ahead, push_imu_until};
 use crate::common::{check_out_file, emit};
 use aerograsp::formats::results::report_json;
 
@@ -288,6 +288,12 @@ fn replay(
     for pair in &input.pairs {
         let start = Instant::now();
         push_imu_until(&mut pipeline, &input.imu, &mut next, pair.t_left)?;
+        push_gyro_ahead(
+            &mut pipeline,
+            &input.imu,
+            next,
+            pair.t_left.max(pair.t_right),
+        )?;
         let report: FrameReport =
             pipeline.push_stereo(&pair.left, &pair.right, pair.t_left, pair.t_right)?;
         seconds += start.elapsed().as_secs_f64();

@@ -140,6 +140,29 @@ impl RunSummary {
     }
 }
 
+/// Gives the pipeline the gyro of the samples of `imu` from `next` on up to `GYRO_AHEAD_NS`
+/// past `t_ns` ([`Pipeline::push_gyro_ahead`]): a recording holds the IMU past each pair.
+pub fn push_gyro_ahead(
+    pipeline: &mut Pipeline,
+    imu: &[ImuSample],
+    next: usize,
+    t_ns: i64,
+) -> Result<()> {
+    let ahead = imu.get(next..).unwrap_or(&[]);
+    let end = ahead
+        .iter()
+        .position(|s| s.t_ns > t_ns.saturating_add(GYRO_AHEAD_NS))
+        .unwrap_or(ahead.len());
+    match pipeline.push_gyro_ahead(&ahead[..end]) {
+        Ok(()) | Err(Error::InvalidParameter { .. }) => Ok(()),
+        Err(e) => Err(e),
+    }
+}
+
+/// How far past a pair's right capture the gyro is given: more than half the longest readout
+/// plus an IMU period.
+const GYRO_AHEAD_NS: i64 = 50_000_000;
+
 /// Pushes the samples of `imu` from `*next` on up to time `t_ns` (inclusive) and moves `*next`
 /// past them. A sample the pipeline refuses changes nothing (the next report lists it).
 pub fn push_imu_until(
@@ -278,6 +301,7 @@ pub fn replay(
         let right = rec.load_frame(1, pair.right)?;
         let start = Instant::now();
         push_imu_until(&mut pipeline, &imu, &mut next_imu, t_left)?;
+        push_gyro_ahead(&mut pipeline, &imu, next_imu, t_left.max(t_right))?;
         let report = pipeline
             .push_stereo(&left, &right, t_left, t_right)
             .map_err(|e| {
