@@ -252,33 +252,34 @@ impl GyroWindow {
 /// `(t_ns, rate)`: the product of each sample's turn over its share of the interval, a sample
 /// being the mean rate between the midpoints to its neighbours (the first and the last as far
 /// out as to their one neighbour), as an IMU's anti-alias filter makes it. `None` unless the
-/// samples cover the interval.
-fn gyro_turn(samples: &[(i64, Vector3<f64>)], from_ns: i64, to_ns: i64) -> Option<Rotation3<f64>> {
+/// samples cover the interval. One pass, no allocation (it runs once a frame).
+fn gyro_turn<I>(samples: I, from_ns: i64, to_ns: i64) -> Option<Rotation3<f64>>
+where
+    I: IntoIterator<Item = (i64, Vector3<f64>)>,
+{
     let (lo, hi) = (from_ns.min(to_ns), from_ns.max(to_ns));
-    let n = samples.len();
-    if n < 2 {
-        return None;
-    }
-    let t = |i: usize| samples[i].0;
-    // The boundary below sample k (k = n: above the last).
-    let bound = |k: usize| -> i64 {
-        if k == 0 {
-            t(0) - (t(1) - t(0)) / 2
-        } else if k == n {
-            t(n - 1) + (t(n - 1) - t(n - 2)) / 2
-        } else {
-            t(k - 1) + (t(k) - t(k - 1)) / 2
-        }
-    };
-    if bound(0) > lo || bound(n) < hi {
-        return None;
-    }
+    let mut samples = samples.into_iter().peekable();
+    let (mut previous, mut first_below, mut last_above) = (None::<i64>, None::<i64>, i64::MIN);
     let mut turn = Rotation3::identity();
-    for (k, (_, w)) in samples.iter().enumerate() {
-        let share = (bound(k + 1).min(hi) - bound(k).max(lo)).max(0) as f64 * 1e-9;
+    while let Some((t, w)) = samples.next() {
+        let next = samples.peek().map(|s| s.0);
+        // The boundaries below and above this sample.
+        let (below, above) = match (previous, next) {
+            (Some(p), Some(n)) => (p + (t - p) / 2, t + (n - t) / 2),
+            (None, Some(n)) => (t - (n - t) / 2, t + (n - t) / 2),
+            (Some(p), None) => (p + (t - p) / 2, t + (t - p) / 2),
+            (None, None) => return None,
+        };
+        first_below.get_or_insert(below);
+        last_above = above;
+        let share = (above.min(hi) - below.max(lo)).max(0) as f64 * 1e-9;
         if share > 0.0 {
             turn *= Rotation3::from_scaled_axis(w * share);
         }
+        previous = Some(t);
+    }
+    if first_below? > lo || last_above < hi {
+        return None;
     }
     Some(if to_ns < from_ns {
         turn.inverse()
@@ -1169,8 +1170,11 @@ impl Pipeline {
         self.gyro.mean()
     }
 
-    /// How the right camera moves in `dt` seconds at the current velocity and angular velocity
-    /// (the unsynchronised pair of Section 2.5), in the rectified left camera frame.
+    /// How the right camera moves from the left capture (`t_left_ns`) to its own (`t_right_ns`)
+    /// at the current velocity, turning by the gyro's integral over the pair's middle row when
+    /// the gyro spreads (`camera.gyro_integral_spread`) and the samples cover it, else at the
+    /// recent mean angular velocity (the unsynchronised pair of Section 2.5), in the rectified
+    /// left camera frame.
     fn right_motion(&self, t_left_ns: i64, t_right_ns: i64) -> RightMotion {
         let dt = (t_right_ns - t_left_ns) as f64 * 1e-9;
         let r_wb = *self.orientation.to_rotation_matrix().matrix();
@@ -1213,14 +1217,12 @@ impl Pipeline {
     /// those pushed ahead ([`gyro_turn`]).
     fn gyro_turn(&self, from_ns: i64, to_ns: i64) -> Option<Rotation3<f64>> {
         let last = self.gyro.samples.back().map_or(i64::MIN, |s| s.0);
-        let samples: Vec<(i64, Vector3<f64>)> = self
-            .gyro
-            .samples
-            .iter()
-            .copied()
-            .chain(self.gyro_ahead.iter().copied().filter(|s| s.0 > last))
-            .collect();
-        gyro_turn(&samples, from_ns, to_ns)
+        let ahead = self.gyro_ahead.iter().copied().filter(move |s| s.0 > last);
+        gyro_turn(
+            self.gyro.samples.iter().copied().chain(ahead),
+            from_ns,
+            to_ns,
+        )
     }
 
     /// Rectified-camera pixel of world point `p`, or `None` behind the camera or outside.
@@ -1780,14 +1782,14 @@ mod tests {
             .collect();
         // From the boundary below sample 10 to that above sample 16.
         let (from, to) = (50_000_000 - 2_500_000, 80_000_000 + 2_500_000);
-        let turn = gyro_turn(&samples, from, to).unwrap();
+        let turn = gyro_turn(samples.iter().copied(), from, to).unwrap();
         let truth = angle(0.0825) - angle(0.0475);
         assert!(
             (turn.scaled_axis().x - truth).abs() < 1e-12,
             "{} vs {truth}",
             turn.scaled_axis()
         );
-        let back = gyro_turn(&samples, to, from).unwrap();
+        let back = gyro_turn(samples.iter().copied(), to, from).unwrap();
         assert!((back.scaled_axis().x + truth).abs() < 1e-12);
         // The mean of the 50 ms before, times the interval.
         let mut g = GyroWindow::default();
@@ -1806,9 +1808,9 @@ mod tests {
         }
         assert!(smooth.spread() < 1e-12);
         // Not covered, at either end; too few samples.
-        assert!(gyro_turn(&samples, -3_000_000, 10_000_000).is_none());
-        assert!(gyro_turn(&samples, 100_000_000, 198_000_000).is_none());
-        assert!(gyro_turn(&samples[..1], 0, 1).is_none());
+        assert!(gyro_turn(samples.iter().copied(), -3_000_000, 10_000_000).is_none());
+        assert!(gyro_turn(samples.iter().copied(), 100_000_000, 198_000_000).is_none());
+        assert!(gyro_turn(samples[..1].iter().copied(), 0, 1).is_none());
     }
 
     #[test]

@@ -141,7 +141,9 @@ impl RunSummary {
 }
 
 /// Gives the pipeline the gyro of the samples of `imu` from `next` on up to `GYRO_AHEAD_NS`
-/// past `t_ns` ([`Pipeline::push_gyro_ahead`]): a recording holds the IMU past each pair.
+/// past `t_ns` ([`Pipeline::push_gyro_ahead`]): a recording holds the IMU past each pair. A
+/// refused reading leaves the pair on the recent mean gyro; `push_imu` reports the sample when
+/// it reaches it.
 pub fn push_gyro_ahead(
     pipeline: &mut Pipeline,
     imu: &[ImuSample],
