@@ -1,6 +1,6 @@
 //! Corner detection's memory budget (README "Limits"): at most 12 bytes per pixel beyond the
 //! image itself on the CPU backend, measured with a counting global allocator. The detector
-//! works in bands of rows, so its buffers do not grow with the image; what does is the
+//! sweeps the image row by row, so its buffers do not grow with the image; what does is the
 //! candidate list (8 bytes per candidate, at most one per pixel) and the spacing grid (at most
 //! 1 byte per pixel).
 

@@ -10,10 +10,12 @@
 //! 4. [`select_candidates`]: candidates whose score exceeds `quality · max` and is not smaller than any of
 //!    its 8 neighbours (OpenCV's threshold + 3x3 dilation test), away from the image border.
 //!
-//! Both run the passes band by band (rows `band_y0..band_y1`, see [`ShiTomasiParams`]): the GPU so
-//! that a band's buffers fit one storage binding, the CPU ([`candidates_in_bands`]) so that its
-//! buffers hold 32 rows, not the image. The host then orders the candidates strongest first and
-//! applies the greedy `min_distance` rule ([`order_and_space`]); both backends share that step.
+//! The passes run band by band (rows `band_y0..band_y1`, see [`ShiTomasiParams`]): the GPU so
+//! that a band's buffers fit one storage binding, the CPU reference ([`candidates_in_bands`]) so
+//! that its buffers hold 32 rows, not the image. The CPU detector itself ([`candidates`]) fuses
+//! the four passes into one sweep down the image (`shi_tomasi/rows.rs`), tested equal to the
+//! bands. The host then orders the candidates strongest first and applies the greedy
+//! `min_distance` rule ([`order_and_space`]); both backends share that step.
 //!
 //! Why integers: OpenCV computes the eigenvalue in `f32` with a `sqrt`, which a GPU may round
 //! differently. Here the gradients and window sums are exact integers, `isqrt` is the exact floor
@@ -28,6 +30,9 @@
 
 use crate::image::reflect101;
 use crate::KernelError;
+
+mod rows;
+pub use rows::{f64_score_exact, score_f64};
 
 /// Fixed-point scale of [`ShiTomasiParams::quality_fp`]: quality level · 2^24.
 pub const QUALITY_SHIFT: u32 = 24;
@@ -627,13 +632,15 @@ pub fn order_and_space(
 pub const CPU_BAND_ROWS: u32 = 32;
 
 /// Reusable buffers of the CPU detector, so that a stream of frames allocates once. They hold
-/// one band of rows; only the candidate list grows with the image.
+/// a few rows (the row sweep) or one band of rows (the bands); only the candidate list grows
+/// with the image.
 #[derive(Default, Debug)]
 pub struct ShiTomasiScratch {
     cov: Vec<[i32; 4]>,
     vsum: Vec<[i32; 4]>,
     scores: Vec<u32>,
     candidates: Vec<Candidate>,
+    rows: rows::RowBuffers,
 }
 
 impl ShiTomasiScratch {
@@ -649,15 +656,17 @@ impl ShiTomasiScratch {
 }
 
 /// Runs the four passes and returns the maximum score; the candidates (in index order) are in
-/// `scratch`. `mask` may be empty when `p.use_mask == 0`. Works in bands of [`CPU_BAND_ROWS`]
-/// rows, see [`candidates_in_bands`].
+/// `scratch`. `mask` may be empty when `p.use_mask == 0`. The passes run fused, row by row
+/// (`rows.rs`: one sweep down the image in a few rows of buffers); the result is that of the
+/// pass-by-pass [`candidates_in_bands`], which reads like the shader (tested equal over every
+/// block size, shape, region of interest and mask).
 pub fn candidates(
     p: &ShiTomasiParams,
     img: &[u8],
     mask: &[u8],
     scratch: &mut ShiTomasiScratch,
 ) -> Result<u32, KernelError> {
-    candidates_in_bands(p, img, mask, scratch, CPU_BAND_ROWS)
+    rows::candidates_rows(p, img, mask, scratch)
 }
 
 /// [`candidates`] with bands of `band_rows` rows (at least 1); the result does not depend on it.
