@@ -97,7 +97,7 @@ pub(super) fn candidates_rows(
     resize(&mut b.cols, 2 * w, 0);
     resize(&mut b.scores, SCORE_RING * w, 0);
     resize(&mut b.maxima, SCORE_RING * w, 0);
-    resize(&mut b.flags, w, 0);
+    resize(&mut b.flags, w.next_multiple_of(8), 0);
     let cands = &mut scratch.candidates;
     cands.clear();
     b.vsum.fill(0);
@@ -393,16 +393,19 @@ fn select_row(
         &b.maxima[mid + x0..mid + x1],
         &b.maxima[down + x0..down + x1],
     );
-    let flags = &mut b.flags[..x1 - x0];
-    flag_row(s, mu, mm, md, threshold, flags);
+    let n = x1 - x0;
+    // Flags padded with zeros to whole words, visited eight at a time.
+    let flags = &mut b.flags[..n.next_multiple_of(8)];
+    flags[n..].fill(0);
+    flag_row(s, mu, mm, md, threshold, &mut flags[..n]);
     // Room for the row, growing by at most what the rest of the image could still add.
-    if out.capacity() - out.len() < flags.len() {
+    if out.capacity() - out.len() < n {
         let rest = (p.height as usize - yu as usize) * w;
-        out.reserve_exact(out.len().max(flags.len()).min(rest));
+        out.reserve_exact(out.len().max(n).min(rest));
     }
-    for (k, chunk) in flags.chunks(8).enumerate() {
+    for (k, chunk) in flags.chunks_exact(8).enumerate() {
         let mut word = [0u8; 8];
-        word[..chunk.len()].copy_from_slice(chunk);
+        word.copy_from_slice(chunk);
         let mut bits = u64::from_le_bytes(word);
         while bits != 0 {
             let i = k * 8 + (bits.trailing_zeros() / 8) as usize;
