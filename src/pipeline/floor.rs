@@ -147,15 +147,152 @@ impl WindowSums {
     }
 }
 
+/// Side of the mask's grid cells, pixels: [`FloorModel::mask`] decides one cell at a time from
+/// the features of its centre pixel `(4 gx + 2, 4 gy + 2)` (clamped to the image).
+pub const GRID: u32 = 4;
+
+/// Buffers of [`grid_features`], kept by the caller so that a stream of frames allocates once.
+#[derive(Clone, Debug, Default)]
+pub struct GridScratch {
+    /// Ring of the window rows: grey levels and gradient magnitudes over the padded columns.
+    ring: Vec<u16>,
+    /// Vertical window sums over the padded columns: grey, then gradient.
+    sums: Vec<u32>,
+    /// The clamped image rows above, at and below the window row being added, padded.
+    rows: Vec<u8>,
+    /// The features of the grid's cells, row-major.
+    features: Vec<[f64; 2]>,
+}
+
+/// [`features`] of every grid cell's centre pixel (see [`GRID`]), row-major over the
+/// `ceil(w/4) x ceil(h/4)` cells, into `s.features`; equal to them bit for bit (the same
+/// integer window sums: tested).
+///
+/// The image is swept once, row by row: each window row's grey levels and gradient magnitudes
+/// over the columns the windows reach (the image replicated beyond its border, as [`features`]
+/// clamps) enter a ring of 9 rows and slide the vertical 9-row sums of every column (loops over
+/// the row the vector unit runs); at the centre row of a grid row, each cell sums its 9 columns.
+/// What it costs does not depend on the number of cells read, unlike the integral images of
+/// [`WindowSums`], which serve arbitrary pixels.
+pub fn grid_features<'a>(img: &GrayImage, s: &'a mut GridScratch) -> &'a [[f64; 2]] {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    s.features.clear();
+    if w == 0 || h == 0 {
+        return &s.features;
+    }
+    let (gw, gh) = (img.width().div_ceil(GRID), img.height().div_ceil(GRID));
+    let side = (2 * HALF + 1) as usize;
+    // Window columns x - HALF ..= x + HALF of every cell: padded columns -HALF .. w + HALF; the
+    // gradient's central differences read one more on either side.
+    let pw = (w + 2 * HALF) as usize;
+    let rw = pw + 2;
+    let data = img.data();
+    s.ring.clear();
+    s.ring.resize(2 * side * pw, 0);
+    s.sums.clear();
+    s.sums.resize(2 * pw, 0);
+    s.rows.resize(3 * rw, 0);
+    // Image row y clamped, replicated over padded columns -HALF - 1 .. w + HALF + 1.
+    let fill = |out: &mut [u8], y: i64| {
+        let y = y.clamp(0, h - 1) as usize;
+        let row = &data[y * w as usize..(y + 1) * w as usize];
+        let edge = (HALF + 1) as usize;
+        out[..edge].fill(row[0]);
+        out[edge..edge + w as usize].copy_from_slice(row);
+        out[edge + w as usize..].fill(row[w as usize - 1]);
+    };
+    // Window row r: grey and gradient into ring slot r mod 9, the sums slid by them.
+    let enter = |s: &mut GridScratch, r: i64, first: bool| {
+        let (up, rest) = s.rows.split_at_mut(rw);
+        let (mid, down) = rest.split_at_mut(rw);
+        fill(up, r - 1);
+        fill(mid, r);
+        fill(down, r + 1);
+        let slot = (r + HALF).rem_euclid(side as i64) as usize;
+        let (grey, grad) = s.ring[2 * slot * pw..2 * (slot + 1) * pw].split_at_mut(pw);
+        let (sg, sd) = s.sums.split_at_mut(pw);
+        window_row(up, mid, down, grey, grad, sg, sd, first);
+    };
+    for r in -HALF..=HALF {
+        enter(s, r, true);
+    }
+    let mut centre = 0i64;
+    for gy in 0..i64::from(gh) {
+        let y = (gy * i64::from(GRID) + 2).min(h - 1);
+        while centre < y {
+            centre += 1;
+            enter(s, centre + HALF, false);
+        }
+        let n = (side * side) as f64;
+        let (sg, sd) = s.sums.split_at(pw);
+        for gx in 0..i64::from(gw) {
+            // Padded column of window column x - HALF is x.
+            let x = (gx * i64::from(GRID) + 2).min(w - 1) as usize;
+            let grey: u32 = sg[x..x + side].iter().sum();
+            let grad: u32 = sd[x..x + side].iter().sum();
+            s.features
+                .push([f64::from(grey) / n, 0.5 * f64::from(grad) / n]);
+        }
+    }
+    &s.features
+}
+
+/// One window row over the padded columns from the padded image rows above, at and below it:
+/// `grey = mid[x]`, `grad = |mid[x+1] − mid[x−1]| + |down[x] − up[x]|`, into the ring slot, and
+/// the vertical sums slid by them (`+= new`, and `−= old` unless `first`). Compiled also for
+/// AVX-512 and AVX2.
+#[allow(clippy::too_many_arguments)]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn window_row(
+    up: &[u8],
+    mid: &[u8],
+    down: &[u8],
+    grey: &mut [u16],
+    grad: &mut [u16],
+    sum_grey: &mut [u32],
+    sum_grad: &mut [u32],
+    first: bool,
+) {
+    let n = grey.len();
+    let (l, c, r) = (&mid[..n], &mid[1..n + 1], &mid[2..n + 2]);
+    let (u, d) = (&up[1..n + 1], &down[1..n + 1]);
+    for i in 0..n {
+        let g = u16::from(c[i]);
+        let m = u16::from(r[i].abs_diff(l[i])) + u16::from(d[i].abs_diff(u[i]));
+        if first {
+            sum_grey[i] += u32::from(g);
+            sum_grad[i] += u32::from(m);
+        } else {
+            sum_grey[i] = sum_grey[i] + u32::from(g) - u32::from(grey[i]);
+            sum_grad[i] = sum_grad[i] + u32::from(m) - u32::from(grad[i]);
+        }
+        grey[i] = g;
+        grad[i] = m;
+    }
+}
+
 /// A mixture of Gaussians with diagonal covariances over 2-D features.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Gmm {
     weights: Vec<f64>,
     means: Vec<[f64; 2]>,
     vars: Vec<[f64; 2]>,
+    /// Per component `ln(weight / (2π √(v0 v1)))`, set once the fit ends.
+    log_scale: Vec<f64>,
 }
 
 const MIN_VAR: f64 = 4.0;
+
+/// `ln 1e-300`, where [`Gmm::log_likelihood`] clamps.
+const LOG_FLOOR: f64 = -690.7755278982137;
+
+/// Margin of [`FloorModel::is_floor`]'s bounds, nats: far above the rounding of the computed
+/// log-likelihood (at most about `1e-8` where subnormal terms are dropped from a sum of at
+/// least `1e-300`, some `1e-13` elsewhere).
+const BOUND_MARGIN: f64 = 1e-6;
 
 impl Gmm {
     /// Fits `k` components to `data` by EM (30 iterations) from a deterministic start: the means
@@ -171,6 +308,7 @@ impl Gmm {
             weights: vec![1.0 / k as f64; k],
             means: (0..k).map(|j| sorted[(2 * j + 1) * n / (2 * k)]).collect(),
             vars: vec![[100.0, 100.0]; k],
+            log_scale: Vec::new(),
         };
         let mut resp = vec![0.0; n * k];
         for _ in 0..30 {
@@ -204,6 +342,12 @@ impl Gmm {
                 g.weights[j] = nj / n as f64;
             }
         }
+        g.log_scale = (0..k)
+            .map(|j| {
+                let v = g.vars[j];
+                g.weights[j].ln() - (2.0 * std::f64::consts::PI * (v[0] * v[1]).sqrt()).ln()
+            })
+            .collect();
         Some(g)
     }
 
@@ -211,6 +355,18 @@ impl Gmm {
         let (m, v) = (self.means[j], self.vars[j]);
         let e = (x[0] - m[0]).powi(2) / v[0] + (x[1] - m[1]).powi(2) / v[1];
         (-0.5 * e).exp() / (2.0 * std::f64::consts::PI * (v[0] * v[1]).sqrt())
+    }
+
+    /// `ln(weight_j · density_j(x))` in the log domain (no `exp`, no underflow).
+    fn log_density_weighted(&self, j: usize, x: &[f64; 2]) -> f64 {
+        let (m, v) = (self.means[j], self.vars[j]);
+        let e = (x[0] - m[0]).powi(2) / v[0] + (x[1] - m[1]).powi(2) / v[1];
+        self.log_scale[j] - 0.5 * e
+    }
+
+    /// `ln k`: the log-likelihood is at most this above its largest component's.
+    fn log_components(&self) -> f64 {
+        (self.weights.len() as f64).ln()
     }
 
     /// Log-likelihood of `x`.
@@ -284,23 +440,46 @@ impl FloorModel {
         }
     }
 
-    /// True when the pixel's features look like the floor.
+    /// True when the pixel's features look like the floor: `log_likelihood(f) >= threshold`.
+    ///
+    /// Most pixels are decided without an `exp`: the largest component's log-density `m` bounds
+    /// the mixture's log-likelihood, `m <= ll <= m + ln k` (both clamped at `ln 1e-300` as
+    /// [`Gmm::log_likelihood`] is), and only a pixel whose bounds straddle the threshold, with a
+    /// margin of [`BOUND_MARGIN`] for rounding, computes `ll` itself. The same decisions as
+    /// computing it always (tested).
     pub fn is_floor(&self, f: &[f64; 2]) -> bool {
-        self.gmm.log_likelihood(f) >= self.threshold
+        let g = &self.gmm;
+        let m = (0..g.log_scale.len())
+            .map(|j| g.log_density_weighted(j, f))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let clamp = LOG_FLOOR;
+        let (lower, upper) = (m.max(clamp), (m + g.log_components()).max(clamp));
+        if lower - BOUND_MARGIN >= self.threshold {
+            true
+        } else if upper + BOUND_MARGIN < self.threshold {
+            false
+        } else {
+            g.log_likelihood(f) >= self.threshold
+        }
     }
 
     /// The mask of `img` for corner detection: 0 on the floor, 255 elsewhere, decided on a
     /// 4-pixel grid, cleaned by a 3x3 majority vote and widened by 8 pixels around everything
     /// that is not floor (object borders keep their corners).
     pub fn mask(&self, img: &GrayImage) -> GrayImage {
+        self.mask_with(img, &mut GridScratch::default())
+    }
+
+    /// [`FloorModel::mask`] with reusable buffers.
+    pub fn mask_with(&self, img: &GrayImage, scratch: &mut GridScratch) -> GrayImage {
         let (w, h) = (img.width(), img.height());
-        let (gw, gh) = (w.div_ceil(4), h.div_ceil(4));
-        let sums = WindowSums::new(img);
-        let keep: Vec<bool> = (0..gh)
-            .flat_map(|gy| (0..gw).map(move |gx| (gx, gy)))
-            .map(|(gx, gy)| {
-                !self.is_floor(&sums.features((gx * 4 + 2).min(w - 1), (gy * 4 + 2).min(h - 1)))
-            })
+        if w == 0 || h == 0 {
+            return GrayImage::zeros(w, h);
+        }
+        let (gw, gh) = (w.div_ceil(GRID), h.div_ceil(GRID));
+        let keep: Vec<bool> = grid_features(img, scratch)
+            .iter()
+            .map(|f| !self.is_floor(f))
             .collect();
         // A 3x3 majority removes the scattered floor cells the model misses (5 % by design),
         // which the widening would otherwise spread over the whole image.
@@ -320,25 +499,25 @@ impl FloorModel {
             .collect();
         // Widen by two grid cells.
         let mut wide = vec![false; keep.len()];
-        for gy in 0..gh as i64 {
-            for gx in 0..gw as i64 {
-                if solid[(gy * gw as i64 + gx) as usize] {
-                    for dy in -2..=2 {
-                        for dx in -2..=2 {
-                            let (x, y) = (gx + dx, gy + dy);
-                            if x >= 0 && y >= 0 && x < gw as i64 && y < gh as i64 {
-                                wide[(y * gw as i64 + x) as usize] = true;
-                            }
+        for gy in 0..ghi {
+            for gx in 0..gwi {
+                if solid[(gy * gwi + gx) as usize] {
+                    for y in (gy - 2).max(0)..(gy + 3).min(ghi) {
+                        for x in (gx - 2).max(0)..(gx + 3).min(gwi) {
+                            wide[(y * gwi + x) as usize] = true;
                         }
                     }
                 }
             }
         }
+        // Each image row repeats its grid row's cells, GRID pixels each.
         let mut out = GrayImage::zeros(w, h);
-        for y in 0..h {
-            for x in 0..w {
-                if wide[((y / 4) * gw + x / 4) as usize] {
-                    out.data_mut()[(y * w + x) as usize] = 255;
+        let side = GRID as usize;
+        for (y, row) in out.data_mut().chunks_exact_mut(w as usize).enumerate() {
+            let cells = &wide[(y / side) * gw as usize..(y / side + 1) * gw as usize];
+            for (px, &on) in row.chunks_mut(side).zip(cells) {
+                if on {
+                    px.fill(255);
                 }
             }
         }
@@ -526,6 +705,156 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn grid_features_equal_the_features_of_the_cell_centres() {
+        let mut rng = crate::fallback::rng::SplitMix64(21);
+        let mut scratch = GridScratch::default();
+        for (w, h) in [
+            (1, 1),
+            (1, 13),
+            (13, 1),
+            (2, 2),
+            (3, 9),
+            (9, 3),
+            (10, 11),
+            (37, 29),
+            (64, 48),
+            (130, 7),
+        ] {
+            let mut img = GrayImage::zeros(w, h);
+            for p in img.data_mut() {
+                let v = rng.next();
+                *p = match v % 4 {
+                    0 => 0,
+                    1 => 255,
+                    _ => (v >> 32) as u8,
+                };
+            }
+            let got = grid_features(&img, &mut scratch).to_vec();
+            let (gw, gh) = (w.div_ceil(GRID), h.div_ceil(GRID));
+            let want: Vec<[f64; 2]> = (0..gh)
+                .flat_map(|gy| (0..gw).map(move |gx| (gx, gy)))
+                .map(|(gx, gy)| {
+                    features(&img, (gx * GRID + 2).min(w - 1), (gy * GRID + 2).min(h - 1))
+                })
+                .collect();
+            assert_eq!(got, want, "{w}x{h}");
+        }
+    }
+
+    /// The mask as it was built before the grid sweep and the bounds: every cell's
+    /// log-likelihood computed, from the integral images.
+    fn reference_mask(m: &FloorModel, img: &GrayImage) -> GrayImage {
+        let (w, h) = (img.width(), img.height());
+        let (gw, gh) = (w.div_ceil(4) as i64, h.div_ceil(4) as i64);
+        let sums = WindowSums::new(img);
+        let keep: Vec<bool> = (0..gh)
+            .flat_map(|gy| (0..gw).map(move |gx| (gx, gy)))
+            .map(|(gx, gy)| {
+                let f = sums.features(
+                    ((gx * 4 + 2) as u32).min(w - 1),
+                    ((gy * 4 + 2) as u32).min(h - 1),
+                );
+                m.gmm.log_likelihood(&f) < m.threshold
+            })
+            .collect();
+        let at = |v: &[bool], x: i64, y: i64| {
+            x >= 0 && y >= 0 && x < gw && y < gh && v[(y * gw + x) as usize]
+        };
+        let solid: Vec<bool> = (0..gh * gw)
+            .map(|i| {
+                let (gx, gy) = (i % gw, i / gw);
+                (-1..=1)
+                    .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+                    .filter(|&(dx, dy)| at(&keep, gx + dx, gy + dy))
+                    .count()
+                    >= 5
+            })
+            .collect();
+        let mut out = GrayImage::zeros(w, h);
+        for y in 0..h as i64 {
+            for x in 0..w as i64 {
+                let (gx, gy) = (x / 4, y / 4);
+                let near = (-2..=2).any(|dy| (-2..=2).any(|dx| at(&solid, gx + dx, gy + dy)));
+                if near {
+                    out.data_mut()[(y * w as i64 + x) as usize] = 255;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_bounded_floor_test_and_the_mask_equal_the_direct_ones() {
+        assert_eq!(LOG_FLOOR, 1e-300f64.ln());
+        // Gravel with a smooth object and a bright print on it; the floor model learns from
+        // features of gravel pixels, with 1 to 5 components.
+        let mut rng = crate::fallback::rng::SplitMix64(8);
+        let (w, h) = (97u32, 61u32);
+        let mut img = GrayImage::zeros(w, h);
+        let object = |x: u32, y: u32| (30..60).contains(&x) && (20..45).contains(&y);
+        for (i, p) in img.data_mut().iter_mut().enumerate() {
+            let (x, y) = (i as u32 % w, i as u32 / w);
+            *p = if object(x, y) {
+                200 + (x % 3) as u8
+            } else if x > 75 {
+                ((x / 5 + y / 5) % 2) as u8 * 250
+            } else {
+                60 + (rng.next() % 70) as u8
+            };
+        }
+        let floor: Vec<[f64; 2]> = (0..600)
+            .map(|_| loop {
+                let (x, y) = ((rng.next() % 70) as u32, (rng.next() % 61) as u32);
+                if !(25..65).contains(&x) || !(15..50).contains(&y) {
+                    break features(&img, x, y);
+                }
+            })
+            .collect();
+        let mut scratch = GridScratch::default();
+        let (mut bounded, mut total) = (0, 0);
+        for k in 1..=5 {
+            let m = FloorModel::fit(&floor, k).expect("enough floor pixels");
+            // Every feature value on a grid over the range, the thresholds' neighbourhood
+            // included, and far outside it (underflowing densities).
+            for a in 0..=120 {
+                for b in 0..=60 {
+                    let f = [f64::from(a) * 2.2 - 5.0, f64::from(b) * 1.9 - 3.0];
+                    let direct = m.gmm.log_likelihood(&f) >= m.threshold;
+                    assert_eq!(m.is_floor(&f), direct, "k {k} {f:?}");
+                    let g = &m.gmm;
+                    let top = (0..k)
+                        .map(|j| g.log_density_weighted(j, &f))
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    bounded += usize::from(
+                        top.max(LOG_FLOOR) - BOUND_MARGIN >= m.threshold
+                            || (top + g.log_components()).max(LOG_FLOOR) + BOUND_MARGIN
+                                < m.threshold,
+                    );
+                    total += 1;
+                }
+            }
+            for f in [[1e6, 1e6], [-1e6, 0.0], [0.0, 1e300]] {
+                assert_eq!(m.is_floor(&f), m.gmm.log_likelihood(&f) >= m.threshold);
+            }
+            let mask = m.mask_with(&img, &mut scratch);
+            assert_eq!(mask, reference_mask(&m, &img), "k {k}");
+            // The gravel is masked, the object and the print are kept.
+            let (zeros, kept) = mask.data().iter().fold((0, 0), |(z, o), &v| match v {
+                0 => (z + 1, o),
+                255 => (z, o + 1),
+                _ => (z, o),
+            });
+            assert!(
+                zeros > 500 && kept > 1500 && zeros + kept == w * h,
+                "k {k}: {zeros} {kept}"
+            );
+            assert_eq!(m.mask(&img), reference_mask(&m, &img), "k {k}");
+        }
+        // Most values are decided by the bounds alone.
+        assert!(bounded * 10 > total * 8, "{bounded} of {total}");
     }
 
     #[test]

@@ -308,6 +308,8 @@ pub struct Pipeline {
     rig: Rig,
     ekf: ekf::Ekf,
     blur: blur::BlurCheck,
+    /// Buffers of the floor mask's grid features.
+    floor_grid: floor::GridScratch,
     map: LocalMap,
     tracker: candidates::Tracker,
     orientation: UnitQuaternion<f64>,
@@ -456,6 +458,7 @@ impl Pipeline {
         Ok(Self {
             ekf: ekf::Ekf::new(e.accel_bias, e.jerk_noise, e.bias_noise, e.accel_noise),
             blur: blur::BlurCheck::new(config.camera.blur_threshold, config.camera.blur_window),
+            floor_grid: floor::GridScratch::default(),
             map,
             tracker: candidates::Tracker::default(),
             orientation: UnitQuaternion::identity(),
@@ -906,7 +909,8 @@ impl Pipeline {
             FloorCase::Undecided => self.floor_pending.as_ref().map(|p| &p.0),
             _ => None,
         };
-        let mask = model.map(|m| m.mask(&l));
+        let grid = &mut self.floor_grid;
+        let mask = model.map(|m| m.mask_with(&l, grid));
         report.floor.masked = mask.is_some();
         timings.floor_mask = ms(tt);
         let tt = Instant::now();
