@@ -147,6 +147,20 @@ impl WindowSums {
     }
 }
 
+/// [`features`] of each pixel of `pixels` (inside `img`): through [`WindowSums`] when there are
+/// enough of them to pay for its integral images (more than one per 160 pixels of the image:
+/// a lookup costs some 80 times less than a window), else one window each. The same values
+/// either way ([`WindowSums::features`] equals [`features`]).
+pub fn features_of(img: &GrayImage, pixels: &[(u32, u32)]) -> Vec<[f64; 2]> {
+    let area = img.width() as usize * img.height() as usize;
+    if pixels.len() * 160 > area {
+        let sums = WindowSums::new(img);
+        pixels.iter().map(|&(x, y)| sums.features(x, y)).collect()
+    } else {
+        pixels.iter().map(|&(x, y)| features(img, x, y)).collect()
+    }
+}
+
 /// Side of the mask's grid cells, pixels: [`FloorModel::mask`] decides one cell at a time from
 /// the features of its centre pixel `(4 gx + 2, 4 gy + 2)` (clamped to the image).
 pub const GRID: u32 = 4;
@@ -311,9 +325,14 @@ impl Gmm {
             log_scale: Vec::new(),
         };
         let mut resp = vec![0.0; n * k];
+        let mut l = vec![0.0; k];
         for _ in 0..30 {
+            // `density` with its normaliser hoisted out of the samples: the same values.
+            let norm: Vec<f64> = g.vars.iter().map(|v| g.normaliser(v)).collect();
             for (i, x) in data.iter().enumerate() {
-                let l: Vec<f64> = (0..k).map(|j| g.weights[j] * g.density(j, x)).collect();
+                for (j, lj) in l.iter_mut().enumerate() {
+                    *lj = g.weights[j] * ((-0.5 * g.mahalanobis(j, x)).exp() / norm[j]);
+                }
                 let s: f64 = l.iter().sum::<f64>().max(1e-300);
                 for j in 0..k {
                     resp[i * k + j] = l[j] / s;
@@ -343,25 +362,29 @@ impl Gmm {
             }
         }
         g.log_scale = (0..k)
-            .map(|j| {
-                let v = g.vars[j];
-                g.weights[j].ln() - (2.0 * std::f64::consts::PI * (v[0] * v[1]).sqrt()).ln()
-            })
+            .map(|j| g.weights[j].ln() - g.normaliser(&g.vars[j]).ln())
             .collect();
         Some(g)
     }
 
-    fn density(&self, j: usize, x: &[f64; 2]) -> f64 {
+    /// The squared Mahalanobis distance of `x` from component `j`.
+    fn mahalanobis(&self, j: usize, x: &[f64; 2]) -> f64 {
         let (m, v) = (self.means[j], self.vars[j]);
-        let e = (x[0] - m[0]).powi(2) / v[0] + (x[1] - m[1]).powi(2) / v[1];
-        (-0.5 * e).exp() / (2.0 * std::f64::consts::PI * (v[0] * v[1]).sqrt())
+        (x[0] - m[0]).powi(2) / v[0] + (x[1] - m[1]).powi(2) / v[1]
+    }
+
+    /// The normaliser `2π √(v0 v1)` of a component with variances `v`.
+    fn normaliser(&self, v: &[f64; 2]) -> f64 {
+        2.0 * std::f64::consts::PI * (v[0] * v[1]).sqrt()
+    }
+
+    fn density(&self, j: usize, x: &[f64; 2]) -> f64 {
+        (-0.5 * self.mahalanobis(j, x)).exp() / self.normaliser(&self.vars[j])
     }
 
     /// `ln(weight_j · density_j(x))` in the log domain (no `exp`, no underflow).
     fn log_density_weighted(&self, j: usize, x: &[f64; 2]) -> f64 {
-        let (m, v) = (self.means[j], self.vars[j]);
-        let e = (x[0] - m[0]).powi(2) / v[0] + (x[1] - m[1]).powi(2) / v[1];
-        self.log_scale[j] - 0.5 * e
+        self.log_scale[j] - 0.5 * self.mahalanobis(j, x)
     }
 
     /// `ln k`: the log-likelihood is at most this above its largest component's.
@@ -855,6 +878,22 @@ mod tests {
         }
         // Most values are decided by the bounds alone.
         assert!(bounded * 10 > total * 8, "{bounded} of {total}");
+    }
+
+    #[test]
+    fn features_of_many_or_few_pixels_are_the_features() {
+        let mut rng = crate::fallback::rng::SplitMix64(4);
+        let (w, h) = (50u32, 40u32);
+        let mut img = GrayImage::zeros(w, h);
+        img.data_mut().iter_mut().for_each(|p| *p = rng.next() as u8);
+        // 5 pixels take the windows, 100 the integral images (2000 / 160 = 12.5).
+        for n in [0usize, 5, 12, 13, 100] {
+            let at: Vec<(u32, u32)> = (0..n)
+                .map(|_| ((rng.next() % 50) as u32, (rng.next() % 40) as u32))
+                .collect();
+            let want: Vec<[f64; 2]> = at.iter().map(|&(x, y)| features(&img, x, y)).collect();
+            assert_eq!(features_of(&img, &at), want, "{n}");
+        }
     }
 
     #[test]

@@ -1416,10 +1416,10 @@ impl Pipeline {
                 {
                     continue;
                 }
-                out.push(floor::features(left_rect, x, y));
+                out.push((x, y));
             }
         }
-        out
+        floor::features_of(left_rect, &out)
     }
 
     /// Learns the floor's look (Fig. 4) from features on a small grid around where points
@@ -1447,7 +1447,6 @@ impl Pipeline {
             return FloorCase::Undecided;
         };
         let (w, h) = (left_rect.width() as f64, left_rect.height() as f64);
-        let (mut floor_px, mut object_px) = (Vec::new(), Vec::new());
         let floor_points = frame
             .iter()
             .filter(|q| plane.signed_distance(**q).abs() <= f.threshold);
@@ -1478,11 +1477,12 @@ impl Pipeline {
             .flat_map(|j| (-2..=2).map(move |i| (4.0 * f64::from(i), 4.0 * f64::from(j))))
             .collect();
         let near = [(0.0, 0.0), (-2.0, 0.0), (2.0, 0.0), (0.0, -2.0), (0.0, 2.0)];
-        let mut frame_px = Vec::new();
+        // The pixels of the three lists first, then their features in one go.
+        let (mut floor_at, mut object_at, mut frame_at) = (Vec::new(), Vec::new(), Vec::new());
         for (list, points, grid) in [
-            (&mut floor_px, floor_points.collect::<Vec<_>>(), &wide[..]),
-            (&mut object_px, map_objects.collect(), &near[..]),
-            (&mut frame_px, grouped, &near[..]),
+            (&mut floor_at, floor_points.collect::<Vec<_>>(), &wide[..]),
+            (&mut object_at, map_objects.collect(), &near[..]),
+            (&mut frame_at, grouped, &near[..]),
         ] {
             for q in points {
                 let Some([u, v]) = self.project_rect(&cam_from_world, q) else {
@@ -1491,11 +1491,18 @@ impl Pipeline {
                 for &(dx, dy) in grid {
                     let (x, y) = (u + dx, v + dy);
                     if x >= 0.0 && y >= 0.0 && x < w && y < h {
-                        list.push(floor::features(left_rect, x as u32, y as u32));
+                        list.push((x as u32, y as u32));
                     }
                 }
             }
         }
+        let split = [floor_at.len(), floor_at.len() + object_at.len()];
+        floor_at.extend(object_at);
+        floor_at.extend(frame_at);
+        let mut all = floor::features_of(left_rect, &floor_at);
+        let frame_px = all.split_off(split[1]);
+        let mut object_px = all.split_off(split[0]);
+        let floor_px = all;
         if self.object_samples.len() < MAX_OBJECT_SAMPLES {
             self.object_samples.extend(frame_px);
         }
