@@ -133,12 +133,16 @@ pub fn rectify(
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Resolved {
     index: u32,
-    /// Weights of p00, p10, p01, p11, summing to 1 << 10.
-    weights: [u16; 4],
+    /// The sub-pixel fractions `fx, fy` of [`sample`] (0..32); its weights of p00, p10, p01,
+    /// p11 are `(32-fx)(32-fy), fx(32-fy), (32-fx)fy, fx·fy`.
+    frac: [u8; 2],
 }
 
 /// [`Resolved::index`] of a pixel sampled through [`sample`].
 const BORDER: u32 = u32::MAX;
+
+/// One pixel in the fixed point of [`REMAP_FRAC_BITS`].
+const ONE: u32 = 1 << REMAP_FRAC_BITS;
 
 /// A remap table resolved once for the CPU: per destination pixel where [`sample`] reads and
 /// with which weights, so that [`rectify_resolved`] runs without bounds tests inside the
@@ -171,19 +175,12 @@ impl ResolvedMap {
                     border.push([sx, sy]);
                     return Resolved {
                         index: BORDER,
-                        weights: [0; 4],
+                        frac: [0; 2],
                     };
                 }
-                let (fx, fy) = ((sx & mask) as u32, (sy & mask) as u32);
-                let one = one as u32;
                 Resolved {
                     index: (y0 * w + x0) as u32,
-                    weights: [
-                        ((one - fx) * (one - fy)) as u16,
-                        (fx * (one - fy)) as u16,
-                        ((one - fx) * fy) as u16,
-                        (fx * fy) as u16,
-                    ],
+                    frac: [(sx & mask) as u8, (sy & mask) as u8],
                 }
             })
             .collect();
@@ -217,11 +214,16 @@ pub fn rectify_resolved(
             let [sx, sy] = border.next().copied().unwrap_or([REMAP_OUTSIDE; 2]);
             sample(params, src, sx, sy)
         } else {
+            // The four neighbours from one slice (one bounds test), interpolated along x and
+            // then y: `(32-fy)((32-fx)p00 + fx p10) + fy((32-fx)p01 + fx p11)` is the weighted
+            // sum of `sample`, the same integer.
             let k = r.index as usize;
-            let [a, b, c, d] = r.weights.map(u32::from);
-            let (p00, p10) = (u32::from(src[k]), u32::from(src[k + 1]));
-            let (p01, p11) = (u32::from(src[k + w]), u32::from(src[k + w + 1]));
-            let acc = a * p00 + b * p10 + c * p01 + d * p11;
+            let s = &src[k..k + w + 2];
+            let [fx, fy] = r.frac.map(u32::from);
+            let (gx, gy) = (ONE - fx, ONE - fy);
+            let top = gx * u32::from(s[0]) + fx * u32::from(s[1]);
+            let bottom = gx * u32::from(s[w]) + fx * u32::from(s[w + 1]);
+            let acc = gy * top + fy * bottom;
             ((acc + (1 << (shift - 1))) >> shift) as u8
         };
     }
