@@ -531,6 +531,10 @@ pub struct MapTree {
     axis: Vec<u8>,
 }
 
+/// Depth of [`MapTree::nearest`]'s stack of pending subtrees: one per level, and a tree over
+/// at most 2^32 points has fewer than 64 levels.
+const TREE_STACK: usize = 64;
+
 impl MapTree {
     /// The tree over the points of `grid` (checked when the grid was built), for the same
     /// searches.
@@ -589,9 +593,19 @@ impl MapTree {
     /// The least `(d², map index)` with `d² <= max_dist2` for `s` (already transformed), or
     /// `(NO_MATCH, 0.0)`.
     pub fn nearest(&self, max_dist2: f32, s: [f32; 3]) -> (u32, f32) {
+        self.nearest_with(&mut [(0, 0, 0); TREE_STACK], max_dist2, s)
+    }
+
+    /// [`MapTree::nearest`] with the stack of pending subtrees given, so that a stream of
+    /// queries does not clear one each (its contents on entry do not matter).
+    fn nearest_with(
+        &self,
+        stack: &mut [(usize, usize, usize); TREE_STACK],
+        max_dist2: f32,
+        s: [f32; 3],
+    ) -> (u32, f32) {
         let mut b = (NO_MATCH, max_dist2);
         // (node, start, end) still to visit.
-        let mut stack: [(usize, usize, usize); 64] = [(0, 0, 0); 64];
         let mut top = 0;
         let (mut node, mut lo, mut hi) = (1usize, 0usize, self.points.len());
         loop {
@@ -631,11 +645,10 @@ impl MapTree {
     /// and `max_dist2` are read): `out[i] = (map index or NO_MATCH, d²)`, [`icp_nn`]'s answers.
     pub fn correspondences(&self, p: &IcpNnParams, source: &[[f32; 3]], out: &mut Vec<(u32, f32)>) {
         out.clear();
-        out.extend(
-            source
-                .iter()
-                .map(|&s| self.nearest(p.max_dist2, transform_point(&p.transform, s))),
-        );
+        let mut stack = [(0, 0, 0); TREE_STACK];
+        out.extend(source.iter().map(|&s| {
+            self.nearest_with(&mut stack, p.max_dist2, transform_point(&p.transform, s))
+        }));
     }
 }
 

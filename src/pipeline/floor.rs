@@ -885,7 +885,9 @@ mod tests {
         let mut rng = crate::fallback::rng::SplitMix64(4);
         let (w, h) = (50u32, 40u32);
         let mut img = GrayImage::zeros(w, h);
-        img.data_mut().iter_mut().for_each(|p| *p = rng.next() as u8);
+        img.data_mut()
+            .iter_mut()
+            .for_each(|p| *p = rng.next() as u8);
         // 5 pixels take the windows, 100 the integral images (2000 / 160 = 12.5).
         for n in [0usize, 5, 12, 13, 100] {
             let at: Vec<(u32, u32)> = (0..n)
