@@ -47,6 +47,11 @@
 #define AG_MAX_THREADS 256
 
 /*
+ Most gyro samples [`ag_push_gyro_ahead`] takes in one call (50 ms of any IMU is far fewer).
+ */
+#define AG_MAX_GYRO_AHEAD 65536
+
+/*
  An on-board pipeline: configuration, compute engine, and (once calibrated) the per-frame
  loop with its map, filter and candidates. Opaque to C.
  */
@@ -146,6 +151,24 @@ int ag_push_imu(AgPipeline *p,
                 const double *gyro,
                 const double *accel,
                 const double *q_wxyz);
+
+/*
+ Gives the gyro readings of IMU samples not yet pushed, after the latest one and in time order
+ (`n` times in ns at `t_ns`, `n` readings of 3 doubles, rad/s, at `gyro`), before the next
+ [`ag_push_stereo`]: in flight the pair's right camera then turns by the gyro's integral
+ between the captures rather than by the recent mean (`Pipeline::push_gyro_ahead`).
+ `aerograsp run` gives the samples up to 50 ms past the pair's later capture; [`ag_push_imu`]
+ still takes every sample. `n` = 0 forgets those given before. 0 on success, negative on
+ error ([`AG_ERR_INVALID`] for more than [`AG_MAX_GYRO_AHEAD`] samples, a non-finite
+ reading or samples out of order, and nothing is kept).
+
+ Threads: the thread that owns the pipeline, one call on it at a time.
+
+ # Safety
+ `p` is a live pipeline (or NULL); `t_ns` points to `n` readable `int64_t` and `gyro` to
+ `3 n` readable doubles (either may be NULL when `n` is 0).
+ */
+int ag_push_gyro_ahead(AgPipeline *p, uint32_t n, const int64_t *t_ns, const double *gyro);
 
 /*
  Processes one stereo pair: the left image taken at `t_left_ns`, the right at `t_right_ns`

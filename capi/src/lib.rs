@@ -441,6 +441,62 @@ pub unsafe extern "C" fn ag_push_imu(
     })
 }
 
+/// Most gyro samples [`ag_push_gyro_ahead`] takes in one call (50 ms of any IMU is far fewer).
+pub const AG_MAX_GYRO_AHEAD: u32 = 65536;
+
+/// Gives the gyro readings of IMU samples not yet pushed, after the latest one and in time order
+/// (`n` times in ns at `t_ns`, `n` readings of 3 doubles, rad/s, at `gyro`), before the next
+/// [`ag_push_stereo`]: in flight the pair's right camera then turns by the gyro's integral
+/// between the captures rather than by the recent mean (`Pipeline::push_gyro_ahead`).
+/// `aerograsp run` gives the samples up to 50 ms past the pair's later capture; [`ag_push_imu`]
+/// still takes every sample. `n` = 0 forgets those given before. 0 on success, negative on
+/// error ([`AG_ERR_INVALID`] for more than [`AG_MAX_GYRO_AHEAD`] samples, a non-finite
+/// reading or samples out of order, and nothing is kept).
+///
+/// Threads: the thread that owns the pipeline, one call on it at a time.
+///
+/// # Safety
+/// `p` is a live pipeline (or NULL); `t_ns` points to `n` readable `int64_t` and `gyro` to
+/// `3 n` readable doubles (either may be NULL when `n` is 0).
+#[no_mangle]
+pub unsafe extern "C" fn ag_push_gyro_ahead(
+    p: *mut AgPipeline,
+    n: u32,
+    t_ns: *const i64,
+    gyro: *const f64,
+) -> c_int {
+    on_pipeline(p, |p| {
+        if n > AG_MAX_GYRO_AHEAD {
+            return Err(Failure::invalid(format!(
+                "{n} gyro samples: at most {AG_MAX_GYRO_AHEAD}"
+            )));
+        }
+        if n > 0 && (t_ns.is_null() || gyro.is_null()) {
+            return Err(Failure(AG_ERR_NULL, "t_ns or gyro is NULL".into()));
+        }
+        let mut samples = Vec::with_capacity(n as usize);
+        for i in 0..n as usize {
+            // SAFETY: the caller's contract: `n` times and `3 n` doubles.
+            let t = unsafe { std::ptr::read_unaligned(t_ns.add(i)) };
+            // SAFETY: as above.
+            let g = unsafe { numbers::<3>(gyro.add(3 * i), "gyro") }?;
+            let g = g.ok_or_else(|| Failure(AG_ERR_NULL, "gyro is NULL".into()))?;
+            let g = match &p.imu_t_bs {
+                Some(t_bs) => imu_to_body(t_bs, g),
+                None => g,
+            };
+            samples.push(ImuSample {
+                t_ns: t,
+                gyro: g,
+                accel: [0.0; 3],
+                orientation: None,
+            });
+        }
+        let pl = p.pipeline.as_mut().ok_or_else(no_calibration)?;
+        pl.push_gyro_ahead(&samples).map_err(pipeline_error)
+    })
+}
+
 fn no_calibration() -> Failure {
     Failure::state("no calibration: call ag_pipeline_set_calibration first")
 }

@@ -175,6 +175,41 @@ fn pushes_need_a_calibration_first_and_it_cannot_change_after() {
         AG_ERR_INVALID
     );
     assert!(last_error().expect("message").contains("gyro"));
+    // The gyro ahead: taken in time order, refused out of order, non-finite, NULL or too many.
+    let ts = [10i64, 20, 30];
+    let gs = [0.1f64, 0.0, 0.0, 0.2, 0.0, 0.0, 0.3, 0.0, 0.0];
+    // SAFETY: a live pipeline, 3 times and 9 doubles.
+    assert_eq!(
+        unsafe { ag_push_gyro_ahead(p, 3, ts.as_ptr(), gs.as_ptr()) },
+        AG_OK
+    );
+    // SAFETY: n = 0 reads nothing.
+    assert_eq!(unsafe { ag_push_gyro_ahead(p, 0, null(), null()) }, AG_OK);
+    let back = [10i64, 30, 20];
+    // SAFETY: as above.
+    assert_eq!(
+        unsafe { ag_push_gyro_ahead(p, 3, back.as_ptr(), gs.as_ptr()) },
+        AG_ERR_INVALID
+    );
+    assert!(last_error().expect("message").contains("before"));
+    let mut bad = gs;
+    bad[4] = f64::INFINITY;
+    // SAFETY: as above.
+    assert_eq!(
+        unsafe { ag_push_gyro_ahead(p, 3, ts.as_ptr(), bad.as_ptr()) },
+        AG_ERR_INVALID
+    );
+    // SAFETY: NULL is checked.
+    assert_eq!(
+        unsafe { ag_push_gyro_ahead(p, 3, null(), gs.as_ptr()) },
+        AG_ERR_NULL
+    );
+    // SAFETY: the count is checked before anything is read.
+    assert_eq!(
+        unsafe { ag_push_gyro_ahead(p, AG_MAX_GYRO_AHEAD + 1, ts.as_ptr(), gs.as_ptr()) },
+        AG_ERR_INVALID
+    );
+    assert!(last_error().expect("message").contains("at most"));
     // SAFETY: a live pipeline.
     unsafe { ag_pipeline_free(p) };
     // A NULL pipeline.

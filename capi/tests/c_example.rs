@@ -43,7 +43,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 /// What the Rust pipeline reports for `dataset`: one JSON line per pair, then objects.json.
-fn rust_replay(dataset: &Path) -> (Vec<String>, String) {
+fn rust_replay(dataset: &Path, gyro_ahead: bool) -> (Vec<String>, String) {
     let rec = read_recording(dataset).expect("recording");
     let imu = rec.pipeline_imu().expect("imu");
     let mut p = Pipeline::new(Config::default(), Backend::Cpu, &rec.stereo_calibration())
@@ -59,6 +59,17 @@ fn rust_replay(dataset: &Path) -> (Vec<String>, String) {
             p.push_imu(*s).expect("imu sample");
             next += 1;
         }
+        if gyro_ahead {
+            // As `aerograsp run`: the samples not pushed yet, up to 50 ms past the later
+            // capture.
+            let until = tl.max(tr) + 50_000_000;
+            let ahead: Vec<_> = imu[next..]
+                .iter()
+                .take_while(|s| s.t_ns <= until)
+                .copied()
+                .collect();
+            p.push_gyro_ahead(&ahead).expect("gyro ahead");
+        }
         let l = rec.load_frame(0, pair.left).expect("left");
         let r = rec.load_frame(1, pair.right).expect("right");
         let report = p.push_stereo(&l, &r, tl, tr).expect("pair");
@@ -70,16 +81,8 @@ fn rust_replay(dataset: &Path) -> (Vec<String>, String) {
     )
 }
 
-#[test]
-fn c_replay_equals_the_rust_pipeline() {
-    let dir = scratch("c-example");
-    let dataset = dir.join("rec");
-    let params = SimParams {
-        seconds: 3.0,
-        ..SimParams::new(Scenario::Laboratory)
-    };
-    simulate(&params, &dataset).expect("simulated recording");
-
+/// Builds `examples/c/replay.c` into `dir` against the static library.
+fn build_replay(dir: &Path) -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let lib = static_library();
     let exe = dir.join("replay");
@@ -97,22 +100,23 @@ fn c_replay_equals_the_rust_pipeline() {
         "gcc failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    exe
+}
 
-    let (lines, objects) = rust_replay(&dataset);
-    assert!(lines.len() >= 50, "{} pairs", lines.len());
-    assert!(
-        objects.matches("\"id\"").count() >= 2,
-        "the short laboratory run finds objects:\n{objects}"
-    );
-
-    let mut backends = vec!["cpu"];
-    if cfg!(feature = "gpu") {
-        backends.push("gpu");
-    }
-    for backend in backends {
+/// Runs the C replay of `dataset` on each backend and compares its reports and objects with
+/// the Rust pipeline's `lines` and `objects`.
+fn c_equals(
+    exe: &Path,
+    dir: &Path,
+    dataset: &Path,
+    backends: &[&str],
+    lines: &[String],
+    objects: &str,
+) {
+    for &backend in backends {
         let reports = dir.join(format!("reports-{backend}.jsonl"));
-        let run = Command::new(&exe)
-            .arg(&dataset)
+        let run = Command::new(exe)
+            .arg(dataset)
             .args(["--backend", backend, "--reports"])
             .arg(&reports)
             .output()
@@ -135,9 +139,56 @@ fn c_replay_equals_the_rust_pipeline() {
         let got = std::fs::read_to_string(&reports).expect("reports");
         let got: Vec<&str> = got.lines().collect();
         assert_eq!(got.len(), lines.len(), "reports on {backend}");
-        for (i, (g, want)) in got.iter().zip(&lines).enumerate() {
+        for (i, (g, want)) in got.iter().zip(lines).enumerate() {
             assert_eq!(g, want, "report of pair {i} on {backend}");
         }
     }
+}
+
+#[test]
+fn c_replay_equals_the_rust_pipeline() {
+    let dir = scratch("c-example");
+    let dataset = dir.join("rec");
+    let params = SimParams {
+        seconds: 3.0,
+        ..SimParams::new(Scenario::Laboratory)
+    };
+    simulate(&params, &dataset).expect("simulated recording");
+    let exe = build_replay(&dir);
+    let (lines, objects) = rust_replay(&dataset, true);
+    assert!(lines.len() >= 50, "{} pairs", lines.len());
+    assert!(
+        objects.matches("\"id\"").count() >= 2,
+        "the short laboratory run finds objects:\n{objects}"
+    );
+    let mut backends = vec!["cpu"];
+    if cfg!(feature = "gpu") {
+        backends.push("gpu");
+    }
+    c_equals(&exe, &dir, &dataset, &backends, &lines, &objects);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// In flight the right camera turns by the gyro's integral between the captures, from the
+/// samples given ahead (`ag_push_gyro_ahead`): the C replay gives them as `aerograsp run` does,
+/// and its reports are the Rust pipeline's with them, not without.
+#[test]
+fn c_replay_gives_the_gyro_ahead_in_flight() {
+    let dir = scratch("c-example-flight");
+    let dataset = dir.join("rec");
+    let params = SimParams {
+        seconds: 2.0,
+        ..SimParams::new(Scenario::Street2)
+    };
+    simulate(&params, &dataset).expect("simulated recording");
+    let exe = build_replay(&dir);
+    let (lines, objects) = rust_replay(&dataset, true);
+    let (without, _) = rust_replay(&dataset, false);
+    assert!(lines.len() >= 30, "{} pairs", lines.len());
+    assert_ne!(
+        lines, without,
+        "the gyro ahead changes the flight's reports"
+    );
+    c_equals(&exe, &dir, &dataset, &["cpu"], &lines, &objects);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,8 +6,10 @@
  * The frames are paired as `aerograsp run` pairs them (each left frame with the right frame
  * nearest in time, the earlier on a tie), the IMU samples up to a left frame are pushed before
  * its pair, and each sample takes the attitude of imu0/orientation.csv nearest in time within
- * 10 ms; so for the same recording and configuration the objects equal `aerograsp run`'s
- * objects.json and the reports its frames.jsonl, byte for byte.
+ * 10 ms; the gyro readings past them, up to 50 ms after the pair's later capture, are given
+ * ahead (ag_push_gyro_ahead), as `aerograsp run` gives them. So for the same recording and
+ * configuration the objects equal `aerograsp run`'s objects.json and the reports its
+ * frames.jsonl, byte for byte.
  *
  * Build (from the repository root, after `cargo build --release -p aerograsp-capi`):
  *   gcc -O2 -Icapi/include examples/c/replay.c target/release/libaerograsp_capi.a \
@@ -223,6 +225,26 @@ int main(int argc, char **argv) {
             int rc = ag_push_imu(p, s->t, s->gyro, s->accel, q);
             /* A refused sample (out of order) changes nothing; anything else stops. */
             if (rc != AG_OK && rc != AG_ERR_INVALID) return fail("ag_push_imu");
+        }
+        /* The gyro ahead: the samples not pushed yet, up to 50 ms past the later capture. */
+        {
+            int64_t until = (t_left > t_right ? t_left : t_right) + 50000000;
+            uint32_t k = 0;
+            while (next_imu + k < imu.n && imu.v[next_imu + k].t <= until &&
+                   k < AG_MAX_GYRO_AHEAD)
+                k++;
+            int64_t *ts = malloc(sizeof(int64_t) * (k ? k : 1));
+            double *gs = malloc(sizeof(double) * 3 * (k ? k : 1));
+            if (!ts || !gs) return fail("out of memory");
+            for (uint32_t m = 0; m < k; m++) {
+                ts[m] = imu.v[next_imu + m].t;
+                memcpy(gs + 3 * m, imu.v[next_imu + m].gyro, sizeof(double) * 3);
+            }
+            int rc = ag_push_gyro_ahead(p, k, ts, gs);
+            free(ts);
+            free(gs);
+            /* Refused readings (out of order) are not used; anything else stops. */
+            if (rc != AG_OK && rc != AG_ERR_INVALID) return fail("ag_push_gyro_ahead");
         }
         char *fl = join(d0, left.v[i].name), *fr = join(d1, right.v[r].name);
         uint32_t w, h, w2, h2;

@@ -271,6 +271,38 @@ impl Pipeline {
         .map_err(py_err)
     }
 
+    /// Gives the gyro readings (body frame, rad/s, one [x, y, z] per time in `t_ns`) of IMU
+    /// samples not yet pushed, after the latest one and in time order, before the next
+    /// `push_stereo`: in flight its right camera then turns by the gyro's integral between the
+    /// captures (`Pipeline::push_gyro_ahead`). `aerograsp run` gives those up to 50 ms past
+    /// the pair's later capture.
+    fn push_gyro_ahead(&self, t_ns: Vec<i64>, gyro: Vec<[f64; 3]>) -> PyResult<()> {
+        if t_ns.len() != gyro.len() {
+            return Err(PyValueError::new_err(format!(
+                "{} times and {} gyro readings",
+                t_ns.len(),
+                gyro.len()
+            )));
+        }
+        let mut s = locked(self)?;
+        let t_bs = s.imu_t_bs;
+        let samples: Vec<ImuSample> = t_ns
+            .iter()
+            .zip(&gyro)
+            .map(|(&t_ns, &g)| ImuSample {
+                t_ns,
+                gyro: match &t_bs {
+                    Some(t) => imu_to_body(t, g),
+                    None => g,
+                },
+                accel: [0.0; 3],
+                orientation: None,
+            })
+            .collect();
+        let p = s.pipeline.as_mut().ok_or_else(no_calibration)?;
+        p.push_gyro_ahead(&samples).map_err(py_err)
+    }
+
     /// Processes one stereo pair (uint8 arrays, (H, W) grey or (H, W, 3) RGB, the
     /// calibration's size) taken at `t_left` and `t_right` (ns); returns the report as a dict.
     fn push_stereo<'py>(

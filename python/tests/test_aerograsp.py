@@ -189,9 +189,9 @@ def recording(tmp_path):
     return rec
 
 
-def replay(rec, backend):
-    """Drives a Pipeline over a recording as `aerograsp run` does; returns the reports and the
-    objects."""
+def replay(rec, backend, gyro_ahead=True):
+    """Drives a Pipeline over a recording as `aerograsp run` does (the gyro ahead up to 50 ms
+    past each pair's later capture with `gyro_ahead`); returns the reports and the objects."""
     mav = rec / "mav0"
     p = aerograsp.Pipeline(backend=backend)
     p.set_calibration((mav / "cam0" / "sensor.yaml").read_text(),
@@ -224,6 +224,10 @@ def replay(rec, backend):
             near = min(att[j:j + 2], key=lambda o: abs(o[0] - t))
             p.push_imu(t, g, a, near[1] if abs(near[0] - t) <= 10_000_000 else None)
             nxt += 1
+        if gyro_ahead:
+            until = max(t_l, right[r][0]) + 50_000_000
+            ahead = [s for s in imu[nxt:nxt + 1000] if s[0] <= until]
+            p.push_gyro_ahead([s[0] for s in ahead], [s[1] for s in ahead])
         li = aerograsp.load_gray(str(mav / "cam0" / "data" / name_l))
         ri = aerograsp.load_gray(str(mav / "cam1" / "data" / right[r][1]))
         reports.append(p.push_stereo(li, ri, t_l, right[r][0]))
@@ -249,6 +253,32 @@ def test_pipeline_equals_run(tmp_path):
         for i, (g, w) in enumerate(zip(reports, want)):
             assert g == w, f"report {i} on {backend}"
         assert objects == want_objects and len(objects["objects"]) >= 2
+
+
+def test_pipeline_equals_run_in_flight(tmp_path):
+    """In flight the right camera turns by the gyro's integral between the captures: the
+    samples given ahead make the reports `aerograsp run`'s, and without them they differ."""
+    rec = tmp_path / "rec"
+    cli("simulate", "--scenario", "street2", "--seconds", 2, "--out", rec)
+    out = tmp_path / "out"
+    cli("run", rec, "--out", out, "--backend", "cpu")
+    want = [json.loads(l) for l in (out / "frames.jsonl").read_text().splitlines()]
+    reports, objects = replay(rec, "cpu")
+    assert len(reports) == len(want) >= 30
+    assert reports == want
+    assert objects == json.loads((out / "objects.json").read_text())
+    without, _ = replay(rec, "cpu", gyro_ahead=False)
+    assert without != want
+    p = aerograsp.Pipeline(backend="cpu")
+    with pytest.raises(RuntimeError):
+        p.push_gyro_ahead([1], [[0.0, 0.0, 0.0]])  # no calibration yet
+    p.set_calibration((rec / "mav0" / "cam0" / "sensor.yaml").read_text(),
+                      (rec / "mav0" / "cam1" / "sensor.yaml").read_text())
+    p.push_gyro_ahead([1, 2], [[0.1, 0, 0], [0.2, 0, 0]])
+    with pytest.raises(ValueError):
+        p.push_gyro_ahead([1, 2], [[0.1, 0, 0]])
+    with pytest.raises(ValueError):
+        p.push_gyro_ahead([2, 1], [[0.1, 0, 0], [0.2, 0, 0]])
 
 
 def test_errors_are_python_exceptions():
