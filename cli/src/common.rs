@@ -67,7 +67,8 @@ pub struct CornerArgs {
     /// Region of interest `x,y,width,height`: corners only inside it.
     #[arg(long, value_parser = parse_roi)]
     roi: Option<Roi>,
-    /// Mask image of the same size: corners only where it is non-zero.
+    /// Mask image of the same size: corners only where it is non-zero (any channel, at the
+    /// file's own bit depth: a 16-bit label of 1 counts).
     #[arg(long)]
     mask: Option<PathBuf>,
 }
@@ -89,7 +90,7 @@ impl CornerArgs {
         let Some(path) = self.mask.as_deref() else {
             return Ok(None);
         };
-        let mask = aerograsp::formats::image::load_gray(path)?;
+        let mask = aerograsp::formats::image::load_mask(path)?;
         same_size(image, (path, &mask))?;
         Ok(Some(mask))
     }

@@ -20,6 +20,50 @@ pub fn load_gray(path: &Path) -> Result<GrayImage> {
 /// An image larger than the kernels accept ([`crate::fallback::image::check_size`]) is refused
 /// from its header, before any pixel is decoded.
 pub fn decode_gray(bytes: &[u8], path: &Path) -> Result<GrayImage> {
+    let img = decode(bytes, path)?;
+    let (w, h) = (img.width(), img.height());
+    let gray = match img {
+        image::DynamicImage::ImageLuma8(g) => GrayImage::new(w, h, g.into_raw()),
+        other if other.color().channel_count() <= 2 => {
+            GrayImage::new(w, h, other.to_luma8().into_raw())
+        }
+        other => GrayImage::from_rgb8(w, h, &other.to_rgb8().into_raw()),
+    }?;
+    Ok(gray)
+}
+
+/// Loads a mask file: 255 where any of the pixel's channels is non-zero at the file's own bit
+/// depth (a 16-bit label of 1, a colour pixel with only blue = 1, an alpha-only pixel), 0
+/// elsewhere. The same checks and errors as [`load_gray`]; converting to grey first would turn
+/// small values into 0 and silently drop what they allow.
+pub fn load_mask(path: &Path) -> Result<GrayImage> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let img = decode(&bytes, path)?;
+    let (w, h) = (img.width(), img.height());
+    let on = |any: bool| if any { 255u8 } else { 0 };
+    let data: Vec<u8> = match img.color().channel_count() {
+        1 => img.to_luma16().pixels().map(|p| on(p.0[0] != 0)).collect(),
+        2 => img
+            .to_luma_alpha16()
+            .pixels()
+            .map(|p| on(p.0.iter().any(|&v| v != 0)))
+            .collect(),
+        3 => img
+            .to_rgb16()
+            .pixels()
+            .map(|p| on(p.0.iter().any(|&v| v != 0)))
+            .collect(),
+        _ => img
+            .to_rgba16()
+            .pixels()
+            .map(|p| on(p.0.iter().any(|&v| v != 0)))
+            .collect(),
+    };
+    Ok(GrayImage::new(w, h, data)?)
+}
+
+/// The decoded image, after the checks of [`decode_gray`].
+fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage> {
     let bad = |message: String| Error::Image {
         path: path.into(),
         message,
@@ -44,14 +88,7 @@ pub fn decode_gray(bytes: &[u8], path: &Path) -> Result<GrayImage> {
             message: format!("the image is empty ({w}x{h})"),
         });
     }
-    let gray = match img {
-        image::DynamicImage::ImageLuma8(g) => GrayImage::new(w, h, g.into_raw()),
-        other if other.color().channel_count() <= 2 => {
-            GrayImage::new(w, h, other.to_luma8().into_raw())
-        }
-        other => GrayImage::from_rgb8(w, h, &other.to_rgb8().into_raw()),
-    }?;
-    Ok(gray)
+    Ok(img)
 }
 
 /// Writes an 8-bit grey image; the format follows the extension (PNG, PGM, …).
@@ -186,5 +223,54 @@ fn check_png(b: &[u8]) -> std::result::Result<(), String> {
             return Ok(());
         }
         i = end;
+    }
+}
+
+#[cfg(test)]
+mod mask_tests {
+    use super::*;
+
+    #[test]
+    fn a_mask_counts_any_non_zero_channel_at_its_own_depth() {
+        let dir = std::env::temp_dir().join(format!("aerograsp-mask-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("scratch");
+        let want = [0u8, 255, 255, 0];
+        // 16-bit grey labels 0, 1, 65535, 0: grey conversion would give 0, 0, 255, 0.
+        let p16 = dir.join("labels16.png");
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 2, vec![0u16, 1, 65535, 0])
+            .expect("buffer")
+            .save(&p16)
+            .expect("write");
+        // RGB with only blue = 1 in the second pixel, only red = 200 in the third.
+        let prgb = dir.join("blue.png");
+        image::RgbImage::from_raw(2, 2, vec![0, 0, 0, 0, 0, 1, 200, 0, 0, 0, 0, 0])
+            .expect("buffer")
+            .save(&prgb)
+            .expect("write");
+        // RGBA: alpha alone in the second pixel, green alone in the third.
+        let prgba = dir.join("alpha.png");
+        image::RgbaImage::from_raw(2, 2, vec![0, 0, 0, 0, 0, 0, 0, 3, 0, 9, 0, 0, 0, 0, 0, 0])
+            .expect("buffer")
+            .save(&prgba)
+            .expect("write");
+        // 8-bit grey 0, 1, 7, 0.
+        let p8 = dir.join("grey8.png");
+        image::GrayImage::from_raw(2, 2, vec![0, 1, 7, 0])
+            .expect("buffer")
+            .save(&p8)
+            .expect("write");
+        for p in [&p16, &prgb, &prgba, &p8] {
+            let m = load_mask(p).expect("mask");
+            assert_eq!((m.width(), m.height()), (2, 2));
+            assert_eq!(m.data(), &want, "{}", p.display());
+        }
+        assert_eq!(load_gray(&p16).expect("grey").data(), &[0, 0, 255, 0]);
+        // A cut file is the same error as for an image.
+        let bytes = std::fs::read(&p8).expect("read");
+        let cut = dir.join("cut.png");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
+        let e = load_mask(&cut).expect_err("cut");
+        assert!(e.to_string().contains("cut.png"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
