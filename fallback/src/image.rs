@@ -127,6 +127,24 @@ pub fn rgb_to_gray(r: u8, g: u8, b: u8) -> u8 {
     ((9798 * r as u32 + 19235 * g as u32 + 3735 * b as u32 + (1 << 14)) >> 15) as u8
 }
 
+/// The indices of the set flags (non-zero bytes, each 0 or 1) of `flags`, in order, read eight
+/// at a time as one word; `flags.len()` is a multiple of 8 (pad with zeros), a tail beyond the
+/// last whole word is not read.
+pub fn set_flags(flags: &[u8]) -> impl Iterator<Item = usize> + '_ {
+    flags.chunks_exact(8).enumerate().flat_map(|(k, chunk)| {
+        let mut word = [0u8; 8];
+        word.copy_from_slice(chunk);
+        let mut bits = u64::from_le_bytes(word);
+        std::iter::from_fn(move || {
+            (bits != 0).then(|| {
+                let i = k * 8 + (bits.trailing_zeros() / 8) as usize;
+                bits &= bits - 1;
+                i
+            })
+        })
+    })
+}
+
 /// OpenCV's `BORDER_REFLECT_101` (its `BORDER_DEFAULT`): `gfedcb|abcdefgh|gfedcba`.
 /// Valid for `-n < i < 2n - 1`, and for any `i` when `n == 1`.
 #[inline]

@@ -82,25 +82,18 @@ fn profile_widths(p: &[u8], s: &mut EdgeScratch) -> (u64, u64) {
         &mut s.fall[GUARD..GUARD + len - 1],
     );
     let (mut sum, mut n) = (0u64, 0u64);
-    for (k, chunk) in s.flags.chunks_exact(8).enumerate() {
-        let mut word = [0u8; 8];
-        word.copy_from_slice(chunk);
-        let mut bits = u64::from_le_bytes(word);
-        while bits != 0 {
-            let i = k * 8 + (bits.trailing_zeros() / 8) as usize;
-            bits &= bits - 1;
-            let runs = if p[i + 1] > p[i - 1] {
-                &s.rise
-            } else {
-                &s.fall
-            };
-            // Flag j is the step from sample j to j + 1 (at GUARD + j): the run ending at
-            // flag i - 1 walks left, the one starting at flag i walks right.
-            let left = run_down(runs, GUARD + i - 1);
-            let right = run_up(runs, GUARD + i);
-            sum += (left + right).min(MAX_WIDTH as usize) as u64;
-            n += 1;
-        }
+    for i in crate::fallback::image::set_flags(&s.flags) {
+        let runs = if p[i + 1] > p[i - 1] {
+            &s.rise
+        } else {
+            &s.fall
+        };
+        // Flag j is the step from sample j to j + 1 (at GUARD + j): the run ending at flag
+        // i - 1 walks left, the one starting at flag i walks right.
+        let left = run_down(runs, GUARD + i - 1);
+        let right = run_up(runs, GUARD + i);
+        sum += (left + right).min(MAX_WIDTH as usize) as u64;
+        n += 1;
     }
     (sum, n)
 }

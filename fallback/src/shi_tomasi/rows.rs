@@ -18,8 +18,8 @@
 //! virtual rows and slides without a special case (a few border rows are computed twice).
 
 use super::{
-    allowed, check_len, reflect101, score_branchless, Candidate, ShiTomasiParams, ShiTomasiScratch,
-    DIRECT_BOX_MAX, QUALITY_SHIFT,
+    allowed, check_len, reflect101, resize, score_branchless, Candidate, ShiTomasiParams,
+    ShiTomasiScratch, DIRECT_BOX_MAX, QUALITY_SHIFT,
 };
 use crate::KernelError;
 
@@ -182,11 +182,6 @@ pub(super) fn candidates_rows(
         });
     }
     Ok(max)
-}
-
-/// Sets `v`'s length to `n`, growing its capacity to exactly `n` when it must grow.
-fn resize<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
-    super::resize(v, n, fill);
 }
 
 /// One gradient row from the image rows above, at and below it (`r0, r1, r2`): the products
@@ -403,20 +398,13 @@ fn select_row(
         let rest = (p.height as usize - yu as usize) * w;
         out.reserve_exact(out.len().max(n).min(rest));
     }
-    for (k, chunk) in flags.chunks_exact(8).enumerate() {
-        let mut word = [0u8; 8];
-        word.copy_from_slice(chunk);
-        let mut bits = u64::from_le_bytes(word);
-        while bits != 0 {
-            let i = k * 8 + (bits.trailing_zeros() / 8) as usize;
-            bits &= bits - 1;
-            let x = (x0 + i) as u32;
-            if p.use_mask == 0 || allowed(p, mask, x, yu) {
-                out.push(Candidate {
-                    score: s[i],
-                    index: yu * p.width + x,
-                });
-            }
+    for i in crate::image::set_flags(flags) {
+        let x = (x0 + i) as u32;
+        if p.use_mask == 0 || allowed(p, mask, x, yu) {
+            out.push(Candidate {
+                score: s[i],
+                index: yu * p.width + x,
+            });
         }
     }
 }
