@@ -53,7 +53,7 @@ impl BackendArg {
 #[derive(Args, Debug)]
 pub struct CornerArgs {
     /// Keep at most this many corners (0: all).
-    #[arg(long, default_value_t = CornerParams::default().max_corners)]
+    #[arg(long, default_value_t = CornerParams::default().max_corners, allow_negative_numbers = true)]
     max_corners: usize,
     /// Minimal score as a fraction of the best one, in (0, 1].
     #[arg(long, default_value_t = CornerParams::default().quality, value_parser = fraction, allow_negative_numbers = true)]
@@ -62,10 +62,10 @@ pub struct CornerArgs {
     #[arg(long, default_value_t = CornerParams::default().min_distance, value_parser = min_distance, allow_negative_numbers = true)]
     min_distance: f64,
     /// Window of the gradient sums, pixels (1..=31).
-    #[arg(long, default_value_t = CornerParams::default().block_size)]
+    #[arg(long, default_value_t = CornerParams::default().block_size, value_parser = block_size, allow_negative_numbers = true)]
     block_size: u32,
     /// Region of interest `x,y,width,height`: corners only inside it.
-    #[arg(long, value_parser = parse_roi)]
+    #[arg(long, value_parser = parse_roi, allow_hyphen_values = true)]
     roi: Option<Roi>,
     /// Mask image of the same size: corners only where it is non-zero (any channel, at the
     /// file's own bit depth: a 16-bit label of 1 counts).
@@ -106,19 +106,19 @@ pub struct MatchArgs {
     #[arg(long, default_value_t = MatchParams::default().max_disparity, allow_negative_numbers = true)]
     max_disparity: i32,
     /// Template side, odd, 1..=15 pixels.
-    #[arg(long, default_value_t = MatchParams::default().template)]
+    #[arg(long, default_value_t = MatchParams::default().template, value_parser = template, allow_negative_numbers = true)]
     template: u32,
     /// Largest normalised SSD score SSD / (N² · 255²) accepted.
     #[arg(long, default_value_t = MatchParams::default().max_score, value_parser = non_negative, allow_negative_numbers = true)]
     max_score: f64,
     /// Uniqueness margin in percent (second best must be this much worse), 0..=100.
-    #[arg(long, default_value_t = MatchParams::default().uniqueness)]
+    #[arg(long, default_value_t = MatchParams::default().uniqueness, value_parser = uniqueness, allow_negative_numbers = true)]
     uniqueness: u32,
     /// Skip the left–right consistency check.
     #[arg(long)]
     no_lr_check: bool,
     /// Largest disparity difference of the left–right check, pixels.
-    #[arg(long, default_value_t = MatchParams::default().lr_tolerance)]
+    #[arg(long, default_value_t = MatchParams::default().lr_tolerance, allow_negative_numbers = true)]
     lr_tolerance: u32,
     /// Nearest depth kept, metres.
     #[arg(long, default_value_t = MatchParams::default().min_depth, value_parser = non_negative, allow_negative_numbers = true)]
@@ -202,6 +202,34 @@ fn min_distance(s: &str) -> std::result::Result<f64, String> {
             aerograsp::stages::corners::MAX_MIN_DISTANCE
         )),
     }
+}
+
+/// A whole number in `lo..=hi`.
+fn int_in(s: &str, lo: u32, hi: u32) -> std::result::Result<u32, String> {
+    match s.trim().parse::<i64>() {
+        Ok(v) if (i64::from(lo)..=i64::from(hi)).contains(&v) => Ok(v as u32),
+        Ok(_) => Err(format!("must be in {lo}..={hi}")),
+        Err(_) => Err(format!("not a whole number (it must be in {lo}..={hi})")),
+    }
+}
+
+/// `--block-size`: 1..=[`aerograsp::fallback::shi_tomasi::MAX_BLOCK_SIZE`] pixels.
+fn block_size(s: &str) -> std::result::Result<u32, String> {
+    int_in(s, 1, aerograsp::fallback::shi_tomasi::MAX_BLOCK_SIZE)
+}
+
+/// `--template`: an odd side in 1..=15 pixels.
+fn template(s: &str) -> std::result::Result<u32, String> {
+    let max = 2 * aerograsp::fallback::epipolar_ssd::MAX_HALF + 1;
+    match int_in(s, 1, max)? {
+        v if v % 2 == 1 => Ok(v),
+        _ => Err(format!("must be odd (1, 3, …, {max})")),
+    }
+}
+
+/// `--uniqueness`: 0..=100 percent.
+fn uniqueness(s: &str) -> std::result::Result<u32, String> {
+    int_in(s, 0, aerograsp::fallback::epipolar_ssd::MAX_UNIQUENESS)
 }
 
 /// Reads a cloud and drops its points with a NaN or infinite coordinate, saying on stderr how

@@ -525,6 +525,81 @@ fn corner_options_are_checked_where_parsed_with_the_value_as_given() {
     }
 }
 
+/// Out-of-range and negative integers are refused by the parser (exit 2, as every option's
+/// bad value), with the value and the range, not "unexpected argument" nor the library's later
+/// error (exit 1); a region beyond the image is named in pixels, not as a Rust struct.
+#[test]
+fn integer_options_are_refused_where_parsed_negative_ones_included() {
+    let img = data("motorcycle/im0.png");
+    let calib = data("motorcycle/calib.txt");
+    let corners =
+        |flag: &str, value: &str| run(&["corners", &img, flag, value, "--backend", "cpu"]);
+    let matching = |flag: &str, value: &str| {
+        run(&[
+            "match",
+            &img,
+            &img,
+            "--calib",
+            &calib,
+            flag,
+            value,
+            "--backend",
+            "cpu",
+        ])
+    };
+    for (out, flag, value, why) in [
+        (
+            corners("--block-size", "32"),
+            "--block-size",
+            "32",
+            "1..=31",
+        ),
+        (
+            corners("--block-size", "-3"),
+            "--block-size",
+            "-3",
+            "1..=31",
+        ),
+        (corners("--block-size", "0"), "--block-size", "0", "1..=31"),
+        (corners("--max-corners", "-1"), "--max-corners", "-1", ""),
+        (
+            corners("--roi", "-1,0,5,5"),
+            "--roi",
+            "-1,0,5,5",
+            "pixel count",
+        ),
+        (matching("--template", "8"), "--template", "8", "odd"),
+        (matching("--template", "17"), "--template", "17", "1..=15"),
+        (matching("--template", "-1"), "--template", "-1", "1..=15"),
+        (
+            matching("--uniqueness", "101"),
+            "--uniqueness",
+            "101",
+            "0..=100",
+        ),
+        (matching("--lr-tolerance", "-2"), "--lr-tolerance", "-2", ""),
+    ] {
+        assert_error(&out, &[&format!("'{value}'"), flag, why]);
+        assert_eq!(out.status.code(), Some(2), "{flag} {value}");
+    }
+    let out = corners("--roi", "5000,5000,5,5");
+    assert_error(
+        &out,
+        &["5x5 at (5000, 5000)", "does not overlap the 741x500 image"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("Roi {"), "{err}");
+    // The limits themselves are accepted.
+    for (flag, value) in [("--block-size", "31"), ("--block-size", "1")] {
+        let out = corners(flag, value);
+        assert!(
+            out.status.success(),
+            "{flag} {value}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
 #[test]
 fn size_mismatches_name_the_files() {
     let out = run(&[

@@ -21,6 +21,17 @@ pub struct Roi {
     pub height: u32,
 }
 
+impl std::fmt::Display for Roi {
+    /// `WxH at (x, y)`, as an error message names it.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}x{} at ({}, {})",
+            self.width, self.height, self.x, self.y
+        )
+    }
+}
+
 /// Parameters of [`goodFeaturesToTrack`-like](https://docs.opencv.org/4.x/dd/d1a/group__imgproc__feature.html)
 /// corner detection. Defaults are OpenCV's common choice and the `corners` command's.
 #[derive(Clone, Debug, PartialEq)]
@@ -99,7 +110,7 @@ impl CornerParams {
         if roi.x >= x1 || roi.y >= y1 {
             return Err(Error::param(
                 "roi",
-                format!("{roi:?} does not overlap the {width}x{height} image"),
+                format!("the region {roi} does not overlap the {width}x{height} image"),
             ));
         }
         let quality_fp = ((self.quality * f64::from(1u32 << QUALITY_SHIFT)).round() as u32).max(1);

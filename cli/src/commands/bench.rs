@@ -74,17 +74,22 @@ pub struct BenchArgs {
     #[arg(long, value_parser = parse_scenario, default_value = "street1", conflicts_with = "dataset")]
     scenario: Scenario,
     /// Simulator seed.
-    #[arg(long, default_value_t = 0, conflicts_with = "dataset")]
+    #[arg(
+        long,
+        default_value_t = 0,
+        conflicts_with = "dataset",
+        allow_negative_numbers = true
+    )]
     seed: u64,
     /// Stereo pairs to replay (the first N of the recording), 1..=2000.
-    #[arg(long, default_value_t = 200, value_parser = parse_frames)]
+    #[arg(long, default_value_t = 200, value_parser = parse_frames, allow_negative_numbers = true)]
     frames: usize,
     /// Backends: auto (the CPU, and the GPU when an adapter passes the self-test, software
     /// ones included), cpu, gpu or both (an error without a GPU).
     #[arg(long, default_value = "auto", value_parser = parse_backends)]
     backend: BenchBackends,
     /// CPU threads for the matching, 1..=256 (the reports are the same for any count).
-    #[arg(long, default_value_t = 1, value_parser = crate::common::threads)]
+    #[arg(long, default_value_t = 1, value_parser = crate::common::threads, allow_negative_numbers = true)]
     threads: usize,
     /// Pipeline configuration (TOML). Default: the paper's.
     #[arg(long)]

@@ -21,10 +21,10 @@ pub struct ClusterArgs {
     #[arg(long, default_value_t = ClusterParams::default().tolerance, value_parser = positive, allow_negative_numbers = true)]
     tolerance: f64,
     /// Smallest cluster kept, points.
-    #[arg(long, default_value_t = ClusterParams::default().min_size)]
+    #[arg(long, default_value_t = ClusterParams::default().min_size, allow_negative_numbers = true)]
     min: usize,
     /// Largest cluster kept, points (larger clusters are dropped whole, as PCL does).
-    #[arg(long, default_value_t = ClusterParams::default().max_size)]
+    #[arg(long, default_value_t = ClusterParams::default().max_size, allow_negative_numbers = true)]
     max: usize,
     /// Write into a non-empty OUTDIR: its earlier `cluster_NNN.ply` files are removed first,
     /// nothing else is touched.

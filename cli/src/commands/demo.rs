@@ -27,10 +27,10 @@ pub struct DemoArgs {
     #[arg(long, value_parser = parse_scenario, default_value = "street1")]
     scenario: Scenario,
     /// Seconds to simulate.
-    #[arg(long, default_value_t = 15.0)]
+    #[arg(long, default_value_t = 15.0, allow_negative_numbers = true)]
     seconds: f64,
     /// Simulator seed.
-    #[arg(long, default_value_t = SimParams::new(Scenario::Laboratory).seed)]
+    #[arg(long, default_value_t = SimParams::new(Scenario::Laboratory).seed, allow_negative_numbers = true)]
     seed: u64,
     /// Keep the recording and the run's outputs in this folder (created; it must not hold a
     /// recording already). Default: a temporary folder, removed at the end.

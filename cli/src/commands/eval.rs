@@ -28,7 +28,7 @@ pub struct EvalArgs {
     /// The output folder of `aerograsp run`; eval.json and errors.png are written into it.
     out: PathBuf,
     /// A candidate matches a true object within this distance, metres.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     radius: f64,
     /// The configuration the run used (its depth range and image ROI decide which objects the
     /// camera saw). Default: the defaults.

@@ -20,7 +20,7 @@ pub struct IcpArgs {
     #[arg(long, default_value_t = IcpParams::default().max_correspondence, value_parser = positive, allow_negative_numbers = true)]
     max_correspondence: f64,
     /// Largest number of iterations.
-    #[arg(long, default_value_t = IcpParams::default().iterations)]
+    #[arg(long, default_value_t = IcpParams::default().iterations, allow_negative_numbers = true)]
     iterations: usize,
     /// Convergence: squared translation of an iteration at most this (>= 0).
     #[arg(long, default_value_t = IcpParams::default().epsilon, value_parser = non_negative, allow_negative_numbers = true)]

@@ -12,13 +12,13 @@ pub struct ListenArgs {
     #[arg(long, default_value = "aerograsp/**")]
     key: String,
     /// Stop after this many samples (default: run until interrupted).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     count: Option<usize>,
     /// Zenoh configuration (JSON5); default: Zenoh's (a peer scouting by multicast).
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
     /// Fail when no sample arrives for this many seconds.
-    #[arg(long, value_parser = crate::common::positive)]
+    #[arg(long, value_parser = crate::common::positive, allow_negative_numbers = true)]
     timeout: Option<f64>,
 }
 

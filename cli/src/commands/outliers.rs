@@ -17,7 +17,7 @@ pub struct OutliersArgs {
     /// Output cloud, `.ply` or `.pcd`.
     output: PathBuf,
     /// Neighbours whose mean distance is measured per point.
-    #[arg(long, default_value_t = OutlierParams::default().mean_k)]
+    #[arg(long, default_value_t = OutlierParams::default().mean_k, allow_negative_numbers = true)]
     mean_k: usize,
     /// Points farther than mean + std-dev · σ are removed.
     #[arg(long, default_value_t = OutlierParams::default().std_dev_mul, allow_negative_numbers = true, value_parser = finite)]

@@ -26,7 +26,7 @@ pub struct PlaneArgs {
     #[arg(long, default_value_t = PlaneParams::default().probability, value_parser = probability, allow_negative_numbers = true)]
     probability: f64,
     /// Seed of the sampling: equal seeds give equal planes.
-    #[arg(long, default_value_t = PlaneParams::default().seed)]
+    #[arg(long, default_value_t = PlaneParams::default().seed, allow_negative_numbers = true)]
     seed: u64,
     /// Expected normal `x,y,z` (e.g. the floor's); planes farther than --angle are ignored.
     #[arg(long, value_parser = parse_vec3)]

@@ -37,10 +37,10 @@ pub struct RunArgs {
     #[arg(long)]
     model: Option<PathBuf>,
     /// Process only the first N stereo pairs (N >= 1).
-    #[arg(long, value_parser = at_least_one)]
+    #[arg(long, value_parser = at_least_one, allow_negative_numbers = true)]
     frames: Option<usize>,
     /// CPU threads for the matching, 1..=256 (the outputs are the same for any count).
-    #[arg(long, default_value_t = 1, value_parser = crate::common::threads)]
+    #[arg(long, default_value_t = 1, value_parser = crate::common::threads, allow_negative_numbers = true)]
     threads: usize,
     #[command(flatten)]
     backend: BackendArg,
@@ -58,7 +58,7 @@ pub struct RunArgs {
     robot: String,
     /// Before the first frame, wait up to this many seconds for a subscriber of both keys
     /// (0: publish at once; samples nobody subscribes to are lost).
-    #[arg(long, default_value_t = 0.0, requires = "publish", value_parser = crate::common::non_negative)]
+    #[arg(long, default_value_t = 0.0, requires = "publish", value_parser = crate::common::non_negative, allow_negative_numbers = true)]
     wait_subscribers: f64,
 }
 

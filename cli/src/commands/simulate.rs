@@ -27,13 +27,13 @@ pub struct SimulateArgs {
     #[arg(long)]
     out: PathBuf,
     /// Seed: equal seeds give byte-identical recordings.
-    #[arg(long, default_value_t = defaults().seed)]
+    #[arg(long, default_value_t = defaults().seed, allow_negative_numbers = true)]
     seed: u64,
     /// Length, seconds.
-    #[arg(long, default_value_t = defaults().seconds)]
+    #[arg(long, default_value_t = defaults().seconds, allow_negative_numbers = true)]
     seconds: f64,
     /// Frame rate of each camera, hertz.
-    #[arg(long, default_value_t = defaults().fps)]
+    #[arg(long, default_value_t = defaults().fps, allow_negative_numbers = true)]
     fps: f64,
     /// An image that replaces the floor texture.
     #[arg(long)]

@@ -52,25 +52,25 @@ pub struct TrainArgs {
     #[arg(long, value_enum, default_value_t = GranularityArg::Both)]
     granularity: GranularityArg,
     /// Training views per object.
-    #[arg(long, default_value_t = 24, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    #[arg(long, default_value_t = 24, value_parser = clap::value_parser!(u32).range(1..=1000), allow_negative_numbers = true)]
     views: u32,
     /// Frames per scenario of scenes with the same objects elsewhere (another placement and
     /// flight): the objects wholly in view are samples too, and 2 floor patches a frame are
     /// the negatives.
-    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=1000), allow_negative_numbers = true)]
     scene_frames: u32,
     /// Seed of the renders, the vocabulary and the SVMs' folds; the objects are those of the
     /// simulator with this seed. The same seed gives the same file, byte for byte.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     seed: u64,
     /// Words of the vocabulary.
-    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u32).range(2..=10000))]
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u32).range(2..=10000), allow_negative_numbers = true)]
     words: u32,
     /// SVM cost C, in [1e-6, 1e6].
-    #[arg(long, default_value_t = SvmParams::default().c)]
+    #[arg(long, default_value_t = SvmParams::default().c, allow_negative_numbers = true)]
     c: f64,
     /// RBF width gamma, in [1e-9, 1e9].
-    #[arg(long, default_value_t = SvmParams::default().gamma)]
+    #[arg(long, default_value_t = SvmParams::default().gamma, allow_negative_numbers = true)]
     gamma: f64,
     /// The patch: the hull of the object's pixels, or its bounding box.
     #[arg(long, value_enum, default_value_t = PatchArg::Hull)]
