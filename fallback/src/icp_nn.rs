@@ -474,8 +474,11 @@ pub fn icp_nn(p: &IcpNnParams, grid: &MapGrid, source: &[[f32; 3]], out: &mut Ve
     }));
 }
 
-/// Points per leaf of a [`MapTree`].
-const LEAF: usize = 32;
+/// Most points per leaf of a [`MapTree`] (a leaf holds more than half as many). Large: a leaf's
+/// scan is a few vector instructions per eight points, a descent a chain of unpredictable
+/// branches. On the peers' 20k cloud 128 took 83 ms where 32 took 103 ms and 64 90 ms (256
+/// and 512 slower again); on the bunny, which converges at once, all took 7 ms.
+const LEAF: usize = 128;
 
 /// The least `(d², index)` of `points` for `s` as one integer (`u64::MAX` for none): `d² >= 0`,
 /// so its bits order as the number (a NaN above everything, never taken, as the comparisons of
@@ -503,13 +506,38 @@ fn take(b: &mut (u32, f32), key: u64) {
     }
 }
 
-/// [`min_key`] of one leaf of a [`MapTree`], compiled also for AVX-512 and AVX2.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
-    "x86_64+avx2+fma"
-))]
-fn leaf_min(points: &[[f32; 4]], s: [f32; 3]) -> u64 {
-    min_key(points, s)
+/// The least `d²` ([`dist2`]) of one leaf of a [`MapTree`] for `s`, as its bits (`u32::MAX`
+/// for none): `d² >= 0`, so its bits order as the number and a NaN's lie above every other, and
+/// the minimum is an integer reduction the vector unit does (eight lanes with AVX2, where the
+/// 64-bit keys of [`min_key`] take four and a compare-and-blend). Compiled also for AVX-512 and
+/// AVX2 within [`search_all`].
+#[inline(always)]
+fn leaf_min(x: &[f32], y: &[f32], z: &[f32], s: [f32; 3]) -> u32 {
+    x.iter()
+        .zip(y)
+        .zip(z)
+        .map(|((&x, &y), &z)| dist2(s, [x, y, z]).to_bits())
+        .min()
+        .unwrap_or(u32::MAX)
+}
+
+/// The least original index among the leaf's points whose `d²` has the bits `d` (found by
+/// [`leaf_min`]; the same expression gives the same bits), as a vector select and minimum.
+#[inline(always)]
+fn leaf_index(x: &[f32], y: &[f32], z: &[f32], ids: &[u32], s: [f32; 3], d: u32) -> u32 {
+    x.iter()
+        .zip(y)
+        .zip(z)
+        .zip(ids)
+        .map(|(((&x, &y), &z), &id)| {
+            if dist2(s, [x, y, z]).to_bits() == d {
+                id
+            } else {
+                NO_MATCH
+            }
+        })
+        .min()
+        .unwrap_or(NO_MATCH)
 }
 
 /// The map as a KD-tree, the CPU backend's faster structure for the same search: the answer of
@@ -517,47 +545,90 @@ fn leaf_min(points: &[[f32; 4]], s: [f32; 3]) -> u64 {
 /// [`dist2`]), whatever the structure (tested against it and against brute force).
 ///
 /// Built once per alignment: each node splits its points at their median along the axis of
-/// their widest extent; a leaf holds at most `LEAF` points. A far child is skipped only when
-/// `(q − split)²` exceeds the best `d²`: with the coordinates and squares rounded monotonically
-/// and the other two terms non-negative, every point beyond the split has a `d²` at least that,
-/// so no candidate (nor a tie with a lower index) is lost.
+/// their widest extent, down to one depth where every leaf holds at most `LEAF` points. A far
+/// subtree is skipped only when the lower bound of its points' `d²` ([`Pending`]) exceeds the
+/// best `d²`, so no candidate (nor a tie with a lower index) is lost. A leaf is scanned for
+/// its least `d²` first ([`leaf_min`]) and for the index only when that may beat the best.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MapTree {
-    /// Map points in tree order, `[x, y, z, original index as f32 bits]`.
-    points: Vec<[f32; 4]>,
+    /// Map points in tree order, one coordinate per array (the leaves' scans load eight
+    /// lanes of one coordinate at a time), and their original indices.
+    xyz: [Vec<f32>; 3],
+    /// Per point in tree order, its original index.
+    ids: Vec<u32>,
     /// Per node (heap order: root 1, children `2n` and `2n + 1`), the split value.
     split: Vec<f32>,
     /// Per node, the split axis.
     axis: Vec<u8>,
+    /// Per leaf (node `split.len() + k` is leaf `k`), the start of its points in tree order,
+    /// plus one final entry.
+    leaf_start: Vec<u32>,
 }
 
 /// Depth of [`MapTree::nearest`]'s stack of pending subtrees: one per level, and a tree over
 /// at most 2^32 points has fewer than 64 levels.
 const TREE_STACK: usize = 64;
 
+/// A subtree of a [`MapTree`] still to visit: its node and, per axis, the square of the
+/// query's distance to the subtree's side of the farthest split along that axis between it and
+/// the query (0 where none is). A point of the subtree differs from the query along an axis by
+/// at least that split's distance, with both differences rounded monotonically, so its `dist2`
+/// (the same three squares summed in the same order) is at least `off[0] + off[1] + off[2]`:
+/// nanoflann's incremental distance, kept per axis so that no subtraction rounds it.
+#[derive(Clone, Copy, Debug, Default)]
+struct Pending {
+    node: u32,
+    off: [f32; 3],
+}
+
 impl MapTree {
     /// The tree over the points of `grid` (checked when the grid was built), for the same
     /// searches.
     pub fn from_grid(grid: &MapGrid) -> Self {
         let mut points = grid.points.clone();
-        // Nodes: a complete binary tree deep enough for leaves of at most LEAF points.
+        // Every leaf at the same depth, the least at which halving leaves at most LEAF points
+        // (the halves of a halving differ by at most one, so all leaves have ⌊n / 2^depth⌋ or
+        // ⌈n / 2^depth⌉ points): a descent is a fixed number of steps.
         let mut depth = 0;
-        while (points.len() >> depth) > LEAF {
+        while points.len().div_ceil(1 << depth) > LEAF {
             depth += 1;
         }
-        let nodes = 1usize << (depth + 1);
-        let (mut split, mut axis) = (vec![0.0; nodes], vec![0; nodes]);
-        Self::build(&mut points, 1, &mut split, &mut axis);
+        let first_leaf = 1usize << depth;
+        let (mut split, mut axis) = (vec![0.0; first_leaf], vec![0; first_leaf]);
+        let mut leaf_start = vec![0; first_leaf + 1];
+        let n = points.len() as u32;
+        Self::build(
+            &mut points,
+            1,
+            0,
+            first_leaf,
+            &mut split,
+            &mut axis,
+            &mut leaf_start,
+        );
+        leaf_start[first_leaf] = n;
         Self {
-            points,
+            xyz: [0, 1, 2].map(|c| points.iter().map(|m| m[c]).collect()),
+            ids: points.iter().map(|m| m[3].to_bits()).collect(),
             split,
             axis,
+            leaf_start,
         }
     }
 
-    /// Orders `pts`, the points of `node`, into its subtree and records its splits.
-    fn build(pts: &mut [[f32; 4]], node: usize, split: &mut [f32], axes: &mut [u8]) {
-        if pts.len() <= LEAF {
+    /// Orders `pts`, the points of `node` (starting at `base` in tree order), into its subtree
+    /// and records its splits, or its start when it is a leaf (`node >= first_leaf`).
+    fn build(
+        pts: &mut [[f32; 4]],
+        node: usize,
+        base: u32,
+        first_leaf: usize,
+        split: &mut [f32],
+        axes: &mut [u8],
+        leaf_start: &mut [u32],
+    ) {
+        if node >= first_leaf {
+            leaf_start[node - first_leaf] = base;
             return;
         }
         let (lo, hi) = pts
@@ -577,67 +648,103 @@ impl MapTree {
             2
         };
         let mid = pts.len() / 2;
-        // Ties by original index: the same tree whatever the sort's internals.
-        pts.select_nth_unstable_by(mid, |a, b| {
-            a[axis]
-                .total_cmp(&b[axis])
-                .then(a[3].to_bits().cmp(&b[3].to_bits()))
-        });
-        split[node] = pts[mid][axis];
+        // (An inner node holds more than LEAF points; a split of no point is never searched.)
+        if mid < pts.len() {
+            // Ties by original index: the same tree whatever the sort's internals.
+            pts.select_nth_unstable_by(mid, |a, b| {
+                a[axis]
+                    .total_cmp(&b[axis])
+                    .then(a[3].to_bits().cmp(&b[3].to_bits()))
+            });
+            split[node] = pts[mid][axis];
+        }
         axes[node] = axis as u8;
         let (left, right) = pts.split_at_mut(mid);
-        Self::build(left, 2 * node, split, axes);
-        Self::build(right, 2 * node + 1, split, axes);
+        let half = base + mid as u32;
+        Self::build(left, 2 * node, base, first_leaf, split, axes, leaf_start);
+        Self::build(
+            right,
+            2 * node + 1,
+            half,
+            first_leaf,
+            split,
+            axes,
+            leaf_start,
+        );
     }
 
     /// The least `(d², map index)` with `d² <= max_dist2` for `s` (already transformed), or
     /// `(NO_MATCH, 0.0)`.
     pub fn nearest(&self, max_dist2: f32, s: [f32; 3]) -> (u32, f32) {
-        self.nearest_with(&mut [(0, 0, 0); TREE_STACK], max_dist2, s)
+        self.nearest_with(&mut [Pending::default(); TREE_STACK], max_dist2, s)
     }
 
     /// [`MapTree::nearest`] with the stack of pending subtrees given, so that a stream of
     /// queries does not clear one each (its contents on entry do not matter).
+    #[inline(always)]
     fn nearest_with(
         &self,
-        stack: &mut [(usize, usize, usize); TREE_STACK],
+        stack: &mut [Pending; TREE_STACK],
         max_dist2: f32,
         s: [f32; 3],
     ) -> (u32, f32) {
         let mut b = (NO_MATCH, max_dist2);
-        // (node, start, end) still to visit.
+        let [xs, ys, zs] = &self.xyz;
+        let (split, axes) = (&self.split[..], &self.axis[..]);
+        let first_leaf = split.len();
         let mut top = 0;
-        let (mut node, mut lo, mut hi) = (1usize, 0usize, self.points.len());
+        let mut cur = Pending {
+            node: 1,
+            off: [0.0; 3],
+        };
         loop {
-            if hi - lo <= LEAF {
-                take(&mut b, leaf_min(&self.points[lo..hi], s));
-                // The next pending subtree that may still hold a better point.
-                loop {
-                    if top == 0 {
-                        return if b.0 == NO_MATCH { (NO_MATCH, 0.0) } else { b };
-                    }
-                    top -= 1;
-                    let (n, l, h) = stack[top];
-                    let parent = n / 2;
-                    let diff = s[self.axis[parent] as usize] - self.split[parent];
-                    // (A NaN source point skips it: it matches nothing anyway.)
-                    if diff * diff <= b.1 {
-                        (node, lo, hi) = (n, l, h);
-                        break;
-                    }
-                }
-                continue;
+            // Down to a leaf, the far side of each split left pending.
+            let mut node = cur.node as usize;
+            while node < first_leaf {
+                let axis = axes[node] as usize;
+                let diff = s[axis] - split[node];
+                let mut off = cur.off;
+                off[axis] = diff * diff;
+                // A branch, not a select: the descent runs ahead on the prediction instead of
+                // waiting for each split's load.
+                let (near, far) = if diff < 0.0 {
+                    (2 * node, 2 * node + 1)
+                } else {
+                    (2 * node + 1, 2 * node)
+                };
+                stack[top] = Pending {
+                    node: far as u32,
+                    off,
+                };
+                top += 1;
+                node = near;
             }
-            let axis = self.axis[node] as usize;
-            let mid = lo + (hi - lo) / 2;
-            let (near, far) = if s[axis] < self.split[node] {
-                ((2 * node, lo, mid), (2 * node + 1, mid, hi))
-            } else {
-                ((2 * node + 1, mid, hi), (2 * node, lo, mid))
-            };
-            stack[top] = far;
-            top += 1;
-            (node, lo, hi) = near;
+            let leaf = node - first_leaf;
+            let (lo, hi) = (
+                self.leaf_start[leaf] as usize,
+                self.leaf_start[leaf + 1] as usize,
+            );
+            let (x, y, z) = (&xs[lo..hi], &ys[lo..hi], &zs[lo..hi]);
+            let d = leaf_min(x, y, z, s);
+            // Only a leaf that may beat the best (most do not) looks for its index.
+            if f32::from_bits(d) <= b.1 {
+                let id = leaf_index(x, y, z, &self.ids[lo..hi], s, d);
+                take(&mut b, (u64::from(d) << 32) | u64::from(id));
+            }
+            // The next pending subtree that may still hold a better point.
+            loop {
+                if top == 0 {
+                    return if b.0 == NO_MATCH { (NO_MATCH, 0.0) } else { b };
+                }
+                top -= 1;
+                let next = stack[top];
+                // A lower bound of every `d²` in the subtree, summed as `dist2` sums (a NaN
+                // source point skips it: it matches nothing anyway).
+                if next.off[0] + next.off[1] + next.off[2] <= b.1 {
+                    cur = next;
+                    break;
+                }
+            }
         }
     }
 
@@ -645,10 +752,21 @@ impl MapTree {
     /// and `max_dist2` are read): `out[i] = (map index or NO_MATCH, d²)`, [`icp_nn`]'s answers.
     pub fn correspondences(&self, p: &IcpNnParams, source: &[[f32; 3]], out: &mut Vec<(u32, f32)>) {
         out.clear();
-        let mut stack = [(0, 0, 0); TREE_STACK];
-        out.extend(source.iter().map(|&s| {
-            self.nearest_with(&mut stack, p.max_dist2, transform_point(&p.transform, s))
-        }));
+        out.resize(source.len(), (NO_MATCH, 0.0));
+        search_all(self, p, source, out);
+    }
+}
+
+/// [`MapTree::correspondences`]' searches, compiled also for AVX-512 and AVX2 (one choice per
+/// call, not per leaf).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn search_all(tree: &MapTree, p: &IcpNnParams, source: &[[f32; 3]], out: &mut [(u32, f32)]) {
+    let mut stack = [Pending::default(); TREE_STACK];
+    for (o, &s) in out.iter_mut().zip(source) {
+        *o = tree.nearest_with(&mut stack, p.max_dist2, transform_point(&p.transform, s));
     }
 }
 
