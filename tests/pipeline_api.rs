@@ -128,6 +128,37 @@ fn images_of_the_wrong_size_are_errors_even_when_blurry() {
     assert!(p.push_stereo(&view(0), &view(3), 0, 0).is_ok());
 }
 
+/// A review found pairs before the first IMU sample integrating the filter from time 0 (a
+/// trajectory 10^18 m long, with exit code 0): such a pair starts the clock, is skipped with
+/// its reason, and the filter runs from there.
+#[test]
+fn pairs_before_the_first_imu_sample_are_skipped_and_start_the_clock() {
+    let t0 = 1_600_000_000_000_000_000i64;
+    let mut p = pipeline();
+    for k in 0..2 {
+        let t = t0 + k * 50_000_000;
+        let r = p.push_stereo(&view(0), &view(3), t, t + 1_000_000).unwrap();
+        match &r.icp {
+            IcpOutcome::NotRun { reason } => assert!(reason.contains("no IMU sample"), "{reason}"),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!((r.corners, r.matches, r.cloud), (0, 0, 0));
+        assert_eq!(r.pose.position, [0.0; 3]);
+    }
+    for k in 0..40 {
+        p.push_imu(imu(t0 + 100_000_000 + k * 5_000_000, [0.0, 0.0, 9.81]))
+            .unwrap();
+    }
+    let t = t0 + 300_000_000;
+    let r = p.push_stereo(&view(0), &view(3), t, t).unwrap();
+    assert!((r.t - 0.3).abs() < 1e-9, "{}", r.t);
+    let moved = r.pose.position.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(moved < 0.05, "{:?}", r.pose.position);
+    if let IcpOutcome::NotRun { reason } = &r.icp {
+        assert!(!reason.contains("no IMU sample"), "{reason}");
+    }
+}
+
 #[test]
 fn a_pair_too_far_apart_in_time_is_skipped_with_its_reason() {
     let mut p = pipeline();

@@ -32,6 +32,8 @@ pub fn to_file(r: &Recogniser, training: TrainingRecord) -> ModelFile {
             max_corners: f.max_corners,
             min_distance: f.min_distance,
             quality: f.quality,
+            grey_bins: f.grey_bins,
+            grey_weight: f.grey_weight,
             norm: match r.norm {
                 Norm::L2 => "l2",
                 Norm::L1 => "l1",
@@ -131,7 +133,7 @@ pub fn from_file(m: &ModelFile, path: &Path) -> Result<Recogniser> {
             .collect();
         let svm = Svm::from_parts(
             c.classes.len(),
-            vocabulary.len(),
+            vocabulary.len().saturating_add(f.grey_bins),
             c.gamma,
             c.support.clone(),
             pairs,
@@ -151,6 +153,8 @@ pub fn from_file(m: &ModelFile, path: &Path) -> Result<Recogniser> {
             max_corners: f.max_corners,
             min_distance: f.min_distance,
             quality: f.quality,
+            grey_bins: f.grey_bins,
+            grey_weight: f.grey_weight,
         },
         norm,
         vocabulary,

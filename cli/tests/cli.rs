@@ -582,6 +582,28 @@ fn integer_options_are_refused_where_parsed_negative_ones_included() {
         assert_error(&out, &[&format!("'{value}'"), flag, why]);
         assert_eq!(out.status.code(), Some(2), "{flag} {value}");
     }
+    // Numbers of other commands that the parser can check, checked there too.
+    for (args, why) in [
+        (vec!["eval", "x", "y", "--radius", "-1"], "must be > 0"),
+        (vec!["eval", "x", "y", "--radius", "nan"], "finite"),
+        (vec!["train", "--out", "m.json", "--c", "0"], "[1e-6, 1e6]"),
+        (
+            vec!["train", "--out", "m.json", "--gamma", "-1"],
+            "[1e-9, 1e9]",
+        ),
+        (
+            vec!["train", "--out", "m.json", "--grey-weight", "200"],
+            "[0, 100]",
+        ),
+        (
+            vec!["train", "--out", "m.json", "--grey-bins", "257"],
+            "0..=256",
+        ),
+    ] {
+        let out = run(&args);
+        assert_error(&out, &[why]);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+    }
     let out = corners("--roi", "5000,5000,5,5");
     assert_error(
         &out,

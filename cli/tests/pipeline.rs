@@ -544,7 +544,99 @@ fn damaged_recordings_are_one_clear_error() {
     let bytes = std::fs::read(victim).unwrap();
     std::fs::write(victim, &bytes[..bytes.len() / 2]).unwrap();
     let name = victim.file_name().unwrap().to_str().unwrap().to_string();
+    // Into the folder of an earlier, whole run (evaluated): the failed run's outputs all
+    // describe the frames before the cut image, and nothing of the earlier run is left.
+    let out = d.join("out");
+    let whole = bin()
+        .arg("run")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&out)
+        .args(["--backend", "cpu"])
+        .output()
+        .unwrap();
+    assert!(whole.status.success());
+    assert!(bin()
+        .arg("eval")
+        .arg(&rec)
+        .arg(&out)
+        .output()
+        .unwrap()
+        .status
+        .success());
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
     assert_error(&run_on(&d), &[&name]);
+    let lines = |f: &str| {
+        std::fs::read_to_string(out.join(f))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    let done = lines("frames.jsonl");
+    assert!(
+        done > 0 && done < frames.len(),
+        "{done} of {}",
+        frames.len()
+    );
+    assert_eq!(
+        lines("trajectory.txt"),
+        done + 1,
+        "a header and one pose a frame"
+    );
+    assert!(!out.join("eval.json").exists() && !out.join("errors.png").exists());
+    let overlays = std::fs::read_dir(out.join("overlays")).unwrap().count();
+    assert!(
+        overlays <= done.div_ceil(10),
+        "{overlays} overlays for {done} frames"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    // Outputs inside the recording would overwrite it: refused, the ground truth intact.
+    let truth = std::fs::read(d.join("mav0/objects0/objects.json")).unwrap();
+    let inside = bin()
+        .arg("run")
+        .arg(&d)
+        .arg("--out")
+        .arg(d.join("mav0/objects0"))
+        .args(["--backend", "cpu"])
+        .output()
+        .unwrap();
+    assert_error(&inside, &["inside the recording"]);
+    assert_eq!(
+        std::fs::read(d.join("mav0/objects0/objects.json")).unwrap(),
+        truth
+    );
+    // A camera without frames: an error, not an empty run.
+    let e = root().join("no-right-frames");
+    let _ = std::fs::remove_dir_all(&e);
+    copy_dir(&rec, &e);
+    let csv = e.join("mav0/cam1/data.csv");
+    let header = std::fs::read_to_string(&csv)
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
+    std::fs::write(&csv, format!("{header}\n")).unwrap();
+    assert_error(&run_on(&e), &["no stereo pairs", "0 in mav0/cam1/data.csv"]);
+    // An IMU that ends early: the run goes on, and says so once.
+    let f = root().join("short-imu");
+    let _ = std::fs::remove_dir_all(&f);
+    copy_dir(&rec, &f);
+    let csv = f.join("mav0/imu0/data.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let keep: Vec<&str> = text.lines().collect();
+    std::fs::write(&csv, keep[..keep.len() / 2].join("\n") + "\n").unwrap();
+    let r = run_on(&f);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert_eq!(err.matches("the IMU ends at").count(), 1, "{err}");
+    // eval without the ground-truth objects: an error, not recall 1 over no object.
+    std::fs::remove_file(e.join("mav0/objects0/objects.json")).unwrap();
+    let r = bin().arg("eval").arg(&e).arg(&out).output().unwrap();
+    assert_error(&r, &["objects0/objects.json", "missing"]);
     // eval without run outputs names the missing file.
     let empty = root().join("no-outputs");
     std::fs::create_dir_all(&empty).unwrap();

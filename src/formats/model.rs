@@ -50,6 +50,18 @@ pub struct FeatureSettings {
     pub quality: f64,
     /// Histogram normalisation, `"l2"` or `"l1"`.
     pub norm: String,
+    /// Bins of the grey-level histogram appended to the words (0: none; absent in files
+    /// written before it, which had none).
+    #[serde(default)]
+    pub grey_bins: usize,
+    /// Weight of the grey-level histogram.
+    #[serde(default = "one")]
+    pub grey_weight: f32,
+}
+
+/// The default weight of the grey-level histogram.
+fn one() -> f32 {
+    1.0
 }
 
 /// One machine of an SVM: a pair of classes (the fields of `stages::svm::PairMachine`, which
@@ -269,6 +281,8 @@ mod tests {
                 min_distance: 3.0,
                 quality: 0.01,
                 norm: "l2".into(),
+                grey_bins: 16,
+                grey_weight: 0.5,
             },
             words: vec![vec![0.1f32; 128], vec![1.0 / 3.0; 128]],
             classifiers: vec![ClassifierRecord {
@@ -344,6 +358,12 @@ mod tests {
         assert!(err(&vs).contains("model version \"1\", this build"));
         let nof = text.replace("\"format\":\"aerograsp-model\",", "");
         assert!(err(&nof).contains("no \"format\""));
+        // A file written before the grey-level histogram has none, and reads as such.
+        let old = text.replace(",\"grey_bins\":16,\"grey_weight\":0.5", "");
+        assert_ne!(old, text);
+        std::fs::write(&p, &old).unwrap();
+        let f = read_model(&p).unwrap().features;
+        assert_eq!((f.grey_bins, f.grey_weight), (0, 1.0));
         let nowords = text.replace("\"words\"", "\"wordz\"");
         let e = err(&nowords);
         assert!(!e.contains("cut short"), "{e}");

@@ -698,6 +698,20 @@ impl Config {
             &format!("{} is not in 1..=32", p.history),
         )?;
         finite_pos("map.work_zone", p.work_zone)?;
+        // The map spans the work zone, and a voxel key holds 1023 voxels along z (the
+        // fewest of the three axes): a finer voxel could not key the map.
+        let across = 2.0 * p.work_zone / p.voxel;
+        let keyed = f64::from(crate::fallback::voxelize::KEY_LIMITS[2]) - 1.0;
+        check(
+            "map.voxel",
+            across <= keyed,
+            &format!(
+                "{} m is too fine for the work zone of ±{} m: {across:.0} voxels across, at most {keyed} (map.voxel >= {:.4} m)",
+                p.voxel,
+                p.work_zone,
+                2.0 * p.work_zone / keyed
+            ),
+        )?;
         let i = &self.icp;
         finite_pos("icp.max_epsilon", i.max_epsilon)?;
         check(
@@ -897,6 +911,18 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("map.voxel"), "{err}");
+        // Too fine for the work zone's voxel keys: refused when read, not at the first frame
+        // (a review found `config --check` passing 1e-300, then `run` failing on an image).
+        for (voxel, zone) in [(1e-300, 3.0), (0.005, 3.0), (0.01, 6.0)] {
+            let err = Config::from_toml(&format!("[map]\nvoxel = {voxel}\nwork_zone = {zone}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("map.voxel") && err.contains("too fine"),
+                "{err}"
+            );
+        }
+        Config::from_toml("[map]\nvoxel = 0.006\nwork_zone = 3.0\n").unwrap();
         let err = Config::from_toml("[matching]\ntemplate = 8\n")
             .unwrap_err()
             .to_string();

@@ -42,7 +42,7 @@ use crate::stages::local_map::LocalMap;
 use crate::stages::outliers::OutlierStats;
 use crate::stages::plane::{ransac_plane, signed_distance, PlaneModel, PlaneParams};
 use crate::stages::recognition::{
-    describe_patch, patch_mask, Granularity, Recogniser, NOT_AN_OBJECT,
+    describe_patch, grey_histogram, patch_mask, Granularity, Recogniser, NOT_AN_OBJECT,
 };
 use crate::stages::rectify::Rectifier;
 use crate::stages::{corners, stereo, track};
@@ -637,9 +637,9 @@ impl Pipeline {
             ));
         }
         // Validated: from here on the sample changes the state.
+        let first = self.last_imu_ns.is_none();
         self.last_imu_ns = Some(s.t_ns);
-        let first = self.t0_ns.is_none();
-        if first {
+        if self.t0_ns.is_none() {
             self.t0_ns = Some(s.t_ns);
             self.t_last_ns = s.t_ns;
         }
@@ -753,7 +753,15 @@ impl Pipeline {
             return Err(e);
         }
         self.last_pair_ns = Some(t_left_ns);
-        let t0 = *self.t0_ns.get_or_insert(t_left_ns);
+        let t0 = match self.t0_ns {
+            Some(t0) => t0,
+            // A pair before any IMU sample starts the clock (the filter's time with it).
+            None => {
+                self.t0_ns = Some(t_left_ns);
+                self.t_last_ns = t_left_ns;
+                t_left_ns
+            }
+        };
         if t_left_ns > self.t_last_ns {
             self.ekf.predict((t_left_ns - self.t_last_ns) as f64 * 1e-9);
             self.t_last_ns = t_left_ns;
@@ -809,10 +817,14 @@ impl Pipeline {
         } else if !blur.blurry {
             self.uncertain_skips = 0;
         }
-        if blur.blurry || offset > self.config.camera.max_stereo_offset_s || uncertain {
-            if !blur.blurry {
+        // Before the first IMU sample the orientation is unknown: such a pair is not used.
+        let no_imu = self.last_imu_ns.is_none();
+        if no_imu || blur.blurry || offset > self.config.camera.max_stereo_offset_s || uncertain {
+            if no_imu || !blur.blurry {
                 report.icp = IcpOutcome::NotRun {
-                    reason: if uncertain {
+                    reason: if no_imu {
+                        "no IMU sample yet: the orientation is unknown".into()
+                    } else if uncertain {
                         format!(
                             "stereo offset {offset:.3} s with the velocity known to {sv:.3} m/s"
                         )
@@ -1658,7 +1670,8 @@ impl Pipeline {
                 let mask = patch_mask(left.width(), left.height(), &cand.hull, &r.features)?;
                 let descriptors = describe_patch(&mut self.engine, left, &mask, &r.features)?;
                 if !descriptors.is_empty() {
-                    let h = r.histogram(&descriptors);
+                    let grey = grey_histogram(left, &mask, r.features.grey_bins)?;
+                    let h = r.features_of(&descriptors, &grey);
                     for c in &r.classifiers {
                         frame.push(c.svm.probabilities(&h)?);
                     }

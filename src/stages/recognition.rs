@@ -39,6 +39,13 @@ pub struct FeatureParams {
     pub min_distance: f64,
     /// Corner quality as a fraction of the patch's best corner, `(0, 1]`.
     pub quality: f64,
+    /// Bins of the patch's grey-level histogram appended to the word histogram, `0..=256`
+    /// (0: none, the paper's features). The images are grey, so this is what stands for the
+    /// colour the paper suggests for its look-alikes ([`grey_histogram`]).
+    pub grey_bins: usize,
+    /// Weight of the grey-level histogram against the word histogram (both have norm 1),
+    /// `0..=100`.
+    pub grey_weight: f32,
 }
 
 impl Default for FeatureParams {
@@ -50,6 +57,8 @@ impl Default for FeatureParams {
             max_corners: 200,
             min_distance: 3.0,
             quality: 0.01,
+            grey_bins: 0,
+            grey_weight: 1.0,
         }
     }
 }
@@ -92,8 +101,58 @@ impl FeatureParams {
                 format!("must be in (0, 1], got {}", self.quality),
             ));
         }
+        if self.grey_bins > 256 {
+            return Err(Error::param(
+                "grey_bins",
+                format!("must be in 0..=256, got {}", self.grey_bins),
+            ));
+        }
+        if !(0.0..=100.0).contains(&self.grey_weight) {
+            return Err(Error::param(
+                "grey_weight",
+                format!("must be in [0, 100], got {}", self.grey_weight),
+            ));
+        }
         Ok(())
     }
+
+    /// Values of a patch's feature vector for a vocabulary of `words`.
+    pub fn dim(&self, words: usize) -> usize {
+        words + self.grey_bins
+    }
+}
+
+/// The grey-level histogram of the patch `mask` (non-zero pixels) of `img`: `bins` equal bins
+/// over 0..=255 (level `v` in bin `v · bins / 256`), scaled to norm 1 (all zeros for an empty
+/// mask or `bins = 0`). A SIFT descriptor is normalised and blind to how bright the print is;
+/// this is not.
+///
+/// # Errors
+/// [`Error::SizeMismatch`] when the mask's size is not the image's.
+pub fn grey_histogram(img: &GrayImage, mask: &GrayImage, bins: usize) -> Result<Vec<f32>> {
+    if (img.width(), img.height()) != (mask.width(), mask.height()) {
+        return Err(Error::size_mismatch(
+            (img.width(), img.height()),
+            (mask.width(), mask.height()),
+        ));
+    }
+    let mut counts = vec![0u64; bins];
+    if bins > 0 {
+        for (&v, _) in img.data().iter().zip(mask.data()).filter(|(_, &m)| m != 0) {
+            counts[usize::from(v) * bins / 256] += 1;
+        }
+    }
+    let norm = counts.iter().map(|&c| (c * c) as f64).sum::<f64>().sqrt();
+    Ok(counts
+        .iter()
+        .map(|&c| {
+            if norm > 0.0 {
+                (c as f64 / norm) as f32
+            } else {
+                0.0
+            }
+        })
+        .collect())
 }
 
 /// The patch mask of a hull (counter-clockwise image points, as
@@ -275,14 +334,16 @@ impl Recogniser {
             ));
         }
         for (i, c) in self.classifiers.iter().enumerate() {
-            if c.svm.dim() != self.vocabulary.len() {
+            let dim = self.features.dim(self.vocabulary.len());
+            if c.svm.dim() != dim {
                 return Err(Error::param(
                     "classifiers",
                     format!(
-                        "the {} classifier takes {} values, the vocabulary has {} words",
+                        "the {} classifier takes {} values, the vocabulary has {} words and the grey histogram {} bins",
                         c.granularity.name(),
                         c.svm.dim(),
-                        self.vocabulary.len()
+                        self.vocabulary.len(),
+                        self.features.grey_bins
                     ),
                 ));
             }
@@ -334,6 +395,26 @@ impl Recogniser {
     pub fn histogram(&self, descriptors: &[Descriptor]) -> Vec<f32> {
         self.vocabulary.histogram(descriptors, self.norm)
     }
+
+    /// A patch's feature vector: its word histogram, then, with
+    /// [`FeatureParams::grey_bins`], its grey-level histogram times the weight.
+    pub fn features_of(&self, descriptors: &[Descriptor], grey: &[f32]) -> Vec<f32> {
+        feature_vector(
+            self.vocabulary.histogram(descriptors, self.norm),
+            grey,
+            &self.features,
+        )
+    }
+}
+
+/// The word histogram `words` followed by the grey-level histogram `grey` times
+/// [`FeatureParams::grey_weight`] (nothing when [`FeatureParams::grey_bins`] is 0), as training
+/// and recognition both build it.
+pub fn feature_vector(mut words: Vec<f32>, grey: &[f32], p: &FeatureParams) -> Vec<f32> {
+    if p.grey_bins > 0 {
+        words.extend(grey.iter().map(|g| g * p.grey_weight));
+    }
+    words
 }
 
 #[cfg(test)]
@@ -390,5 +471,53 @@ mod tests {
             }
             assert!(patch_mask(u32::MAX, u32::MAX, &[[1.0, 1.0]], &p).is_err());
         }
+        for (bins, weight) in [(257, 1.0), (16, f32::NAN), (16, -1.0), (16, 101.0)] {
+            let p = FeatureParams {
+                grey_bins: bins,
+                grey_weight: weight,
+                ..FeatureParams::default()
+            };
+            let e = p.validate().unwrap_err().to_string();
+            assert!(e.contains("grey_"), "{e}");
+        }
+    }
+
+    /// Only the masked pixels count, level `v` lands in bin `v · bins / 256` (0 and 255 in the
+    /// first and last), the histogram has norm 1, and an empty mask, no bins or a mask of
+    /// another size give zeros, nothing and an error; the feature vector appends it weighted.
+    #[test]
+    fn the_grey_histogram_counts_the_patch_levels() {
+        let img = GrayImage::new(4, 2, vec![0, 63, 64, 255, 128, 128, 127, 9]).unwrap();
+        let mut mask = vec![1u8; 8];
+        mask[7] = 0;
+        let mask = GrayImage::new(4, 2, mask).unwrap();
+        let h = grey_histogram(&img, &mask, 4).unwrap();
+        // Bins of 64 levels: {0, 63, 9 masked out} -> 2, {64, 127} -> 2, {128, 128} -> 2, {255} -> 1.
+        let n = (4.0f32 + 4.0 + 4.0 + 1.0).sqrt();
+        let want = [2.0 / n, 2.0 / n, 2.0 / n, 1.0 / n];
+        for (a, b) in h.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{h:?}");
+        }
+        assert_eq!(grey_histogram(&img, &mask, 256).unwrap().len(), 256);
+        // One level a bin: counts 1, 1, 1, 1, 1 and 2 (128), norm 3.
+        let fine = grey_histogram(&img, &mask, 256).unwrap();
+        assert_eq!((fine[255], fine[128], fine[9]), (1.0 / 3.0, 2.0 / 3.0, 0.0));
+        let none = GrayImage::new(4, 2, vec![0; 8]).unwrap();
+        assert_eq!(grey_histogram(&img, &none, 3).unwrap(), vec![0.0; 3]);
+        assert!(grey_histogram(&img, &mask, 0).unwrap().is_empty());
+        let other = GrayImage::new(2, 4, vec![1; 8]).unwrap();
+        assert!(grey_histogram(&img, &other, 4).is_err());
+        let words = vec![0.6, 0.8];
+        let off = FeatureParams::default();
+        assert_eq!(feature_vector(words.clone(), &h, &off), words);
+        let on = FeatureParams {
+            grey_bins: 4,
+            grey_weight: 2.0,
+            ..off
+        };
+        let v = feature_vector(words.clone(), &h, &on);
+        assert_eq!(v.len(), 6);
+        assert_eq!(v[2..], h.iter().map(|x| 2.0 * x).collect::<Vec<_>>()[..]);
+        assert_eq!(on.dim(2), 6);
     }
 }

@@ -28,7 +28,7 @@ pub struct EvalArgs {
     /// The output folder of `aerograsp run`; eval.json and errors.png are written into it.
     out: PathBuf,
     /// A candidate matches a true object within this distance, metres.
-    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.05, value_parser = crate::common::positive, allow_negative_numbers = true)]
     radius: f64,
     /// The configuration the run used (its depth range and image ROI decide which objects the
     /// camera saw). Default: the defaults.
@@ -315,6 +315,17 @@ pub fn evaluate(
             format!(
                 "{}: no mav0/state_groundtruth_estimate0/data.csv to compare with",
                 dataset.display()
+            ),
+        ));
+    }
+    let objects_path = dataset.join("mav0").join("objects0").join("objects.json");
+    if !objects_path.exists() {
+        // Without it every candidate would score as unmatched against no object (recall 1).
+        return Err(Error::param(
+            "dataset",
+            format!(
+                "{}: missing: no ground-truth objects to score the candidates against",
+                objects_path.display()
             ),
         ));
     }

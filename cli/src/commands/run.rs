@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use aerograsp::formats::cloud::write_cloud;
-use aerograsp::formats::euroc::{pair_frames, read_recording};
+use aerograsp::formats::euroc::{pair_frames, read_recording, FramePair};
 use aerograsp::formats::model::read_model;
 use aerograsp::formats::results::{
     object_records, objects_json, report_json, write_objects, write_tum, TumPose,
@@ -96,6 +96,9 @@ pub fn load_config(path: Option<&Path>) -> Result<Config> {
     }
 }
 
+/// A frame this long after the last IMU sample is past the IMU's end.
+const IMU_GAP_NS: i64 = 100_000_000;
+
 /// What a replay did.
 #[derive(Debug)]
 pub struct RunSummary {
@@ -107,6 +110,10 @@ pub struct RunSummary {
     pub accepted: usize,
     /// Pairs whose ICP alignment was rejected.
     pub rejected: usize,
+    /// Sharp pairs whose vision stages did not run (too far apart in time, before the first
+    /// IMU sample, too uncertain a right camera, too few points; `frames.jsonl` gives each
+    /// one's reason).
+    pub skipped: usize,
     /// Final candidates.
     pub objects: usize,
     /// Map points at the end.
@@ -126,10 +133,11 @@ impl RunSummary {
     /// The one-line summary `run` prints.
     pub fn line(&self) -> String {
         format!(
-            "frames {} (blurry {}, icp accepted {}, rejected {}), objects {}, map {} points, \
-             {:.1} frames/s on {}",
+            "frames {} (blurry {}, not aligned {}, icp accepted {}, rejected {}), objects {}, \
+             map {} points, {:.1} frames/s on {}",
             self.frames,
             self.blurry,
+            self.skipped,
             self.accepted,
             self.rejected,
             self.objects,
@@ -243,6 +251,45 @@ pub fn replay(
     if let Some(n) = max_frames {
         pairs.truncate(n);
     }
+    if pairs.is_empty() {
+        return Err(Error::param(
+            "dataset",
+            format!(
+                "{}: no stereo pairs to replay ({} frames in mav0/cam0/data.csv, {} in mav0/cam1/data.csv)",
+                dataset.display(),
+                rec.cam0.frames.len(),
+                rec.cam1.frames.len()
+            ),
+        ));
+    }
+    // Frames past the IMU's end are only predicted from the last sample: say so once.
+    if let (Some(last), Some(end)) = (imu.last(), pairs.last()) {
+        let after = |p: &&FramePair| rec.cam0.frames[p.left].t_ns > last.t_ns + IMU_GAP_NS;
+        if after(&end) {
+            eprintln!(
+                "aerograsp: warning: {}: the IMU ends at {} ns, before the last {} of {} frames (their orientation is the last sample's)",
+                dataset.join("mav0/imu0/data.csv").display(),
+                last.t_ns,
+                pairs.iter().filter(after).count(),
+                pairs.len()
+            );
+        }
+    }
+    // Outputs inside the recording would overwrite its files (objects0/objects.json is both).
+    let mav0 = dataset.join("mav0");
+    if let (Ok(o), Ok(m)) = (std::path::absolute(out), mav0.canonicalize()) {
+        let o = o.canonicalize().unwrap_or(o);
+        if o.starts_with(&m) {
+            return Err(Error::param(
+                "out",
+                format!(
+                    "{}: inside the recording's {} (its files would be overwritten)",
+                    out.display(),
+                    mav0.display()
+                ),
+            ));
+        }
+    }
     let overlay_every = config.output.overlay_every;
     let mut pipeline = Pipeline::with_engine(config, engine, &calibration)?;
     if let Some(r) = recogniser {
@@ -251,6 +298,7 @@ pub fn replay(
     let backend = pipeline.backend_description();
 
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    remove_stale_outputs(out)?;
     let overlays = out.join("overlays");
     if overlay_every > 0 {
         std::fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
@@ -276,6 +324,7 @@ pub fn replay(
         blurry: 0,
         accepted: 0,
         rejected: 0,
+        skipped: 0,
         objects: 0,
         map_points: 0,
         pipeline_seconds: 0.0,
@@ -291,77 +340,89 @@ pub fn replay(
         ),
         Err(_) => None,
     };
+    // A frame that fails ends the run, but the outputs still describe the frames before it
+    // (frames.jsonl, the trajectory, the objects and the map alike), and the error is returned
+    // after them: nothing already computed is lost, and no output of an earlier run is left
+    // beside them (see `remove_stale_outputs`).
+    let mut failed = None;
     for pair in &pairs {
-        if lose_gpu_at == Some(summary.frames) && !pipeline.simulate_device_loss() {
-            bar.suspend(|| {
-                eprintln!("aerograsp: warning: {GPU_LOSS_ENV}: the pipeline runs on the CPU, no GPU to lose");
-            });
+        let mut frame = || -> Result<()> {
+            if lose_gpu_at == Some(summary.frames) && !pipeline.simulate_device_loss() {
+                bar.suspend(|| {
+                    eprintln!("aerograsp: warning: {GPU_LOSS_ENV}: the pipeline runs on the CPU, no GPU to lose");
+                });
+            }
+            let t_left = rec.cam0.frames[pair.left].t_ns;
+            let t_right = rec.cam1.frames[pair.right].t_ns;
+            let left = rec.load_frame(0, pair.left)?;
+            let right = rec.load_frame(1, pair.right)?;
+            let start = Instant::now();
+            push_imu_until(&mut pipeline, &imu, &mut next_imu, t_left)?;
+            push_gyro_ahead(&mut pipeline, &imu, next_imu, t_left.max(t_right))?;
+            let report = pipeline
+                .push_stereo(&left, &right, t_left, t_right)
+                .map_err(|e| {
+                    // Name the image at fault: one of another size than its camera, else the left.
+                    let (l, r) = (&rec.cam0, &rec.cam1);
+                    let wrong_right = (right.width(), right.height())
+                        != (r.sensor.width, r.sensor.height)
+                        && (left.width(), left.height()) == (l.sensor.width, l.sensor.height);
+                    let (cam, frame) = if wrong_right {
+                        (1, &r.frames[pair.right])
+                    } else {
+                        (0, &l.frames[pair.left])
+                    };
+                    match rec.frame_path(cam, frame) {
+                        Ok(path) => e.in_file(path),
+                        Err(_) => e,
+                    }
+                })?;
+            summary.pipeline_seconds += start.elapsed().as_secs_f64();
+            summary.frames += 1;
+            summary.blurry += usize::from(report.blur.blurry);
+            match report.icp {
+                IcpOutcome::Accepted { .. } => summary.accepted += 1,
+                IcpOutcome::Rejected { .. } => summary.rejected += 1,
+                IcpOutcome::NotRun { .. } => summary.skipped += usize::from(!report.blur.blurry),
+            }
+            for fault in &report.faults {
+                bar.suspend(|| eprintln!("aerograsp: warning: frame {}: {fault}", report.frame));
+            }
+            // Only a frame with a fault can have switched the engine.
+            if !report.faults.is_empty()
+                && summary.backend == backend
+                && pipeline.backend_description() != backend
+            {
+                summary.backend = format!(
+                    "{} (the GPU failed at frame {})",
+                    pipeline.backend_description(),
+                    report.frame
+                );
+            }
+            let line = report_json(&report)?;
+            writeln!(frames_file, "{line}").map_err(|e| Error::io(&frames_path, e))?;
+            if let Some(sink) = sink.as_deref_mut() {
+                sink.frame(
+                    &line,
+                    &objects_json(&object_records(pipeline.candidates()))?,
+                )?;
+            }
+            writeln!(timings_file, "{}", timings_line(&report))
+                .map_err(|e| Error::io(&timings_path, e))?;
+            trajectory.push(tum(&report));
+            if overlay_every > 0 && report.frame % overlay_every == 0 {
+                let img = overlay::draw(&left, &report, &calibration.left);
+                let path = overlays.join(format!("{:06}.png", report.frame));
+                img.save(&path)
+                    .map_err(|e| Error::io(&path, std::io::Error::other(e.to_string())))?;
+            }
+            bar.inc(1);
+            Ok(())
+        };
+        if let Err(e) = frame() {
+            failed = Some(e);
+            break;
         }
-        let t_left = rec.cam0.frames[pair.left].t_ns;
-        let t_right = rec.cam1.frames[pair.right].t_ns;
-        let left = rec.load_frame(0, pair.left)?;
-        let right = rec.load_frame(1, pair.right)?;
-        let start = Instant::now();
-        push_imu_until(&mut pipeline, &imu, &mut next_imu, t_left)?;
-        push_gyro_ahead(&mut pipeline, &imu, next_imu, t_left.max(t_right))?;
-        let report = pipeline
-            .push_stereo(&left, &right, t_left, t_right)
-            .map_err(|e| {
-                // Name the image at fault: one of another size than its camera, else the left.
-                let (l, r) = (&rec.cam0, &rec.cam1);
-                let wrong_right = (right.width(), right.height())
-                    != (r.sensor.width, r.sensor.height)
-                    && (left.width(), left.height()) == (l.sensor.width, l.sensor.height);
-                let (cam, frame) = if wrong_right {
-                    (1, &r.frames[pair.right])
-                } else {
-                    (0, &l.frames[pair.left])
-                };
-                match rec.frame_path(cam, frame) {
-                    Ok(path) => e.in_file(path),
-                    Err(_) => e,
-                }
-            })?;
-        summary.pipeline_seconds += start.elapsed().as_secs_f64();
-        summary.frames += 1;
-        summary.blurry += usize::from(report.blur.blurry);
-        match report.icp {
-            IcpOutcome::Accepted { .. } => summary.accepted += 1,
-            IcpOutcome::Rejected { .. } => summary.rejected += 1,
-            IcpOutcome::NotRun { .. } => {}
-        }
-        for fault in &report.faults {
-            bar.suspend(|| eprintln!("aerograsp: warning: frame {}: {fault}", report.frame));
-        }
-        // Only a frame with a fault can have switched the engine.
-        if !report.faults.is_empty()
-            && summary.backend == backend
-            && pipeline.backend_description() != backend
-        {
-            summary.backend = format!(
-                "{} (the GPU failed at frame {})",
-                pipeline.backend_description(),
-                report.frame
-            );
-        }
-        let line = report_json(&report)?;
-        writeln!(frames_file, "{line}").map_err(|e| Error::io(&frames_path, e))?;
-        if let Some(sink) = sink.as_deref_mut() {
-            sink.frame(
-                &line,
-                &objects_json(&object_records(pipeline.candidates()))?,
-            )?;
-        }
-        writeln!(timings_file, "{}", timings_line(&report))
-            .map_err(|e| Error::io(&timings_path, e))?;
-        trajectory.push(tum(&report));
-        if overlay_every > 0 && report.frame % overlay_every == 0 {
-            let img = overlay::draw(&left, &report, &calibration.left);
-            let path = overlays.join(format!("{:06}.png", report.frame));
-            img.save(&path)
-                .map_err(|e| Error::io(&path, std::io::Error::other(e.to_string())))?;
-        }
-        bar.inc(1);
     }
     bar.finish_and_clear();
     frames_file
@@ -378,7 +439,35 @@ pub fn replay(
     let map = PointCloud::new(pipeline.map_points());
     summary.map_points = map.len();
     write_cloud(&map, &out.join("map.ply"))?;
-    Ok(summary)
+    match failed {
+        Some(e) => Err(e),
+        None => Ok(summary),
+    }
+}
+
+/// Removes what an earlier run (and `eval` of it) left in `out` that this run would not
+/// replace: its overlays (`overlays/NNNNNN.png`), `eval.json` and `errors.png`. Other files
+/// stay.
+fn remove_stale_outputs(out: &Path) -> Result<()> {
+    let remove = |p: &Path| match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(p, e)),
+        _ => Ok(()),
+    };
+    remove(&out.join("eval.json"))?;
+    remove(&out.join("errors.png"))?;
+    let overlays = out.join("overlays");
+    let Ok(entries) = std::fs::read_dir(&overlays) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let stem = name.strip_suffix(".png").unwrap_or("");
+        if stem.len() == 6 && stem.bytes().all(|b| b.is_ascii_digit()) {
+            remove(&entry.path())?;
+        }
+    }
+    Ok(())
 }
 
 /// Runs the recording and prints the summary.

@@ -7,12 +7,13 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use aerograsp::fallback::rng::SplitMix64;
+use aerograsp::fallback::GrayImage;
 use aerograsp::formats::model::{write_model, TrainingRecord};
 use aerograsp::geometry::polygon::convex_hull;
 use aerograsp::stages::bow::{Descriptor, KMeansParams, Norm, Vocabulary};
 use aerograsp::stages::recognition::{
-    describe_patch, patch_mask, Classifier, FeatureParams, Granularity, PatchShape, Recogniser,
-    NOT_AN_OBJECT,
+    describe_patch, feature_vector, grey_histogram, patch_mask, Classifier, FeatureParams,
+    Granularity, PatchShape, Recogniser, NOT_AN_OBJECT,
 };
 use aerograsp::stages::svm::{Svm, SvmParams};
 use aerograsp::{Backend, Engine, Result};
@@ -67,14 +68,59 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u32).range(2..=10000), allow_negative_numbers = true)]
     words: u32,
     /// SVM cost C, in [1e-6, 1e6].
-    #[arg(long, default_value_t = SvmParams::default().c, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = SvmParams::default().c, value_parser = svm_c, allow_negative_numbers = true)]
     c: f64,
     /// RBF width gamma, in [1e-9, 1e9].
-    #[arg(long, default_value_t = SvmParams::default().gamma, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = SvmParams::default().gamma, value_parser = svm_gamma, allow_negative_numbers = true)]
     gamma: f64,
     /// The patch: the hull of the object's pixels, or its bounding box.
     #[arg(long, value_enum, default_value_t = PatchArg::Hull)]
     patch: PatchArg,
+    /// Bins of the patch's grey-level histogram appended to its word histogram, 0..=256 (0:
+    /// none, the paper's features; the images are grey, so this stands for the colour the
+    /// paper suggests for look-alikes).
+    #[arg(long, default_value_t = FeatureParams::default().grey_bins, value_parser = clap::builder::TypedValueParser::map(clap::value_parser!(u16).range(0..=256), usize::from), allow_negative_numbers = true)]
+    grey_bins: usize,
+    /// Weight of the grey-level histogram against the word histogram (both of norm 1), in
+    /// [0, 100].
+    #[arg(long, default_value_t = FeatureParams::default().grey_weight, value_parser = grey_weight, allow_negative_numbers = true)]
+    grey_weight: f32,
+}
+
+/// A number in `range`, for the options below.
+fn in_range(s: &str, range: std::ops::RangeInclusive<f64>) -> std::result::Result<f64, String> {
+    match crate::common::finite(s)? {
+        v if range.contains(&v) => Ok(v),
+        _ => {
+            let show = |v: f64| match v.abs() {
+                a if a == 0.0 || (1e-3..1e4).contains(&a) => format!("{v}"),
+                _ => format!("{v:e}"),
+            };
+            Err(format!(
+                "must be in [{}, {}]",
+                show(*range.start()),
+                show(*range.end())
+            ))
+        }
+    }
+}
+
+/// `--c`: [`aerograsp::stages::svm::MIN_C`]..=[`aerograsp::stages::svm::MAX_C`].
+fn svm_c(s: &str) -> std::result::Result<f64, String> {
+    in_range(
+        s,
+        aerograsp::stages::svm::MIN_C..=aerograsp::stages::svm::MAX_C,
+    )
+}
+
+/// `--gamma`: [`aerograsp::stages::svm::GAMMA_RANGE`].
+fn svm_gamma(s: &str) -> std::result::Result<f64, String> {
+    in_range(s, aerograsp::stages::svm::GAMMA_RANGE)
+}
+
+/// `--grey-weight`: 0..=100.
+fn grey_weight(s: &str) -> std::result::Result<f32, String> {
+    in_range(s, 0.0..=100.0).map(|v| v as f32)
 }
 
 /// Distances of the training views, metres: the cameras see the objects from 0.5-2 m above
@@ -99,10 +145,29 @@ const SCENE_STREAM: u64 = 0x6e65_6761_7469_7665;
 /// Pixels an object needs in a scene frame to be a training sample.
 const MIN_SCENE_PIXELS: usize = 300;
 
-/// A sample: its class (an object index, or `None` for "not an object") and descriptors.
+/// A sample: its class (an object index, or `None` for "not an object"), descriptors and
+/// grey-level histogram.
 struct Sample {
     object: Option<usize>,
     descriptors: Vec<Descriptor>,
+    grey: Vec<f32>,
+}
+
+impl Sample {
+    /// The sample of the patch `mask` of `img`.
+    fn new(
+        object: Option<usize>,
+        engine: &mut Engine,
+        img: &GrayImage,
+        mask: &GrayImage,
+        features: &FeatureParams,
+    ) -> Result<Self> {
+        Ok(Self {
+            object,
+            descriptors: describe_patch(engine, img, mask, features)?,
+            grey: grey_histogram(img, mask, features.grey_bins)?,
+        })
+    }
 }
 
 /// `lo + (hi - lo) * u`.
@@ -132,10 +197,13 @@ fn object_samples(
             };
             let v = sim.object_view(object, &view)?;
             let mask = patch_mask(v.image.width(), v.image.height(), &v.hull(), features)?;
-            out.push(Sample {
-                object: Some(object),
-                descriptors: describe_patch(engine, &v.image, &mask, features)?,
-            });
+            out.push(Sample::new(
+                Some(object),
+                engine,
+                &v.image,
+                &mask,
+                features,
+            )?);
         }
     }
     Ok(out)
@@ -186,10 +254,7 @@ fn scene_samples(
                     continue;
                 }
                 let patch = patch_mask(img.width(), img.height(), &mask_hull(mask), features)?;
-                objects_out.push(Sample {
-                    object: Some(object),
-                    descriptors: describe_patch(engine, &img, &patch, features)?,
-                });
+                objects_out.push(Sample::new(Some(object), engine, &img, &patch, features)?);
             }
             // Where any object is seen: the union of the objects' masks.
             let mut any = vec![false; w * h];
@@ -227,10 +292,7 @@ fn scene_samples(
                     continue;
                 }
                 found += 1;
-                floor_out.push(Sample {
-                    object: None,
-                    descriptors: describe_patch(engine, &img, &patch, features)?,
-                });
+                floor_out.push(Sample::new(None, engine, &img, &patch, features)?);
             }
         }
     }
@@ -258,8 +320,11 @@ pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
             PatchArg::Hull => PatchShape::Hull,
             PatchArg::Box => PatchShape::BoundingBox,
         },
+        grey_bins: a.grey_bins,
+        grey_weight: a.grey_weight,
         ..FeatureParams::default()
     };
+    features.validate()?;
     let svm_params = SvmParams {
         c: a.c,
         gamma: a.gamma,
@@ -303,7 +368,13 @@ pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
     let norm = Norm::L2;
     let x: Vec<Vec<f32>> = samples
         .iter()
-        .map(|s| vocabulary.histogram(&s.descriptors, norm))
+        .map(|s| {
+            feature_vector(
+                vocabulary.histogram(&s.descriptors, norm),
+                &s.grey,
+                &features,
+            )
+        })
         .collect();
     let mut categories: Vec<String> = Vec::new();
     for o in &truth {
