@@ -25,7 +25,7 @@ pub enum Error {
     },
     /// A calibration file (Middlebury `calib.txt`, Kalibr / EuRoC `sensor.yaml`) is malformed or
     /// inconsistent.
-    #[error("{path}:{line}: {message}")]
+    #[error("{path}{}: {message}", at_line(*line))]
     Calibration {
         /// The file.
         path: PathBuf,
@@ -35,7 +35,7 @@ pub enum Error {
         message: String,
     },
     /// A data file (CSV, JSON) is malformed.
-    #[error("{path}:{line}: {message}")]
+    #[error("{path}{}: {message}", at_line(*line))]
     Parse {
         /// The file.
         path: PathBuf,
@@ -202,5 +202,15 @@ impl Error {
             name,
             message: message.into(),
         }
+    }
+}
+
+/// `:line` after a file's name, nothing for line 0 (a problem of the whole file, as a missing
+/// key).
+fn at_line(line: usize) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        format!(":{line}")
     }
 }

@@ -45,6 +45,9 @@ fn cameras() -> (PinholeCamera, PinholeCamera) {
     let mut c0 = read_kalibr(&fixture("cam0_sensor.yaml")).unwrap();
     let mut c1 = read_kalibr(&fixture("cam1_sensor.yaml")).unwrap();
     for c in [&mut c0, &mut c1] {
+        // Tiny images; the principal point scaled with them (it must lie in the image).
+        c.cx *= 8.0 / f64::from(c.width);
+        c.cy *= 6.0 / f64::from(c.height);
         c.width = 8;
         c.height = 6;
     }
@@ -637,6 +640,12 @@ fn malformed_rows_give_errors_naming_file_and_line() {
             "#timestamp [ns],filename\n\n5,5.png\n4,4.png\n".into(),
             4,
             "earlier than the previous",
+        ),
+        (
+            "cam0/data.csv",
+            "#timestamp [ns],filename\n5,5.png\n7,7.png\n7,8.png\n".into(),
+            4,
+            "7 repeats the previous row's",
         ),
         (
             "cam0/data.csv",

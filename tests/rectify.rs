@@ -87,10 +87,14 @@ height=500
 ndisp=64
 ";
 
-/// Asserts that `err` displays as `PATH:LINE: ...` and mentions `what`.
+/// Asserts that `err` displays as `PATH:LINE: ...` (`PATH: ...` for line 0, a problem of the
+/// whole file) and mentions `what`.
 fn assert_names_file_and_line(err: &Error, path: &Path, line: usize, what: &str) {
     let shown = err.to_string();
-    let prefix = format!("{}:{line}: ", path.display());
+    let prefix = match line {
+        0 => format!("{}: ", path.display()),
+        _ => format!("{}:{line}: ", path.display()),
+    };
     assert!(
         shown.starts_with(&prefix),
         "expected {prefix:?}..., got {shown:?}"
@@ -277,6 +281,12 @@ fn malformed_kalibr_files_name_file_and_line() {
             good.replace("[458.654,", "[0,"),
             18,
             "focal lengths must be positive",
+        ),
+        (
+            "principal_point",
+            good.replace("367.215, 248.375]", "367.215, 1e9]"),
+            18,
+            "principal point (367.215, 1000000000) lies outside the 752x480 image",
         ),
         (
             "resolution",

@@ -61,6 +61,15 @@ pub fn parse_kalibr_yaml(path: &Path, doc: &Yaml<'_>) -> Result<PinholeCamera> {
             format!("intrinsics: focal lengths must be positive, got fu = {fx}, fv = {fy}"),
         ));
     }
+    if !((0.0..=f64::from(width)).contains(&cx) && (0.0..=f64::from(height)).contains(&cy)) {
+        return Err(Error::calib(
+            path,
+            line,
+            format!(
+                "intrinsics: the principal point ({cx}, {cy}) lies outside the {width}x{height} image"
+            ),
+        ));
+    }
     let (distortion, _) = doc.numbers::<4>("distortion_coefficients")?;
     Ok(PinholeCamera {
         width,

@@ -448,7 +448,7 @@ mod tests {
         assert!(err(y.scalar("l").map(drop)).contains("got a list"));
         assert!(err(y.scalar("e").map(drop)).contains("empty value"));
         assert!(err(y.numbers::<3>("l").map(drop)).contains("expected 3 values"));
-        assert!(err(y.scalar("zz").map(drop)).starts_with("test.yaml:0: missing key zz"));
+        assert!(err(y.scalar("zz").map(drop)).starts_with("test.yaml: missing key zz"));
         assert!(y.sensor_type("camera").is_ok());
         assert!(err(y.sensor_type("imu")).contains("expected \"imu\""));
     }

@@ -495,6 +495,17 @@ pub fn parse_frames(path: &Path, text: &str) -> Result<Vec<Frame>> {
     for row in csv_rows(path, text, &CAMERA_COLUMNS)? {
         let prev = frames.last().map(|f| f.t_ns);
         let t_ns = csv_time(path, &row, 0, CAMERA_COLUMNS[0], prev)?;
+        // Two images of one camera at one time cannot both be a frame.
+        if prev == Some(t_ns) {
+            return Err(Error::parse(
+                path,
+                row.line,
+                format!(
+                    "{}: {t_ns} repeats the previous row's; frames must be strictly after each other",
+                    CAMERA_COLUMNS[0]
+                ),
+            ));
+        }
         let name = row.fields[1];
         if name.is_empty() {
             return Err(Error::parse(path, row.line, "filename: empty"));
