@@ -200,7 +200,10 @@ mod tests {
         let y: Vec<usize> = (0..x.len()).map(|i| i % 3).collect();
         let svm = Svm::train(&x, &y, 3, &SvmParams::default()).unwrap();
         Recogniser {
-            features: FeatureParams::default(),
+            features: FeatureParams {
+                grey_bins: 0,
+                ..FeatureParams::default()
+            },
             norm: Norm::L2,
             vocabulary,
             classifiers: vec![Classifier {

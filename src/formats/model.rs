@@ -5,7 +5,8 @@
 //! ```json
 //! {"format": "aerograsp-model", "version": 1,
 //!  "features": {"patch": "hull", "grow_px": 3.0, "descriptor_size": 8.0, "max_corners": 200,
-//!               "min_distance": 3.0, "quality": 0.01, "norm": "l2"},
+//!               "min_distance": 3.0, "quality": 0.01, "norm": "l2", "grey_bins": 16,
+//!               "grey_weight": 1.0},
 //!  "words": [[128 numbers], ...],
 //!  "classifiers": [{"granularity": "objects", "classes": ["cola", ..., "not_an_object"],
 //!                   "gamma": 1.0, "support": [[...], ...],

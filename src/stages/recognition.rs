@@ -41,7 +41,10 @@ pub struct FeatureParams {
     pub quality: f64,
     /// Bins of the patch's grey-level histogram appended to the word histogram, `0..=256`
     /// (0: none, the paper's features). The images are grey, so this is what stands for the
-    /// colour the paper suggests for its look-alikes ([`grey_histogram`]).
+    /// colour the paper suggests for its look-alikes ([`grey_histogram`]). Default 16: over
+    /// seeds 0–7 it raised the objects' F-score in seven of the eight scenario-and-seed-set
+    /// means (the laboratory's look-alikes most: 0.469 → 0.718 and 0.537 → 0.686; README,
+    /// "Recognition").
     pub grey_bins: usize,
     /// Weight of the grey-level histogram against the word histogram (both have norm 1),
     /// `0..=100`.
@@ -57,7 +60,7 @@ impl Default for FeatureParams {
             max_corners: 200,
             min_distance: 3.0,
             quality: 0.01,
-            grey_bins: 0,
+            grey_bins: 16,
             grey_weight: 1.0,
         }
     }
@@ -508,7 +511,10 @@ mod tests {
         let other = GrayImage::new(2, 4, vec![1; 8]).unwrap();
         assert!(grey_histogram(&img, &other, 4).is_err());
         let words = vec![0.6, 0.8];
-        let off = FeatureParams::default();
+        let off = FeatureParams {
+            grey_bins: 0,
+            ..FeatureParams::default()
+        };
         assert_eq!(feature_vector(words.clone(), &h, &off), words);
         let on = FeatureParams {
             grey_bins: 4,
