@@ -547,38 +547,22 @@ fn integer_options_are_refused_where_parsed_negative_ones_included() {
             "cpu",
         ])
     };
-    for (out, flag, value, why) in [
-        (
-            corners("--block-size", "32"),
-            "--block-size",
-            "32",
-            "1..=31",
-        ),
-        (
-            corners("--block-size", "-3"),
-            "--block-size",
-            "-3",
-            "1..=31",
-        ),
-        (corners("--block-size", "0"), "--block-size", "0", "1..=31"),
-        (corners("--max-corners", "-1"), "--max-corners", "-1", ""),
-        (
-            corners("--roi", "-1,0,5,5"),
-            "--roi",
-            "-1,0,5,5",
-            "pixel count",
-        ),
-        (matching("--template", "8"), "--template", "8", "odd"),
-        (matching("--template", "17"), "--template", "17", "1..=15"),
-        (matching("--template", "-1"), "--template", "-1", "1..=15"),
-        (
-            matching("--uniqueness", "101"),
-            "--uniqueness",
-            "101",
-            "0..=100",
-        ),
-        (matching("--lr-tolerance", "-2"), "--lr-tolerance", "-2", ""),
+    for (command, flag, value, why) in [
+        ("corners", "--block-size", "32", "1..=31"),
+        ("corners", "--block-size", "-3", "1..=31"),
+        ("corners", "--block-size", "0", "1..=31"),
+        ("corners", "--max-corners", "-1", ""),
+        ("corners", "--roi", "-1,0,5,5", "pixel count"),
+        ("matching", "--template", "8", "odd"),
+        ("matching", "--template", "17", "1..=15"),
+        ("matching", "--template", "-1", "1..=15"),
+        ("matching", "--uniqueness", "101", "0..=100"),
+        ("matching", "--lr-tolerance", "-2", ""),
     ] {
+        let out = match command {
+            "corners" => corners(flag, value),
+            _ => matching(flag, value),
+        };
         assert_error(&out, &[&format!("'{value}'"), flag, why]);
         assert_eq!(out.status.code(), Some(2), "{flag} {value}");
     }

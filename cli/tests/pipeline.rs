@@ -501,6 +501,21 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
+/// A fresh copy of the recording `rec` in the test folder `name`.
+fn fresh_copy(rec: &Path, name: &str) -> PathBuf {
+    let d = root().join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    copy_dir(rec, &d);
+    d
+}
+
+/// Cuts a CSV file down to its header line.
+fn keep_header_only(csv: &Path) {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let header = text.lines().next().unwrap();
+    std::fs::write(csv, format!("{header}\n")).unwrap();
+}
+
 #[test]
 fn damaged_recordings_are_one_clear_error() {
     let rec = recording("laboratory", "3");
@@ -609,22 +624,11 @@ fn damaged_recordings_are_one_clear_error() {
         truth
     );
     // A camera without frames: an error, not an empty run.
-    let e = root().join("no-right-frames");
-    let _ = std::fs::remove_dir_all(&e);
-    copy_dir(&rec, &e);
-    let csv = e.join("mav0/cam1/data.csv");
-    let header = std::fs::read_to_string(&csv)
-        .unwrap()
-        .lines()
-        .next()
-        .unwrap()
-        .to_string();
-    std::fs::write(&csv, format!("{header}\n")).unwrap();
+    let e = fresh_copy(&rec, "no-right-frames");
+    keep_header_only(&e.join("mav0/cam1/data.csv"));
     assert_error(&run_on(&e), &["no stereo pairs", "0 in mav0/cam1/data.csv"]);
     // An IMU that ends early: the run goes on, and says so once.
-    let f = root().join("short-imu");
-    let _ = std::fs::remove_dir_all(&f);
-    copy_dir(&rec, &f);
+    let f = fresh_copy(&rec, "short-imu");
     let csv = f.join("mav0/imu0/data.csv");
     let text = std::fs::read_to_string(&csv).unwrap();
     let keep: Vec<&str> = text.lines().collect();
@@ -1384,17 +1388,8 @@ fn run_refuses_no_frames_and_an_empty_imu() {
         !e.status.success() && err.contains("--frames") && err.contains(">= 1"),
         "{err}"
     );
-    let copy = root().join("rec-empty-imu");
-    let _ = std::fs::remove_dir_all(&copy);
-    copy_dir(&rec, &copy);
-    let csv = copy.join("mav0/imu0/data.csv");
-    let header = std::fs::read_to_string(&csv)
-        .unwrap()
-        .lines()
-        .next()
-        .unwrap()
-        .to_string();
-    std::fs::write(&csv, header + "\n").unwrap();
+    let copy = fresh_copy(&rec, "rec-empty-imu");
+    keep_header_only(&copy.join("mav0/imu0/data.csv"));
     let out = root().join("run-empty-imu");
     let e = bin()
         .arg("run")
