@@ -69,7 +69,7 @@ impl Default for CameraConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CornersConfig {
-    /// Strongest corners kept.
+    /// Strongest corners kept (0: all).
     pub max_corners: usize,
     /// Minimal score as a fraction of the best, (0, 1].
     pub quality: f64,
@@ -492,7 +492,7 @@ gyro_integral_spread = 0.2     # above this gyro spread (rad/s) turn the right c
 readout_s = 0.03               # the cameras' rolling-shutter readout, seconds (0: global shutter)
 
 [corners]
-max_corners = 2000             # strongest corners kept
+max_corners = 2000             # strongest corners kept (0: all)
 quality = 0.0003               # minimal score as a fraction of the best
 min_distance = 3.0             # minimal distance between corners, pixels
 block_size = 5                 # gradient window, pixels
