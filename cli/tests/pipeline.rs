@@ -637,6 +637,31 @@ fn damaged_recordings_are_one_clear_error() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{err}");
     assert_eq!(err.matches("the IMU ends at").count(), 1, "{err}");
+    // Timestamps in microseconds: the run goes on (nothing contradicts itself), and says
+    // that the frames are 1000 times closer than the camera's rate.
+    let g = fresh_copy(&rec, "microseconds");
+    for csv in [
+        "cam0/data.csv",
+        "cam1/data.csv",
+        "imu0/data.csv",
+        "imu0/orientation.csv",
+        "state_groundtruth_estimate0/data.csv",
+    ] {
+        let path = g.join("mav0").join(csv);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cut: Vec<String> = text
+            .lines()
+            .map(|l| match l.split_once(',') {
+                Some((t, rest)) if !l.starts_with('#') => format!("{},{rest}", &t[..t.len() - 3]),
+                _ => l.to_string(),
+            })
+            .collect();
+        std::fs::write(&path, cut.join("\n") + "\n").unwrap();
+    }
+    let r = run_on(&g);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(err.contains("are the timestamps in nanoseconds?"), "{err}");
     // eval without the ground-truth objects: an error, not recall 1 over no object.
     std::fs::remove_file(e.join("mav0/objects0/objects.json")).unwrap();
     let r = bin().arg("eval").arg(&e).arg(&out).output().unwrap();

@@ -262,6 +262,26 @@ pub fn replay(
             ),
         ));
     }
+    // Timestamps in another unit than nanoseconds (µs, ms) space the frames far from the
+    // camera's rate: say so once.
+    let mut gaps: Vec<i64> = rec
+        .cam0
+        .frames
+        .windows(2)
+        .map(|w| w[1].t_ns - w[0].t_ns)
+        .collect();
+    if !gaps.is_empty() && rec.cam0.rate_hz > 0.0 {
+        let mid = gaps.len() / 2;
+        let median = *gaps.select_nth_unstable(mid).1 as f64 * 1e-9;
+        let nominal = 1.0 / rec.cam0.rate_hz;
+        if !(0.2..=5.0).contains(&(median / nominal)) {
+            eprintln!(
+                "aerograsp: warning: {}: the frames are {median:.3e} s apart (median), where rate_hz {} of its sensor.yaml says {nominal:.3e} s: are the timestamps in nanoseconds?",
+                dataset.join("mav0/cam0/data.csv").display(),
+                rec.cam0.rate_hz
+            );
+        }
+    }
     // Frames past the IMU's end are only predicted from the last sample: say so once.
     if let (Some(last), Some(end)) = (imu.last(), pairs.last()) {
         let after = |p: &&FramePair| rec.cam0.frames[p.left].t_ns > last.t_ns + IMU_GAP_NS;
