@@ -662,6 +662,24 @@ fn damaged_recordings_are_one_clear_error() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{err}");
     assert!(err.contains("are the timestamps in nanoseconds?"), "{err}");
+    // A left image of another size than its sensor.yaml's: the error names the image, its
+    // size and the calibration's.
+    let h = fresh_copy(&rec, "wrong-size");
+    let mut lefts: Vec<PathBuf> = std::fs::read_dir(h.join("mav0/cam0/data"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    lefts.sort();
+    let victim = &lefts[3];
+    let img = image::open(victim).unwrap().to_luma8();
+    let small = image::imageops::resize(&img, 600, img.height(), image::imageops::Nearest);
+    small.save(victim).unwrap();
+    let name = victim.file_name().unwrap().to_str().unwrap();
+    let size = format!(
+        "600x{}, where mav0/cam0/sensor.yaml gives a resolution of",
+        img.height()
+    );
+    assert_error(&run_on(&h), &[name, &size]);
     // eval without the ground-truth objects: an error, not recall 1 over no object.
     std::fs::remove_file(e.join("mav0/objects0/objects.json")).unwrap();
     let r = bin().arg("eval").arg(&e).arg(&out).output().unwrap();

@@ -392,6 +392,24 @@ pub fn replay(
                     } else {
                         (0, &l.frames[pair.left])
                     };
+                    // Say which size is the image's and which its camera's sensor.yaml's.
+                    let (img, cal) = if wrong_right { (&right, r) } else { (&left, l) };
+                    let off_size = (img.width(), img.height()) != (cal.sensor.width, cal.sensor.height);
+                    let e = match e {
+                        Error::SizeMismatch { .. } if off_size => {
+                            Error::param(
+                                "image",
+                                format!(
+                                    "{}x{}, where mav0/cam{cam}/sensor.yaml gives a resolution of {}x{}",
+                                    img.width(),
+                                    img.height(),
+                                    cal.sensor.width,
+                                    cal.sensor.height
+                                ),
+                            )
+                        }
+                        e => e,
+                    };
                     match rec.frame_path(cam, frame) {
                         Ok(path) => e.in_file(path),
                         Err(_) => e,
