@@ -14,6 +14,11 @@ use crate::fallback::GrayImage;
 use crate::geometry::polygon::{fill_convex, MAX_COORD};
 use crate::{Error, Result};
 
+/// Most bins of the grey-level histogram ([`FeatureParams::grey_bins`]): one per level.
+pub const MAX_GREY_BINS: usize = 256;
+/// Largest weight of the grey-level histogram ([`FeatureParams::grey_weight`]).
+pub const MAX_GREY_WEIGHT: f32 = 100.0;
+
 /// Which pixels make a candidate's patch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -104,13 +109,13 @@ impl FeatureParams {
                 format!("must be in (0, 1], got {}", self.quality),
             ));
         }
-        if self.grey_bins > 256 {
+        if self.grey_bins > MAX_GREY_BINS {
             return Err(Error::param(
                 "grey_bins",
-                format!("must be in 0..=256, got {}", self.grey_bins),
+                format!("must be in 0..={MAX_GREY_BINS}, got {}", self.grey_bins),
             ));
         }
-        if !(0.0..=100.0).contains(&self.grey_weight) {
+        if !(0.0..=MAX_GREY_WEIGHT).contains(&self.grey_weight) {
             return Err(Error::param(
                 "grey_weight",
                 format!("must be in [0, 100], got {}", self.grey_weight),

@@ -13,7 +13,7 @@ use aerograsp::geometry::polygon::convex_hull;
 use aerograsp::stages::bow::{Descriptor, KMeansParams, Norm, Vocabulary};
 use aerograsp::stages::recognition::{
     describe_patch, feature_vector, grey_histogram, patch_mask, Classifier, FeatureParams,
-    Granularity, PatchShape, Recogniser, NOT_AN_OBJECT,
+    Granularity, PatchShape, Recogniser, MAX_GREY_BINS, MAX_GREY_WEIGHT, NOT_AN_OBJECT,
 };
 use aerograsp::stages::svm::{Svm, SvmParams};
 use aerograsp::{Backend, Engine, Result};
@@ -79,7 +79,7 @@ pub struct TrainArgs {
     /// Bins of the patch's grey-level histogram appended to its word histogram, 0..=256 (0:
     /// none, the paper's features; the images are grey, so this stands for the colour the
     /// paper suggests for look-alikes).
-    #[arg(long, default_value_t = FeatureParams::default().grey_bins, value_parser = clap::builder::TypedValueParser::map(clap::value_parser!(u16).range(0..=256), usize::from), allow_negative_numbers = true)]
+    #[arg(long, default_value_t = FeatureParams::default().grey_bins, value_parser = clap::builder::TypedValueParser::map(clap::value_parser!(u16).range(0..=MAX_GREY_BINS as i64), usize::from), allow_negative_numbers = true)]
     grey_bins: usize,
     /// Weight of the grey-level histogram against the word histogram (both of norm 1), in
     /// [0, 100].
@@ -120,7 +120,7 @@ fn svm_gamma(s: &str) -> std::result::Result<f64, String> {
 
 /// `--grey-weight`: 0..=100.
 fn grey_weight(s: &str) -> std::result::Result<f32, String> {
-    in_range(s, 0.0..=100.0).map(|v| v as f32)
+    in_range(s, 0.0..=f64::from(MAX_GREY_WEIGHT)).map(|v| v as f32)
 }
 
 /// Distances of the training views, metres: the cameras see the objects from 0.5-2 m above
