@@ -213,24 +213,22 @@ pub struct ObjectScores {
 }
 
 impl ObjectScores {
-    /// Matched candidates over all candidates (1 when there are none).
-    pub fn precision(&self) -> f64 {
+    /// Matched candidates over all candidates; `None` when there are no candidates (nothing
+    /// was claimed, so there is no precision to speak of).
+    pub fn precision(&self) -> Option<f64> {
         ratio(self.matches.len(), self.candidates)
     }
 
-    /// Matched true objects over the true objects counted (1 when there are none).
-    pub fn recall(&self) -> f64 {
+    /// Matched true objects over the true objects counted; `None` when none are counted.
+    pub fn recall(&self) -> Option<f64> {
         ratio(self.matches.len(), self.truths)
     }
 
-    /// Harmonic mean of precision and recall (0 when both are 0).
-    pub fn f_score(&self) -> f64 {
-        let (p, r) = (self.precision(), self.recall());
-        if p + r == 0.0 {
-            0.0
-        } else {
-            2.0 * p * r / (p + r)
-        }
+    /// Harmonic mean of precision and recall, `2·matched / (candidates + truths)`: 0 when one of
+    /// them is undefined and the other is not (nothing found, or nothing to find but
+    /// candidates); `None` only when there are neither candidates nor true objects.
+    pub fn f_score(&self) -> Option<f64> {
+        ratio(2 * self.matches.len(), self.candidates + self.truths)
     }
 
     /// Mean and population standard deviation of the centroid errors, metres.
@@ -244,12 +242,8 @@ impl ObjectScores {
     }
 }
 
-fn ratio(a: usize, b: usize) -> f64 {
-    if b == 0 {
-        1.0
-    } else {
-        a as f64 / b as f64
-    }
+fn ratio(a: usize, b: usize) -> Option<f64> {
+    (b != 0).then(|| a as f64 / b as f64)
 }
 
 fn mean_std(v: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
@@ -462,15 +456,29 @@ mod tests {
         assert!((s.matches[0].axis_error - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
         assert_eq!((s.matches[1].candidate, s.matches[1].truth), (4, 11));
         assert!(s.matches[1].axis_error.abs() < 1e-12, "the sign is ignored");
-        assert_eq!(s.precision(), 0.5);
-        assert_eq!(s.recall(), 1.0);
-        assert!((s.f_score() - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(s.precision(), Some(0.5));
+        assert_eq!(s.recall(), Some(1.0));
+        assert!((s.f_score().unwrap() - 2.0 / 3.0).abs() < 1e-12);
         let (m, sd) = s.centroid_error().unwrap();
         assert!((m - 0.025).abs() < 1e-12 && (sd - 0.015).abs() < 1e-12);
         let none = match_objects(&[], &truths, 0.05);
         assert_eq!(
             (none.precision(), none.recall(), none.f_score()),
-            (1.0, 0.0, 0.0)
+            (None, Some(0.0), Some(0.0))
+        );
+        let nothing_to_find = match_objects(&cands, &[], 0.05);
+        assert_eq!(
+            (
+                nothing_to_find.precision(),
+                nothing_to_find.recall(),
+                nothing_to_find.f_score()
+            ),
+            (Some(0.0), None, Some(0.0))
+        );
+        let empty = match_objects(&[], &[], 0.05);
+        assert_eq!(
+            (empty.precision(), empty.recall(), empty.f_score()),
+            (None, None, None)
         );
         assert_eq!(none.centroid_error(), None);
         // A square footprint: the candidate's axis along the other equal side is no error.

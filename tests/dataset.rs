@@ -88,6 +88,15 @@ fn awk(i: usize) -> f64 {
     AWKWARD[i % AWKWARD.len()]
 }
 
+/// `q` scaled to unit norm (through its largest value first, so that no square overflows); its
+/// values stay awkward to print.
+fn unit(q: [f64; 4]) -> [f64; 4] {
+    let m = q.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let s = q.map(|v| v / m);
+    let n = s.iter().map(|v| v * v).sum::<f64>().sqrt();
+    s.map(|v| v / n)
+}
+
 struct Written {
     cam0: PinholeCamera,
     cam1: PinholeCamera,
@@ -156,14 +165,14 @@ fn write_full(dir: &Path) -> Written {
     let orientation: Vec<Orientation> = (0..4)
         .map(|i| Orientation {
             t_ns: t0 + i as i64 * 10_000_000,
-            q_wxyz: [awk(i), awk(i + 1), awk(i + 2), awk(i + 3)],
+            q_wxyz: unit([awk(i), awk(i + 1), awk(i + 2), awk(i + 3)]),
         })
         .collect();
     let ground_truth: Vec<GroundTruth> = (0..5)
         .map(|i| GroundTruth {
             t_ns: t0 + i as i64 * 5_000_000,
             position: [awk(i), awk(i + 1), awk(i + 2)],
-            q_wxyz: [awk(i + 3), awk(i + 4), awk(i + 5), awk(i + 6)],
+            q_wxyz: unit([awk(i + 3), awk(i + 4), awk(i + 5), awk(i + 6)]),
             velocity: [awk(i + 7), awk(i + 8), awk(i + 9)],
             gyro_bias: [awk(i + 10), awk(i + 11), awk(i + 12)],
             accel_bias: [awk(i + 13), awk(i + 14), awk(i + 15)],
@@ -459,7 +468,10 @@ fn hand_written(name: &str, files: &[(&str, &str)]) -> PathBuf {
 #[test]
 fn header_variants_from_the_wild_are_accepted() {
     let gt_row = "1403636580838555648,4.688319,-1.786938,0.783338,0.534108,-0.153029,-0.827383,-0.082152,-0.027876,0.033207,0.800006,-0.003172,0.021267,0.078502,-0.025266,0.136696,0.075593";
-    let gt_spaced = gt_row.replace(',', ", ");
+    // The same row 5 ms later (rows must be strictly increasing in time).
+    let gt_spaced = gt_row
+        .replace("1403636580838555648", "1403636580843555648")
+        .replace(',', ", ");
     let cases: Vec<(&str, String)> = vec![
         // ", " separators everywhere, `# timestamp`, CRLF, trailing empty lines.
         (
@@ -560,7 +572,11 @@ fn header_variants_from_the_wild_are_accepted() {
         gyro_bias: [-0.003172, 0.021267, 0.078502],
         accel_bias: [-0.025266, 0.136696, 0.075593],
     };
-    assert_eq!(r.ground_truth, vec![g, g]);
+    let g2 = GroundTruth {
+        t_ns: 1403636580843555648,
+        ..g
+    };
+    assert_eq!(r.ground_truth, vec![g, g2]);
     assert_eq!(r.objects.len(), 1);
     assert_eq!(r.objects[0].id, 3);
     assert_eq!(r.objects[0].size, [0.1, 0.1, 0.2]);
@@ -661,9 +677,48 @@ fn malformed_rows_give_errors_naming_file_and_line() {
         ),
         (
             "imu0/data.csv",
-            format!("{EUROC_IMU_HEADER}\n{imu_ok}\n{imu_ok}\n3,0,0,0,0,0,NaN\n"),
+            format!("{EUROC_IMU_HEADER}\n{imu_ok}\n2,0,0,0,0,0,9.8\n3,0,0,0,0,0,NaN\n"),
             4,
             "a_RS_S_z: \"NaN\" is not a finite number",
+        ),
+        (
+            "imu0/data.csv",
+            format!("{EUROC_IMU_HEADER}\n{imu_ok}\n2,0,0,0,0,0,9.8\n2,0,0,0,0,0,9.8\n"),
+            4,
+            "2 repeats the previous row's",
+        ),
+        (
+            "cam0/data.csv",
+            "#timestamp [ns],filename\n1,1.png\n2,../../cam1/data/2.png\n".into(),
+            3,
+            "leaves the camera's data/ folder",
+        ),
+        (
+            "cam1/data.csv",
+            "#timestamp [ns],filename\n1,/etc/passwd\n".into(),
+            2,
+            "leaves the camera's data/ folder",
+        ),
+        (
+            "imu0/orientation.csv",
+            "#timestamp [ns],q_w,q_x,q_y,q_z\n1,1,0,0,0\n1,1,0,0,0\n".into(),
+            3,
+            "1 repeats the previous row's",
+        ),
+        (
+            "imu0/orientation.csv",
+            "#timestamp [ns],q_w,q_x,q_y,q_z\n1,1,0,0,0\n2,0.5,0.5,0.5,0.5\n3,2,0,0,0\n".into(),
+            4,
+            "q_w..q_z: the quaternion's norm is 2, not 1",
+        ),
+        (
+            "state_groundtruth_estimate0/data.csv",
+            format!(
+                "{EUROC_GT_HEADER}\n1,0,0,0,0.99,0,0,0,{}\n",
+                ["0"; 9].join(",")
+            ),
+            2,
+            "q_RS_w..q_RS_z: the quaternion's norm is 0.99,",
         ),
         (
             "imu0/orientation.csv",

@@ -324,6 +324,25 @@ fn laboratory_end_to_end_within_the_targets() {
     // errors.png is a picture.
     let img = image::open(out.join("errors.png")).unwrap();
     assert!(img.width() >= 400 && img.height() >= 300);
+    // Without candidates there is no precision (not 1.000): "-" and null; recall and F are 0.
+    std::fs::write(
+        out.join("objects.json"),
+        "{\"frame\": \"world\", \"objects\": []}",
+    )
+    .unwrap();
+    let r = bin().arg("eval").arg(&rec).arg(&out).output().unwrap();
+    assert!(
+        ok(&r).contains("precision / recall / F - / 0.000 / 0.000"),
+        "{}",
+        ok(&r)
+    );
+    let n: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    assert!(n["precision"].is_null(), "{n}");
+    assert_eq!(
+        (n["recall"].as_f64(), n["f_score"].as_f64()),
+        (Some(0.0), Some(0.0))
+    );
 }
 
 /// The IMU alone drifts; the EKF with ICP does not (a fitness threshold of 0 rejects every

@@ -154,8 +154,8 @@ pub fn read_objects(path: &Path) -> Result<Vec<ObjectRecord>> {
 /// One pose of a TUM trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TumPose {
-    /// Time, seconds.
-    pub t: f64,
+    /// Time, nanoseconds (written and read as seconds with nine decimals, exactly).
+    pub t_ns: i64,
     /// Position, metres.
     pub position: [f64; 3],
     /// Orientation world ← body, unit quaternion `[x, y, z, w]` (TUM's order).
@@ -172,8 +172,8 @@ pub fn format_tum(poses: &[TumPose]) -> String {
         // Infallible: writing to a String.
         let _ = writeln!(
             out,
-            "{:.9} {x:.9} {y:.9} {z:.9} {qx:.9} {qy:.9} {qz:.9} {qw:.9}",
-            p.t
+            "{} {x:.9} {y:.9} {z:.9} {qx:.9} {qy:.9} {qz:.9} {qw:.9}",
+            ns_to_text(p.t_ns)
         );
     }
     out
@@ -185,7 +185,8 @@ pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<()> {
 }
 
 /// Reads a TUM trajectory: 8 finite numbers per line, separated by spaces (or commas), times
-/// strictly increasing, quaternions of non-zero norm (normalised on reading); blank lines and
+/// in seconds strictly increasing (decimals are read exactly to the nanosecond, an exponent
+/// form through `f64`), quaternions of non-zero norm (normalised on reading); blank lines and
 /// `#` comments are skipped.
 pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
@@ -196,9 +197,12 @@ pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
             continue;
         }
         let n = i + 1;
-        let v: Vec<f64> = line
+        let fields: Vec<&str> = line
             .split(|c: char| c == ',' || c.is_whitespace())
             .filter(|s| !s.is_empty())
+            .collect();
+        let v: Vec<f64> = fields
+            .iter()
             .map(|s| match s.parse::<f64>() {
                 Ok(v) if v.is_finite() => Ok(v),
                 _ => Err(Error::parse(
@@ -208,33 +212,85 @@ pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
                 )),
             })
             .collect::<Result<_>>()?;
-        let [t, x, y, z, qx, qy, qz, qw] = v[..] else {
+        let [_, x, y, z, qx, qy, qz, qw] = v[..] else {
             return Err(Error::parse(
                 path,
                 n,
                 format!("{} values, TUM needs 8: t tx ty tz qx qy qz qw", v.len()),
             ));
         };
+        let t_ns = seconds_to_ns(fields[0]).ok_or_else(|| {
+            Error::parse(
+                path,
+                n,
+                format!("time {:?} is beyond ±292 years in nanoseconds", fields[0]),
+            )
+        })?;
         let norm = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
         if norm < 1e-6 {
             return Err(Error::parse(path, n, "the quaternion is zero"));
         }
         if let Some(last) = out.last() {
-            if t <= last.t {
+            if t_ns <= last.t_ns {
                 return Err(Error::parse(
                     path,
                     n,
-                    format!("time {t} does not follow {}", last.t),
+                    format!(
+                        "time {} does not follow {}",
+                        fields[0],
+                        ns_to_text(last.t_ns)
+                    ),
                 ));
             }
         }
         out.push(TumPose {
-            t,
+            t_ns,
             position: [x, y, z],
             q_xyzw: [qx, qy, qz, qw].map(|q| q / norm),
         });
     }
     Ok(out)
+}
+
+/// `t_ns` as seconds with nine decimals, as [`format_tum`] writes it.
+fn ns_to_text(t_ns: i64) -> String {
+    let sign = if t_ns < 0 { "-" } else { "" };
+    let a = t_ns.unsigned_abs();
+    format!("{sign}{}.{:09}", a / 1_000_000_000, a % 1_000_000_000)
+}
+
+/// Seconds written in decimal (`-12.5`, `1403636580.049999952`) as nanoseconds, exactly: digits
+/// past the ninth decimal round half away from zero. Other forms (`1.4e9`) go through `f64`.
+/// `None` when the value is outside `i64` nanoseconds or not a number.
+fn seconds_to_ns(s: &str) -> Option<i64> {
+    let (neg, body) = match s.as_bytes().first() {
+        Some(b'-') => (true, &s[1..]),
+        Some(b'+') => (false, &s[1..]),
+        _ => (false, s),
+    };
+    let (int, frac) = body.split_once('.').unwrap_or((body, ""));
+    let digits = |t: &str| t.bytes().all(|b| b.is_ascii_digit());
+    if (int.is_empty() && frac.is_empty()) || !digits(int) || !digits(frac) {
+        let v = s.parse::<f64>().ok()? * 1e9;
+        // `as` saturates; a value at the limits is out of range.
+        return (v.is_finite() && v.abs() < 9.2e18).then(|| v.round() as i64);
+    }
+    let mut ns: i128 = 0;
+    for b in int.bytes() {
+        ns = ns * 10 + i128::from(b - b'0');
+        if ns > i128::from(i64::MAX) {
+            return None;
+        }
+    }
+    let mut f = frac.bytes().map(|b| i128::from(b - b'0'));
+    for _ in 0..9 {
+        ns = ns * 10 + f.next().unwrap_or(0);
+    }
+    if f.next().is_some_and(|d| d >= 5) {
+        ns += 1;
+    }
+    let ns = if neg { -ns } else { ns };
+    i64::try_from(ns).ok()
 }
 
 #[cfg(test)]
@@ -252,12 +308,12 @@ mod tests {
     fn tum_round_trips_and_names_the_line_of_a_problem() {
         let poses = vec![
             TumPose {
-                t: 0.05,
+                t_ns: 50_000_000,
                 position: [1.0, -2.0, 0.5],
                 q_xyzw: [0.0, 0.0, 0.0, 1.0],
             },
             TumPose {
-                t: 0.1,
+                t_ns: 1_403_636_580_049_999_952,
                 position: [1.125, -2.0, 0.5],
                 q_xyzw: [0.0, 0.6, 0.0, 0.8],
             },
@@ -265,6 +321,9 @@ mod tests {
         let p = tmp("t.txt");
         write_tum(&p, &poses).unwrap();
         assert_eq!(read_tum(&p).unwrap(), poses);
+        // The times are the nanoseconds exactly, not their f64 seconds.
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert!(text.contains("\n0.050000000 ") && text.contains("\n1403636580.049999952 "));
         std::fs::write(&p, "# c\n0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 1\n").unwrap();
         let e = read_tum(&p).unwrap_err().to_string();
         assert!(e.contains("t.txt:3:") && e.contains("7 values"), "{e}");
@@ -276,6 +335,36 @@ mod tests {
         );
         std::fs::write(&p, "0 0 0 nan 0 0 0 1\n").unwrap();
         assert!(read_tum(&p).unwrap_err().to_string().contains("finite"));
+        std::fs::remove_file(&p).unwrap();
+    }
+
+    #[test]
+    fn tum_times_are_read_to_the_nanosecond() {
+        assert_eq!(seconds_to_ns("0.05"), Some(50_000_000));
+        assert_eq!(seconds_to_ns("+3"), Some(3_000_000_000));
+        assert_eq!(seconds_to_ns("-1.5"), Some(-1_500_000_000));
+        assert_eq!(seconds_to_ns(".25"), Some(250_000_000));
+        assert_eq!(seconds_to_ns("7."), Some(7_000_000_000));
+        assert_eq!(
+            seconds_to_ns("1403636580.049999952"),
+            Some(1_403_636_580_049_999_952)
+        );
+        // Past the ninth decimal: half away from zero.
+        assert_eq!(seconds_to_ns("0.0000000015"), Some(2));
+        assert_eq!(seconds_to_ns("0.0000000014999"), Some(1));
+        assert_eq!(seconds_to_ns("-0.0000000015"), Some(-2));
+        assert_eq!(seconds_to_ns("1.4e9"), Some(1_400_000_000_000_000_000));
+        assert_eq!(seconds_to_ns("9223372036.854775807"), Some(i64::MAX));
+        assert_eq!(seconds_to_ns("9223372036.854775808"), None);
+        assert_eq!(seconds_to_ns("99999999999999999999999"), None);
+        assert_eq!(seconds_to_ns("1e30"), None);
+        assert_eq!(seconds_to_ns("-"), None);
+        assert_eq!(seconds_to_ns("."), None);
+        assert_eq!(ns_to_text(-1_500_000_001), "-1.500000001");
+        let p = tmp("t-range.txt");
+        std::fs::write(&p, "1e30 0 0 0 0 0 0 1\n").unwrap();
+        let e = read_tum(&p).unwrap_err().to_string();
+        assert!(e.contains("t-range.txt:1:") && e.contains("beyond"), "{e}");
         std::fs::remove_file(&p).unwrap();
     }
 

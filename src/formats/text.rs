@@ -93,7 +93,8 @@ pub(crate) fn csv_rows<'a>(path: &Path, text: &'a str, columns: &[&str]) -> Resu
     Ok(rows)
 }
 
-/// Field `index` of `row` as a timestamp in nanoseconds, which must not be smaller than `prev`.
+/// Field `index` of `row` as a timestamp in nanoseconds, which must be later than `prev`: two
+/// rows of one sensor at one time cannot both be a sample.
 pub(crate) fn csv_time(
     path: &Path,
     row: &Row<'_>,
@@ -109,16 +110,23 @@ pub(crate) fn csv_time(
             format!("{column}: {text:?} is not an integer timestamp in nanoseconds"),
         )
     })?;
-    if let Some(p) = prev {
-        if t < p {
-            return Err(Error::parse(
-                path,
-                row.line,
-                format!("{column}: {t} is earlier than the previous row's {p}; rows must be sorted by time"),
-            ));
-        }
+    match prev {
+        Some(p) if t < p => Err(Error::parse(
+            path,
+            row.line,
+            format!(
+                "{column}: {t} is earlier than the previous row's {p}; rows must be sorted by time"
+            ),
+        )),
+        Some(p) if t == p => Err(Error::parse(
+            path,
+            row.line,
+            format!(
+                "{column}: {t} repeats the previous row's; rows must be strictly after each other"
+            ),
+        )),
+        _ => Ok(t),
     }
-    Ok(t)
 }
 
 /// Fields `first..first + N` of `row` as finite numbers; `columns` names every column.

@@ -90,12 +90,13 @@ pub struct EvalReport {
     pub objects: usize,
     /// Matched candidates.
     pub matched: usize,
-    /// Matched / candidates.
-    pub precision: f64,
-    /// Matched / visible objects.
-    pub recall: f64,
-    /// Harmonic mean of precision and recall.
-    pub f_score: f64,
+    /// Matched / candidates; `null` without candidates.
+    pub precision: Option<f64>,
+    /// Matched / visible objects; `null` when the camera saw none.
+    pub recall: Option<f64>,
+    /// Harmonic mean of precision and recall, `2·matched / (candidates + visible objects)`;
+    /// `null` only without either.
+    pub f_score: Option<f64>,
     /// Centroid error of the matches, metres.
     pub centroid_error: Option<MeanStd>,
     /// Dominant-axis angle error of the matches, radians, sign ignored.
@@ -157,6 +158,11 @@ pub struct RecognitionScores {
     pub rejected: usize,
 }
 
+/// A score with three decimals, `-` when undefined (no candidates, say).
+fn score(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".into(), |v| format!("{v:.3}"))
+}
+
 impl EvalReport {
     /// The table `eval` prints.
     pub fn table(&self) -> Vec<String> {
@@ -178,8 +184,10 @@ impl EvalReport {
                 self.visible_objects, self.objects
             ),
             format!(
-                "precision / recall / F {:.3} / {:.3} / {:.3}",
-                self.precision, self.recall, self.f_score
+                "precision / recall / F {} / {} / {}",
+                score(self.precision),
+                score(self.recall),
+                score(self.f_score)
             ),
             format!(
                 "centroid error         {}",
@@ -345,7 +353,7 @@ pub fn evaluate(
     let estimate: Vec<Stamped> = trajectory
         .iter()
         .map(|p| Stamped {
-            t: p.t,
+            t: p.t_ns as f64 * 1e-9,
             position: p.position,
         })
         .collect();

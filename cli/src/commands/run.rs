@@ -218,7 +218,7 @@ fn timings_line(r: &FrameReport) -> String {
 fn tum(r: &FrameReport) -> TumPose {
     let [w, x, y, z] = r.pose.orientation;
     TumPose {
-        t: r.t_ns as f64 * 1e-9,
+        t_ns: r.t_ns,
         position: r.pose.position,
         q_xyzw: [x, y, z, w],
     }

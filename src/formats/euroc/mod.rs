@@ -28,7 +28,8 @@
 //! Reading is tolerant of the variants of these files found in the wild: `, ` separators, leading
 //! and trailing spaces, `#timestamp` or `# timestamp` headers (or a header without `#`), CRLF line
 //! ends, blank lines, a UTF-8 byte order mark and a trailing comma. Rows in every CSV file must
-//! be sorted by time (equal timestamps allowed). Errors name the file and, for text files, the
+//! be strictly increasing in time, and the quaternions of `orientation.csv` and the ground
+//! truth of unit norm within [`QUATERNION_NORM_TOLERANCE`]. Errors name the file and, for text files, the
 //! 1-based line.
 
 mod writer;
@@ -46,7 +47,7 @@ use crate::{Error, Result};
 
 pub use writer::RecordingWriter;
 
-use crate::formats::text::{csv_numbers, csv_rows, csv_time, fmt_f64, fmt_rate};
+use crate::formats::text::{csv_numbers, csv_rows, csv_time, fmt_f64, fmt_rate, Row};
 
 /// The header line of a camera's `data.csv`, exactly as EuRoC writes it.
 pub const CAMERA_CSV_HEADER: &str = "#timestamp [ns],filename";
@@ -98,7 +99,8 @@ pub struct Frame {
     /// Capture time, nanoseconds.
     pub t_ns: i64,
     /// The image file as the camera's `data.csv` names it: usually relative to the camera's
-    /// `data/` folder (`<t_ns>.png`), possibly absolute. [`Recording::frame_path`] resolves it.
+    /// `data/` folder (`<t_ns>.png`, or in a subfolder of it; never absolute nor with `..`).
+    /// [`Recording::frame_path`] resolves it.
     pub path: PathBuf,
 }
 
@@ -286,7 +288,7 @@ impl Recording {
     }
 
     /// Where the image of `frame` of camera `cam` lies: [`Frame::path`] resolved against
-    /// [`Self::data_dir`] (an absolute path is kept as it is).
+    /// [`Self::data_dir`].
     pub fn frame_path(&self, cam: usize, frame: &Frame) -> Result<PathBuf> {
         Ok(self.data_dir(cam)?.join(&frame.path))
     }
@@ -495,20 +497,26 @@ pub fn parse_frames(path: &Path, text: &str) -> Result<Vec<Frame>> {
     for row in csv_rows(path, text, &CAMERA_COLUMNS)? {
         let prev = frames.last().map(|f| f.t_ns);
         let t_ns = csv_time(path, &row, 0, CAMERA_COLUMNS[0], prev)?;
-        // Two images of one camera at one time cannot both be a frame.
-        if prev == Some(t_ns) {
+        let name = row.fields[1];
+        if name.is_empty() {
+            return Err(Error::parse(path, row.line, "filename: empty"));
+        }
+        // The image must lie in the camera's `data/` folder: a name that climbs out of it (or
+        // an absolute path) would read any file the user can read.
+        let inside = Path::new(name).components().all(|c| {
+            matches!(
+                c,
+                std::path::Component::Normal(_) | std::path::Component::CurDir
+            )
+        });
+        if !inside {
             return Err(Error::parse(
                 path,
                 row.line,
                 format!(
-                    "{}: {t_ns} repeats the previous row's; frames must be strictly after each other",
-                    CAMERA_COLUMNS[0]
+                    "filename: {name:?} leaves the camera's data/ folder (absolute, or with ..)"
                 ),
             ));
-        }
-        let name = row.fields[1];
-        if name.is_empty() {
-            return Err(Error::parse(path, row.line, "filename: empty"));
         }
         frames.push(Frame {
             t_ns,
@@ -541,10 +549,39 @@ pub fn parse_orientation(path: &Path, text: &str) -> Result<Vec<Orientation>> {
         let prev = out.last().map(|s| s.t_ns);
         out.push(Orientation {
             t_ns: csv_time(path, &row, 0, ORIENTATION_COLUMNS[0], prev)?,
-            q_wxyz: csv_numbers(path, &row, 1, &ORIENTATION_COLUMNS)?,
+            q_wxyz: csv_unit_quaternion(path, &row, 1, &ORIENTATION_COLUMNS)?,
         });
     }
     Ok(out)
+}
+
+/// How far from 1 a quaternion's norm may be (rounding in a file's printed digits) before it is
+/// an error rather than normalised.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// Fields `first..first + 4` of `row` as a quaternion, as written (users normalise it); its
+/// norm must be within [`QUATERNION_NORM_TOLERANCE`] of 1 (a larger error is a broken file,
+/// not rounding).
+fn csv_unit_quaternion(
+    path: &Path,
+    row: &Row<'_>,
+    first: usize,
+    columns: &[&str],
+) -> Result<[f64; 4]> {
+    let q: [f64; 4] = csv_numbers(path, row, first, columns)?;
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err(Error::parse(
+            path,
+            row.line,
+            format!(
+                "{}..{}: the quaternion's norm is {norm}, not 1 (within {QUATERNION_NORM_TOLERANCE})",
+                columns[first],
+                columns[first + 3]
+            ),
+        ));
+    }
+    Ok(q)
 }
 
 /// Parses `state_groundtruth_estimate0/data.csv` (timestamp, position, quaternion, velocity,
@@ -557,7 +594,7 @@ pub fn parse_ground_truth(path: &Path, text: &str) -> Result<Vec<GroundTruth>> {
         out.push(GroundTruth {
             t_ns: csv_time(path, &row, 0, c[0], prev)?,
             position: csv_numbers(path, &row, 1, c)?,
-            q_wxyz: csv_numbers(path, &row, 4, c)?,
+            q_wxyz: csv_unit_quaternion(path, &row, 4, c)?,
             velocity: csv_numbers(path, &row, 8, c)?,
             gyro_bias: csv_numbers(path, &row, 11, c)?,
             accel_bias: csv_numbers(path, &row, 14, c)?,
