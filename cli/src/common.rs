@@ -45,6 +45,12 @@ impl BackendArg {
             ),
             None => eprintln!("aerograsp: backend {backend} -> {}", engine.description()),
         }
+        if engine.is_software_gpu() {
+            eprintln!(
+                "aerograsp: note: this GPU is a software rasteriser on the CPU: the same results \
+                 as --backend cpu, 10-40x slower (for testing the GPU path, not for speed)"
+            );
+        }
         Ok(engine)
     }
 }

@@ -103,12 +103,17 @@ fn a_gpu_run_prints_only_its_own_backend_line_on_stderr() {
     assert!(out.status.success(), "{}", stderr(&out));
     let err = stderr(&out);
     let lines: Vec<&str> = err.lines().collect();
-    assert_eq!(lines.len(), 1, "{err}");
     assert!(
         lines[0].starts_with("aerograsp: backend gpu -> gpu: "),
         "{err}"
     );
     assert!(lines[0].contains("self-test passed in"), "{err}");
+    // A software adapter (lavapipe is llvmpipe's Vulkan) adds one note that it is slow.
+    let software = lines[0].contains("llvmpipe") || lines[0].contains("SwiftShader");
+    assert_eq!(lines.len(), 1 + usize::from(software), "{err}");
+    if software {
+        assert!(lines[1].contains("software rasteriser"), "{err}");
+    }
 }
 
 #[test]

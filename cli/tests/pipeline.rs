@@ -681,6 +681,33 @@ fn damaged_recordings_are_one_clear_error() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{err}");
     assert!(err.contains("are the timestamps in nanoseconds?"), "{err}");
+    // Cameras of two resolutions: refused before the first frame, naming both sensor.yaml
+    // files (a review found only "image sizes differ: 640x480 and 320x240").
+    let k = fresh_copy(&rec, "two-resolutions");
+    let yaml = k.join("mav0/cam1/sensor.yaml");
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("resolution:"))
+        .unwrap()
+        .to_string();
+    std::fs::write(&yaml, text.replace(&line, "resolution: [320, 240]")).unwrap();
+    for command in ["run", "bench"] {
+        let r = if command == "run" {
+            run_on(&k)
+        } else {
+            bin().arg("bench").arg(&k).output().unwrap()
+        };
+        assert_error(
+            &r,
+            &[
+                "mav0/cam0/sensor.yaml and ",
+                "mav0/cam1/sensor.yaml: not a stereo pair",
+                "image sizes differ",
+                "and 320x240 (cam0, cam1)",
+            ],
+        );
+    }
     // A left image of another size than its sensor.yaml's: the error names the image, its
     // size and the calibration's.
     let h = fresh_copy(&rec, "wrong-size");

@@ -644,10 +644,14 @@ impl Config {
             k.quality > 0.0 && k.quality <= 1.0,
             &format!("{} is not in (0, 1]", k.quality),
         )?;
+        let max_min_distance = crate::stages::corners::MAX_MIN_DISTANCE;
         check(
             "corners.min_distance",
-            k.min_distance.is_finite() && k.min_distance >= 0.0,
-            &format!("{} is not >= 0", k.min_distance),
+            (0.0..=max_min_distance).contains(&k.min_distance),
+            &format!(
+                "{} is outside 0..={max_min_distance:?} pixels",
+                k.min_distance
+            ),
         )?;
         check(
             "corners.block_size",
@@ -719,7 +723,11 @@ impl Config {
             i.max_iterations >= 1,
             "must be at least 1",
         )?;
-        finite_pos("icp.max_correspondence", i.max_correspondence)?;
+        check(
+            "icp.max_correspondence",
+            crate::stages::icp::check_max_correspondence(i.max_correspondence).is_ok(),
+            &format!("{} is outside 1e-18..=1e18 metres", i.max_correspondence),
+        )?;
         finite_pos("icp.max_fitness", i.max_fitness)?;
         finite_pos("icp.max_translation", i.max_translation)?;
         finite_pos("icp.max_rotation_deg", i.max_rotation_deg)?;
@@ -983,6 +991,20 @@ mod tests {
         );
         let c = Config::from_toml("[map]\nentry_std_dev = 0.1\n").unwrap();
         assert_eq!(c.map.entry_std_dev, 0.1);
+        // The stages' own limits, refused when read (a review found `config --check` passing
+        // these, then `run` failing on the first frame with the image's name).
+        range(
+            "corners",
+            "min_distance",
+            &["-1.0", "1000000.5", "1e12", "nan"],
+            &["0.0", "1000000.0"],
+        );
+        range(
+            "icp",
+            "max_correspondence",
+            &["0.0", "1e-19", "1.1e18", "1e300", "inf", "nan"],
+            &["1e-18", "1e18"],
+        );
     }
 
     #[test]

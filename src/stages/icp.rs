@@ -228,7 +228,9 @@ fn moved(t: &Matrix4<f64>, init: &Matrix4<f64>) -> f64 {
 /// normal `f32` on every backend.
 pub fn check_max_correspondence(v: f64) -> Result<f32> {
     let (lo, hi) = icp_nn::MAX_DIST_RANGE;
-    if !(v.is_finite() && v >= f64::from(lo) && v <= f64::from(hi)) {
+    // Compared as the kernel takes it (f32): the limits as written, 1e-18 and 1e18, are in.
+    let f = v as f32;
+    if !(v.is_finite() && f >= lo && f <= hi) {
         return Err(Error::param(
             "max_correspondence",
             format!("{v:?} is outside 1e-18..=1e18"),
@@ -436,4 +438,25 @@ pub fn align(
         correspondences: found.len(),
         rejected,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_correspondence_limits_as_written_are_accepted() {
+        // 1e-18 and 1e18 are not f32 values: the f64 limits widened from f32 would refuse
+        // them (a review found "1e-18 is outside 1e-18..=1e18").
+        assert_eq!(check_max_correspondence(1e-18).unwrap(), 1e-18f32);
+        assert_eq!(check_max_correspondence(1e18).unwrap(), 1e18f32);
+        assert_eq!(check_max_correspondence(0.1).unwrap(), 0.1f32);
+        for bad in [0.0, -0.1, 9e-19, 1.1e18, 1e300, f64::INFINITY, f64::NAN] {
+            let e = check_max_correspondence(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("max_correspondence") && e.contains("outside"),
+                "{e}"
+            );
+        }
+    }
 }

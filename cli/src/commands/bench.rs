@@ -247,6 +247,7 @@ fn simulated(scenario: Scenario, seed: u64, frames: usize) -> Result<Input> {
 
 fn recorded(dataset: &Path, frames: usize) -> Result<Input> {
     let rec = read_recording(dataset)?;
+    let calibration = rec.stereo_rig()?;
     let imu = rec.pipeline_imu()?;
     let mut index = pair_frames(&rec.cam0.frames, &rec.cam1.frames);
     index.truncate(frames);
@@ -263,7 +264,7 @@ fn recorded(dataset: &Path, frames: usize) -> Result<Input> {
         .collect::<Result<Vec<Pair>>>()?;
     Ok(Input {
         name: format!("recording {}", dataset.display()),
-        calibration: rec.stereo_calibration(),
+        calibration,
         imu,
         pairs,
     })

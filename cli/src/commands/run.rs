@@ -246,7 +246,7 @@ pub fn replay(
 ) -> Result<RunSummary> {
     let rec = read_recording(dataset)?;
     let imu = rec.pipeline_imu()?;
-    let calibration = rec.stereo_calibration();
+    let calibration = rec.stereo_rig()?;
     let mut pairs = pair_frames(&rec.cam0.frames, &rec.cam1.frames);
     if let Some(n) = max_frames {
         pairs.truncate(n);

@@ -274,6 +274,24 @@ impl Recording {
         }
     }
 
+    /// [`Self::stereo_calibration`], checked to be a horizontal stereo pair
+    /// ([`StereoCalibration::geometry_problem`]): an error naming both `sensor.yaml` files
+    /// when it is not (cameras of different resolutions, say).
+    pub fn stereo_rig(&self) -> Result<StereoCalibration> {
+        let c = self.stereo_calibration();
+        match c.geometry_problem() {
+            None => Ok(c),
+            Some(problem) => Err(Error::param(
+                "calibration",
+                format!(
+                    "{} and {}: not a stereo pair the pipeline can use: {problem} (cam0, cam1)",
+                    self.root.join("mav0/cam0/sensor.yaml").display(),
+                    self.root.join("mav0/cam1/sensor.yaml").display()
+                ),
+            )),
+        }
+    }
+
     /// Camera `cam` (0 = left `cam0`, 1 = right `cam1`).
     pub fn camera(&self, cam: usize) -> Result<&Camera> {
         match cam_name(cam)? {
