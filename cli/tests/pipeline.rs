@@ -370,15 +370,28 @@ fn the_three_floor_cases_are_told_apart() {
     let lab = recording("laboratory", "3");
     assert_eq!(final_case(&replay(&lab, "case-lab", "cpu", &[])), "uniform");
     let street = recording("street1", "4");
-    assert_eq!(
-        final_case(&replay(&street, "case-street", "cpu", &[])),
-        "learnable"
-    );
+    let street_out = replay(&street, "case-street", "cpu", &[]);
+    assert_eq!(final_case(&street_out), "learnable");
     let testbed = recording("testbed", "4");
     let out = replay(&testbed, "case-testbed", "cpu", &[]);
     assert_eq!(final_case(&out), "unlearnable");
     // Unlearnable: the images are no longer masked.
     assert_eq!(reports(&out).last().unwrap()["floor"]["masked"], false);
+    // The floor's margin: widened by the floor's thickness in flight (the testbed; measured
+    // 0.0194 m at 4 s), the configured one hand-held (street1, whose floor is removed too).
+    let margin = |out: &Path| {
+        reports(out).last().unwrap()["floor"]["margin"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(margin(&out) > 0.015, "{}", margin(&out));
+    assert_eq!(margin(&street_out), 0.012);
+    let off = replay_with(
+        &testbed,
+        "case-testbed-off",
+        "[candidates]\nfloor_noise_margin = 0.0\n",
+    );
+    assert_eq!(margin(&off), 0.012);
 }
 
 /// A floor model that takes the objects for floor is refused, whatever the number of object
@@ -397,6 +410,9 @@ fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
     let rejection = last["floor"]["object_rejection"].as_f64().unwrap();
     assert!(rejection < 0.5, "{rejection}");
     assert_eq!(last["floor"]["masked"], false);
+    // Hand-held: the configured floor margin, though the points below this floor (bad matches
+    // of a plain floor) would widen it to 2–5 cm and lose the short objects.
+    assert_eq!(last["floor"]["margin"], 0.012);
     let e = eval(&rec, &out);
     assert!(e["recall"].as_f64().unwrap() >= 0.4, "{e}");
 }

@@ -322,6 +322,15 @@ pub struct CandidatesConfig {
     pub max_points: usize,
     /// Points closer than this above the floor plane belong to the floor, metres.
     pub floor_margin: f64,
+    /// In flight, the floor's own thickness widens the margin: points closer above the floor
+    /// than this many times the 0.9 quantile of how far the map's points lie below it (within
+    /// 5 cm; a floor has nothing below it but its own depth errors) belong to the floor too
+    /// (0: never). "In flight" is the gyro's spread above `camera.gyro_integral_spread` in
+    /// most frames so far: the vibration between the unsynchronised captures thickens the
+    /// floor there, and leaked floor joins objects into slabs. Hand-held, the points below a
+    /// floor are a few bad matches of a plain floor, and a wider margin only removes the short
+    /// objects. 1.5, measured on the simulated scenarios (seeds 0–7; see the README).
+    pub floor_noise_margin: f64,
     /// A cluster keeps a candidate's id when its centroid is within this of it, metres.
     pub track_radius: f64,
     /// Merge clusters standing on one footprint (see
@@ -365,6 +374,7 @@ impl Default for CandidatesConfig {
             min_points: 7,
             max_points: 5000,
             floor_margin: 0.012,
+            floor_noise_margin: 1.5,
             track_radius: 0.05,
             merge_footprints: true,
             footprint_margin: 0.02,
@@ -560,6 +570,7 @@ tolerance = 0.035              # cluster tolerance, metres (Appendix A: 0.035)
 min_points = 7                 # smallest cluster, points
 max_points = 5000              # largest cluster, points
 floor_margin = 0.012           # points this close above the floor plane are floor, metres
+floor_noise_margin = 1.5       # in flight, also within this many times the floor's depth below it (0: off)
 track_radius = 0.05            # a cluster keeps an id within this of its centroid, metres
 merge_footprints = true        # merge clusters standing on one footprint (a can's rim and base)
 footprint_margin = 0.02        # footprints this close still merge, metres
@@ -823,6 +834,11 @@ impl Config {
             d.floor_margin.is_finite() && d.floor_margin >= 0.0,
             &format!("{} is not >= 0", d.floor_margin),
         )?;
+        check(
+            "candidates.floor_noise_margin",
+            (0.0..=10.0).contains(&d.floor_noise_margin),
+            &format!("{} is not in 0..=10", d.floor_noise_margin),
+        )?;
         finite_pos("candidates.track_radius", d.track_radius)?;
         check(
             "candidates.footprint_margin",
@@ -979,6 +995,12 @@ mod tests {
                 Config::from_toml(&format!("[{section}]\n{key} = {v}\n")).unwrap();
             }
         };
+        range(
+            "candidates",
+            "floor_noise_margin",
+            &["-0.1", "10.5", "nan"],
+            &["0.0", "10.0"],
+        );
         // Fractions of the height: 0 and 1 are the ends.
         for key in ["footprint_from", "top_quantile"] {
             range("candidates", key, &["-0.1", "1.01", "nan"], &["0.0", "1.0"]);

@@ -128,6 +128,10 @@ pub struct FloorReport {
     /// model rejects (a model that rejects less than `floor.min_object_rejection` of them is
     /// refused: the floor is unlearnable).
     pub object_rejection: Option<f64>,
+    /// How close above the floor plane a map point belongs to the floor this frame, metres:
+    /// `candidates.floor_margin`, widened in flight by the floor's thickness
+    /// (`candidates.floor_noise_margin`).
+    pub margin: f64,
 }
 
 /// Time spent per stage, milliseconds.
@@ -330,6 +334,8 @@ pub struct Pipeline {
     /// ([`Pipeline::push_gyro_ahead`]); [`Pipeline::push_imu`] drops those it passes.
     gyro_ahead: Vec<(i64, Vector3<f64>)>,
     floor_rejection: Option<f64>,
+    /// The floor margin of the latest frame that reached the floor stage, metres.
+    floor_margin: f64,
     /// Object pixels' features gathered from the frames while the floor case is undecided
     /// (few object points reach one frame's cloud on a textured floor).
     object_samples: Vec<[f64; 2]>,
@@ -342,6 +348,12 @@ pub struct Pipeline {
     floor_pending: Option<(floor::FloorModel, Option<f64>, usize)>,
     /// The pending model's acceptance of each validation frame's floor.
     floor_validation: Vec<f64>,
+    /// Frames that reached the floor stage, and those of them whose gyro spread showed the
+    /// vibration of a flight (`camera.gyro_integral_spread`).
+    floor_frames: usize,
+    vibrating_frames: usize,
+    /// How far below the floor the map's points lie (reused every frame).
+    below_floor: Vec<f64>,
     candidates: Vec<Candidate>,
     /// The last cloud that entered the history, world frame: the ICP target while the map is
     /// smaller than `icp.min_map_points` (the sequential alignment of Section 2.6).
@@ -403,6 +415,41 @@ const MIN_OBJECT_PIXELS: usize = 50;
 /// objects away: recall 0 -> 0.75 with 50); of the other fifteen runs only the testbed of seed
 /// 2 changed (recall 0.50 -> 0.67).
 const VETO_OBJECT_PIXELS: usize = 50;
+/// How far below the floor plane a map point still counts as the floor's depth error (for
+/// `candidates.floor_noise_margin`), metres: farther ones are other errors (an early layer of
+/// the floor mapped before a drift was corrected).
+const FLOOR_NOISE_DEPTH: f64 = 0.05;
+/// Fewest map points below the floor from which the floor's thickness is measured.
+const MIN_BELOW_FLOOR: usize = 50;
+/// The floor's margin widened by its thickness (`candidates.floor_noise_margin`): at least
+/// `factor` times the 0.9 quantile of how far the points of `map` lie below the floor
+/// `n · x + d = 0`, counting those within [`FLOOR_NOISE_DEPTH`] below it, and never below
+/// `margin`; `margin` itself when `factor` is 0 or fewer than [`MIN_BELOW_FLOOR`] points lie
+/// there. `below` is scratch space.
+fn floor_noise_margin(
+    map: &[[f32; 3]],
+    (n, d): ([f64; 3], f64),
+    margin: f64,
+    factor: f64,
+    below: &mut Vec<f64>,
+) -> f64 {
+    if factor <= 0.0 {
+        return margin;
+    }
+    below.clear();
+    below.extend(
+        map.iter()
+            .map(|q| -signed_distance(n, d, *q))
+            .filter(|&b| b > 0.0 && b <= FLOOR_NOISE_DEPTH),
+    );
+    if below.len() < MIN_BELOW_FLOOR {
+        return margin;
+    }
+    let k = below.len() * 9 / 10;
+    let q90 = *below.select_nth_unstable_by(k, f64::total_cmp).1;
+    margin.max(factor * q90)
+}
+
 /// Frames between learning a floor model and validating it.
 const VALIDATE_AFTER: usize = 20;
 /// Frames over which a floor model keeps being validated (a patchwork floor may show its
@@ -473,11 +520,15 @@ impl Pipeline {
             uncertain_skips: 0,
             gyro_ahead: Vec::new(),
             floor_rejection: None,
+            floor_margin: config.candidates.floor_margin,
             object_samples: Vec::new(),
             previous_high: Vec::new(),
             uniform_votes: 0,
             floor_pending: None,
             floor_validation: Vec::new(),
+            floor_frames: 0,
+            vibrating_frames: 0,
+            below_floor: Vec::new(),
             candidates: Vec::new(),
             previous: Vec::new(),
             // Room for every corner a frame keeps (0 keeps all: it grows as it needs).
@@ -785,6 +836,7 @@ impl Pipeline {
                 masked: false,
                 plane: self.floor_planes.current(),
                 object_rejection: self.floor_rejection,
+                margin: self.floor_margin,
             },
             corners: 0,
             matches: 0,
@@ -866,6 +918,7 @@ impl Pipeline {
         report.floor.case = self.floor_case;
         report.floor.plane = self.floor_planes.current();
         report.floor.object_rejection = self.floor_rejection;
+        report.floor.margin = self.floor_margin;
         report.candidates = self.candidates.clone();
         timings.total = ms(t_all);
         report.timings = timings;
@@ -1323,14 +1376,37 @@ impl Pipeline {
         }
         // Cases 2 and 3 remove the floor plane's points from the map before clustering; case 1
         // processes the whole map.
+        self.floor_frames += 1;
+        self.vibrating_frames +=
+            usize::from(self.gyro.spread() > self.config.camera.gyro_integral_spread);
+        self.floor_margin = margin;
         if let (Some((n, d)), FloorCase::Learnable | FloorCase::Unlearnable) =
             (self.floor_planes.current(), self.floor_case)
         {
+            let margin = self.margin_of(&map.points, n, d);
+            self.floor_margin = margin;
             for (i, q) in map.points.iter().enumerate() {
                 on_floor[i] = signed_distance(n, d, *q) <= margin;
             }
         }
         Ok(on_floor)
+    }
+
+    /// The floor's margin this frame: [`floor_noise_margin`] in flight (most frames so far
+    /// vibrating), `candidates.floor_margin` otherwise.
+    fn margin_of(&mut self, map: &[[f32; 3]], n: [f64; 3], d: f64) -> f64 {
+        let c = &self.config.candidates;
+        if 2 * self.vibrating_frames > self.floor_frames {
+            floor_noise_margin(
+                map,
+                (n, d),
+                c.floor_margin,
+                c.floor_noise_margin,
+                &mut self.below_floor,
+            )
+        } else {
+            c.floor_margin
+        }
     }
 
     /// Validates a pending floor model on this frame's floor, once `VALIDATE_AFTER` frames
@@ -1835,6 +1911,41 @@ mod tests {
         assert!(gyro_turn(samples.iter().copied(), -3_000_000, 10_000_000).is_none());
         assert!(gyro_turn(samples.iter().copied(), 100_000_000, 198_000_000).is_none());
         assert!(gyro_turn(samples[..1].iter().copied(), 0, 1).is_none());
+    }
+
+    #[test]
+    fn the_floor_margin_widens_by_the_floors_depth_below_it() {
+        // The floor z = 0 (normal up): 100 points at 0.5, 1.5, ..., 99.5 mm below it, of which
+        // those deeper than FLOOR_NOISE_DEPTH (the last 50) are not the floor's.
+        let plane = ([0.0, 0.0, 1.0], 0.0);
+        let mut scratch = Vec::new();
+        let below: Vec<[f32; 3]> = (0..100)
+            .map(|i| [0.0, 0.0, -(i as f32 + 0.5) * 1e-3])
+            .collect();
+        let above: Vec<[f32; 3]> = (1..=500).map(|i| [0.0, 0.0, i as f32 * 1e-3]).collect();
+        let map: Vec<[f32; 3]> = below.iter().chain(&above).copied().collect();
+        // 0.5..=49.5 mm count: their 0.9 quantile (index 45 of 50) is 45.5 mm.
+        let m = floor_noise_margin(&map, plane, 0.012, 1.5, &mut scratch);
+        assert!((m - 1.5 * 0.0455).abs() < 1e-6, "{m}");
+        let m = floor_noise_margin(&map, plane, 0.001, 1.0, &mut scratch);
+        assert!((m - 0.0455).abs() < 1e-6, "{m}");
+        // Never below the configured margin; off at factor 0.
+        assert_eq!(floor_noise_margin(&map, plane, 0.2, 1.5, &mut scratch), 0.2);
+        assert_eq!(
+            floor_noise_margin(&map, plane, 0.012, 0.0, &mut scratch),
+            0.012
+        );
+        // Too few points below (49): the configured margin.
+        assert_eq!(
+            floor_noise_margin(&map[1..], plane, 0.012, 1.5, &mut scratch),
+            0.012
+        );
+        // The plane's side matters: under a downward normal the same points lie above it.
+        let flipped = ([0.0, 0.0, -1.0], 0.0);
+        assert_eq!(
+            floor_noise_margin(&below, flipped, 0.012, 1.5, &mut scratch),
+            0.012
+        );
     }
 
     #[test]
