@@ -504,3 +504,46 @@ fn icp_engine_cpu_equals_gpu_on_real_cloud() {
     }
     assert!(a.converged);
 }
+
+/// Results larger than what comes back with a kernel's count (its first guess, then twice the
+/// last count) are read back whole: a small call, then one with far more voxels and corner
+/// candidates, then the small one again, each equal to the CPU's.
+#[test]
+fn results_beyond_the_first_readback_come_back_whole() {
+    let Some(_) = common::gpu() else { return };
+    // Voxels: 10 -> 20,000 (past the first guess of 4096 and twice 10) -> 10.
+    let cloud = |n: usize| -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|i| [(i % 200) as f32 + 0.5, (i / 200) as f32 + 0.5, 0.5])
+            .collect()
+    };
+    for n in [10, 20_000, 10, 20_000] {
+        let pts = cloud(n);
+        let v = conform(|e| e.voxelize(&pts, 1.0)).unwrap().unwrap();
+        assert_eq!(v.len(), n);
+    }
+    // Corner candidates: a flat image has none, noise has tens of thousands of local maxima.
+    let mut rng = aerograsp::fallback::rng::SplitMix64(7);
+    let noise = aerograsp::fallback::GrayImage::new(
+        640,
+        480,
+        (0..640 * 480).map(|_| rng.below(256) as u8).collect(),
+    )
+    .unwrap();
+    let flat = aerograsp::fallback::GrayImage::new(640, 480, vec![128; 640 * 480]).unwrap();
+    let p = CornerParams {
+        max_corners: 0,
+        quality: 1e-6,
+        min_distance: 0.0,
+        ..Default::default()
+    };
+    let mut counts = Vec::new();
+    for img in [&flat, &noise, &flat, &noise] {
+        let c = conform(|e| corners::detect(e, img, None, &p))
+            .unwrap()
+            .unwrap();
+        counts.push(c.len());
+    }
+    assert!(counts[0] == 0 && counts[1] > 10_000, "{counts:?}");
+    assert_eq!(counts[1], counts[3]);
+}

@@ -13,8 +13,12 @@ use aerograsp::pipeline::{Config, Pipeline};
 use aerograsp::Engine;
 use aerograsp_sim::{Scenario, SimParams, Simulator};
 
+/// The tests share one device, whose counters they read: one at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn frames_after_warm_up_create_no_gpu_objects() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(ctx) = common::gpu() else { return };
     let mut params = SimParams::new(Scenario::Street1);
     params.seconds = 6.0;
@@ -85,5 +89,70 @@ fn frames_after_warm_up_create_no_gpu_objects() {
             .iter()
             .all(|(_, c, _)| c.buffers <= first.buffers && c.bind_groups <= first.bind_groups),
         "{creating:?}"
+    );
+}
+
+/// A frame's talk with the GPU: each kernel call is one submit and (mostly) one readback wait,
+/// its passes and the copies of what the CPU needs encoded together, a count and a guess of
+/// the results read back at once.
+#[test]
+fn a_frame_submits_once_per_kernel_call() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(ctx) = common::gpu() else { return };
+    let mut params = SimParams::new(Scenario::Street1);
+    params.seconds = 3.0;
+    let sim = Simulator::new(&params).expect("simulator");
+    let [left, right] = sim.cameras().clone();
+    let imu = sim.pipeline_imu();
+    let engine = Engine::on_gpu(ctx).expect("engine");
+    let mut p = Pipeline::with_engine(
+        Config::default(),
+        engine,
+        &StereoCalibration { left, right },
+    )
+    .expect("pipeline");
+    let mut next = 0;
+    let mut last = p.gpu_traffic().expect("on the GPU");
+    let mut rows = Vec::new();
+    for (l, r) in sim.stereo_pairs() {
+        while next < imu.len() && imu[next].t_ns <= l.t_ns {
+            p.push_imu(imu[next]).expect("imu");
+            next += 1;
+        }
+        let report = p
+            .push_stereo(
+                &sim.render(0, l.t, &l.options),
+                &sim.render(1, r.t, &r.options),
+                l.t_ns,
+                r.t_ns,
+            )
+            .expect("pair");
+        let now = p.gpu_traffic().expect("on the GPU");
+        let (submits, waits) = (now.submits - last.submits, now.waits - last.waits);
+        last = now;
+        if report.corners > 0 {
+            let iterations = match &report.icp {
+                aerograsp::pipeline::IcpOutcome::Accepted { iterations, .. } => *iterations,
+                _ => 0,
+            };
+            rows.push((report.frame, submits, waits, iterations));
+        }
+    }
+    eprintln!("frame, submits, waits, ICP iterations: {rows:?}");
+    assert!(rows.len() >= 20, "{rows:?}");
+    for &(frame, submits, waits, _) in &rows {
+        // Every submit is waited for once, with what its kernel's caller needs: no submit
+        // without its readback, no second readback for a count's results.
+        assert_eq!(submits, waits, "frame {frame}");
+    }
+    // Per sharp frame: two rectifications, the corners, the matching, the cloud's and the
+    // map's voxels, the TCVF, then one search per ICP iteration (street1: 8 submits at one
+    // iteration; 20 submits and 12 waits before the passes and readbacks were joined).
+    let n = rows.len() as u64;
+    let submits: u64 = rows.iter().map(|r| r.1).sum();
+    let iterations: u64 = rows.iter().map(|r| r.3 as u64).sum();
+    assert!(
+        submits <= 8 * n + iterations,
+        "{submits} submits over {n} frames and {iterations} ICP iterations"
     );
 }

@@ -213,6 +213,12 @@ impl Engine {
         self.gpu.as_ref().map(|g| g.ctx.creations())
     }
 
+    /// The submissions and readback waits on this engine's device so far; `None` on the CPU.
+    #[cfg(feature = "gpu")]
+    pub fn gpu_traffic(&self) -> Option<crate::compute::GpuTraffic> {
+        self.gpu.as_ref().map(|g| g.ctx.traffic())
+    }
+
     /// True when the kernels run on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
         #[cfg(feature = "gpu")]

@@ -7,7 +7,7 @@ pub mod engine;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 #[cfg(feature = "gpu")]
-pub use gpu::GpuCreations;
+pub use gpu::{GpuCreations, GpuTraffic};
 
 pub use backend::Backend;
 pub use engine::{Engine, IcpNn, Remap};

@@ -562,6 +562,12 @@ impl Pipeline {
         self.engine.gpu_creations()
     }
 
+    /// The submissions and readback waits so far ([`Engine::gpu_traffic`]); `None` on the CPU.
+    #[cfg(feature = "gpu")]
+    pub fn gpu_traffic(&self) -> Option<crate::compute::GpuTraffic> {
+        self.engine.gpu_traffic()
+    }
+
     /// CPU threads for the stages that split ([`Engine::set_threads`]: the matching), kept
     /// when a GPU fault moves the pipeline to the CPU. The reports are the same for any count.
     ///

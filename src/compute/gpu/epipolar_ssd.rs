@@ -5,7 +5,7 @@
 //! A chunk holds as many points as one binding of results and a two-dimensional dispatch of
 //! workgroups allow; usually the whole frame is one chunk.
 
-use crate::compute::gpu::{pack_bytes, shaders, GpuContext, Kernel};
+use crate::compute::gpu::{pack_bytes, shaders, Copy, GpuContext, Kernel};
 use crate::fallback::epipolar_ssd::{SsdMatch, SsdParams, SsdPoint};
 use crate::fallback::GrayImage;
 use crate::{Error, Result};
@@ -148,13 +148,15 @@ impl GpuEpipolarSsd {
             q.write_buffer(&b.pts, 0, bytemuck::cast_slice(part));
             // One workgroup per point.
             let size = self.k.ctx.fold_groups(n)?;
-            self.k.dispatch(&[(&self.k.entries[0], &b.group, size)])?;
-            let bytes = self
-                .k
-                .ctx
-                .read(&b.matches, &b.staging, u64::from(n) * MATCH_BYTES)?;
-            self.raw
-                .extend(bytemuck::pod_collect_to_vec::<u8, SsdMatch>(&bytes));
+            let bytes = self.k.run_and_read(
+                &[(&self.k.entries[0], &b.group, size)],
+                &b.staging,
+                &[Copy::new(&b.matches, 0, u64::from(n) * MATCH_BYTES)],
+            )?;
+            for part in &bytes {
+                self.raw
+                    .extend(bytemuck::pod_collect_to_vec::<u8, SsdMatch>(part));
+            }
         }
         Ok(&self.raw)
     }

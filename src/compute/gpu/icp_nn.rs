@@ -2,7 +2,7 @@
 //! and the source cloud are uploaded once per [`GpuIcpNn::set_clouds`]; each ICP iteration then
 //! uploads only the 3x4 transform and reads back the correspondences.
 
-use crate::compute::gpu::{shaders, GpuContext, Kernel};
+use crate::compute::gpu::{shaders, Copy, GpuContext, Kernel};
 use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NnState, NO_MATCH};
 use crate::{Error, Result};
 
@@ -74,7 +74,8 @@ impl GpuIcpNn {
                 let out = ctx.storage("icp matches", ns * 8);
                 let states = ctx.storage("icp states", ns * STATE_BYTES);
                 let pending = ctx.storage("icp pending", 4);
-                let staging = ctx.staging("icp staging", ns * 8);
+                // The pending count, then the matches: read back together each round.
+                let staging = ctx.staging("icp staging", 4 + ns * 8);
                 let groups = [
                     self.k
                         .bind(0, &[(0, &params), (1, &src), (3, &starts), (5, &states)]),
@@ -156,13 +157,25 @@ impl GpuIcpNn {
         let max_rounds = steps.div_ceil(u64::from(p.budget)) + 1;
         let mut passes = vec![begin, resume];
         let mut rounds = 0u64;
+        let raw: Vec<[u32; 2]>;
         loop {
             ctx.queue()
                 .write_buffer(&b.pending, 0, bytemuck::bytes_of(&0u32));
-            ctx.dispatch(KERNEL, &passes)?;
+            // The matches come back with the count: a round that finishes them all (most
+            // do) needs no second readback.
+            let back = ctx.run_and_read(
+                KERNEL,
+                &passes,
+                &b.staging,
+                &[
+                    Copy::new(&b.pending, 0, 4),
+                    Copy::new(&b.out, 0, b.num_source as u64 * 8),
+                ],
+            )?;
             rounds += 1;
-            let pending: u32 = bytemuck::pod_read_unaligned(&ctx.read(&b.pending, &b.staging, 4)?);
+            let pending: u32 = bytemuck::pod_read_unaligned(&back[0]);
             if pending == 0 {
+                raw = bytemuck::pod_collect_to_vec(&back[1]);
                 break;
             }
             if rounds >= max_rounds {
@@ -173,8 +186,6 @@ impl GpuIcpNn {
             }
             passes = vec![resume];
         }
-        let raw: Vec<[u32; 2]> =
-            bytemuck::pod_collect_to_vec(&ctx.read(&b.out, &b.staging, b.num_source as u64 * 8)?);
         out.extend(raw.iter().map(|m| {
             if m[0] == NO_MATCH {
                 (NO_MATCH, 0.0)

@@ -127,12 +127,15 @@ impl Kernel {
             .bind(self.names[entry], &self.entries[entry], bindings)
     }
 
-    /// Submits `passes` in one command buffer, labelled with the kernel's name.
-    pub(crate) fn dispatch(
+    /// Submits `passes` and reads `copies` back through `staging`, in one submit and one wait
+    /// ([`GpuContext::run_and_read`]).
+    pub(crate) fn run_and_read(
         &self,
         passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
-    ) -> Result<()> {
-        self.ctx.dispatch(self.name, passes)
+        staging: &wgpu::Buffer,
+        copies: &[Copy<'_>],
+    ) -> Result<Vec<Vec<u8>>> {
+        self.ctx.run_and_read(self.name, passes, staging, copies)
     }
 }
 
@@ -152,11 +155,24 @@ pub struct GpuCreations {
     pub pipelines: u64,
 }
 
+/// How often a context has talked to its device so far: command submissions, and the waits
+/// for a readback (each a round trip: the CPU stops until the GPU has finished and copied).
+/// `tests/gpu_resources.rs` counts them per frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GpuTraffic {
+    /// `queue.submit` calls.
+    pub submits: u64,
+    /// Readbacks waited for.
+    pub waits: u64,
+}
+
 #[derive(Debug, Default)]
 struct CreationCounts {
     buffers: std::sync::atomic::AtomicU64,
     bind_groups: std::sync::atomic::AtomicU64,
     pipelines: std::sync::atomic::AtomicU64,
+    submits: std::sync::atomic::AtomicU64,
+    waits: std::sync::atomic::AtomicU64,
 }
 
 impl CreationCounts {
@@ -294,6 +310,15 @@ impl GpuContext {
             buffers: c.buffers.load(Relaxed),
             bind_groups: c.bind_groups.load(Relaxed),
             pipelines: c.pipelines.load(Relaxed),
+        }
+    }
+
+    /// The submissions and readback waits on this device so far.
+    pub fn traffic(&self) -> GpuTraffic {
+        use std::sync::atomic::Ordering::Relaxed;
+        GpuTraffic {
+            submits: self.created.submits.load(Relaxed),
+            waits: self.created.waits.load(Relaxed),
         }
     }
 
@@ -516,24 +541,60 @@ impl GpuContext {
         })
     }
 
-    /// Copies `size` bytes of `src` into `staging`, waits, and returns them: the one readback
-    /// ritual (copy, map, poll, read, unmap).
+    /// Copies `size` bytes of `src` into `staging`, waits, and returns them.
     pub(crate) fn read(
         &self,
         src: &wgpu::Buffer,
         staging: &wgpu::Buffer,
         size: u64,
     ) -> Result<Vec<u8>> {
-        let size4 = size.next_multiple_of(4);
-        if size4 == 0 {
-            return Ok(Vec::new());
+        let mut out = self.run_and_read("readback", &[], staging, &[Copy::new(src, 0, size)])?;
+        Ok(out.pop().unwrap_or_default())
+    }
+
+    /// The one submit-and-readback ritual: encodes one compute pass per `(pipeline, bind
+    /// group, workgroups)`, then copies each of `copies` into `staging` one after another (at
+    /// 4-byte offsets), submits that once, waits once, and returns each copy's bytes. A kernel
+    /// that reads a count and then that many results copies its state and a prefix of the
+    /// results together ([`Copy`]), so that most calls take one round trip.
+    pub(crate) fn run_and_read(
+        &self,
+        label: &str,
+        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+        staging: &wgpu::Buffer,
+        copies: &[Copy<'_>],
+    ) -> Result<Vec<Vec<u8>>> {
+        let mut at = Vec::with_capacity(copies.len());
+        let mut end = 0u64;
+        for c in copies {
+            at.push(end);
+            end += c.size.next_multiple_of(4);
         }
-        self.scoped("readback", || {
-            let mut enc = self.device.create_command_encoder(&Default::default());
-            enc.copy_buffer_to_buffer(src, 0, staging, 0, size4);
+        if end > staging.size() {
+            return Err(Error::Gpu(format!(
+                "{label}: {end} bytes to read back, the staging buffer holds {}",
+                staging.size()
+            )));
+        }
+        self.scoped(label, || {
+            let mut enc = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+            encode_passes(&mut enc, label, passes);
+            for (c, &off) in copies.iter().zip(&at) {
+                let n = c.size.next_multiple_of(4);
+                if n > 0 {
+                    enc.copy_buffer_to_buffer(c.src, c.offset, staging, off, n);
+                }
+            }
             self.queue.submit([enc.finish()]);
+            CreationCounts::add(&self.created.submits, 1);
         })?;
-        let slice = staging.slice(..size4);
+        if end == 0 {
+            self.check_lost()?;
+            return Ok(vec![Vec::new(); copies.len()]);
+        }
+        let slice = staging.slice(..end);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -541,6 +602,7 @@ impl GpuContext {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu(format!("poll: {e}")))?;
+        CreationCounts::add(&self.created.waits, 1);
         rx.recv()
             .map_err(|_| Error::Gpu("map callback dropped".into()))?
             .map_err(|e| Error::Gpu(format!("map: {e}")))?;
@@ -548,7 +610,11 @@ impl GpuContext {
             let view = slice
                 .get_mapped_range()
                 .map_err(|e| Error::Gpu(format!("map range: {e}")))?;
-            view[..size as usize].to_vec()
+            copies
+                .iter()
+                .zip(&at)
+                .map(|(c, &off)| view[off as usize..(off + c.size) as usize].to_vec())
+                .collect()
         };
         staging.unmap();
         self.check_lost()?;
@@ -565,16 +631,9 @@ impl GpuContext {
             let mut enc = self
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
-            for (pipeline, group, [x, y, z]) in passes {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(label),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(pipeline);
-                pass.set_bind_group(0, *group, &[]);
-                pass.dispatch_workgroups(*x, *y, *z);
-            }
+            encode_passes(&mut enc, label, passes);
             self.queue.submit([enc.finish()]);
+            CreationCounts::add(&self.created.submits, 1);
         })
     }
 
@@ -598,6 +657,40 @@ impl GpuContext {
             layout: &pipeline.get_bind_group_layout(0),
             entries: &entries,
         })
+    }
+}
+
+/// `size` bytes of `src` from `offset`, to read back ([`GpuContext::run_and_read`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Copy<'a> {
+    src: &'a wgpu::Buffer,
+    offset: u64,
+    size: u64,
+}
+
+impl<'a> Copy<'a> {
+    /// `size` bytes of `src` from `offset`, cut to what `src` holds (a speculative prefix of
+    /// results may ask for more than the buffer has).
+    pub(crate) fn new(src: &'a wgpu::Buffer, offset: u64, size: u64) -> Self {
+        let size = size.min(src.size().saturating_sub(offset));
+        Self { src, offset, size }
+    }
+}
+
+/// One compute pass per `(pipeline, bind group, workgroups)` into `enc`.
+fn encode_passes(
+    enc: &mut wgpu::CommandEncoder,
+    label: &str,
+    passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+) {
+    for (pipeline, group, [x, y, z]) in passes {
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(label),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, *group, &[]);
+        pass.dispatch_workgroups(*x, *y, *z);
     }
 }
 

@@ -2,7 +2,7 @@
 //! [`GpuRectify`] holds one remap table on the device (a calibration gives one per camera), so a
 //! stream of frames uploads only the images.
 
-use crate::compute::gpu::{pack_bytes, shaders, GpuContext, Kernel};
+use crate::compute::gpu::{pack_bytes, shaders, Copy, GpuContext, Kernel};
 use crate::fallback::rectify::RemapParams;
 use crate::fallback::GrayImage;
 use crate::{Error, Result};
@@ -79,12 +79,16 @@ impl GpuRectify {
             0,
             bytemuck::cast_slice(&pack_bytes(src.data())),
         );
-        self.k.dispatch(&[(
-            &self.k.entries[0],
-            &self.group,
-            self.k.ctx.groups_1d(words)?,
-        )])?;
-        let mut bytes = self.k.ctx.read(&self.dst, &self.staging, dst_len as u64)?;
+        let mut out = self.k.run_and_read(
+            &[(
+                &self.k.entries[0],
+                &self.group,
+                self.k.ctx.groups_1d(words)?,
+            )],
+            &self.staging,
+            &[Copy::new(&self.dst, 0, dst_len as u64)],
+        )?;
+        let mut bytes = out.pop().unwrap_or_default();
         bytes.truncate(dst_len);
         Ok(GrayImage::new(p.dst_width, p.dst_height, bytes)?)
     }

@@ -1,7 +1,7 @@
 //! Host side of `shaders/shi_tomasi.wgsl`: the four passes of
 //! [`aerograsp_fallback::shi_tomasi`] on the GPU, with buffers kept between frames of one size.
 
-use crate::compute::gpu::{groups, pack_bytes, shaders, GpuContext, Kernel};
+use crate::compute::gpu::{groups, pack_bytes, shaders, Copy, GpuContext, Kernel};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams};
 use crate::fallback::KernelError;
 use crate::{Error, Result};
@@ -48,7 +48,12 @@ struct Buffers {
 pub struct GpuShiTomasi {
     k: Kernel,
     buffers: Option<Buffers>,
+    /// Candidates of the last band: twice as many come back with the state.
+    last_count: u64,
 }
+
+/// Fewest candidates read back with the state.
+const MIN_PREFIX: u64 = 4096;
 
 /// Bands `(y0, y1)` of at most `rows` rows covering `0..height`.
 fn split_rows(height: u32, rows: u32) -> Vec<(u32, u32)> {
@@ -63,6 +68,7 @@ impl GpuShiTomasi {
         Ok(Self {
             k: Kernel::new(ctx, KERNEL, shaders::SHI_TOMASI, &ENTRIES)?,
             buffers: None,
+            last_count: 0,
         })
     }
 
@@ -112,7 +118,8 @@ impl GpuShiTomasi {
         let scores = ctx.storage("scores", n * 4);
         let state = ctx.storage("state", 8);
         let candidates = ctx.storage("candidates", u64::from(band_rows) * w * 8);
-        let staging = ctx.staging("staging", u64::from(band_rows) * w * 8);
+        // The state, then (a prefix of) a band's candidates: read back together.
+        let staging = ctx.staging("staging", 8 + u64::from(band_rows) * w * 8);
         let mut uniforms = Vec::new();
         let mut out = Vec::new();
         for (&(y0, y1), &(c0, c1)) in bands.iter().zip(&windows) {
@@ -217,27 +224,41 @@ impl GpuShiTomasi {
             q.write_buffer(&b.mask, 0, bytemuck::cast_slice(&pack_bytes(m)));
         }
         q.write_buffer(&b.state, 0, bytemuck::cast_slice(&[0u32, 0u32]));
-        // Scores and the maximum for every band, then the candidates band by band.
+        // Scores and the maximum for every band, then the candidates band by band. One band
+        // (an image that fits the bindings) is one submit and, mostly, one readback: all four
+        // passes, then the state and a guess of the candidates.
         let wg = |rows: u32| [groups(p.width, 16), groups(rows, 16), 1];
         let pl = &self.k.entries;
-        let mut passes = Vec::new();
+        let mut scores = Vec::new();
         for band in &b.bands {
             let bp = &band.params;
-            passes.push((&pl[0], &band.groups[0], wg(bp.cov_y1 - bp.cov_y0)));
-            passes.push((&pl[1], &band.groups[1], wg(bp.band_y1 - bp.band_y0)));
-            passes.push((&pl[2], &band.groups[2], wg(bp.band_y1 - bp.band_y0)));
+            scores.push((&pl[0], &band.groups[0], wg(bp.cov_y1 - bp.cov_y0)));
+            scores.push((&pl[1], &band.groups[1], wg(bp.band_y1 - bp.band_y0)));
+            scores.push((&pl[2], &band.groups[2], wg(bp.band_y1 - bp.band_y0)));
         }
-        ctx.dispatch(KERNEL, &passes)?;
+        let one_band = b.bands.len() == 1;
+        if !one_band {
+            ctx.dispatch(KERNEL, &scores)?;
+        }
         let mut max = 0;
         let mut out = Vec::new();
         for band in &b.bands {
             let bp = &band.params;
             q.write_buffer(&b.state, 4, bytemuck::bytes_of(&0u32));
-            ctx.dispatch(
+            let select = (&pl[3], &band.groups[3], wg(bp.band_y1 - bp.band_y0));
+            let mut passes = if one_band { scores.clone() } else { Vec::new() };
+            passes.push(select);
+            let guess = (2 * self.last_count).max(MIN_PREFIX) * 8;
+            let back = ctx.run_and_read(
                 KERNEL,
-                &[(&pl[3], &band.groups[3], wg(bp.band_y1 - bp.band_y0))],
+                &passes,
+                &b.staging,
+                &[
+                    Copy::new(&b.state, 0, 8),
+                    Copy::new(&b.candidates, 0, guess),
+                ],
             )?;
-            let state: Vec<u32> = bytemuck::pod_collect_to_vec(&ctx.read(&b.state, &b.staging, 8)?);
+            let state: Vec<u32> = bytemuck::pod_collect_to_vec(&back[0]);
             let count;
             (max, count) = (state[0], state[1]);
             if count > bp.max_candidates {
@@ -246,7 +267,13 @@ impl GpuShiTomasi {
                     bp.max_candidates
                 )));
             }
-            let bytes = ctx.read(&b.candidates, &b.staging, u64::from(count) * 8)?;
+            self.last_count = u64::from(count);
+            let size = u64::from(count) * 8;
+            let bytes = if size <= back[1].len() as u64 {
+                back[1][..size as usize].to_vec()
+            } else {
+                ctx.read(&b.candidates, &b.staging, size)?
+            };
             out.extend(bytemuck::pod_collect_to_vec::<u8, Candidate>(&bytes));
         }
         // The CPU's refusal, for the same count.

@@ -1,6 +1,6 @@
 //! Host side of `shaders/tcvf.wgsl`: [`aerograsp_fallback::tcvf`] on the GPU.
 
-use crate::compute::gpu::{shaders, GpuContext, Kernel};
+use crate::compute::gpu::{shaders, Copy, GpuContext, Kernel};
 use crate::fallback::tcvf::{self as tc, TcvfParams};
 use crate::{Error, Result};
 
@@ -75,9 +75,15 @@ impl GpuTcvf {
             .zip(sizes)
             .map(|((a, b), s)| (a, b, s))
             .collect();
-        self.k.dispatch(&passes)?;
-        let bytes = ctx.read(passing, staging, 4 + u64::from(p.smallest_len) * 4)?;
-        let all: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
+        let bytes = self.k.run_and_read(
+            &passes,
+            staging,
+            &[Copy::new(passing, 0, 4 + u64::from(p.smallest_len) * 4)],
+        )?;
+        let all: Vec<u32> = bytes
+            .first()
+            .map(|b| bytemuck::pod_collect_to_vec(b))
+            .unwrap_or_default();
         let count = all.first().copied().unwrap_or(0) as usize;
         let mut idx = all
             .get(1..1 + count)

@@ -1,11 +1,15 @@
 //! Host side of `shaders/voxelize.wgsl`: [`aerograsp_fallback::voxelize`] on the GPU, with
 //! buffers kept while the cloud size does not grow.
 
-use crate::compute::gpu::{shaders, GpuContext, Kernel};
+use crate::compute::gpu::{shaders, Copy, GpuContext, Kernel};
 use crate::fallback::voxelize::{self as vx, Voxel, VoxelSlot, VoxelState};
 use crate::{Error, Result};
 
 const KERNEL: &str = "voxelize";
+const STATE_BYTES: u64 = std::mem::size_of::<VoxelState>() as u64;
+const SLOT_BYTES: u64 = std::mem::size_of::<VoxelSlot>() as u64;
+/// Fewest records read back with the state (a larger first guess than twice the last count).
+const MIN_PREFIX_SLOTS: u64 = 4096;
 const ENTRIES: [&str; 4] = ["clear", "quantize", "insert", "compact"];
 
 #[derive(Debug)]
@@ -24,6 +28,8 @@ struct Buffers {
 pub struct GpuVoxelize {
     k: Kernel,
     buffers: Option<Buffers>,
+    /// Voxels of the last call: twice as many records come back with the state.
+    last_voxels: u64,
 }
 
 impl GpuVoxelize {
@@ -32,6 +38,7 @@ impl GpuVoxelize {
         Ok(Self {
             k: Kernel::new(ctx, KERNEL, shaders::VOXELIZE, &ENTRIES)?,
             buffers: None,
+            last_voxels: 0,
         })
     }
 
@@ -58,7 +65,11 @@ impl GpuVoxelize {
         let table_lo = ctx.storage("voxel table lo", half * slot_size);
         let table_hi = ctx.storage("voxel table hi", half * slot_size);
         let records = ctx.storage("voxel records", n * slot_size);
-        let staging = ctx.staging("voxel staging", n * slot_size);
+        // The state, then (a prefix of) the records: read back together.
+        let staging = ctx.staging(
+            "voxel staging",
+            STATE_BYTES.next_multiple_of(4) + n * slot_size,
+        );
         let groups = [
             self.k
                 .bind(0, &[(0, &params), (4, &table_lo), (6, &table_hi)]),
@@ -126,16 +137,29 @@ impl GpuVoxelize {
             .zip(sizes)
             .map(|((pl, g), s)| (pl, g, s))
             .collect();
-        self.k.dispatch(&passes)?;
-        let state_bytes = std::mem::size_of::<VoxelState>() as u64;
-        let state: VoxelState =
-            bytemuck::pod_read_unaligned(&self.k.ctx.read(&b.state, &b.staging, state_bytes)?);
+        // The state and a guess of the records in one round trip; the rest only when the
+        // guess was short.
+        let guess = (2 * self.last_voxels).max(MIN_PREFIX_SLOTS) * SLOT_BYTES;
+        let back = self.k.run_and_read(
+            &passes,
+            &b.staging,
+            &[
+                Copy::new(&b.state, 0, STATE_BYTES),
+                Copy::new(&b.records, 0, guess),
+            ],
+        )?;
+        let state: VoxelState = bytemuck::pod_read_unaligned(&back[0]);
         if let Some(e) = vx::state_error(&state) {
             return Err(vx::refusal(leaf, e).into());
         }
-        let size = u64::from(state.voxels) * std::mem::size_of::<VoxelSlot>() as u64;
-        let mut records: Vec<VoxelSlot> =
-            bytemuck::pod_collect_to_vec(&self.k.ctx.read(&b.records, &b.staging, size)?);
+        self.last_voxels = u64::from(state.voxels);
+        let size = u64::from(state.voxels) * SLOT_BYTES;
+        let bytes = if size <= back[1].len() as u64 {
+            back[1][..size as usize].to_vec()
+        } else {
+            self.k.ctx.read(&b.records, &b.staging, size)?
+        };
+        let mut records: Vec<VoxelSlot> = bytemuck::pod_collect_to_vec(&bytes);
         Ok(vx::finish(&mut records, &state, leaf))
     }
 }
