@@ -13,15 +13,16 @@ use aerograsp::pipeline::{Config, Pipeline};
 use aerograsp::Engine;
 use aerograsp_sim::{Scenario, SimParams, Simulator};
 
-/// The tests share one device, whose counters they read: one at a time.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-#[test]
-fn frames_after_warm_up_create_no_gpu_objects() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(ctx) = common::gpu() else { return };
+/// Replays `seconds` of simulated street1 through a pipeline on the shared GPU device, calling
+/// `each` once the pipeline is built (no report) and after every pair with its report;
+/// `None` without an adapter.
+fn replay_street1(
+    seconds: f64,
+    mut each: impl FnMut(Option<&aerograsp::pipeline::FrameReport>, &Pipeline),
+) -> Option<()> {
+    let ctx = common::gpu()?;
     let mut params = SimParams::new(Scenario::Street1);
-    params.seconds = 6.0;
+    params.seconds = seconds;
     let sim = Simulator::new(&params).expect("simulator");
     let [left, right] = sim.cameras().clone();
     let imu = sim.pipeline_imu();
@@ -32,9 +33,8 @@ fn frames_after_warm_up_create_no_gpu_objects() {
         &StereoCalibration { left, right },
     )
     .expect("pipeline");
+    each(None, &p);
     let mut next = 0;
-    let mut per_frame: Vec<(usize, GpuCreations, bool)> = Vec::new();
-    let mut last = p.gpu_creations().expect("on the GPU");
     for (l, r) in sim.stereo_pairs() {
         while next < imu.len() && imu[next].t_ns <= l.t_ns {
             p.push_imu(imu[next]).expect("imu");
@@ -48,18 +48,36 @@ fn frames_after_warm_up_create_no_gpu_objects() {
                 r.t_ns,
             )
             .expect("pair");
+        each(Some(&report), &p);
+    }
+    Some(())
+}
+
+/// The tests share one device, whose counters they read: one at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+#[test]
+fn frames_after_warm_up_create_no_gpu_objects() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut per_frame: Vec<(usize, GpuCreations, bool)> = Vec::new();
+    let mut last = GpuCreations::default();
+    let ran = replay_street1(6.0, |report, p| {
         let now = p.gpu_creations().expect("on the GPU");
-        let vision = report.corners > 0;
+        let (before, report) = (last, report);
+        last = now;
+        let Some(report) = report else { return };
         per_frame.push((
             report.frame,
             GpuCreations {
-                buffers: now.buffers - last.buffers,
-                bind_groups: now.bind_groups - last.bind_groups,
-                pipelines: now.pipelines - last.pipelines,
+                buffers: now.buffers - before.buffers,
+                bind_groups: now.bind_groups - before.bind_groups,
+                pipelines: now.pipelines - before.pipelines,
             },
-            vision,
+            report.corners > 0,
         ));
-        last = now;
+    });
+    if ran.is_none() {
+        return;
     }
     let vision: Vec<_> = per_frame.iter().filter(|f| f.2).collect();
     assert!(
@@ -98,38 +116,13 @@ fn frames_after_warm_up_create_no_gpu_objects() {
 #[test]
 fn a_frame_submits_once_per_kernel_call() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(ctx) = common::gpu() else { return };
-    let mut params = SimParams::new(Scenario::Street1);
-    params.seconds = 3.0;
-    let sim = Simulator::new(&params).expect("simulator");
-    let [left, right] = sim.cameras().clone();
-    let imu = sim.pipeline_imu();
-    let engine = Engine::on_gpu(ctx).expect("engine");
-    let mut p = Pipeline::with_engine(
-        Config::default(),
-        engine,
-        &StereoCalibration { left, right },
-    )
-    .expect("pipeline");
-    let mut next = 0;
-    let mut last = p.gpu_traffic().expect("on the GPU");
     let mut rows = Vec::new();
-    for (l, r) in sim.stereo_pairs() {
-        while next < imu.len() && imu[next].t_ns <= l.t_ns {
-            p.push_imu(imu[next]).expect("imu");
-            next += 1;
-        }
-        let report = p
-            .push_stereo(
-                &sim.render(0, l.t, &l.options),
-                &sim.render(1, r.t, &r.options),
-                l.t_ns,
-                r.t_ns,
-            )
-            .expect("pair");
+    let mut last = aerograsp::compute::GpuTraffic::default();
+    let ran = replay_street1(3.0, |report, p| {
         let now = p.gpu_traffic().expect("on the GPU");
         let (submits, waits) = (now.submits - last.submits, now.waits - last.waits);
         last = now;
+        let Some(report) = report else { return };
         if report.corners > 0 {
             let iterations = match &report.icp {
                 aerograsp::pipeline::IcpOutcome::Accepted { iterations, .. } => *iterations,
@@ -137,6 +130,9 @@ fn a_frame_submits_once_per_kernel_call() {
             };
             rows.push((report.frame, submits, waits, iterations));
         }
+    });
+    if ran.is_none() {
+        return;
     }
     eprintln!("frame, submits, waits, ICP iterations: {rows:?}");
     assert!(rows.len() >= 20, "{rows:?}");
