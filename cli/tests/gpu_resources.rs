@@ -141,14 +141,14 @@ fn a_frame_submits_once_per_kernel_call() {
         // without its readback, no second readback for a count's results.
         assert_eq!(submits, waits, "frame {frame}");
     }
-    // Per sharp frame: two rectifications, the corners, the matching, the cloud's and the
-    // map's voxels, the TCVF, then one search per ICP iteration (street1: 8 submits at one
-    // iteration; 20 submits and 12 waits before the passes and readbacks were joined).
+    // Per sharp frame: the pair's rectification, the corners, the matching, the cloud's and
+    // the map's voxels, the TCVF, then one search per ICP iteration (street1: 7 submits at
+    // one iteration; 20 submits and 12 waits before the passes and readbacks were joined).
     let n = rows.len() as u64;
     let submits: u64 = rows.iter().map(|r| r.1).sum();
     let iterations: u64 = rows.iter().map(|r| r.3 as u64).sum();
     assert!(
-        submits <= 8 * n + iterations,
+        submits <= 7 * n + iterations,
         "{submits} submits over {n} frames and {iterations} ICP iterations"
     );
 }

@@ -429,6 +429,21 @@ impl std::fmt::Debug for Remap {
 }
 
 impl Remap {
+    /// Remaps `a` through this table and `b` through `other`'s: on the GPU one submit and one
+    /// readback for both (a stereo pair), the same images as two [`Remap::apply`] calls.
+    pub fn apply_pair(
+        &self,
+        a: &GrayImage,
+        other: &Remap,
+        b: &GrayImage,
+    ) -> Result<(GrayImage, GrayImage)> {
+        match (&self.0, &other.0) {
+            #[cfg(feature = "gpu")]
+            (RemapInner::Gpu(x), RemapInner::Gpu(y)) => x.rectify_pair(a, y, b),
+            _ => Ok((self.apply(a)?, other.apply(b)?)),
+        }
+    }
+
     /// Remaps `src` through the table.
     pub fn apply(&self, src: &GrayImage) -> Result<GrayImage> {
         match &self.0 {

@@ -35,6 +35,6 @@ impl Rectifier {
                 (right.width(), right.height()),
             ));
         }
-        Ok((self.left.apply(left)?, self.right.apply(right)?))
+        self.left.apply_pair(left, &self.right, right)
     }
 }

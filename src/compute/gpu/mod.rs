@@ -564,61 +564,102 @@ impl GpuContext {
         staging: &wgpu::Buffer,
         copies: &[Copy<'_>],
     ) -> Result<Vec<Vec<u8>>> {
-        let mut at = Vec::with_capacity(copies.len());
-        let mut end = 0u64;
-        for c in copies {
-            at.push(end);
-            end += c.size.next_multiple_of(4);
-        }
-        if end > staging.size() {
-            return Err(Error::Gpu(format!(
-                "{label}: {end} bytes to read back, the staging buffer holds {}",
-                staging.size()
-            )));
+        let mut out = self.run_and_read_all(label, passes, &[(staging, copies)])?;
+        Ok(out.pop().unwrap_or_default())
+    }
+
+    /// [`Self::run_and_read`] into several staging buffers (two kernels' results, say): one
+    /// submit, one wait; the bytes of each target's copies, in order.
+    pub(crate) fn run_and_read_all(
+        &self,
+        label: &str,
+        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+        targets: &[(&wgpu::Buffer, &[Copy<'_>])],
+    ) -> Result<Vec<Vec<Vec<u8>>>> {
+        // Each copy's offset in its staging buffer, and how much of each is used.
+        let mut layout = Vec::with_capacity(targets.len());
+        for (staging, copies) in targets {
+            let mut at = Vec::with_capacity(copies.len());
+            let mut end = 0u64;
+            for c in copies.iter() {
+                at.push(end);
+                end += c.size.next_multiple_of(4);
+            }
+            if end > staging.size() {
+                return Err(Error::Gpu(format!(
+                    "{label}: {end} bytes to read back, the staging buffer holds {}",
+                    staging.size()
+                )));
+            }
+            layout.push((at, end));
         }
         self.scoped(label, || {
             let mut enc = self
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
             encode_passes(&mut enc, label, passes);
-            for (c, &off) in copies.iter().zip(&at) {
-                let n = c.size.next_multiple_of(4);
-                if n > 0 {
-                    enc.copy_buffer_to_buffer(c.src, c.offset, staging, off, n);
+            for ((staging, copies), (at, _)) in targets.iter().zip(&layout) {
+                for (c, &off) in copies.iter().zip(at) {
+                    let n = c.size.next_multiple_of(4);
+                    if n > 0 {
+                        enc.copy_buffer_to_buffer(c.src, c.offset, staging, off, n);
+                    }
                 }
             }
             self.queue.submit([enc.finish()]);
             CreationCounts::add(&self.created.submits, 1);
         })?;
-        if end == 0 {
-            self.check_lost()?;
-            return Ok(vec![Vec::new(); copies.len()]);
+        // Map every used staging buffer, then wait once for all of them.
+        let mut pending = Vec::new();
+        for ((staging, _), (_, end)) in targets.iter().zip(&layout) {
+            if *end == 0 {
+                pending.push(None);
+                continue;
+            }
+            let (tx, rx) = std::sync::mpsc::channel();
+            staging
+                .slice(..*end)
+                .map_async(wgpu::MapMode::Read, move |r| {
+                    let _ = tx.send(r);
+                });
+            pending.push(Some(rx));
         }
-        let slice = staging.slice(..end);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(format!("poll: {e}")))?;
-        CreationCounts::add(&self.created.waits, 1);
-        rx.recv()
-            .map_err(|_| Error::Gpu("map callback dropped".into()))?
-            .map_err(|e| Error::Gpu(format!("map: {e}")))?;
-        let out = {
-            let view = slice
-                .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("map range: {e}")))?;
-            copies
-                .iter()
-                .zip(&at)
-                .map(|(c, &off)| view[off as usize..(off + c.size) as usize].to_vec())
-                .collect()
-        };
-        staging.unmap();
+        if pending.iter().any(Option::is_some) {
+            self.device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| Error::Gpu(format!("poll: {e}")))?;
+            CreationCounts::add(&self.created.waits, 1);
+        }
+        let mut out = Vec::with_capacity(targets.len());
+        for (((staging, copies), (at, end)), rx) in targets.iter().zip(&layout).zip(pending) {
+            let Some(rx) = rx else {
+                out.push(vec![Vec::new(); copies.len()]);
+                continue;
+            };
+            rx.recv()
+                .map_err(|_| Error::Gpu("map callback dropped".into()))?
+                .map_err(|e| Error::Gpu(format!("map: {e}")))?;
+            let slice = staging.slice(..*end);
+            let bytes = {
+                let view = slice
+                    .get_mapped_range()
+                    .map_err(|e| Error::Gpu(format!("map range: {e}")))?;
+                copies
+                    .iter()
+                    .zip(at)
+                    .map(|(c, &off)| view[off as usize..(off + c.size) as usize].to_vec())
+                    .collect()
+            };
+            staging.unmap();
+            out.push(bytes);
+        }
         self.check_lost()?;
         Ok(out)
+    }
+
+    /// Whether `other` talks to the same device (a clone of this context).
+    pub(crate) fn same_device(&self, other: &GpuContext) -> bool {
+        Arc::ptr_eq(&self.created, &other.created)
     }
 
     /// Encodes one compute pass per `(pipeline, bind group, workgroups)` and submits them.
@@ -659,6 +700,9 @@ impl GpuContext {
         })
     }
 }
+
+/// One compute pass: a pipeline, its bind group and the workgroup counts.
+pub(crate) type Pass<'a> = (&'a wgpu::ComputePipeline, &'a wgpu::BindGroup, [u32; 3]);
 
 /// `size` bytes of `src` from `offset`, to read back ([`GpuContext::run_and_read`]).
 #[derive(Clone, Copy, Debug)]

@@ -2,7 +2,7 @@
 //! [`GpuRectify`] holds one remap table on the device (a calibration gives one per camera), so a
 //! stream of frames uploads only the images.
 
-use crate::compute::gpu::{pack_bytes, shaders, Copy, GpuContext, Kernel};
+use crate::compute::gpu::{pack_bytes, shaders, Copy, GpuContext, Kernel, Pass};
 use crate::fallback::rectify::RemapParams;
 use crate::fallback::GrayImage;
 use crate::{Error, Result};
@@ -62,8 +62,41 @@ impl GpuRectify {
         })
     }
 
-    /// Remaps `src` through the table.
-    pub fn rectify(&self, src: &GrayImage) -> Result<GrayImage> {
+    /// Remaps `a` through this table and `b` through `other`'s (on the same device) in one
+    /// submit and one readback: a stereo pair's two images.
+    pub fn rectify_pair(
+        &self,
+        a: &GrayImage,
+        other: &GpuRectify,
+        b: &GrayImage,
+    ) -> Result<(GrayImage, GrayImage)> {
+        if !self.k.ctx.same_device(&other.k.ctx) {
+            return Ok((self.rectify(a)?, other.rectify(b)?));
+        }
+        let (pa, ga) = self.upload(a)?;
+        let (pb, gb) = other.upload(b)?;
+        let mut back = self.k.ctx.run_and_read_all(
+            "rectify",
+            &[pa, pb],
+            &[
+                (&self.staging, &[Copy::new(&self.dst, 0, ga)]),
+                (&other.staging, &[Copy::new(&other.dst, 0, gb)]),
+            ],
+        )?;
+        let image = |r: &GpuRectify, bytes: Option<Vec<Vec<u8>>>| {
+            let p = &r.params;
+            let mut bytes = bytes.and_then(|mut v| v.pop()).unwrap_or_default();
+            bytes.truncate(p.dst_width as usize * p.dst_height as usize);
+            GrayImage::new(p.dst_width, p.dst_height, bytes)
+        };
+        let second = back.pop();
+        let first = back.pop();
+        Ok((image(self, first)?, image(other, second)?))
+    }
+
+    /// Checks `src` against the table, uploads it, and returns the pass that remaps it and
+    /// the size of its result, bytes.
+    fn upload(&self, src: &GrayImage) -> Result<(Pass<'_>, u64)> {
         let p = &self.params;
         if (src.width(), src.height()) != (p.src_width, p.src_height) {
             return Err(Error::size_mismatch(
@@ -71,7 +104,7 @@ impl GpuRectify {
                 (src.width(), src.height()),
             ));
         }
-        let dst_len = p.dst_width as usize * p.dst_height as usize;
+        let dst_len = u64::from(p.dst_width) * u64::from(p.dst_height);
         let words = u32::try_from(dst_len.div_ceil(4))
             .map_err(|_| Error::param("image", "too large".to_string()))?;
         self.k.ctx.queue().write_buffer(
@@ -79,17 +112,23 @@ impl GpuRectify {
             0,
             bytemuck::cast_slice(&pack_bytes(src.data())),
         );
-        let mut out = self.k.run_and_read(
-            &[(
-                &self.k.entries[0],
-                &self.group,
-                self.k.ctx.groups_1d(words)?,
-            )],
-            &self.staging,
-            &[Copy::new(&self.dst, 0, dst_len as u64)],
-        )?;
+        let pass = (
+            &self.k.entries[0],
+            &self.group,
+            self.k.ctx.groups_1d(words)?,
+        );
+        Ok((pass, dst_len))
+    }
+
+    /// Remaps `src` through the table.
+    pub fn rectify(&self, src: &GrayImage) -> Result<GrayImage> {
+        let (pass, size) = self.upload(src)?;
+        let mut out =
+            self.k
+                .run_and_read(&[pass], &self.staging, &[Copy::new(&self.dst, 0, size)])?;
         let mut bytes = out.pop().unwrap_or_default();
-        bytes.truncate(dst_len);
+        let p = &self.params;
+        bytes.truncate(p.dst_width as usize * p.dst_height as usize);
         Ok(GrayImage::new(p.dst_width, p.dst_height, bytes)?)
     }
 }
