@@ -98,6 +98,8 @@ pub fn cell_coord(v: f32, origin: f32, inv_cell: f32) -> i32 {
 /// Smallest and largest maximum correspondence distance: its square must be a normal, finite
 /// `f32` on both backends (GPUs may flush subnormals to zero).
 pub const MAX_DIST_RANGE: (f32, f32) = (1e-18, 1e18);
+/// [`MAX_DIST_RANGE`] as the errors name it.
+pub const MAX_DIST_RANGE_TEXT: &str = "1e-18..=1e18";
 /// Largest extent of the map along an axis, in maximum correspondence distances (2^24): beyond
 /// it `f32` coordinates cannot resolve the distance across the map.
 pub const MAX_EXTENT_RATIO: f64 = 16_777_216.0;
@@ -109,7 +111,7 @@ pub fn check_max_dist(max_dist: f32) -> Result<(), KernelError> {
         return Err(KernelError::InvalidValue {
             name: "max correspondence distance",
             value: format!("{max_dist:?}"),
-            range: "1e-18..=1e18",
+            range: MAX_DIST_RANGE_TEXT,
         });
     }
     Ok(())

@@ -737,7 +737,11 @@ impl Config {
         check(
             "icp.max_correspondence",
             crate::stages::icp::check_max_correspondence(i.max_correspondence).is_ok(),
-            &format!("{} is outside 1e-18..=1e18 metres", i.max_correspondence),
+            &format!(
+                "{} is outside {} metres",
+                i.max_correspondence,
+                crate::fallback::icp_nn::MAX_DIST_RANGE_TEXT
+            ),
         )?;
         finite_pos("icp.max_fitness", i.max_fitness)?;
         finite_pos("icp.max_translation", i.max_translation)?;

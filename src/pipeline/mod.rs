@@ -1385,16 +1385,16 @@ impl Pipeline {
         self.floor_frames += 1;
         self.vibrating_frames +=
             usize::from(self.gyro.spread() > self.config.camera.gyro_integral_spread);
-        self.floor_margin = margin;
-        if let (Some((n, d)), FloorCase::Learnable | FloorCase::Unlearnable) =
-            (self.floor_planes.current(), self.floor_case)
-        {
-            let margin = self.margin_of(&map.points, n, d);
-            self.floor_margin = margin;
-            for (i, q) in map.points.iter().enumerate() {
-                on_floor[i] = signed_distance(n, d, *q) <= margin;
+        self.floor_margin = match (self.floor_planes.current(), self.floor_case) {
+            (Some((n, d)), FloorCase::Learnable | FloorCase::Unlearnable) => {
+                let margin = self.margin_of(&map.points, n, d);
+                for (i, q) in map.points.iter().enumerate() {
+                    on_floor[i] = signed_distance(n, d, *q) <= margin;
+                }
+                margin
             }
-        }
+            _ => margin,
+        };
         Ok(on_floor)
     }
 

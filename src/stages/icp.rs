@@ -233,7 +233,7 @@ pub fn check_max_correspondence(v: f64) -> Result<f32> {
     if !(v.is_finite() && f >= lo && f <= hi) {
         return Err(Error::param(
             "max_correspondence",
-            format!("{v:?} is outside 1e-18..=1e18"),
+            format!("{v:?} is outside {}", icp_nn::MAX_DIST_RANGE_TEXT),
         ));
     }
     Ok(v as f32)

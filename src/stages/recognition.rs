@@ -118,7 +118,10 @@ impl FeatureParams {
         if !(0.0..=MAX_GREY_WEIGHT).contains(&self.grey_weight) {
             return Err(Error::param(
                 "grey_weight",
-                format!("must be in [0, 100], got {}", self.grey_weight),
+                format!(
+                    "must be in [0, {MAX_GREY_WEIGHT}], got {}",
+                    self.grey_weight
+                ),
             ));
         }
         Ok(())

@@ -721,6 +721,46 @@ impl<'a> Copy<'a> {
     }
 }
 
+/// The results of a kernel that returns a count and then that many of them (corner
+/// candidates, voxels): a guess of them is read back with the count, twice the last count and
+/// at least [`Self::MIN_GUESS`], and the rest only when the guess was short.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct CountedResults {
+    last: u64,
+}
+
+impl CountedResults {
+    /// Fewest results read back with the count.
+    const MIN_GUESS: u64 = 4096;
+
+    /// The guess for results of `elem` bytes, bytes.
+    pub(crate) fn guess_bytes(&self, elem: u64) -> u64 {
+        (2 * self.last).max(Self::MIN_GUESS) * elem
+    }
+
+    /// The bytes of `count` results of `elem` bytes: from `prefix` (what came back with the
+    /// count) when it holds them, else read again from `src` through `staging`. The count
+    /// becomes the next guess's base.
+    pub(crate) fn finish(
+        &mut self,
+        ctx: &GpuContext,
+        count: u64,
+        elem: u64,
+        mut prefix: Vec<u8>,
+        src: &wgpu::Buffer,
+        staging: &wgpu::Buffer,
+    ) -> Result<Vec<u8>> {
+        self.last = count;
+        let size = count * elem;
+        if size <= prefix.len() as u64 {
+            prefix.truncate(size as usize);
+            Ok(prefix)
+        } else {
+            ctx.read(src, staging, size)
+        }
+    }
+}
+
 /// One compute pass per `(pipeline, bind group, workgroups)` into `enc`.
 fn encode_passes(
     enc: &mut wgpu::CommandEncoder,

@@ -75,7 +75,7 @@ impl GpuRectify {
         }
         let (pa, ga) = self.upload(a)?;
         let (pb, gb) = other.upload(b)?;
-        let mut back = self.k.ctx.run_and_read_all(
+        let back = self.k.ctx.run_and_read_all(
             "rectify",
             &[pa, pb],
             &[
@@ -83,15 +83,17 @@ impl GpuRectify {
                 (&other.staging, &[Copy::new(&other.dst, 0, gb)]),
             ],
         )?;
-        let image = |r: &GpuRectify, bytes: Option<Vec<Vec<u8>>>| {
-            let p = &r.params;
-            let mut bytes = bytes.and_then(|mut v| v.pop()).unwrap_or_default();
-            bytes.truncate(p.dst_width as usize * p.dst_height as usize);
-            GrayImage::new(p.dst_width, p.dst_height, bytes)
-        };
-        let second = back.pop();
-        let first = back.pop();
-        Ok((image(self, first)?, image(other, second)?))
+        let mut images = back.into_iter().map(|mut v| v.pop().unwrap_or_default());
+        let first = self.image(images.next().unwrap_or_default())?;
+        let second = other.image(images.next().unwrap_or_default())?;
+        Ok((first, second))
+    }
+
+    /// The remapped image from the bytes read back.
+    fn image(&self, mut bytes: Vec<u8>) -> Result<GrayImage> {
+        let p = &self.params;
+        bytes.truncate(p.dst_width as usize * p.dst_height as usize);
+        Ok(GrayImage::new(p.dst_width, p.dst_height, bytes)?)
     }
 
     /// Checks `src` against the table, uploads it, and returns the pass that remaps it and
@@ -126,9 +128,6 @@ impl GpuRectify {
         let mut out =
             self.k
                 .run_and_read(&[pass], &self.staging, &[Copy::new(&self.dst, 0, size)])?;
-        let mut bytes = out.pop().unwrap_or_default();
-        let p = &self.params;
-        bytes.truncate(p.dst_width as usize * p.dst_height as usize);
-        Ok(GrayImage::new(p.dst_width, p.dst_height, bytes)?)
+        self.image(out.pop().unwrap_or_default())
     }
 }

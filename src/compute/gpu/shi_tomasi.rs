@@ -1,7 +1,7 @@
 //! Host side of `shaders/shi_tomasi.wgsl`: the four passes of
 //! [`aerograsp_fallback::shi_tomasi`] on the GPU, with buffers kept between frames of one size.
 
-use crate::compute::gpu::{groups, pack_bytes, shaders, Copy, GpuContext, Kernel};
+use crate::compute::gpu::{groups, pack_bytes, shaders, Copy, CountedResults, GpuContext, Kernel};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams};
 use crate::fallback::KernelError;
 use crate::{Error, Result};
@@ -48,12 +48,9 @@ struct Buffers {
 pub struct GpuShiTomasi {
     k: Kernel,
     buffers: Option<Buffers>,
-    /// Candidates of the last band: twice as many come back with the state.
-    last_count: u64,
+    /// A band's candidates, read back with the state.
+    candidates: CountedResults,
 }
-
-/// Fewest candidates read back with the state.
-const MIN_PREFIX: u64 = 4096;
 
 /// Bands `(y0, y1)` of at most `rows` rows covering `0..height`.
 fn split_rows(height: u32, rows: u32) -> Vec<(u32, u32)> {
@@ -68,7 +65,7 @@ impl GpuShiTomasi {
         Ok(Self {
             k: Kernel::new(ctx, KERNEL, shaders::SHI_TOMASI, &ENTRIES)?,
             buffers: None,
-            last_count: 0,
+            candidates: CountedResults::default(),
         })
     }
 
@@ -248,8 +245,8 @@ impl GpuShiTomasi {
             let select = (&pl[3], &band.groups[3], wg(bp.band_y1 - bp.band_y0));
             let mut passes = if one_band { scores.clone() } else { Vec::new() };
             passes.push(select);
-            let guess = (2 * self.last_count).max(MIN_PREFIX) * 8;
-            let back = ctx.run_and_read(
+            let guess = self.candidates.guess_bytes(8);
+            let mut back = ctx.run_and_read(
                 KERNEL,
                 &passes,
                 &b.staging,
@@ -267,13 +264,15 @@ impl GpuShiTomasi {
                     bp.max_candidates
                 )));
             }
-            self.last_count = u64::from(count);
-            let size = u64::from(count) * 8;
-            let bytes = if size <= back[1].len() as u64 {
-                back[1][..size as usize].to_vec()
-            } else {
-                ctx.read(&b.candidates, &b.staging, size)?
-            };
+            let prefix = std::mem::take(&mut back[1]);
+            let bytes = self.candidates.finish(
+                &ctx,
+                u64::from(count),
+                8,
+                prefix,
+                &b.candidates,
+                &b.staging,
+            )?;
             out.extend(bytemuck::pod_collect_to_vec::<u8, Candidate>(&bytes));
         }
         // The CPU's refusal, for the same count.

@@ -1,15 +1,13 @@
 //! Host side of `shaders/voxelize.wgsl`: [`aerograsp_fallback::voxelize`] on the GPU, with
 //! buffers kept while the cloud size does not grow.
 
-use crate::compute::gpu::{shaders, Copy, GpuContext, Kernel};
+use crate::compute::gpu::{shaders, Copy, CountedResults, GpuContext, Kernel};
 use crate::fallback::voxelize::{self as vx, Voxel, VoxelSlot, VoxelState};
 use crate::{Error, Result};
 
 const KERNEL: &str = "voxelize";
 const STATE_BYTES: u64 = std::mem::size_of::<VoxelState>() as u64;
 const SLOT_BYTES: u64 = std::mem::size_of::<VoxelSlot>() as u64;
-/// Fewest records read back with the state (a larger first guess than twice the last count).
-const MIN_PREFIX_SLOTS: u64 = 4096;
 const ENTRIES: [&str; 4] = ["clear", "quantize", "insert", "compact"];
 
 #[derive(Debug)]
@@ -28,8 +26,8 @@ struct Buffers {
 pub struct GpuVoxelize {
     k: Kernel,
     buffers: Option<Buffers>,
-    /// Voxels of the last call: twice as many records come back with the state.
-    last_voxels: u64,
+    /// The records, read back with the state.
+    records: CountedResults,
 }
 
 impl GpuVoxelize {
@@ -38,7 +36,7 @@ impl GpuVoxelize {
         Ok(Self {
             k: Kernel::new(ctx, KERNEL, shaders::VOXELIZE, &ENTRIES)?,
             buffers: None,
-            last_voxels: 0,
+            records: CountedResults::default(),
         })
     }
 
@@ -139,8 +137,8 @@ impl GpuVoxelize {
             .collect();
         // The state and a guess of the records in one round trip; the rest only when the
         // guess was short.
-        let guess = (2 * self.last_voxels).max(MIN_PREFIX_SLOTS) * SLOT_BYTES;
-        let back = self.k.run_and_read(
+        let guess = self.records.guess_bytes(SLOT_BYTES);
+        let mut back = self.k.run_and_read(
             &passes,
             &b.staging,
             &[
@@ -152,13 +150,15 @@ impl GpuVoxelize {
         if let Some(e) = vx::state_error(&state) {
             return Err(vx::refusal(leaf, e).into());
         }
-        self.last_voxels = u64::from(state.voxels);
-        let size = u64::from(state.voxels) * SLOT_BYTES;
-        let bytes = if size <= back[1].len() as u64 {
-            back[1][..size as usize].to_vec()
-        } else {
-            self.k.ctx.read(&b.records, &b.staging, size)?
-        };
+        let prefix = std::mem::take(&mut back[1]);
+        let bytes = self.records.finish(
+            &self.k.ctx,
+            u64::from(state.voxels),
+            SLOT_BYTES,
+            prefix,
+            &b.records,
+            &b.staging,
+        )?;
         let mut records: Vec<VoxelSlot> = bytemuck::pod_collect_to_vec(&bytes);
         Ok(vx::finish(&mut records, &state, leaf))
     }
