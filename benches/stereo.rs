@@ -46,6 +46,12 @@ fn shi_tomasi(c: &mut Criterion) {
         g.bench_function(BenchmarkId::new(name, "640x480"), |b| {
             b.iter(|| corners::detect(&mut e, &img, None, &params).map(|v| v.len()))
         });
+        // The GPU's three score passes, against the fused tiles of the row above.
+        if e.set_tiled_corners(false) {
+            g.bench_function(BenchmarkId::new("gpu_passes", "640x480"), |b| {
+                b.iter(|| corners::detect(&mut e, &img, None, &params).map(|v| v.len()))
+            });
+        }
     }
     g.finish();
 }

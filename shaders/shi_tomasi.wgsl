@@ -220,3 +220,86 @@ fn select_candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
         candidates[slot] = vec2<u32>(v, i);
     }
 }
+
+// Passes 1-3 fused for one tile of TILE x TILE output pixels (`scores_tiled`, block sizes up to
+// TILED_MAX_BLOCK): the gradient products of the tile and the rows and columns its windows reach
+// go to workgroup memory, then their vertical sums, then each pixel's horizontal sum and score.
+// The same integers as the three passes: every window reads the same reflected pixels and integer
+// sums do not depend on their order. Twin of fallback/src/shi_tomasi.rs `scores_tiled`.
+const TILE: u32 = 16u;
+const TILED_MAX_BLOCK: u32 = 9u;
+// Side of the largest halo: the tile and the window's reach.
+const HALO: u32 = TILE + TILED_MAX_BLOCK - 1u;
+
+var<workgroup> halo_xx: array<i32, HALO * HALO>;
+var<workgroup> halo_xy: array<i32, HALO * HALO>;
+var<workgroup> halo_yy: array<i32, HALO * HALO>;
+var<workgroup> col_xx: array<i32, HALO * TILE>;
+var<workgroup> col_xy: array<i32, HALO * TILE>;
+var<workgroup> col_yy: array<i32, HALO * TILE>;
+
+@compute @workgroup_size(16, 16)
+fn scores_tiled(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let w = i32(params.width);
+    let h = i32(params.height);
+    let bs = params.block_size;
+    let anchor = i32(bs / 2u);
+    // Halo side for this block size: the tile's columns (rows) and the window's reach.
+    let span = TILE + bs - 1u;
+    let x0 = i32(wid.x * TILE);
+    let y0 = i32(params.band_y0 + wid.y * TILE);
+    // 1. Gradient products at the reflected pixels the windows read: halo (hx, hy) is pixel
+    // (x0 - anchor + hx, y0 - anchor + hy), each axis reflected.
+    for (var i = li; i < span * span; i += TILE * TILE) {
+        let hx = i % span;
+        let hy = i / span;
+        let x = reflect101(x0 - anchor + i32(hx), w);
+        let y = reflect101(y0 - anchor + i32(hy), h);
+        let ym = reflect101(y - 1, h);
+        let yp = reflect101(y + 1, h);
+        let xm = reflect101(x - 1, w);
+        let xp = reflect101(x + 1, w);
+        let dx = (px(xp, ym) - px(xm, ym)) + 2 * (px(xp, y) - px(xm, y)) + (px(xp, yp) - px(xm, yp));
+        let dy = (px(xm, yp) - px(xm, ym)) + 2 * (px(x, yp) - px(x, ym)) + (px(xp, yp) - px(xp, ym));
+        let k = hy * HALO + hx;
+        halo_xx[k] = dx * dx;
+        halo_xy[k] = dx * dy;
+        halo_yy[k] = dy * dy;
+    }
+    workgroupBarrier();
+    // 2. Vertical sums: halo column hx, tile row r sums halo rows r..r + bs.
+    for (var i = li; i < span * TILE; i += TILE * TILE) {
+        let hx = i % span;
+        let r = i / span;
+        var s = vec3<i32>(0);
+        for (var k = 0u; k < bs; k++) {
+            let j = (r + k) * HALO + hx;
+            s = vec3<i32>(s.x + halo_xx[j], s.y + halo_xy[j], s.z + halo_yy[j]);
+        }
+        let o = r * HALO + hx;
+        col_xx[o] = s.x;
+        col_xy[o] = s.y;
+        col_yy[o] = s.z;
+    }
+    workgroupBarrier();
+    // 3. Horizontal sums and the score of the tile's pixel (lid.x, lid.y).
+    let x = u32(x0) + lid.x;
+    let y = u32(y0) + lid.y;
+    if (x >= params.width || y >= params.band_y1) {
+        return;
+    }
+    var s = vec3<i32>(0);
+    for (var k = 0u; k < bs; k++) {
+        let j = lid.y * HALO + lid.x + k;
+        s = vec3<i32>(s.x + col_xx[j], s.y + col_xy[j], s.z + col_yy[j]);
+    }
+    let v = score(s.x, s.y, s.z);
+    scores[(y - params.scores_y0) * params.width + x] = v;
+    if (allowed(x, y)) {
+        atomicMax(&state.max_score, v);
+    }
+}

@@ -187,7 +187,16 @@ proptest! {
                 GpuShiTomasi::new(&ctx).unwrap(),
                 GpuShiTomasi::new(&ctx.with_limits(SMALL)).unwrap(),
             ));
-            whole.candidates(&kp, img.data(), mask_bytes).unwrap();
+            // Block sizes up to 9 run tiled by default: the same scores, candidates and
+            // maximum as the three passes, and no intermediate buffers to read.
+            whole.set_tiled(true);
+            let tiled = whole.candidates(&kp, img.data(), mask_bytes).unwrap();
+            prop_assert_eq!(&whole.read_scores().unwrap(), &scores);
+            prop_assert_eq!(whole.read_gradients().is_err(), block <= st::TILED_MAX_BLOCK);
+            whole.set_tiled(false);
+            let passes = whole.candidates(&kp, img.data(), mask_bytes).unwrap();
+            prop_assert_eq!(tiled.0, passes.0);
+            prop_assert_eq!(sorted(tiled.1), sorted(passes.1));
             prop_assert_eq!(whole.bands().len(), 1);
             prop_assert_eq!(&whole.read_gradients().unwrap(), &cov);
             prop_assert_eq!(&whole.read_window_sums().unwrap(), &vsum);

@@ -46,6 +46,19 @@ fn entry_points(m: &naga::Module) -> Vec<String> {
     m.entry_points.iter().map(|e| e.name.clone()).collect()
 }
 
+/// The value of the module's `const NAME: u32`.
+fn const_u32(m: &naga::Module, name: &str) -> u32 {
+    let (_, c) = m
+        .constants
+        .iter()
+        .find(|(_, c)| c.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no const {name}"));
+    match m.global_expressions[c.init] {
+        naga::Expression::Literal(naga::Literal::U32(v)) => v,
+        ref e => panic!("const {name} is {e:?}"),
+    }
+}
+
 #[test]
 fn shi_tomasi_shader_matches_rust() {
     let m = module("shi_tomasi");
@@ -79,9 +92,15 @@ fn shi_tomasi_shader_matches_rust() {
             "gradients",
             "box_vertical",
             "box_horizontal_score",
-            "select_candidates"
+            "select_candidates",
+            "scores_tiled"
         ]
     );
+    // The tiles' side and largest block size size the workgroup arrays the CPU twin mirrors.
+    use aerograsp::fallback::shi_tomasi::{TILE, TILED_MAX_BLOCK};
+    assert_eq!(const_u32(&m, "TILE"), TILE);
+    assert_eq!(const_u32(&m, "TILED_MAX_BLOCK"), TILED_MAX_BLOCK);
+    assert_eq!(const_u32(&m, "HALO"), TILE + TILED_MAX_BLOCK - 1);
     // The candidate record is a vec2<u32> on the GPU.
     assert_eq!(size_of::<aerograsp::fallback::shi_tomasi::Candidate>(), 8);
 }

@@ -471,6 +471,103 @@ pub fn box_horizontal_score(
     Ok(max)
 }
 
+/// Side of a tile of [`scores_tiled`]: the shader's `scores_tiled` workgroup is `TILE` x `TILE`.
+pub const TILE: u32 = 16;
+/// Largest `block_size` that [`scores_tiled`] takes: the shader keeps a tile's halo of
+/// `(TILE + block_size - 1)²` gradient products in workgroup memory (11.5 KiB at this size).
+pub const TILED_MAX_BLOCK: u32 = 9;
+const HALO: usize = (TILE + TILED_MAX_BLOCK - 1) as usize;
+
+/// Passes 1–3 fused, tile by tile, as the shader's `scores_tiled`: for each tile of
+/// [`TILE`] x [`TILE`] pixels of the band's rows, the gradient products of the pixels its
+/// windows read (the tile and `block_size - 1` more rows and columns, each axis reflected as
+/// the passes reflect), their vertical sums, then each pixel's horizontal sum and score.
+/// Writes the band's scores and returns their maximum over the allowed pixels: the same
+/// integers as [`gradients`], [`box_vertical`] and [`box_horizontal_score`] (tested), since
+/// every window reads the same reflected pixels and integer sums do not depend on the order.
+/// `block_size` at most [`TILED_MAX_BLOCK`].
+pub fn scores_tiled(
+    p: &ShiTomasiParams,
+    img: &[u8],
+    mask: &[u8],
+    scores: &mut [u32],
+) -> Result<u32, KernelError> {
+    p.validate()?;
+    if p.block_size > TILED_MAX_BLOCK {
+        return Err(KernelError::OutOfRange {
+            name: "block_size",
+            value: i64::from(p.block_size),
+            range: "1..=9 (the tiled scores)",
+        });
+    }
+    check_len("image", p.len(), img.len())?;
+    check_score_rows(p, p.band_y1, scores)?;
+    if p.use_mask != 0 {
+        check_len("mask", p.len(), mask.len())?;
+    }
+    let (w, h) = (p.width as i32, p.height as i32);
+    let bs = p.block_size as usize;
+    let anchor = (bs / 2) as i32;
+    let tile = TILE as usize;
+    let span = tile + bs - 1;
+    let px = |x: i32, y: i32| i32::from(img[y as usize * w as usize + x as usize]);
+    // The workgroup's memory: the halo's products, then its columns' vertical sums.
+    let mut halo = [[0i32; 3]; HALO * HALO];
+    let mut col = [[0i32; 3]; HALO * TILE as usize];
+    let mut max = 0u32;
+    for ty in 0..(p.band_y1 - p.band_y0).div_ceil(TILE) {
+        for tx in 0..p.width.div_ceil(TILE) {
+            let x0 = (tx * TILE) as i32;
+            let y0 = (p.band_y0 + ty * TILE) as i32;
+            // 1. Halo (hx, hy) is pixel (x0 - anchor + hx, y0 - anchor + hy), reflected.
+            for i in 0..span * span {
+                let (hx, hy) = (i % span, i / span);
+                let x = reflect101(x0 - anchor + hx as i32, w);
+                let y = reflect101(y0 - anchor + hy as i32, h);
+                let (ym, yp) = (reflect101(y - 1, h), reflect101(y + 1, h));
+                let (xm, xp) = (reflect101(x - 1, w), reflect101(x + 1, w));
+                let dx = (px(xp, ym) - px(xm, ym))
+                    + 2 * (px(xp, y) - px(xm, y))
+                    + (px(xp, yp) - px(xm, yp));
+                let dy = (px(xm, yp) - px(xm, ym))
+                    + 2 * (px(x, yp) - px(x, ym))
+                    + (px(xp, yp) - px(xp, ym));
+                halo[hy * HALO + hx] = [dx * dx, dx * dy, dy * dy];
+            }
+            // 2. Vertical sums: halo column hx, tile row r sums halo rows r..r + bs.
+            for i in 0..span * tile {
+                let (hx, r) = (i % span, i / span);
+                let mut s = [0i32; 3];
+                for k in 0..bs {
+                    let c = halo[(r + k) * HALO + hx];
+                    s = [s[0] + c[0], s[1] + c[1], s[2] + c[2]];
+                }
+                col[r * HALO + hx] = s;
+            }
+            // 3. Each pixel's horizontal sum and score.
+            for ly in 0..tile {
+                for lx in 0..tile {
+                    let (x, y) = (x0 as u32 + lx as u32, y0 as u32 + ly as u32);
+                    if x >= p.width || y >= p.band_y1 {
+                        continue;
+                    }
+                    let mut s = [0i32; 3];
+                    for k in 0..bs {
+                        let c = col[ly * HALO + lx + k];
+                        s = [s[0] + c[0], s[1] + c[1], s[2] + c[2]];
+                    }
+                    let v = score(s[0], s[1], s[2]);
+                    scores[(y - p.scores_y0) as usize * w as usize + x as usize] = v;
+                    if allowed(p, mask, x, y) {
+                        max = max.max(v);
+                    }
+                }
+            }
+        }
+    }
+    Ok(max)
+}
+
 /// Pass 4: appends to `out` every allowed pixel of the band's rows, at least one pixel away from
 /// the image border, whose score passes the quality threshold of `max` and is not below any of
 /// its 8 neighbours. `scores` holds rows from `scores_y0` and must reach one row beyond the band
@@ -910,6 +1007,86 @@ mod tests {
                 assert!(box_vertical(&short, &bc[wu..], &mut bv).is_err());
             }
         }
+    }
+
+    #[test]
+    fn the_tiled_scores_equal_the_passes() {
+        let mut seed = 777u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) as u32
+        };
+        // Shapes below, at and across the tile's side, 640x480 and one column or row; every
+        // block size the tiles take; with and without a mask and a region of interest.
+        let shapes = [
+            (1, 1),
+            (2, 3),
+            (16, 16),
+            (17, 15),
+            (33, 47),
+            (640, 480),
+            (1, 40),
+            (40, 1),
+        ];
+        for case in 0..120 {
+            let (w, h) = match case % 3 {
+                0 => shapes[case / 3 % shapes.len()],
+                _ => (1 + next() % 70, 1 + next() % 50),
+            };
+            let bs = 1 + case as u32 % TILED_MAX_BLOCK;
+            let img: Vec<u8> = (0..w * h)
+                .map(|_| match case % 4 {
+                    0 => (next() % 2 * 255) as u8,
+                    1 => 255,
+                    _ => next() as u8,
+                })
+                .collect();
+            let mask: Vec<u8> = (0..w * h).map(|_| u8::from(next() % 3 != 0)).collect();
+            let mut p = params(w, h, bs);
+            if case % 5 == 1 {
+                p.use_mask = 1;
+                (p.roi_x0, p.roi_y0) = (next() % w, next() % h);
+            }
+            let m = score_map(&p, &img, &mask).unwrap();
+            // The whole image as one band, then a band of rows into a buffer from row s0.
+            let whole = ShiTomasiParams {
+                band_y0: 0,
+                band_y1: h,
+                scores_y0: 0,
+                ..p
+            };
+            let mut sc = vec![u32::MAX; (w * h) as usize];
+            let max = scores_tiled(&whole, &img, &mask, &mut sc).unwrap();
+            assert_eq!(sc, m.scores, "{w}x{h} bs {bs}");
+            assert_eq!(max, m.max, "{w}x{h} bs {bs}");
+            let y0 = next() % h;
+            let y1 = y0 + 1 + next() % (h - y0);
+            let s0 = next() % (y0 + 1);
+            let band = ShiTomasiParams {
+                band_y0: y0,
+                band_y1: y1,
+                scores_y0: s0,
+                ..whole
+            };
+            let wu = w as usize;
+            let mut bsc = vec![u32::MAX; (y1 - s0) as usize * wu];
+            scores_tiled(&band, &img, &mask, &mut bsc).unwrap();
+            assert_eq!(
+                bsc[(y0 - s0) as usize * wu..],
+                m.scores[y0 as usize * wu..y1 as usize * wu],
+                "{w}x{h} bs {bs} rows {y0}..{y1}"
+            );
+            // Rows before the band are not written.
+            assert!(bsc[..(y0 - s0) as usize * wu]
+                .iter()
+                .all(|&v| v == u32::MAX));
+        }
+        // Beyond the tiles' block sizes: refused, not computed with a halo too small.
+        let p = params(20, 20, TILED_MAX_BLOCK + 1);
+        let mut sc = vec![0; 400];
+        assert!(scores_tiled(&p, &[0; 400], &[], &mut sc).is_err());
     }
 
     #[test]

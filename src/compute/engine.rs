@@ -219,6 +219,24 @@ impl Engine {
         self.gpu.as_ref().map(|g| g.ctx.traffic())
     }
 
+    /// On the GPU, computes the corner scores through fused tiles (`true`, the default) or the
+    /// three passes (`false`), for benchmarking one against the other; the corners are the same.
+    /// Returns whether a GPU took the setting (`false` on the CPU).
+    pub fn set_tiled_corners(&mut self, tiled: bool) -> bool {
+        #[cfg(feature = "gpu")]
+        {
+            self.gpu
+                .as_mut()
+                .map(|g| g.shi_tomasi.set_tiled(tiled))
+                .is_some()
+        }
+        #[cfg(not(feature = "gpu"))]
+        {
+            let _ = tiled;
+            false
+        }
+    }
+
     /// True when the kernels run on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
         #[cfg(feature = "gpu")]

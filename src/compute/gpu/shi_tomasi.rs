@@ -1,5 +1,7 @@
 //! Host side of `shaders/shi_tomasi.wgsl`: the four passes of
 //! [`aerograsp_fallback::shi_tomasi`] on the GPU, with buffers kept between frames of one size.
+//! Block sizes up to [`st::TILED_MAX_BLOCK`] (the default 5 among them) compute the scores in
+//! one fused pass over tiles in workgroup memory (`scores_tiled`) instead of the first three.
 
 use crate::compute::gpu::{groups, pack_bytes, shaders, Copy, CountedResults, GpuContext, Kernel};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams};
@@ -7,18 +9,19 @@ use crate::fallback::KernelError;
 use crate::{Error, Result};
 
 const KERNEL: &str = "shi_tomasi";
-const ENTRIES: [&str; 4] = [
+const ENTRIES: [&str; 5] = [
     "gradients",
     "box_vertical",
     "box_horizontal_score",
     "select_candidates",
+    "scores_tiled",
 ];
 
 /// One band of rows: its parameters and bind groups.
 #[derive(Debug)]
 struct Band {
     params: ShiTomasiParams,
-    groups: [wgpu::BindGroup; 4],
+    groups: [wgpu::BindGroup; 5],
 }
 
 #[derive(Debug)]
@@ -26,6 +29,9 @@ struct Buffers {
     width: u32,
     height: u32,
     block_size: u32,
+    /// Scores through `scores_tiled`: the gradient and window-sum buffers are not used and
+    /// take 16 bytes each instead of 16 bytes per pixel.
+    tiled: bool,
     img: wgpu::Buffer,
     cov: wgpu::Buffer,
     vsum: wgpu::Buffer,
@@ -50,6 +56,11 @@ pub struct GpuShiTomasi {
     buffers: Option<Buffers>,
     /// A band's candidates, read back with the state.
     candidates: CountedResults,
+    /// Fuse the first three passes into `scores_tiled` where the block size allows.
+    tiled: bool,
+    /// Whether the last run computed its scores tiled (then the gradient and window-sum
+    /// buffers hold nothing of it).
+    last_tiled: bool,
 }
 
 /// Bands `(y0, y1)` of at most `rows` rows covering `0..height`.
@@ -66,7 +77,16 @@ impl GpuShiTomasi {
             k: Kernel::new(ctx, KERNEL, shaders::SHI_TOMASI, &ENTRIES)?,
             buffers: None,
             candidates: CountedResults::default(),
+            tiled: true,
+            last_tiled: false,
         })
+    }
+
+    /// Computes the scores through the three passes (`false`) or, for block sizes up to
+    /// [`st::TILED_MAX_BLOCK`], the fused tiles (`true`, the default). The results are the
+    /// same; the passes leave their intermediate buffers for [`Self::read_gradients`].
+    pub fn set_tiled(&mut self, tiled: bool) {
+        self.tiled = tiled;
     }
 
     /// The bands of a `width` x `height` image with windows of `block_size`: as many rows as the
@@ -97,7 +117,7 @@ impl GpuShiTomasi {
         Ok(bands)
     }
 
-    fn alloc(&self, p: &ShiTomasiParams, bands: &[(u32, u32)]) -> Buffers {
+    fn alloc(&self, p: &ShiTomasiParams, bands: &[(u32, u32)], tiled: bool) -> Buffers {
         let ctx = &self.k.ctx;
         let (width, height) = (p.width, p.height);
         let w = u64::from(width);
@@ -109,8 +129,9 @@ impl GpuShiTomasi {
         let band_rows = bands.iter().map(|b| b.1 - b.0).max().unwrap_or(0);
         let cov_rows = windows.iter().map(|c| c.1 - c.0).max().unwrap_or(0);
         let img = ctx.storage("image", n.div_ceil(4) * 4);
-        let cov = ctx.storage("cov", u64::from(cov_rows) * w * 16);
-        let vsum = ctx.storage("vsum", u64::from(band_rows) * w * 16);
+        let per_pixel = |rows: u32| if tiled { 16 } else { u64::from(rows) * w * 16 };
+        let cov = ctx.storage("cov", per_pixel(cov_rows));
+        let vsum = ctx.storage("vsum", per_pixel(band_rows));
         let mask = ctx.storage("mask", n.div_ceil(4) * 4);
         let scores = ctx.storage("scores", n * 4);
         let state = ctx.storage("state", 8);
@@ -148,6 +169,10 @@ impl GpuShiTomasi {
                         (7, &candidates),
                     ],
                 ),
+                self.k.bind(
+                    4,
+                    &[(0, &u), (1, &img), (4, &mask), (5, &scores), (6, &state)],
+                ),
             ];
             uniforms.push(u);
             out.push(Band { params, groups });
@@ -156,6 +181,7 @@ impl GpuShiTomasi {
             width,
             height,
             block_size: p.block_size,
+            tiled,
             img,
             cov,
             vsum,
@@ -192,11 +218,13 @@ impl GpuShiTomasi {
             ));
         }
         let ctx = self.k.ctx.clone();
-        let same =
-            |b: &Buffers| (b.width, b.height, b.block_size) == (p.width, p.height, p.block_size);
+        let tiled = self.tiled && p.block_size <= st::TILED_MAX_BLOCK;
+        let same = |b: &Buffers| {
+            (b.width, b.height, b.block_size, b.tiled) == (p.width, p.height, p.block_size, tiled)
+        };
         if !matches!(&self.buffers, Some(b) if same(b)) {
             let bands = self.plan(p.width, p.height, p.block_size)?;
-            self.buffers = Some(ctx.scoped("shi_tomasi buffers", || self.alloc(p, &bands))?);
+            self.buffers = Some(ctx.scoped("shi_tomasi buffers", || self.alloc(p, &bands, tiled))?);
         }
         let b = self
             .buffers
@@ -229,10 +257,15 @@ impl GpuShiTomasi {
         let mut scores = Vec::new();
         for band in &b.bands {
             let bp = &band.params;
-            scores.push((&pl[0], &band.groups[0], wg(bp.cov_y1 - bp.cov_y0)));
-            scores.push((&pl[1], &band.groups[1], wg(bp.band_y1 - bp.band_y0)));
-            scores.push((&pl[2], &band.groups[2], wg(bp.band_y1 - bp.band_y0)));
+            if tiled {
+                scores.push((&pl[4], &band.groups[4], wg(bp.band_y1 - bp.band_y0)));
+            } else {
+                scores.push((&pl[0], &band.groups[0], wg(bp.cov_y1 - bp.cov_y0)));
+                scores.push((&pl[1], &band.groups[1], wg(bp.band_y1 - bp.band_y0)));
+                scores.push((&pl[2], &band.groups[2], wg(bp.band_y1 - bp.band_y0)));
+            }
         }
+        self.last_tiled = tiled;
         let one_band = b.bands.len() == 1;
         if !one_band {
             ctx.dispatch(KERNEL, &scores)?;
@@ -313,6 +346,13 @@ impl GpuShiTomasi {
     }
 
     fn one_band(&self) -> Result<()> {
+        if self.last_tiled {
+            return Err(Error::Gpu(
+                "the last run computed its scores tiled, without gradient or window-sum buffers \
+                 (set_tiled(false) runs the passes)"
+                    .into(),
+            ));
+        }
         match self.bands().len() {
             1 => Ok(()),
             n => Err(Error::Gpu(format!(
