@@ -142,7 +142,7 @@ proptest! {
     /// rows under the small limits.
     #[test]
     fn shi_tomasi_cpu_equals_gpu(
-        (w, h) in prop_oneof![(3u32..72, 3u32..56), (72u32..=2000, 3u32..56), (3u32..40, 40u32..300)],
+        (w, h) in prop_oneof![(1u32..3, 1u32..3), (3u32..72, 3u32..56), (72u32..=2000, 3u32..56), (3u32..40, 40u32..300)],
         seed in any::<u64>(), kind in 0u8..4,
         block in prop_oneof![1u32..8, 8u32..=31], quality in 0.001f64..0.6,
         min_distance in 0.0f64..9.0, max_corners in 0usize..60,
@@ -167,7 +167,7 @@ proptest! {
     /// the CPU passes', whole, and the bands of a split image reassemble the same score map.
     #[test]
     fn shi_tomasi_intermediate_buffers_equal_the_cpu_passes(
-        w in 3u32..40, h in 3u32..300, seed in any::<u64>(), kind in 0u8..4,
+        w in 1u32..40, h in 1u32..300, seed in any::<u64>(), kind in 0u8..4,
         block in prop_oneof![1u32..8, 8u32..=31], quality in 0.001f64..0.6, use_mask in any::<bool>(),
     ) {
         let Some(ctx) = common::gpu() else { return Ok(()); };

@@ -136,8 +136,9 @@ impl GpuShiTomasi {
         let scores = ctx.storage("scores", n * 4);
         let state = ctx.storage("state", 8);
         let candidates = ctx.storage("candidates", u64::from(band_rows) * w * 8);
-        // The state, then (a prefix of) a band's candidates: read back together.
-        let staging = ctx.staging("staging", 8 + u64::from(band_rows) * w * 8);
+        // The state, then (a prefix of) a band's candidates: read back together. Sized by the
+        // buffers as created (at least MIN_STORAGE bytes each), which a guess may read whole.
+        let staging = ctx.staging("staging", state.size() + candidates.size());
         let mut uniforms = Vec::new();
         let mut out = Vec::new();
         for (&(y0, y1), &(c0, c1)) in bands.iter().zip(&windows) {

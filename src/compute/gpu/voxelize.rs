@@ -64,9 +64,11 @@ impl GpuVoxelize {
         let table_hi = ctx.storage("voxel table hi", half * slot_size);
         let records = ctx.storage("voxel records", n * slot_size);
         // The state, then (a prefix of) the records: read back together.
+        // Sized by the buffers as created (at least MIN_STORAGE bytes each), which a guess may
+        // read whole.
         let staging = ctx.staging(
             "voxel staging",
-            STATE_BYTES.next_multiple_of(4) + n * slot_size,
+            state.size().max(STATE_BYTES.next_multiple_of(4)) + records.size(),
         );
         let groups = [
             self.k
