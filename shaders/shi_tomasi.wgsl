@@ -133,6 +133,17 @@ fn allowed(x: u32, y: u32) -> bool {
     return ((mask[i >> 2u] >> ((i & 3u) * 8u)) & 0xffu) != 0u;
 }
 
+// 3x3 Sobel at pixel (x, y) of a w x h image (BORDER_REFLECT_101): Ix², Ix·Iy, Iy².
+fn gradient_products(x: i32, y: i32, w: i32, h: i32) -> vec3<i32> {
+    let ym = reflect101(y - 1, h);
+    let yp = reflect101(y + 1, h);
+    let xm = reflect101(x - 1, w);
+    let xp = reflect101(x + 1, w);
+    let dx = (px(xp, ym) - px(xm, ym)) + 2 * (px(xp, y) - px(xm, y)) + (px(xp, yp) - px(xm, yp));
+    let dy = (px(xm, yp) - px(xm, ym)) + 2 * (px(x, yp) - px(x, ym)) + (px(xp, yp) - px(xp, ym));
+    return vec3<i32>(dx * dx, dx * dy, dy * dy);
+}
+
 @compute @workgroup_size(16, 16)
 fn gradients(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.width || gid.y >= params.cov_y1 - params.cov_y0) {
@@ -140,15 +151,8 @@ fn gradients(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let w = i32(params.width);
     let h = i32(params.height);
-    let x = i32(gid.x);
-    let y = i32(params.cov_y0 + gid.y);
-    let ym = reflect101(y - 1, h);
-    let yp = reflect101(y + 1, h);
-    let xm = reflect101(x - 1, w);
-    let xp = reflect101(x + 1, w);
-    let dx = (px(xp, ym) - px(xm, ym)) + 2 * (px(xp, y) - px(xm, y)) + (px(xp, yp) - px(xm, yp));
-    let dy = (px(xm, yp) - px(xm, ym)) + 2 * (px(x, yp) - px(x, ym)) + (px(xp, yp) - px(xp, ym));
-    cov[gid.y * params.width + gid.x] = vec4<i32>(dx * dx, dx * dy, dy * dy, 0);
+    let g = gradient_products(i32(gid.x), i32(params.cov_y0 + gid.y), w, h);
+    cov[gid.y * params.width + gid.x] = vec4<i32>(g, 0);
 }
 
 @compute @workgroup_size(16, 16)
@@ -259,16 +263,11 @@ fn scores_tiled(
         let hy = i / span;
         let x = reflect101(x0 - anchor + i32(hx), w);
         let y = reflect101(y0 - anchor + i32(hy), h);
-        let ym = reflect101(y - 1, h);
-        let yp = reflect101(y + 1, h);
-        let xm = reflect101(x - 1, w);
-        let xp = reflect101(x + 1, w);
-        let dx = (px(xp, ym) - px(xm, ym)) + 2 * (px(xp, y) - px(xm, y)) + (px(xp, yp) - px(xm, yp));
-        let dy = (px(xm, yp) - px(xm, ym)) + 2 * (px(x, yp) - px(x, ym)) + (px(xp, yp) - px(xp, ym));
+        let g = gradient_products(x, y, w, h);
         let k = hy * HALO + hx;
-        halo_xx[k] = dx * dx;
-        halo_xy[k] = dx * dy;
-        halo_yy[k] = dy * dy;
+        halo_xx[k] = g.x;
+        halo_xy[k] = g.y;
+        halo_yy[k] = g.z;
     }
     workgroupBarrier();
     // 2. Vertical sums: halo column hx, tile row r sums halo rows r..r + bs.

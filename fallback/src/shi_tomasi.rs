@@ -478,6 +478,17 @@ pub const TILE: u32 = 16;
 pub const TILED_MAX_BLOCK: u32 = 9;
 const HALO: usize = (TILE + TILED_MAX_BLOCK - 1) as usize;
 
+/// 3x3 Sobel at pixel `(x, y)` of a `w` x `h` image (`BORDER_REFLECT_101`): `Ix², Ix·Iy, Iy²`,
+/// as the shader's `gradient_products`.
+fn gradient_products(img: &[u8], x: i32, y: i32, w: i32, h: i32) -> [i32; 3] {
+    let px = |x: i32, y: i32| i32::from(img[y as usize * w as usize + x as usize]);
+    let (ym, yp) = (reflect101(y - 1, h), reflect101(y + 1, h));
+    let (xm, xp) = (reflect101(x - 1, w), reflect101(x + 1, w));
+    let dx = (px(xp, ym) - px(xm, ym)) + 2 * (px(xp, y) - px(xm, y)) + (px(xp, yp) - px(xm, yp));
+    let dy = (px(xm, yp) - px(xm, ym)) + 2 * (px(x, yp) - px(x, ym)) + (px(xp, yp) - px(xp, ym));
+    [dx * dx, dx * dy, dy * dy]
+}
+
 /// Passes 1–3 fused, tile by tile, as the shader's `scores_tiled`: for each tile of
 /// [`TILE`] x [`TILE`] pixels of the band's rows, the gradient products of the pixels its
 /// windows read (the tile and `block_size - 1` more rows and columns, each axis reflected as
@@ -510,7 +521,6 @@ pub fn scores_tiled(
     let anchor = (bs / 2) as i32;
     let tile = TILE as usize;
     let span = tile + bs - 1;
-    let px = |x: i32, y: i32| i32::from(img[y as usize * w as usize + x as usize]);
     // The workgroup's memory: the halo's products, then its columns' vertical sums.
     let mut halo = [[0i32; 3]; HALO * HALO];
     let mut col = [[0i32; 3]; HALO * TILE as usize];
@@ -524,15 +534,7 @@ pub fn scores_tiled(
                 let (hx, hy) = (i % span, i / span);
                 let x = reflect101(x0 - anchor + hx as i32, w);
                 let y = reflect101(y0 - anchor + hy as i32, h);
-                let (ym, yp) = (reflect101(y - 1, h), reflect101(y + 1, h));
-                let (xm, xp) = (reflect101(x - 1, w), reflect101(x + 1, w));
-                let dx = (px(xp, ym) - px(xm, ym))
-                    + 2 * (px(xp, y) - px(xm, y))
-                    + (px(xp, yp) - px(xm, yp));
-                let dy = (px(xm, yp) - px(xm, ym))
-                    + 2 * (px(x, yp) - px(x, ym))
-                    + (px(xp, yp) - px(xp, ym));
-                halo[hy * HALO + hx] = [dx * dx, dx * dy, dy * dy];
+                halo[hy * HALO + hx] = gradient_products(img, x, y, w, h);
             }
             // 2. Vertical sums: halo column hx, tile row r sums halo rows r..r + bs.
             for i in 0..span * tile {
