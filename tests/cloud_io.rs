@@ -650,6 +650,30 @@ fn malformed_files_name_the_file_and_the_place() {
             "file ends after 1 of 2 vertex elements",
         ),
         (
+            "more.ply",
+            cat(PLY_HEAD, b"1 2 3\n4 5 6\n\n7 8 9\n"),
+            "line 11".into(),
+            "data after the 2 vertex elements that the header declares (is a count too low?)",
+        ),
+        (
+            "more_bin.ply",
+            cat(&binary_ply_head("2"), &[0; 36]),
+            format!("byte {}", ply_bin_len + 24),
+            "12 bytes after the 2 vertex elements that the header declares",
+        ),
+        (
+            "more.pcd",
+            cat(PCD_HEAD, b"DATA ascii\n1 2 3\n4 5 6\n7 8 9\n"),
+            "line 13".into(),
+            "data after the 2 points that the header declares (is a count too low?)",
+        ),
+        (
+            "more_bin.pcd",
+            cat(&format!("{PCD_HEAD}DATA binary\n"), &[0; 25]),
+            format!("byte {}", pcd_bin_len + 24),
+            "1 bytes after the 2 points that the header declares",
+        ),
+        (
             "fewvalues.ply",
             cat(PLY_HEAD, b"1 2 3\n4 5\n"),
             "line 9".into(),
@@ -1049,4 +1073,22 @@ proptest! {
         });
         prop_assert!(peak <= 64 * bytes.len() + (64 << 10), "{} bytes in, {peak} allocated", bytes.len());
     }
+}
+
+#[test]
+fn a_final_newline_after_the_declared_data_is_not_more_data() {
+    let ply = cat(&binary_ply_head("2"), &[0; 24]);
+    for tail in [&b""[..], b"\n", b"\r\n \t\n"] {
+        let mut bytes = ply.clone();
+        bytes.extend_from_slice(tail);
+        let cloud = parse_ply(&bytes, Path::new("t.ply")).unwrap();
+        assert_eq!(cloud.points, vec![[0.0; 3]; 2]);
+        let mut pcd = cat(&format!("{PCD_HEAD}DATA binary\n"), &[0; 24]);
+        pcd.extend_from_slice(tail);
+        assert_eq!(parse_pcd(&pcd, Path::new("t.pcd")).unwrap().len(), 2);
+    }
+    // One byte that is not white space is refused.
+    let mut bytes = ply.clone();
+    bytes.extend_from_slice(b"\nx");
+    assert!(parse_ply(&bytes, Path::new("t.ply")).is_err());
 }

@@ -316,6 +316,36 @@ impl<'a> Lines<'a> {
     }
 }
 
+/// Refuses text data after the last element the header declares (blank lines are fine): a
+/// count written too low would otherwise drop the rest without a word.
+fn check_text_end(lines: &mut Lines<'_>, path: &Path, declared: &str) -> Result<()> {
+    match lines.next_data(path)? {
+        Some((n, _)) => Err(line_err(
+            path,
+            n,
+            format!("data after the {declared} that the header declares (is a count too low?)"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Refuses bytes after the binary data the header declares, other than ASCII white space (a
+/// final newline): see [`check_text_end`].
+fn check_binary_end(bytes: &[u8], end: usize, path: &Path, declared: &str) -> Result<()> {
+    let rest = bytes.get(end..).unwrap_or_default();
+    if rest.iter().all(u8::is_ascii_whitespace) {
+        return Ok(());
+    }
+    Err(byte_err(
+        path,
+        end,
+        format!(
+            "{} bytes after the {declared} that the header declares (is a count too low?)",
+            rest.len()
+        ),
+    ))
+}
+
 /// A capacity for `count` items of at least `min_size` bytes each in `avail` bytes.
 fn bounded_capacity(count: u64, min_size: usize, avail: usize) -> usize {
     let fit = avail / min_size.max(1);

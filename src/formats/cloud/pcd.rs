@@ -389,6 +389,7 @@ fn read_pcd_ascii(header: &PcdHeader, lines: &mut Lines<'_>, path: &Path) -> Res
         }
         points.push(p);
     }
+    check_text_end(lines, path, &format!("{total} points"))?;
     Ok(points)
 }
 
@@ -441,6 +442,12 @@ fn read_pcd_binary(
         }
         points.push(p);
     }
+    check_binary_end(
+        bytes,
+        data_start + need,
+        path,
+        &format!("{} points", header.points),
+    )?;
     Ok(points)
 }
 

@@ -234,6 +234,14 @@ fn coordinate_slots(header: &PlyHeader, index: usize, element: &PlyElement) -> V
         .collect()
 }
 
+/// How the header's last element reads in an error: "2 vertex elements".
+fn last_element(header: &PlyHeader) -> String {
+    header.elements.last().map_or_else(
+        || "elements".to_string(),
+        |e| format!("{} {} elements", e.count, e.name),
+    )
+}
+
 fn read_ply_ascii(header: &PlyHeader, lines: &mut Lines<'_>, path: &Path) -> Result<Vec<[f32; 3]>> {
     let mut points = Vec::new();
     for (index, element) in header.elements.iter().enumerate() {
@@ -325,6 +333,7 @@ fn read_ply_ascii(header: &PlyHeader, lines: &mut Lines<'_>, path: &Path) -> Res
             }
         }
     }
+    check_text_end(lines, path, &last_element(header))?;
     Ok(points)
 }
 
@@ -463,5 +472,6 @@ fn read_ply_binary(
             }
         }
     }
+    check_binary_end(bytes, pos, path, &last_element(header))?;
     Ok(points)
 }
