@@ -68,6 +68,9 @@ fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage> {
         path: path.into(),
         message,
     };
+    if bytes.is_empty() {
+        return Err(bad("the file is empty (0 bytes)".into()));
+    }
     check_complete(bytes).map_err(bad)?;
     let header = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
@@ -77,9 +80,18 @@ fn decode(bytes: &[u8], path: &Path) -> Result<image::DynamicImage> {
             crate::fallback::image::check_size(w, h).map_err(|e| bad(e.to_string()))?;
         }
     }
-    let img = image::load_from_memory(bytes).map_err(|e| Error::Image {
-        path: path.into(),
-        message: e.to_string(),
+    let img = image::load_from_memory(bytes).map_err(|e| {
+        // A decoder that runs out of bytes says only "failed to fill whole buffer".
+        let short = matches!(&e, image::ImageError::IoError(io)
+            if io.kind() == std::io::ErrorKind::UnexpectedEof);
+        bad(if short {
+            format!(
+                "truncated: the file ({} bytes) ends before the pixel data its header declares",
+                bytes.len()
+            )
+        } else {
+            e.to_string()
+        })
     })?;
     let (w, h) = (img.width(), img.height());
     if w == 0 || h == 0 {
@@ -272,5 +284,37 @@ mod mask_tests {
         let e = load_mask(&cut).expect_err("cut");
         assert!(e.to_string().contains("cut.png"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[cfg(test)]
+mod damaged_tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_or_cut_file_says_so() {
+        let p = Path::new("x.pgm");
+        let msg = |bytes: &[u8]| match decode_gray(bytes, p) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("decoded"),
+        };
+        assert!(
+            msg(b"").contains("x.pgm: the file is empty (0 bytes)"),
+            "{}",
+            msg(b"")
+        );
+        // A P5 header of 8x4 with 10 of its 32 pixels.
+        let mut cut = b"P5 8 4 255\n".to_vec();
+        cut.extend([7u8; 10]);
+        let m = msg(&cut);
+        assert!(
+            m.contains(
+                "truncated: the file (21 bytes) ends before the pixel data its header declares"
+            ),
+            "{m}"
+        );
+        // The whole image decodes.
+        cut.extend([7u8; 22]);
+        assert_eq!(decode_gray(&cut, p).map(|g| g.width()).ok(), Some(8));
     }
 }
