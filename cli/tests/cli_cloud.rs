@@ -553,6 +553,32 @@ fn cluster_refuses_a_used_outdir_and_force_replaces_only_its_own_files() {
 }
 
 #[test]
+fn an_outdir_that_is_a_file_and_a_cloud_too_small_for_its_parameters_name_the_path() {
+    let file = tmp("cluster_outdir_is_a_file");
+    std::fs::write(&file, "mine").unwrap();
+    let out = run(&["cluster", &data("clouds/scene.pcd"), file.to_str().unwrap()]);
+    assert_error(
+        &out,
+        &["cluster_outdir_is_a_file", "is a file, not a folder"],
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+    // Three points cannot have 20 neighbours: the message names the input file.
+    let small = ply(
+        "outliers_small.ply",
+        &[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+    );
+    let out = run(&[
+        "outliers",
+        small.to_str().unwrap(),
+        tmp("outliers_small_out.ply").to_str().unwrap(),
+    ]);
+    assert_error(
+        &out,
+        &["outliers_small.ply", "mean_k = 20 needs at least 21"],
+    );
+}
+
+#[test]
 fn cluster_says_why_nothing_was_written() {
     let dir = tmp("cluster_none");
     let _ = std::fs::remove_dir_all(&dir);

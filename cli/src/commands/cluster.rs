@@ -42,6 +42,13 @@ fn is_cluster_file(name: &str) -> bool {
 /// Makes `dir` ready: created when missing; refused when it holds anything unless `force`, which
 /// removes only the earlier `cluster_NNN.ply` files.
 fn prepare_outdir(dir: &Path, force: bool) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::File {
+            path: dir.into(),
+            message: "is a file, not a folder: OUTDIR is the folder the clusters are written into"
+                .into(),
+        });
+    }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut ours = Vec::new();
     let mut others = 0usize;

@@ -35,7 +35,8 @@ pub fn run(a: OutliersArgs) -> Result<()> {
         mean_k: a.mean_k,
         std_dev_mul: a.std_dev,
     };
-    let (kept, _) = remove_outliers(&cloud, &params)?;
+    // The parameters are checked against the cloud (its finite points): name the file.
+    let (kept, _) = remove_outliers(&cloud, &params).map_err(|e| e.in_file(&a.input))?;
     write_cloud(&kept, &a.output)?;
     emit(
         [
