@@ -229,6 +229,20 @@ fn round_trip_of_every_file_is_exact() {
     }
     assert!(r.load_frame(0, 3).is_err());
     assert!(r.load_frame(2, 0).is_err());
+    // A missing image names the list that names it, the frame and the image.
+    let f1 = r.frame_path(1, &r.cam1.frames[1]).unwrap();
+    std::fs::rename(&f1, dir.join("moved.png")).unwrap();
+    let e = r.load_frame(1, 1).unwrap_err().to_string();
+    let t = r.cam1.frames[1].t_ns;
+    assert!(
+        e.starts_with(&format!(
+            "{}: frame 1 ({t} ns, image \"{t}.png\"): ",
+            dir.join("mav0/cam1/data.csv").display()
+        )),
+        "{e}"
+    );
+    assert!(e.contains(&f1.display().to_string()), "{e}");
+    std::fs::rename(dir.join("moved.png"), &f1).unwrap();
 
     let (info, samples) = r.imu.clone().unwrap();
     assert_eq!(info, imu_info());

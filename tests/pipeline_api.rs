@@ -280,3 +280,23 @@ fn gyro_ahead_refuses_bad_readings_and_disorder() {
     // The filter is where the IMU left it.
     p.push_imu(imu(6_000_000, [0.0, 0.0, 9.81])).unwrap();
 }
+
+#[test]
+fn a_camera_pose_that_is_not_rigid_is_refused_when_the_pipeline_is_made() {
+    let mut cal = read_kalibr_pair(
+        &common::data("euroc/cam0_sensor.yaml"),
+        &common::data("euroc/cam1_sensor.yaml"),
+    )
+    .unwrap();
+    cal.right.t_bs[(0, 0)] *= 1.01;
+    let e = Pipeline::new(Config::default(), Backend::Cpu, &cal)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        e.contains("calibration")
+            && e.contains("right camera's pose")
+            && e.contains("not a rotation"),
+        "{e}"
+    );
+}

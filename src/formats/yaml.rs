@@ -15,7 +15,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use nalgebra::{Matrix3, Matrix4};
+use nalgebra::Matrix4;
 
 use crate::formats::{parse_f64, text::fmt_f64};
 use crate::{Error, Result};
@@ -254,26 +254,10 @@ impl<'a> Yaml<'a> {
         }
         let (data, line) = self.numbers::<16>("T_BS.data")?;
         let t = Matrix4::from_row_slice(&data);
-        let last_row = [t[(3, 0)], t[(3, 1)], t[(3, 2)], t[(3, 3)]];
-        if last_row != [0.0, 0.0, 0.0, 1.0] {
-            return Err(Error::calib(
-                self.path,
-                line,
-                format!("T_BS.data: last row is {last_row:?}, expected [0, 0, 0, 1]"),
-            ));
-        }
-        let r = t.fixed_view::<3, 3>(0, 0).into_owned();
-        let orthogonality = (r * r.transpose() - Matrix3::identity()).abs().max();
-        if orthogonality > 1e-6 || r.determinant() <= 0.0 {
-            return Err(Error::calib(
-                self.path,
-                line,
-                format!(
-                    "T_BS.data: the upper-left 3x3 block is not a rotation (|R Rᵀ - I| = \
-                     {orthogonality:.3e}, det = {:.6})",
-                    r.determinant()
-                ),
-            ));
+        if let Some(why) =
+            crate::geometry::rigid::not_rigid(&t, crate::geometry::rigid::RIGID_CALIBRATION)
+        {
+            return Err(Error::calib(self.path, line, format!("T_BS.data: {why}")));
         }
         Ok(t)
     }

@@ -49,3 +49,27 @@ pub fn rotation_deg(t: &Matrix4<f64>) -> f64 {
 pub fn translation(t: &Matrix4<f64>) -> f64 {
     Vector3::new(t[(0, 3)], t[(1, 3)], t[(2, 3)]).norm()
 }
+
+/// Largest `|RᵀR - I|` element of a camera's pose on the body (`T_BS`), read or given.
+pub const RIGID_CALIBRATION: f64 = 1e-6;
+
+/// Why `t` is not a rigid transform, or `None` when it is: finite, the last row `0 0 0 1`
+/// exactly, and the 3x3 part a rotation (`RᵀR - I` at most `tolerance` in every element,
+/// determinant > 0).
+pub fn not_rigid(t: &Matrix4<f64>, tolerance: f64) -> Option<String> {
+    let r = t.fixed_view::<3, 3>(0, 0);
+    let off = (r.transpose() * r - Matrix3::identity()).amax();
+    let last = [t[(3, 0)], t[(3, 1)], t[(3, 2)], t[(3, 3)]];
+    let det = r.determinant();
+    if !t.iter().all(|v| v.is_finite()) {
+        Some("not finite".into())
+    } else if last != [0.0, 0.0, 0.0, 1.0] {
+        Some(format!("the last row is {last:?}, not [0, 0, 0, 1]"))
+    } else if off > tolerance || det <= 0.0 {
+        Some(format!(
+            "the upper-left 3x3 block is not a rotation (|RᵀR - I| = {off:.3e}, det = {det:.6})"
+        ))
+    } else {
+        None
+    }
+}

@@ -496,6 +496,15 @@ impl Pipeline {
         calibration: &StereoCalibration,
     ) -> Result<Self> {
         config.validate()?;
+        for (name, cam) in [("left", &calibration.left), ("right", &calibration.right)] {
+            let tol = crate::geometry::rigid::RIGID_CALIBRATION;
+            if let Some(why) = crate::geometry::rigid::not_rigid(&cam.t_bs, tol) {
+                return Err(Error::param(
+                    "calibration",
+                    format!("the {name} camera's pose on the body (T_BS): {why}"),
+                ));
+            }
+        }
         let rect = calibration.rectify()?;
         let rectifier = Rectifier::new(&engine, &rect)?;
         let raw_from_rect = rect.r_left.transpose();

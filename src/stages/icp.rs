@@ -281,6 +281,24 @@ fn finite_only(points: &[[f32; 3]]) -> Cow<'_, [[f32; 3]]> {
     }
 }
 
+/// Largest difference from a rotation that an initial guess may have, per element of `RᵀR - I`
+/// (a rotation written with 5 decimals passes; a scale of 1.0001 does not).
+pub const RIGID_TOLERANCE: f64 = 1e-4;
+
+/// Refuses an initial guess that is not a rigid transform: its 3x3 part must be a rotation
+/// (`RᵀR = I` within [`RIGID_TOLERANCE`] per element, determinant > 0) and its last row
+/// `0 0 0 1`, all finite. ICP composes rigid steps onto it, so a scaled or sheared guess would
+/// come back as a "transform" that is neither.
+fn check_rigid(init: &Matrix4<f64>) -> Result<()> {
+    match crate::geometry::rigid::not_rigid(init, RIGID_TOLERANCE) {
+        Some(why) => Err(Error::param(
+            "init",
+            format!("not a rigid transform: {why}"),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Point-to-point ICP of `source` to `map` from `init` (source → map), with the `icp_nn`
 /// correspondence search on the [`Engine`]'s backend. Points with a NaN or infinite coordinate,
 /// in either cloud, are ignored.
@@ -320,6 +338,7 @@ pub fn align(
             ));
         }
     }
+    check_rigid(init)?;
     let source = finite_only(source);
     let source = &source[..];
     let map = finite_only(map);
@@ -443,6 +462,70 @@ pub fn align(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_guess_that_is_not_rigid_is_refused() {
+        let m = |v: [f64; 16]| Matrix4::from_row_slice(&v);
+        let c = std::f64::consts::FRAC_1_SQRT_2;
+        // A turn of 45° written with 5 decimals, and one about x, pass.
+        let r5 = (c * 1e5).round() / 1e5;
+        for ok in [
+            m([
+                r5, -r5, 0., 0.1, r5, r5, 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.,
+            ]),
+            m([1., 0., 0., 0., 0., c, -c, 2., 0., c, c, 0., 0., 0., 0., 1.]),
+        ] {
+            assert!(check_rigid(&ok).is_ok(), "{ok}");
+        }
+        for bad in [
+            // scaled, mirrored, sheared, a projective last row, not finite
+            m([
+                2., 0., 0., 0., 0., 2., 0., 0., 0., 0., 2., 0., 0., 0., 0., 1.,
+            ]),
+            m([
+                -1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.,
+            ]),
+            m([
+                1., 0.01, 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.,
+            ]),
+            m([
+                1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0.5, 1.,
+            ]),
+            m([
+                1.,
+                0.,
+                0.,
+                f64::NAN,
+                0.,
+                1.,
+                0.,
+                0.,
+                0.,
+                0.,
+                1.,
+                0.,
+                0.,
+                0.,
+                0.,
+                1.,
+            ]),
+        ] {
+            let e = check_rigid(&bad).unwrap_err().to_string();
+            assert!(e.contains("init: not a rigid transform"), "{e}");
+        }
+        // align refuses it before any search.
+        let mut engine = Engine::new(crate::Backend::Cpu).unwrap();
+        let pts = [
+            [0.0f32; 3],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+        ];
+        let scaled = m([
+            2., 0., 0., 0., 0., 2., 0., 0., 0., 0., 2., 0., 0., 0., 0., 1.,
+        ]);
+        assert!(align(&mut engine, &pts, &pts, &scaled, &IcpParams::default()).is_err());
+    }
 
     #[test]
     fn the_correspondence_limits_as_written_are_accepted() {

@@ -323,7 +323,22 @@ impl Recording {
                 ),
             )
         })?;
-        crate::formats::image::load_gray(&self.frame_path(cam, frame)?)
+        // Name the list that gave the image too: a name cut short (a truncated data.csv) or
+        // mistyped is found there.
+        crate::formats::image::load_gray(&self.frame_path(cam, frame)?).map_err(|e| {
+            let list = self
+                .root
+                .join("mav0")
+                .join(format!("cam{cam}"))
+                .join("data.csv");
+            Error::File {
+                path: list,
+                message: format!(
+                    "frame {index} ({} ns, image {:?}): {e}",
+                    frame.t_ns, frame.path
+                ),
+            }
+        })
     }
 }
 
