@@ -29,7 +29,8 @@ pub struct IcpArgs {
     /// 0.99999 threshold is 1e-5).
     #[arg(long, default_value_t = IcpParams::default().rotation_epsilon, value_parser = non_negative, allow_negative_numbers = true)]
     rotation_epsilon: f64,
-    /// Initial guess, 16 numbers row-major.
+    /// Initial guess, 16 numbers row-major: a rigid transform (its 3x3 part a rotation within
+    /// 1e-4, its last row 0 0 0 1).
     #[arg(
         long,
         num_args = 16,
