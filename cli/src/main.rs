@@ -55,7 +55,8 @@ enum Command {
     /// OUT/trajectory.txt (TUM), OUT/frames.jsonl (one report per pair), OUT/timings.csv,
     /// OUT/map.ply and OUT/overlays/NNNNNN.png; prints a one-line summary. What the loop
     /// survives (refused IMU samples, a lost GPU: it goes on on the CPU) is a warning line and
-    /// the frame's `faults`; AEROGRASP_GPU_LOSS_AT_FRAME=N simulates losing the GPU at pair N.
+    /// the frame's `faults`; AEROGRASP_GPU_LOSS_AT_FRAME=N simulates losing the GPU at pair N
+    /// (a warning says so when no pair from N on used the GPU).
     Run(run::RunArgs),
     /// Subscribes to Zenoh (feature `zenoh`) and prints one JSON line per sample,
     /// `{"key": K, "payload": P}`: what `run --publish` sends (aerograsp/ROBOT/frame, the

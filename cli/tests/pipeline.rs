@@ -835,6 +835,39 @@ fn after_a_blurry_stretch_icp_relocks() {
     );
 }
 
+/// A simulated loss past the recording's last pair says that nothing was simulated, on the
+/// GPU and on the CPU, and changes nothing.
+#[test]
+fn a_gpu_loss_past_the_last_pair_says_it_simulated_nothing() {
+    let rec = recording("laboratory", "3");
+    let backends: &[&str] = if has_gpu() { &["cpu", "gpu"] } else { &["cpu"] };
+    for backend in backends {
+        let out = root().join(format!("loss-past-{backend}"));
+        let _ = std::fs::remove_dir_all(&out);
+        let r = bin()
+            .arg("run")
+            .arg(&rec)
+            .arg("--out")
+            .arg(&out)
+            .args(["--backend", backend])
+            .env("AEROGRASP_GPU_LOSS_AT_FRAME", "100000")
+            .output()
+            .unwrap();
+        ok(&r);
+        let stderr = String::from_utf8_lossy(&r.stderr);
+        let pairs = reports(&out).len();
+        assert!(
+            stderr.contains(&format!(
+                "AEROGRASP_GPU_LOSS_AT_FRAME=100000: the recording has {pairs} pairs (0..{pairs}), so no loss was simulated"
+            )),
+            "{backend}: {stderr}"
+        );
+        assert!(reports(&out)
+            .iter()
+            .all(|f| f["faults"] == serde_json::json!([])));
+    }
+}
+
 /// Losing the GPU mid-run (simulated through the engine, `AEROGRASP_GPU_LOSS_AT_FRAME`) does
 /// not stop the loop: the first frame that needs the GPU after the loss reports the fault and
 /// keeps the EKF's IMU prediction, the pipeline rebuilds its engine on the CPU, and ICP locks

@@ -365,12 +365,19 @@ pub fn replay(
     // after them: nothing already computed is lost, and no output of an earlier run is left
     // beside them (see `remove_stale_outputs`).
     let mut failed = None;
+    // The simulated loss: made at its pair, shown by the first frame after it that uses the
+    // GPU (blurry and skipped pairs do not), which moves the pipeline onto the CPU.
+    let mut loss_armed = false;
     for pair in &pairs {
         let mut frame = || -> Result<()> {
-            if lose_gpu_at == Some(summary.frames) && !pipeline.simulate_device_loss() {
-                bar.suspend(|| {
-                    eprintln!("aerograsp: warning: {GPU_LOSS_ENV}: the pipeline runs on the CPU, no GPU to lose");
-                });
+            if lose_gpu_at == Some(summary.frames) {
+                if pipeline.simulate_device_loss() {
+                    loss_armed = true;
+                } else {
+                    bar.suspend(|| {
+                        eprintln!("aerograsp: warning: {GPU_LOSS_ENV}: the pipeline runs on the CPU, no GPU to lose");
+                    });
+                }
             }
             let t_left = rec.cam0.frames[pair.left].t_ns;
             let t_right = rec.cam1.frames[pair.right].t_ns;
@@ -463,6 +470,22 @@ pub fn replay(
         }
     }
     bar.finish_and_clear();
+    let loss_shown = pipeline.backend_description() != backend;
+    if let (Some(n), None, false) = (lose_gpu_at, &failed, loss_shown) {
+        if loss_armed {
+            eprintln!(
+                "aerograsp: warning: {GPU_LOSS_ENV}={n}: no pair from {n} on used the GPU, so \
+                 the loss showed nowhere"
+            );
+        } else if n >= pairs.len() {
+            eprintln!(
+                "aerograsp: warning: {GPU_LOSS_ENV}={n}: the recording has {} pairs (0..{}), \
+                 so no loss was simulated",
+                pairs.len(),
+                pairs.len()
+            );
+        }
+    }
     frames_file
         .flush()
         .map_err(|e| Error::io(&frames_path, e))?;
