@@ -131,7 +131,7 @@ impl Kernel {
     /// ([`GpuContext::run_and_read`]).
     pub(crate) fn run_and_read(
         &self,
-        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+        passes: &[Pass<'_>],
         staging: &wgpu::Buffer,
         copies: &[Copy<'_>],
     ) -> Result<Vec<Vec<u8>>> {
@@ -560,7 +560,7 @@ impl GpuContext {
     pub(crate) fn run_and_read(
         &self,
         label: &str,
-        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+        passes: &[Pass<'_>],
         staging: &wgpu::Buffer,
         copies: &[Copy<'_>],
     ) -> Result<Vec<Vec<u8>>> {
@@ -573,7 +573,7 @@ impl GpuContext {
     pub(crate) fn run_and_read_all(
         &self,
         label: &str,
-        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
+        passes: &[Pass<'_>],
         targets: &[(&wgpu::Buffer, &[Copy<'_>])],
     ) -> Result<Vec<Vec<Vec<u8>>>> {
         // Each copy's offset in its staging buffer, and how much of each is used.
@@ -663,11 +663,7 @@ impl GpuContext {
     }
 
     /// Encodes one compute pass per `(pipeline, bind group, workgroups)` and submits them.
-    pub(crate) fn dispatch(
-        &self,
-        label: &str,
-        passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
-    ) -> Result<()> {
+    pub(crate) fn dispatch(&self, label: &str, passes: &[Pass<'_>]) -> Result<()> {
         self.scoped(label, || {
             let mut enc = self
                 .device
@@ -733,6 +729,18 @@ impl CountedResults {
     /// Fewest results read back with the count.
     const MIN_GUESS: u64 = 4096;
 
+    /// A staging buffer for `head` (the count, a kernel's state) and then a guess of the
+    /// `results`. Sized by both buffers as created, which are at least [`MIN_STORAGE`] bytes:
+    /// a guess is cut to what `results` holds ([`Copy::new`]), so it may read it whole.
+    pub(crate) fn staging(
+        ctx: &GpuContext,
+        label: &str,
+        head: &wgpu::Buffer,
+        results: &wgpu::Buffer,
+    ) -> wgpu::Buffer {
+        ctx.staging(label, head.size() + results.size())
+    }
+
     /// The guess for results of `elem` bytes, bytes.
     pub(crate) fn guess_bytes(&self, elem: u64) -> u64 {
         (2 * self.last).max(Self::MIN_GUESS) * elem
@@ -762,11 +770,7 @@ impl CountedResults {
 }
 
 /// One compute pass per `(pipeline, bind group, workgroups)` into `enc`.
-fn encode_passes(
-    enc: &mut wgpu::CommandEncoder,
-    label: &str,
-    passes: &[(&wgpu::ComputePipeline, &wgpu::BindGroup, [u32; 3])],
-) {
+fn encode_passes(enc: &mut wgpu::CommandEncoder, label: &str, passes: &[Pass<'_>]) {
     for (pipeline, group, [x, y, z]) in passes {
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some(label),

@@ -58,9 +58,6 @@ pub struct GpuShiTomasi {
     candidates: CountedResults,
     /// Fuse the first three passes into `scores_tiled` where the block size allows.
     tiled: bool,
-    /// Whether the last run computed its scores tiled (then the gradient and window-sum
-    /// buffers hold nothing of it).
-    last_tiled: bool,
 }
 
 /// Bands `(y0, y1)` of at most `rows` rows covering `0..height`.
@@ -78,7 +75,6 @@ impl GpuShiTomasi {
             buffers: None,
             candidates: CountedResults::default(),
             tiled: true,
-            last_tiled: false,
         })
     }
 
@@ -136,9 +132,8 @@ impl GpuShiTomasi {
         let scores = ctx.storage("scores", n * 4);
         let state = ctx.storage("state", 8);
         let candidates = ctx.storage("candidates", u64::from(band_rows) * w * 8);
-        // The state, then (a prefix of) a band's candidates: read back together. Sized by the
-        // buffers as created (at least MIN_STORAGE bytes each), which a guess may read whole.
-        let staging = ctx.staging("staging", state.size() + candidates.size());
+        // The state, then (a prefix of) a band's candidates: read back together.
+        let staging = CountedResults::staging(ctx, "staging", &state, &candidates);
         let mut uniforms = Vec::new();
         let mut out = Vec::new();
         for (&(y0, y1), &(c0, c1)) in bands.iter().zip(&windows) {
@@ -266,7 +261,6 @@ impl GpuShiTomasi {
                 scores.push((&pl[2], &band.groups[2], wg(bp.band_y1 - bp.band_y0)));
             }
         }
-        self.last_tiled = tiled;
         let one_band = b.bands.len() == 1;
         if !one_band {
             ctx.dispatch(KERNEL, &scores)?;
@@ -347,7 +341,8 @@ impl GpuShiTomasi {
     }
 
     fn one_band(&self) -> Result<()> {
-        if self.last_tiled {
+        // The buffers of the last run say how it computed its scores.
+        if self.buffers.as_ref().is_some_and(|b| b.tiled) {
             return Err(Error::Gpu(
                 "the last run computed its scores tiled, without gradient or window-sum buffers \
                  (set_tiled(false) runs the passes)"

@@ -64,12 +64,7 @@ impl GpuVoxelize {
         let table_hi = ctx.storage("voxel table hi", half * slot_size);
         let records = ctx.storage("voxel records", n * slot_size);
         // The state, then (a prefix of) the records: read back together.
-        // Sized by the buffers as created (at least MIN_STORAGE bytes each), which a guess may
-        // read whole.
-        let staging = ctx.staging(
-            "voxel staging",
-            state.size().max(STATE_BYTES.next_multiple_of(4)) + records.size(),
-        );
+        let staging = CountedResults::staging(ctx, "voxel staging", &state, &records);
         let groups = [
             self.k
                 .bind(0, &[(0, &params), (4, &table_lo), (6, &table_hi)]),
