@@ -325,19 +325,14 @@ impl Recording {
         })?;
         // Name the list that gave the image too: a name cut short (a truncated data.csv) or
         // mistyped is found there.
-        crate::formats::image::load_gray(&self.frame_path(cam, frame)?).map_err(|e| {
-            let list = self
-                .root
-                .join("mav0")
-                .join(format!("cam{cam}"))
-                .join("data.csv");
-            Error::File {
-                path: list,
-                message: format!(
-                    "frame {index} ({} ns, image {:?}): {e}",
-                    frame.t_ns, frame.path
-                ),
-            }
+        let dir = self.data_dir(cam)?;
+        crate::formats::image::load_gray(&dir.join(&frame.path)).map_err(|e| Error::File {
+            // `<camN>/data` -> `<camN>/data.csv`: the list beside the folder.
+            path: dir.with_file_name("data.csv"),
+            message: format!(
+                "frame {index} ({} ns, image {:?}): {e}",
+                frame.t_ns, frame.path
+            ),
         })
     }
 }
