@@ -63,15 +63,22 @@ fn seeded_recording(scenario: &str, seed: &str, seconds: &str) -> PathBuf {
 }
 
 /// `run` on `dataset` with `backend` into a fresh folder named `name`.
-fn replay(dataset: &Path, name: &str, backend: &str, extra: &[&str]) -> PathBuf {
-    let out = root().join(name);
-    let _ = std::fs::remove_dir_all(&out);
-    let r = bin()
-        .arg("run")
+/// `run DATASET --out OUT --backend BACKEND`, with `OUT` emptied first; the caller adds
+/// options or environment and runs it.
+fn run_command(dataset: &Path, out: &Path, backend: &str) -> std::process::Command {
+    let _ = std::fs::remove_dir_all(out);
+    let mut c = bin();
+    c.arg("run")
         .arg(dataset)
         .arg("--out")
-        .arg(&out)
-        .args(["--backend", backend])
+        .arg(out)
+        .args(["--backend", backend]);
+    c
+}
+
+fn replay(dataset: &Path, name: &str, backend: &str, extra: &[&str]) -> PathBuf {
+    let out = root().join(name);
+    let r = run_command(dataset, &out, backend)
         .args(extra)
         .output()
         .unwrap();
@@ -843,13 +850,7 @@ fn a_gpu_loss_past_the_last_pair_says_it_simulated_nothing() {
     let backends: &[&str] = if has_gpu() { &["cpu", "gpu"] } else { &["cpu"] };
     for backend in backends {
         let out = root().join(format!("loss-past-{backend}"));
-        let _ = std::fs::remove_dir_all(&out);
-        let r = bin()
-            .arg("run")
-            .arg(&rec)
-            .arg("--out")
-            .arg(&out)
-            .args(["--backend", backend])
+        let r = run_command(&rec, &out, backend)
             .env("AEROGRASP_GPU_LOSS_AT_FRAME", "100000")
             .output()
             .unwrap();
@@ -880,14 +881,8 @@ fn losing_the_gpu_mid_run_falls_back_to_the_cpu_and_goes_on() {
     let rec = recording("laboratory", "3");
     let cpu = replay(&rec, "lost-cpu", "cpu", &[]);
     let out = root().join("lost-gpu");
-    let _ = std::fs::remove_dir_all(&out);
     let at = 30;
-    let r = bin()
-        .arg("run")
-        .arg(&rec)
-        .arg("--out")
-        .arg(&out)
-        .args(["--backend", "gpu"])
+    let r = run_command(&rec, &out, "gpu")
         .env("AEROGRASP_GPU_LOSS_AT_FRAME", at.to_string())
         .output()
         .unwrap();
@@ -1093,15 +1088,7 @@ fn a_refused_imu_sample_is_reported_and_the_run_goes_on() {
     lines[101] = cells.join(",");
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
     let out = root().join("wild-imu-out");
-    let _ = std::fs::remove_dir_all(&out);
-    let r = bin()
-        .arg("run")
-        .arg(&d)
-        .arg("--out")
-        .arg(&out)
-        .args(["--backend", "cpu"])
-        .output()
-        .unwrap();
+    let r = run_command(&d, &out, "cpu").output().unwrap();
     ok(&r);
     let listed: Vec<(u64, String)> = reports(&out)
         .iter()
