@@ -377,6 +377,149 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(config(40))]
+
+    /// `icp_fit` (the search, the median select and the fixed-point sums) over the accepted
+    /// space: empty and one-point clouds, thousands of points, the correspondence distance at
+    /// its limits 1e-18 and 1e18 (the clouds scaled with it), the median rejection off, at 1 and
+    /// in between, and every share of map points on the plane. On a software adapter the sums
+    /// and the median state are bit for bit the CPU's; on a GPU that fuses multiply-adds a
+    /// near-tie correspondence may differ (see `icp_nn` above), so there the counts must agree
+    /// within the points and the sums within a part in 1e4 of their largest value.
+    #[test]
+    fn icp_fit_cpu_equals_gpu(
+        n in prop_oneof![0usize..3, 1usize..3000], m in prop_oneof![0usize..3, 1usize..3000],
+        seed in any::<u64>(), deg in 0.0f64..30.0,
+        scale in prop_oneof![Just(1e-17f64), 1e-3f64..1e3, Just(1e19)],
+        median in prop_oneof![Just(None), Just(Some(1.0)), (0.5f64..4.0).prop_map(Some)],
+        plane_every in 0usize..4,
+    ) {
+        use aerograsp::fallback::icp_fit::{sum, FitScales};
+        use aerograsp::fallback::icp_nn::{bounds, MapGrid};
+        let mut rng = Rng(seed);
+        let mut u = || (rng.next() >> 40) as f32 / (1u64 << 24) as f32;
+        let sc = scale as f32;
+        let map: Vec<[f32; 3]> = (0..m).map(|_| [u() * sc, u() * 0.7 * sc, u() * 0.3 * sc]).collect();
+        // Some source points duplicate map points exactly; the rest are spread beyond the map.
+        let source: Vec<[f32; 3]> = (0..n)
+            .map(|i| if i % 5 == 0 && m > 0 { map[i % m] } else { [(u() * 1.2 - 0.1) * sc, u() * 0.8 * sc, u() * 0.4 * sc] })
+            .collect();
+        // plane_every 0: no point on the plane; k: every k-th.
+        let on_plane: Vec<u32> = (0..m).map(|j| u32::from(plane_every > 0 && j % plane_every == 0)).collect();
+        let max = (0.1 * scale) as f32;
+        let t = common::rigid([1.0, 2.0, 0.5], deg, [0.01 * scale, -0.02 * scale, 0.005 * scale]);
+        let rows = aerograsp::geometry::rigid::rows_f32(&t);
+        let grid = MapGrid::new(&map, max).unwrap();
+        let (lo, hi) = bounds(&map);
+        let scales = FitScales::new(lo, hi, max).unwrap();
+        let kp = grid.params(rows, n, max);
+        let fp = scales.params(rows, n, median);
+        let run = |e: &mut Engine| e.icp_fit(&grid, &source, &map, &on_plane)?.fit(&kp, &fp);
+        let cpu = with_engines(|e| run(&mut e.cpu)).unwrap();
+        let (sums, state) = cpu;
+        // The CPU's own account: the found count is the matches', the kept are at most that.
+        prop_assert!(sums.sums[sum::KEPT] <= sums.sums[sum::FOUND] && sums.sums[sum::FOUND] <= n as i64);
+        prop_assert_eq!(i64::from(state.found), if median.is_some() { sums.sums[sum::FOUND] } else { 0 });
+        if median.is_none() {
+            prop_assert_eq!(sums.sums[sum::KEPT], sums.sums[sum::FOUND]);
+        }
+        // Dense clouds that overlap: the property compares real sums, not zeros.
+        if m >= 1000 && n >= 100 {
+            prop_assert!(sums.sums[sum::KEPT] > 0 && sums.sums[sum::AA] > 0);
+        }
+        with_engines(|e| -> Result<(), TestCaseError> {
+            for (name, g) in &mut e.gpus {
+                let software = g.is_software_gpu();
+                let gpu = match run(g) {
+                    Err(Error::GpuLimit { .. }) if *name != "gpu" => continue,
+                    other => other.unwrap(),
+                };
+                if software {
+                    prop_assert_eq!(&gpu, &cpu, "{}", name);
+                } else {
+                    let big = cpu.0.sums.iter().map(|v| v.unsigned_abs()).max().unwrap_or(0) as f64;
+                    for (k, (a, b)) in cpu.0.sums.iter().zip(&gpu.0.sums).enumerate() {
+                        prop_assert!(((a - b) as f64).abs() <= 1e-4 * big + 1.0, "{name}: sum {k}: {a} {b}");
+                    }
+                }
+            }
+            Ok(())
+        })?;
+    }
+}
+
+/// `icp_fit` on 100,000 points (several workgroups' partial sums, many chunks on the small
+/// limits): the GPU's sums are the CPU's, with and without the median rejection.
+#[test]
+fn icp_fit_on_a_large_cloud_cpu_equals_gpu() {
+    use aerograsp::fallback::icp_fit::FitScales;
+    use aerograsp::fallback::icp_nn::{bounds, MapGrid};
+    let mut rng = Rng(5);
+    let mut u = || (rng.next() >> 40) as f32 / (1u64 << 24) as f32;
+    let map: Vec<[f32; 3]> = (0..100_000).map(|_| [u() * 4.0, u() * 3.0, u()]).collect();
+    let source: Vec<[f32; 3]> = map
+        .iter()
+        .map(|p| p.map(|v| v + (u() - 0.5) * 0.02))
+        .collect();
+    let on_plane: Vec<u32> = (0..map.len()).map(|j| u32::from(j % 3 == 0)).collect();
+    let max = 0.1f32;
+    let rows = aerograsp::geometry::rigid::rows_f32(&common::rigid(
+        [0.0, 0.0, 1.0],
+        0.5,
+        [0.01, 0.0, 0.0],
+    ));
+    let grid = MapGrid::new(&map, max).unwrap();
+    let (lo, hi) = bounds(&map);
+    let scales = FitScales::new(lo, hi, max).unwrap();
+    for median in [None, Some(2.0)] {
+        let kp = grid.params(rows, source.len(), max);
+        let fp = scales.params(rows, source.len(), median);
+        let results = with_engines(|e| {
+            let mut all = vec![(
+                "cpu",
+                true,
+                e.cpu
+                    .icp_fit(&grid, &source, &map, &on_plane)
+                    .and_then(|mut f| f.fit(&kp, &fp)),
+            )];
+            for (name, g) in &mut e.gpus {
+                let software = g.is_software_gpu();
+                let r = g
+                    .icp_fit(&grid, &source, &map, &on_plane)
+                    .and_then(|mut f| f.fit(&kp, &fp));
+                if *name == "gpu" || !matches!(r, Err(Error::GpuLimit { .. })) {
+                    all.push((*name, software, r));
+                }
+            }
+            all
+        });
+        let cpu = results[0].2.as_ref().unwrap();
+        assert!(cpu.0.sums[aerograsp::fallback::icp_fit::sum::KEPT] > 90_000);
+        for (name, software, r) in &results[1..] {
+            let gpu = r.as_ref().unwrap();
+            if *software {
+                assert_eq!(gpu, cpu, "{name}, median {median:?}");
+            } else {
+                // Near-tie correspondences (fused multiply-adds): within a part in 1e4.
+                let big = cpu
+                    .0
+                    .sums
+                    .iter()
+                    .map(|v| v.unsigned_abs())
+                    .max()
+                    .unwrap_or(0) as f64;
+                for (a, b) in cpu.0.sums.iter().zip(&gpu.0.sums) {
+                    assert!(
+                        ((a - b) as f64).abs() <= 1e-4 * big + 1.0,
+                        "{name}: {a} {b}"
+                    );
+                }
+            }
+        }
+    }
+}
+
 /// Real 640x480 images and the full front end (corners, matching, triangulation) through the
 /// public [`Engine`] on both backends: identical corner lists and identical match lists.
 #[test]
@@ -473,45 +616,55 @@ fn voxelize_extent_edges_cpu_equals_gpu() {
     }
 }
 
-/// The whole ICP through the public [`Engine`] on both backends, on the real bunny: on a
-/// software adapter (no fused multiply-add) the results are identical; on any GPU they agree
-/// within 1e-6 (near-tie correspondences can only move the fit by rounding-level amounts).
+/// The whole ICP through the public [`Engine`] on both backends, on the real bunny, in every
+/// mode with the median rejection off and on: on a software adapter (no fused multiply-add) the
+/// results are identical; on any GPU they agree within 1e-6 (near-tie correspondences can only
+/// move the fit by rounding-level amounts).
 #[test]
 fn icp_engine_cpu_equals_gpu_on_real_cloud() {
+    use aerograsp::stages::icp::IcpMode;
     let Some(ctx) = common::gpu() else { return };
     let map = common::ply_xyz("clouds/bunny.ply");
     let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
     let source = common::apply(&truth.try_inverse().unwrap(), &map);
-    let params = aerograsp::stages::icp::IcpParams {
-        max_correspondence: 0.05,
-        iterations: 50,
-        epsilon: 1e-14,
-        rotation_epsilon: 1e-5,
-        ..Default::default()
+    let low = map
+        .iter()
+        .map(|p| f64::from(p[1]))
+        .fold(f64::INFINITY, f64::min);
+    let plane = IcpMode::TranslationOnPlane {
+        normal: [0.0, 1.0, 0.0],
+        offset: -low,
+        band: 0.01,
     };
-    let init = nalgebra::Matrix4::identity();
-    let a = icp::align(
-        &mut Engine::new(Backend::Cpu).unwrap(),
-        &source,
-        &map,
-        &init,
-        &params,
-    )
-    .unwrap();
-    let b = icp::align(
-        &mut Engine::new(Backend::Gpu).unwrap(),
-        &source,
-        &map,
-        &init,
-        &params,
-    )
-    .unwrap();
-    if ctx.is_software() {
-        assert_eq!(a, b);
-    } else {
-        assert!((a.transform - b.transform).abs().max() < 1e-6);
+    let (mut cpu, mut gpu) = (
+        Engine::new(Backend::Cpu).unwrap(),
+        Engine::new(Backend::Gpu).unwrap(),
+    );
+    for mode in [IcpMode::Rigid, IcpMode::TranslationOnly, plane] {
+        for median_factor in [None, Some(1.5)] {
+            let params = aerograsp::stages::icp::IcpParams {
+                max_correspondence: 0.05,
+                iterations: 50,
+                epsilon: 1e-14,
+                rotation_epsilon: 1e-5,
+                mode,
+                median_factor,
+                ..Default::default()
+            };
+            let init = nalgebra::Matrix4::identity();
+            let a = icp::align(&mut cpu, &source, &map, &init, &params).unwrap();
+            let b = icp::align(&mut gpu, &source, &map, &init, &params).unwrap();
+            if ctx.is_software() {
+                assert_eq!(a, b, "{mode:?} {median_factor:?}");
+            } else {
+                assert!((a.transform - b.transform).abs().max() < 1e-6);
+            }
+            assert!(a.iterations > 1 && a.correspondences > 0, "{mode:?}: {a:?}");
+            if mode == IcpMode::Rigid {
+                assert!(a.converged);
+            }
+        }
     }
-    assert!(a.converged);
 }
 
 /// Results larger than what comes back with a kernel's count (its first guess, then twice the

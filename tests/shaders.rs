@@ -284,6 +284,67 @@ fn icp_nn_shader_matches_rust() {
 }
 
 #[test]
+fn icp_fit_shader_matches_rust() {
+    use aerograsp::fallback::icp_fit::{self as fit, sum, IcpFitParams, MedianState};
+    let m = module("icp_fit");
+    type P = IcpFitParams;
+    assert_layout(
+        &m,
+        "IcpFitParams",
+        size_of::<P>(),
+        &[
+            ("row0", offset_of!(P, transform)),
+            ("row1", offset_of!(P, transform) + 16),
+            ("row2", offset_of!(P, transform) + 32),
+            ("centre_x", offset_of!(P, centre)),
+            ("centre_y", offset_of!(P, centre) + 4),
+            ("centre_z", offset_of!(P, centre) + 8),
+            ("scale_a", offset_of!(P, scale_a)),
+            ("scale_r", offset_of!(P, scale_r)),
+            ("factor2", offset_of!(P, factor2)),
+            ("use_median", offset_of!(P, use_median)),
+            ("num_source", offset_of!(P, num_source)),
+        ],
+    );
+    type S = MedianState;
+    assert_layout(
+        &m,
+        "MedianState",
+        size_of::<S>(),
+        &[
+            ("round", offset_of!(S, round)),
+            ("prefix", offset_of!(S, prefix)),
+            ("rank", offset_of!(S, rank)),
+            ("found", offset_of!(S, found)),
+            ("keep", offset_of!(S, keep)),
+            ("pad0", offset_of!(S, pad)),
+            ("pad1", offset_of!(S, pad) + 4),
+            ("pad2", offset_of!(S, pad) + 8),
+        ],
+    );
+    for (name, v) in [
+        ("NUM_SUMS", fit::NUM_SUMS),
+        ("GROUP", fit::GROUP as usize),
+        ("BINS", fit::BINS),
+        ("ROUNDS", fit::ROUNDS as usize),
+        ("KEPT", sum::KEPT),
+        ("R", sum::R),
+        ("OFF", sum::OFF),
+        ("R_OFF", sum::R_OFF),
+        ("A", sum::A),
+        ("AA", sum::AA),
+        ("AR", sum::AR),
+        ("FOUND", sum::FOUND),
+    ] {
+        assert_eq!(const_u32(&m, name) as usize, v, "{name}");
+    }
+    assert_eq!(
+        entry_points(&m),
+        ["reset", "histogram", "pick", "sums", "total"]
+    );
+}
+
+#[test]
 fn every_shader_file_is_checked() {
     let dir = format!("{}/shaders", env!("CARGO_MANIFEST_DIR"));
     let mut names: Vec<String> = std::fs::read_dir(dir)
@@ -295,6 +356,7 @@ fn every_shader_file_is_checked() {
         names,
         [
             "epipolar_ssd.wgsl",
+            "icp_fit.wgsl",
             "icp_nn.wgsl",
             "rectify.wgsl",
             "shi_tomasi.wgsl",

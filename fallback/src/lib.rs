@@ -7,6 +7,7 @@
 #![deny(missing_docs)]
 
 pub mod epipolar_ssd;
+pub mod icp_fit;
 pub mod icp_nn;
 pub mod image;
 pub mod rectify;

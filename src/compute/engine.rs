@@ -7,6 +7,7 @@
 
 use crate::compute::backend::Backend;
 use crate::fallback::epipolar_ssd::{self as es, SsdMatch, SsdParams, SsdPoint};
+use crate::fallback::icp_fit::{self as fit, FitSums, IcpFitParams, MedianState};
 use crate::fallback::icp_nn::{self as nn, IcpNnParams, MapGrid};
 use crate::fallback::rectify::{self as remap, RemapParams};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams, ShiTomasiScratch};
@@ -16,8 +17,8 @@ use crate::{Error, Result};
 
 #[cfg(feature = "gpu")]
 use crate::compute::gpu::{
-    epipolar_ssd::GpuEpipolarSsd, icp_nn::GpuIcpNn, rectify::GpuRectify, shi_tomasi::GpuShiTomasi,
-    tcvf::GpuTcvf, voxelize::GpuVoxelize, GpuContext,
+    epipolar_ssd::GpuEpipolarSsd, icp_fit::GpuIcpFit, icp_nn::GpuIcpNn, rectify::GpuRectify,
+    shi_tomasi::GpuShiTomasi, tcvf::GpuTcvf, voxelize::GpuVoxelize, GpuContext,
 };
 
 #[cfg(feature = "gpu")]
@@ -29,6 +30,7 @@ struct GpuKernels {
     voxelize: GpuVoxelize,
     tcvf: GpuTcvf,
     icp_nn: GpuIcpNn,
+    icp_fit: GpuIcpFit,
 }
 
 /// Most CPU threads an engine splits a kernel over ([`Engine::set_threads`]).
@@ -142,6 +144,7 @@ impl Engine {
         let mut voxelize = GpuVoxelize::new(&ctx)?;
         let mut tcvf = GpuTcvf::new(&ctx)?;
         let mut icp_nn = GpuIcpNn::new(&ctx)?;
+        let mut icp_fit = GpuIcpFit::new(&ctx)?;
         let t0 = std::time::Instant::now();
         self_test::run(
             &ctx,
@@ -151,6 +154,7 @@ impl Engine {
                 voxelize: &mut voxelize,
                 tcvf: &mut tcvf,
                 icp_nn: &mut icp_nn,
+                icp_fit: &mut icp_fit,
             },
         )?;
         Ok(GpuKernels {
@@ -161,6 +165,7 @@ impl Engine {
             voxelize,
             tcvf,
             icp_nn,
+            icp_fit,
         })
     }
 
@@ -377,11 +382,59 @@ impl Engine {
         #[cfg(feature = "gpu")]
         if let Some(g) = &mut self.gpu {
             g.icp_nn.set_clouds(grid, source)?;
-            return Ok(IcpNn(NnInner::Gpu(&mut g.icp_nn)));
+            return Ok(IcpNn(NnInner::Gpu {
+                nn: &mut g.icp_nn,
+                fit: None,
+            }));
         }
         Ok(IcpNn(NnInner::Cpu {
-            tree: nn::MapTree::from_grid(grid),
+            tree: Box::new(nn::MapTree::from_grid(grid)),
             source,
+            fit: None,
+            matches: Vec::new(),
+        }))
+    }
+
+    /// Kernels `icp_nn` and then `icp_fit` for `source` against `map` (bucketed as `grid`),
+    /// `on_plane` a flag per map point (1 on the plane): the clouds are uploaded once, then
+    /// [`IcpNn::fit`] runs per iteration and returns the fit's sums alone.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when `on_plane` and `map` differ in length or `grid` holds
+    /// another number of points.
+    pub fn icp_fit<'a>(
+        &'a mut self,
+        grid: &'a MapGrid,
+        source: &'a [[f32; 3]],
+        map: &'a [[f32; 3]],
+        on_plane: &'a [u32],
+    ) -> Result<IcpNn<'a>> {
+        if on_plane.len() != map.len() || grid.points.len() != map.len() {
+            return Err(Error::param(
+                "on_plane",
+                format!(
+                    "{} flags, {} map points, {} in the grid",
+                    on_plane.len(),
+                    map.len(),
+                    grid.points.len()
+                ),
+            ));
+        }
+        nn::check_points("source points", source.len())?;
+        #[cfg(feature = "gpu")]
+        if let Some(g) = &mut self.gpu {
+            g.icp_nn.set_clouds(grid, source)?;
+            g.icp_fit.set_map(&g.icp_nn, map, on_plane)?;
+            return Ok(IcpNn(NnInner::Gpu {
+                nn: &mut g.icp_nn,
+                fit: Some(&mut g.icp_fit),
+            }));
+        }
+        Ok(IcpNn(NnInner::Cpu {
+            tree: Box::new(nn::MapTree::from_grid(grid)),
+            source,
+            fit: Some((map, on_plane)),
+            matches: Vec::with_capacity(source.len()),
         }))
     }
 
@@ -401,14 +454,22 @@ enum NnInner<'a> {
     /// The CPU searches a KD-tree of the grid's points: the same answers as the grid's search
     /// ([`nn::MapTree`]), in fewer steps.
     Cpu {
-        tree: nn::MapTree,
+        tree: Box<nn::MapTree>,
         source: &'a [[f32; 3]],
+        /// The map in its own order and its plane flags, for `icp_fit`.
+        fit: Option<(&'a [[f32; 3]], &'a [u32])>,
+        /// The last search's matches, for `icp_fit`.
+        matches: Vec<(u32, f32)>,
     },
     #[cfg(feature = "gpu")]
-    Gpu(&'a mut GpuIcpNn),
+    Gpu {
+        nn: &'a mut GpuIcpNn,
+        fit: Option<&'a mut GpuIcpFit>,
+    },
 }
 
-/// The `icp_nn` kernel with its clouds in place (see [`Engine::icp_nn`]).
+/// The `icp_nn` kernel with its clouds in place (see [`Engine::icp_nn`]), and `icp_fit` after
+/// it when made by [`Engine::icp_fit`].
 pub struct IcpNn<'a>(NnInner<'a>);
 
 impl IcpNn<'_> {
@@ -416,12 +477,44 @@ impl IcpNn<'_> {
     /// source point.
     pub fn correspondences(&mut self, p: &IcpNnParams, out: &mut Vec<(u32, f32)>) -> Result<()> {
         match &mut self.0 {
-            NnInner::Cpu { tree, source } => {
+            NnInner::Cpu { tree, source, .. } => {
                 tree.correspondences(p, source, out);
                 Ok(())
             }
             #[cfg(feature = "gpu")]
-            NnInner::Gpu(g) => g.correspondences(p, out),
+            NnInner::Gpu { nn, .. } => nn.correspondences(p, out),
+        }
+    }
+
+    /// The search under the transform of `p`, then `icp_fit` with `f` (the same transform and
+    /// point count) on its matches: the fit's sums and the median select's state.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when this search was made by [`Engine::icp_nn`] (no map for
+    /// the fit) or `f` does not match `p`.
+    pub fn fit(&mut self, p: &IcpNnParams, f: &IcpFitParams) -> Result<(FitSums, MedianState)> {
+        if f.num_source != p.num_source || f.transform != p.transform {
+            return Err(Error::param(
+                "icp_fit",
+                "the fit's transform and point count must be the search's".to_string(),
+            ));
+        }
+        let no_map = || Error::param("icp_fit", "made without a map (Engine::icp_nn)".to_string());
+        match &mut self.0 {
+            NnInner::Cpu {
+                tree,
+                source,
+                fit: map,
+                matches,
+            } => {
+                let (map, on_plane) = map.ok_or_else(no_map)?;
+                tree.correspondences(p, source, matches);
+                fit::check(source.len(), matches, map.len(), on_plane.len())?;
+                let state = fit::median(f, matches);
+                Ok((fit::sums(f, &state, source, matches, map, on_plane), state))
+            }
+            #[cfg(feature = "gpu")]
+            NnInner::Gpu { nn, fit } => fit.as_mut().ok_or_else(no_map)?.iterate(nn, p, f),
         }
     }
 }

@@ -14,6 +14,45 @@ pub fn rows_f32(t: &Matrix4<f64>) -> [[f32; 4]; 3] {
     r
 }
 
+/// The transform of the kernel's `f32` rows, `0 0 0 1` below: what the kernels apply when
+/// given [`rows_f32`] of a transform.
+pub fn from_rows_f32(rows: &[[f32; 4]; 3]) -> Matrix4<f64> {
+    let mut t = Matrix4::identity();
+    for (i, row) in rows.iter().enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            t[(i, j)] = f64::from(v);
+        }
+    }
+    t
+}
+
+/// `t` with its 3x3 part replaced by the nearest rotation (the polar factor of its SVD), the
+/// translation kept; `t` itself when the SVD fails.
+pub fn orthonormalized(t: &Matrix4<f64>) -> Matrix4<f64> {
+    let r = t.fixed_view::<3, 3>(0, 0).into_owned();
+    let svd = r.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return *t;
+    };
+    let mut d = Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let mut out = *t;
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&(u * d * vt));
+    out
+}
+
+/// The inverse of a rigid transform, `[Rᵀ | −Rᵀ t]` (exact only for an orthonormal `R`).
+pub fn rigid_inverse(t: &Matrix4<f64>) -> Matrix4<f64> {
+    let rt = t.fixed_view::<3, 3>(0, 0).transpose();
+    let tr = -(rt * t.fixed_view::<3, 1>(0, 3));
+    let mut out = Matrix4::identity();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+    out.fixed_view_mut::<3, 1>(0, 3).copy_from(&tr);
+    out
+}
+
 /// The rigid transform minimising `Σ |R s_i + t − m_i|²` (Kabsch / Umeyama without scale).
 pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Matrix4<f64>> {
     if pairs.len() < 3 {
@@ -25,6 +64,24 @@ pub fn rigid_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Matrix4<f64>>
     let h = pairs.iter().fold(Matrix3::zeros(), |a, (s, m)| {
         a + (s - cs) * (m - cm).transpose()
     });
+    rigid_from_moments(&cs, &cm, &h)
+}
+
+/// [`rigid_fit`] from the pairs' moments: the centroids `cs` of the source points and `cm` of
+/// their map points, and `h = Σ (s_i − cs)(m_i − cm)ᵀ`. `None` when the SVD fails.
+pub fn rigid_from_moments(
+    cs: &Vector3<f64>,
+    cm: &Vector3<f64>,
+    h: &Matrix3<f64>,
+) -> Option<Matrix4<f64>> {
+    if !h
+        .iter()
+        .chain(cs.iter())
+        .chain(cm.iter())
+        .all(|v| v.is_finite())
+    {
+        return None;
+    }
     let svd = h.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
     let mut d = Matrix3::identity();

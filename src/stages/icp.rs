@@ -4,11 +4,14 @@
 
 use std::borrow::Cow;
 
-use nalgebra::{Matrix4, Vector3};
+use nalgebra::{Matrix3, Matrix4, Vector3};
 
 use crate::compute::Engine;
-use crate::fallback::icp_nn::{self, IcpNnParams, MapGrid, NO_MATCH};
-use crate::geometry::rigid::{rigid_fit, rotation_deg, rows_f32};
+use crate::fallback::icp_fit::{sum, FitScales, FitSums, QUANTUM};
+use crate::fallback::icp_nn::{self, MapGrid};
+use crate::geometry::rigid::{
+    from_rows_f32, orthonormalized, rigid_from_moments, rigid_inverse, rotation_deg, rows_f32,
+};
 use crate::{Error, Result};
 
 /// When to reject an alignment (paper Appendix A). `f64::INFINITY` disables a test.
@@ -57,6 +60,9 @@ pub struct IcpParams {
     pub iterations: usize,
     /// Converged when an iteration moves the estimate by at most this squared translation
     /// (PCL's transformation epsilon), >= 0, and rotates it by at most `rotation_epsilon`.
+    /// The kernels place the points in `f32`, so a value below the square of `2^-23` times
+    /// the farthest placed point's distance from the origin counts as that square (a smaller
+    /// move is rounding, and the iterations would wander within it).
     pub epsilon: f64,
     /// Converged needs also `1 − cos θ <= rotation_epsilon` for the iteration's rotation
     /// angle θ, >= 0. PCL's rotation threshold (cos θ >= 0.99999) is 1e-5 (θ ≈ 0.26°), which
@@ -99,47 +105,112 @@ pub enum IcpMode {
     },
 }
 
-/// The translation step of [`IcpMode::TranslationOnPlane`]: the least-squares step of the
-/// point-to-plane residuals of the pairs on the plane and the point-to-point residuals of the
-/// others, with no step along the plane unless three pairs or more are off it.
-fn translation_on_plane_fit(
-    pairs: &[(Vector3<f64>, Vector3<f64>)],
-    normal: &Vector3<f64>,
-    offset: f64,
-    band: f64,
-) -> Option<Matrix4<f64>> {
-    if pairs.is_empty() {
-        return None;
-    }
-    let (mut along_sum, mut off_sum) = (0.0, Vector3::zeros());
-    let mut off = 0usize;
-    for (s, m) in pairs {
-        let r = m - s;
-        if (normal.dot(m) + offset).abs() <= band {
-            along_sum += normal.dot(&r);
-        } else {
-            off_sum += r;
-            off += 1;
+/// The flag per map point that `icp_fit` takes: 1 for a point within the band of
+/// [`IcpMode::TranslationOnPlane`]'s plane, 0 otherwise (every point in the other modes).
+fn plane_flags(map: &[[f32; 3]], mode: &IcpMode) -> Vec<u32> {
+    match *mode {
+        IcpMode::TranslationOnPlane {
+            normal,
+            offset,
+            band,
+        } => {
+            let n = Vector3::from(normal);
+            map.iter()
+                .map(|m| {
+                    let m = Vector3::new(f64::from(m[0]), f64::from(m[1]), f64::from(m[2]));
+                    u32::from((n.dot(&m) + offset).abs() <= band)
+                })
+                .collect()
         }
+        IcpMode::Rigid | IcpMode::TranslationOnly => vec![0; map.len()],
     }
-    // Along the normal every pair counts; along the plane, only those off it.
-    let along = (along_sum + normal.dot(&off_sum)) / pairs.len() as f64;
-    let in_plane = if off >= 3 {
-        let mean = off_sum / off as f64;
-        mean - normal * normal.dot(&mean)
-    } else {
-        Vector3::zeros()
-    };
-    Some(Matrix4::new_translation(&(in_plane + normal * along)))
 }
 
-/// The translation that moves the first points of `pairs` onto the second on average.
-fn translation_fit(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Matrix4<f64>> {
-    if pairs.is_empty() {
-        return None;
+/// One iteration's kept correspondences as the fits need them, from `icp_fit`'s sums: with
+/// `s` a source point under the transform, `m` its map point, `c` the map's box centre,
+/// `u = s − c` and `r = m − s`.
+struct Moments {
+    /// Kept pairs.
+    kept: usize,
+    /// Kept pairs whose map point is off the plane.
+    off: usize,
+    /// `c`.
+    centre: Vector3<f64>,
+    /// `Σ r`.
+    r: Vector3<f64>,
+    /// `Σ r` over the pairs off the plane.
+    r_off: Vector3<f64>,
+    /// `Σ u`.
+    u: Vector3<f64>,
+    /// `Σ u uᵀ`.
+    uu: Matrix3<f64>,
+    /// `Σ u rᵀ`.
+    ur: Matrix3<f64>,
+}
+
+impl Moments {
+    fn new(f: &FitSums, scales: &FitScales) -> Self {
+        let s = &f.sums;
+        let q = f64::from(QUANTUM);
+        let (sa, sr) = (f64::from(scales.scale_a), f64::from(scales.scale_r));
+        let v = |i: usize, scale: f64| Vector3::from_fn(|c, _| s[i + c] as f64 / q / scale);
+        let mut uu = Matrix3::zeros();
+        let mut k = sum::AA;
+        for c in 0..3 {
+            for d in c..3 {
+                uu[(c, d)] = s[k] as f64 / q / (sa * sa);
+                uu[(d, c)] = uu[(c, d)];
+                k += 1;
+            }
+        }
+        Self {
+            kept: s[sum::KEPT] as usize,
+            off: s[sum::OFF] as usize,
+            centre: Vector3::from(scales.centre.map(f64::from)),
+            r: v(sum::R, sr),
+            r_off: v(sum::R_OFF, sr),
+            u: v(sum::A, sa),
+            uu,
+            ur: Matrix3::from_fn(|c, d| s[sum::AR + 3 * c + d] as f64 / q / (sa * sr)),
+        }
     }
-    let d = pairs.iter().map(|(s, m)| m - s).sum::<Vector3<f64>>() / pairs.len() as f64;
-    Some(Matrix4::new_translation(&d))
+
+    /// The rigid transform of the pairs (Kabsch), from `Σ (s − s̄)(m − m̄)ᵀ = Σ u uᵀ + Σ u rᵀ −
+    /// n ū (ū + r̄)ᵀ`; `None` with fewer than three pairs.
+    fn rigid(&self) -> Option<Matrix4<f64>> {
+        if self.kept < 3 {
+            return None;
+        }
+        let n = self.kept as f64;
+        let (u, r) = (self.u / n, self.r / n);
+        let h = self.uu + self.ur - n * u * (u + r).transpose();
+        rigid_from_moments(&(self.centre + u), &(self.centre + u + r), &h)
+    }
+
+    /// The translation that moves the source points onto their map points on average.
+    fn translation(&self) -> Option<Matrix4<f64>> {
+        (self.kept > 0).then(|| Matrix4::new_translation(&(self.r / self.kept as f64)))
+    }
+
+    /// The translation step of [`IcpMode::TranslationOnPlane`]: the least-squares step of the
+    /// point-to-plane residuals of the pairs on the plane and the point-to-point residuals of
+    /// the others, with no step along the plane unless three pairs or more are off it.
+    fn translation_on_plane(&self, normal: &Vector3<f64>) -> Option<Matrix4<f64>> {
+        if self.kept == 0 {
+            return None;
+        }
+        // Along the normal every pair counts (a pair on the plane by its normal residual, one
+        // off it by its whole residual's normal part): n·Σr over all of them.
+        let along = normal.dot(&self.r) / self.kept as f64;
+        // Along the plane, only those off it.
+        let in_plane = if self.off >= 3 {
+            let mean = self.r_off / self.off as f64;
+            mean - normal * normal.dot(&mean)
+        } else {
+            Vector3::zeros()
+        };
+        Some(Matrix4::new_translation(&(in_plane + normal * along)))
+    }
 }
 
 impl Default for IcpParams {
@@ -345,82 +416,76 @@ pub fn align(
     let map = &map[..];
     check_finite_map(map, max, params)?;
     let grid = MapGrid::new(map, max)?;
-    let mut nn = engine.icp_nn(&grid, source)?;
-    let mut search = |p: &IcpNnParams, out: &mut Vec<(u32, f32)>| nn.correspondences(p, out);
+    let on_plane = plane_flags(map, &params.mode);
+    let (lo, hi) = icp_nn::bounds(map);
+    let scales = FitScales::new(lo, hi, max)?;
+    let mut nn = engine.icp_fit(&grid, source, map, &on_plane)?;
+    // The farthest source point from the origin (a rotation keeps the distance).
+    let radius = source.iter().fold(0f64, |r, p| {
+        r.max(Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])).norm())
+    });
+
     let mut t = *init;
-    let mut matches = Vec::with_capacity(source.len());
-    let mut pairs = Vec::with_capacity(source.len());
     let mut iterations = 0;
     let mut converged = false;
     let mut rejected = None;
     while iterations < params.iterations {
-        search(&grid.params(rows_f32(&t), source.len(), max), &mut matches)?;
-        pairs.clear();
-        let keep = match params.median_factor {
-            Some(f) => {
-                let mut d: Vec<f32> = matches
-                    .iter()
-                    .filter(|m| m.0 != NO_MATCH)
-                    .map(|m| m.1)
-                    .collect();
-                let mid = d.len() / 2;
-                match d.is_empty() {
-                    true => f32::INFINITY,
-                    // The distances are squared; the factor applies to the distance.
-                    false => *d.select_nth_unstable_by(mid, f32::total_cmp).1 * (f * f) as f32,
-                }
-            }
-            None => f32::INFINITY,
-        };
-        for (s, &(j, d2)) in source.iter().zip(&matches) {
-            if j != NO_MATCH && d2 <= keep {
-                let s = t
-                    .transform_point(&nalgebra::Point3::new(
-                        s[0] as f64,
-                        s[1] as f64,
-                        s[2] as f64,
-                    ))
-                    .coords;
-                let m = map[j as usize];
-                pairs.push((s, Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)));
-            }
-        }
+        // The kernels place the points by the f32 rows of `t`: the step corrects that
+        // transform, so it applies to it (the estimate stays f64, and stands still, converged,
+        // once the rows no longer change).
+        let rows = rows_f32(&t);
+        let (sums, _) = nn.fit(
+            &grid.params(rows, source.len(), max),
+            &scales.params(rows, source.len(), params.median_factor),
+        )?;
         iterations += 1;
-        let fit = match params.mode {
-            IcpMode::Rigid => rigid_fit(&pairs),
-            IcpMode::TranslationOnly => translation_fit(&pairs),
-            IcpMode::TranslationOnPlane {
-                normal,
-                offset,
-                band,
-            } => translation_on_plane_fit(&pairs, &Vector3::from(normal), offset, band),
+        let m = Moments::new(&sums, &scales);
+        let step = match params.mode {
+            IcpMode::Rigid => m.rigid(),
+            IcpMode::TranslationOnly => m.translation(),
+            IcpMode::TranslationOnPlane { normal, .. } => m.translation_on_plane(&normal.into()),
         };
-        let Some(step) = fit else {
-            rejected = Some(if pairs.is_empty() {
+        let Some(step) = step else {
+            rejected = Some(if m.kept == 0 {
                 Rejected::NoCorrespondences
             } else {
-                Rejected::TooFewCorrespondences(pairs.len())
+                Rejected::TooFewCorrespondences(m.kept)
             });
             break;
         };
-        t = step * t;
-        let cos = 0.5 * (step[(0, 0)] + step[(1, 1)] + step[(2, 2)] - 1.0);
-        let dt2 = step[(0, 3)].powi(2) + step[(1, 3)].powi(2) + step[(2, 3)].powi(2);
-        if 1.0 - cos <= params.rotation_epsilon && dt2 <= params.epsilon {
+        let next = match params.mode {
+            // The rigid step corrects the placement the kernels used (whose 3x3 part is only
+            // nearly a rotation): applied to it and made a rotation again.
+            IcpMode::Rigid => orthonormalized(&(step * from_rows_f32(&rows))),
+            // A translation applies to the estimate itself: its rotation stays the guess's,
+            // bit for bit.
+            IcpMode::TranslationOnly | IcpMode::TranslationOnPlane { .. } => step * t,
+        };
+        // What the iteration moved the estimate by.
+        let moved = next * rigid_inverse(&t);
+        t = next;
+        let cos = 0.5 * (moved[(0, 0)] + moved[(1, 1)] + moved[(2, 2)] - 1.0);
+        let dt2 = moved[(0, 3)].powi(2) + moved[(1, 3)].powi(2) + moved[(2, 3)].powi(2);
+        // The kernels place a point in f32: a move below that resolution at the points'
+        // distance from the origin is noise, not progress (epsilon is raised to it).
+        let floor = f32::EPSILON as f64 * (radius + t.fixed_view::<3, 1>(0, 3).norm());
+        if 1.0 - cos <= params.rotation_epsilon && dt2 <= params.epsilon.max(floor * floor) {
             converged = true;
             break;
         }
     }
-    search(&grid.params(rows_f32(&t), source.len(), max), &mut matches)?;
-    let found: Vec<f64> = matches
+    // The fitness from the final search's own distances (f64 sums keep the relative
+    // precision of a tiny score, which fixed point would not).
+    let mut matches = Vec::with_capacity(source.len());
+    nn.correspondences(&grid.params(rows_f32(&t), source.len(), max), &mut matches)?;
+    let (found, total) = matches
         .iter()
-        .filter(|m| m.0 != NO_MATCH)
-        .map(|m| f64::from(m.1))
-        .collect();
-    let fitness = if found.is_empty() {
+        .filter(|m| m.0 != icp_nn::NO_MATCH)
+        .fold((0usize, 0f64), |(n, s), m| (n + 1, s + f64::from(m.1)));
+    let fitness = if found == 0 {
         f64::INFINITY
     } else {
-        found.iter().sum::<f64>() / found.len() as f64
+        total / found as f64
     };
     if rejected.is_none() {
         let inv = init
@@ -428,7 +493,7 @@ pub fn align(
             .ok_or_else(|| Error::param("init", "not invertible".to_string()))?;
         let delta = t * inv;
         let r = &params.rejection;
-        rejected = if found.is_empty() {
+        rejected = if found == 0 {
             Some(Rejected::NoCorrespondences)
         } else if fitness > r.max_fitness {
             Some(Rejected::Fitness {
@@ -454,7 +519,7 @@ pub fn align(
         fitness,
         iterations,
         converged,
-        correspondences: found.len(),
+        correspondences: found,
         rejected,
     })
 }

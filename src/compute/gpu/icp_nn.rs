@@ -2,7 +2,7 @@
 //! and the source cloud are uploaded once per [`GpuIcpNn::set_clouds`]; each ICP iteration then
 //! uploads only the 3x4 transform and reads back the correspondences.
 
-use crate::compute::gpu::{shaders, Copy, GpuContext, Kernel};
+use crate::compute::gpu::{shaders, Copy, GpuContext, Kernel, Pass};
 use crate::fallback::icp_nn::{IcpNnParams, MapGrid, NnState, NO_MATCH};
 use crate::{Error, Result};
 
@@ -34,6 +34,8 @@ struct Buffers {
 pub struct GpuIcpNn {
     k: Kernel,
     buffers: Option<Buffers>,
+    /// Incremented whenever `buffers` is made.
+    generation: u64,
 }
 
 impl GpuIcpNn {
@@ -42,6 +44,7 @@ impl GpuIcpNn {
         Ok(Self {
             k: Kernel::new(ctx, KERNEL, shaders::ICP_NN, &["begin", "resume"])?,
             buffers: None,
+            generation: 0,
         })
     }
 
@@ -107,6 +110,7 @@ impl GpuIcpNn {
                 }
             })?;
             self.buffers = Some(b);
+            self.generation += 1;
         }
         let b = self
             .buffers
@@ -124,6 +128,53 @@ impl GpuIcpNn {
     /// Correspondences for the uploaded clouds with parameters `p` (its transform changes per
     /// iteration): `(map index or NO_MATCH, d²)` per source point.
     pub fn correspondences(&mut self, p: &IcpNnParams, out: &mut Vec<(u32, f32)>) -> Result<()> {
+        out.clear();
+        let Some(back) = self.search(p, true, &[], &[])? else {
+            return Ok(());
+        };
+        let raw: Vec<[u32; 2]> = back
+            .0
+            .get(1)
+            .map(|b| bytemuck::pod_collect_to_vec(b))
+            .unwrap_or_default();
+        out.extend(raw.iter().map(|m| {
+            if m[0] == NO_MATCH {
+                (NO_MATCH, 0.0)
+            } else {
+                (m[0], f32::from_bits(m[1]))
+            }
+        }));
+        Ok(())
+    }
+
+    /// How many times the buffers were made: a kernel that binds them (`icp_fit`) makes its
+    /// bind groups again when this changes.
+    pub(crate) fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// The uploaded source points and the matches buffer, for a kernel that reads them.
+    pub(crate) fn source_and_matches(&self) -> Result<(&wgpu::Buffer, &wgpu::Buffer, usize)> {
+        let b = self
+            .buffers
+            .as_ref()
+            .ok_or_else(|| Error::Gpu("icp_nn: set_clouds was not called".into()))?;
+        Ok((&b.src, &b.out, b.num_source))
+    }
+
+    /// The search for the uploaded clouds with parameters `p`, in rounds until no search is
+    /// pending; each round's submit also runs `after` (another kernel's passes on the
+    /// matches) and reads `more` back with the pending count (and the matches when
+    /// `with_matches`). Returns the last round's readbacks: this kernel's (the count, the
+    /// matches) and `more`'s; `None` when no source point was uploaded.
+    #[allow(clippy::type_complexity)]
+    pub(crate) fn search(
+        &self,
+        p: &IcpNnParams,
+        with_matches: bool,
+        after: &[Pass<'_>],
+        more: &[(&wgpu::Buffer, &[Copy<'_>])],
+    ) -> Result<Option<(Vec<Vec<u8>>, Vec<Vec<Vec<u8>>>)>> {
         let b = self
             .buffers
             .as_ref()
@@ -134,9 +185,8 @@ impl GpuIcpNn {
                 format!("{} points, {} uploaded", p.num_source, b.num_source),
             ));
         }
-        out.clear();
         if b.num_source == 0 {
-            return Ok(());
+            return Ok(None);
         }
         let ctx = &self.k.ctx;
         let p = IcpNnParams {
@@ -156,27 +206,32 @@ impl GpuIcpNn {
         let steps = shells * shells * shells + b.num_map as u64 + 2;
         let max_rounds = steps.div_ceil(u64::from(p.budget)) + 1;
         let mut passes = vec![begin, resume];
+        passes.extend_from_slice(after);
+        let mut copies = vec![Copy::new(&b.pending, 0, 4)];
+        if with_matches {
+            copies.push(Copy::new(&b.out, 0, b.num_source as u64 * 8));
+        }
+        let mut targets: Vec<(&wgpu::Buffer, &[Copy<'_>])> = vec![(&b.staging, &copies)];
+        targets.extend_from_slice(more);
         let mut rounds = 0u64;
-        let raw: Vec<[u32; 2]>;
         loop {
             ctx.queue()
                 .write_buffer(&b.pending, 0, bytemuck::bytes_of(&0u32));
-            // The matches come back with the count: a round that finishes them all (most
-            // do) needs no second readback.
-            let back = ctx.run_and_read(
-                KERNEL,
-                &passes,
-                &b.staging,
-                &[
-                    Copy::new(&b.pending, 0, 4),
-                    Copy::new(&b.out, 0, b.num_source as u64 * 8),
-                ],
-            )?;
+            // What the caller needs comes back with the count: a round that finishes every
+            // search (most do) needs no second readback.
+            let mut back = ctx.run_and_read_all(KERNEL, &passes, &targets)?;
             rounds += 1;
-            let pending: u32 = bytemuck::pod_read_unaligned(&back[0]);
+            let own = if back.is_empty() {
+                Vec::new()
+            } else {
+                back.remove(0)
+            };
+            let pending: u32 = own
+                .first()
+                .map(|c| bytemuck::pod_read_unaligned(c))
+                .unwrap_or(0);
             if pending == 0 {
-                raw = bytemuck::pod_collect_to_vec(&back[1]);
-                break;
+                return Ok(Some((own, back)));
             }
             if rounds >= max_rounds {
                 return Err(Error::Gpu(format!(
@@ -184,15 +239,9 @@ impl GpuIcpNn {
                     p.budget
                 )));
             }
-            passes = vec![resume];
+            passes.truncate(1);
+            passes[0] = resume;
+            passes.extend_from_slice(after);
         }
-        out.extend(raw.iter().map(|m| {
-            if m[0] == NO_MATCH {
-                (NO_MATCH, 0.0)
-            } else {
-                (m[0], f32::from_bits(m[1]))
-            }
-        }));
-        Ok(())
     }
 }

@@ -5,6 +5,7 @@
 //! `run`-style methods and nowhere else.
 
 pub mod epipolar_ssd;
+pub mod icp_fit;
 pub mod icp_nn;
 pub mod rectify;
 pub mod self_test;
@@ -24,6 +25,8 @@ pub mod shaders {
     pub const SHI_TOMASI: &str = include_str!("../../../shaders/shi_tomasi.wgsl");
     /// `shaders/epipolar_ssd.wgsl`.
     pub const EPIPOLAR_SSD: &str = include_str!("../../../shaders/epipolar_ssd.wgsl");
+    /// `shaders/icp_fit.wgsl`.
+    pub const ICP_FIT: &str = include_str!("../../../shaders/icp_fit.wgsl");
     /// `shaders/icp_nn.wgsl`.
     pub const ICP_NN: &str = include_str!("../../../shaders/icp_nn.wgsl");
     /// `shaders/rectify.wgsl`.

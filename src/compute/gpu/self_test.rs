@@ -5,7 +5,7 @@
 //!
 //! The inputs reach the paths where drivers were seen to go wrong: the matcher's full disparity
 //! range (0..=1023) with the largest template and the left–right check, a correspondence search
-//! resumed over many rounds, a voxel table in two halves, and every remap corner case. Their
+//! resumed over many rounds, a voxel table in two halves, every remap corner case, and the fit's median select and sums. Their
 //! coordinates are chosen so that no float rounding, fused or not, can change an answer: the
 //! test fails only on a wrong answer.
 //!
@@ -13,6 +13,7 @@
 //! that a deployment can check how it handles a refused GPU.
 
 use crate::compute::gpu::epipolar_ssd::GpuEpipolarSsd;
+use crate::compute::gpu::icp_fit::GpuIcpFit;
 use crate::compute::gpu::icp_nn::GpuIcpNn;
 use crate::compute::gpu::rectify::GpuRectify;
 use crate::compute::gpu::shi_tomasi::GpuShiTomasi;
@@ -20,6 +21,7 @@ use crate::compute::gpu::tcvf::GpuTcvf;
 use crate::compute::gpu::voxelize::GpuVoxelize;
 use crate::compute::gpu::GpuContext;
 use crate::fallback::epipolar_ssd::{self as es, SsdParams, SsdPoint};
+use crate::fallback::icp_fit::{self as fit, FitScales};
 use crate::fallback::icp_nn::{self as nn, MapGrid};
 use crate::fallback::rectify::{self as remap, RemapParams};
 use crate::fallback::shi_tomasi::{self as st, ShiTomasiParams, ShiTomasiScratch};
@@ -163,7 +165,9 @@ fn tcvf(ctx: &GpuContext, k: &mut GpuTcvf) -> Result<()> {
 /// Map and source points on a 1/8 grid with an identity transform: every product and sum is
 /// exact in f32, so fused multiply-adds cannot change a distance. Points far from the map make
 /// searches run through every shell, and a budget of 40 steps makes them resume over rounds.
-fn icp_nn(ctx: &GpuContext, k: &mut GpuIcpNn) -> Result<()> {
+/// Then `icp_fit` on the same search, with the median rejection and plane flags on every
+/// third map point: on the 1/8 grid with power-of-two scales every term is exact as well.
+fn icp_nn(ctx: &GpuContext, k: &mut GpuIcpNn, f: &mut GpuIcpFit) -> Result<()> {
     let mut rng = Rng(9);
     let mut grid_point = |spread: u64| [0, 1, 2].map(|_| rng.below(spread) as f32 / 8.0);
     let map: Vec<[f32; 3]> = (0..400).map(|_| grid_point(16)).collect();
@@ -185,7 +189,14 @@ fn icp_nn(ctx: &GpuContext, k: &mut GpuIcpNn) -> Result<()> {
     let mut gpu = Vec::new();
     k.set_clouds(&grid, &source)?;
     k.correspondences(&p, &mut gpu)?;
-    compare(&ctx.adapter_name(), "icp_nn", &gpu, &cpu)
+    compare(&ctx.adapter_name(), "icp_nn", &gpu, &cpu)?;
+    let on_plane: Vec<u32> = (0..map.len()).map(|j| u32::from(j % 3 == 0)).collect();
+    let (lo, hi) = nn::bounds(&map);
+    let fp = FitScales::new(lo, hi, max)?.params(identity, source.len(), Some(1.5));
+    let want = fit::icp_fit(&fp, &source, &cpu, &map, &on_plane)?;
+    f.set_map(k, &map, &on_plane)?;
+    let (got, _) = f.iterate(k, &p, &fp)?;
+    compare(&ctx.adapter_name(), "icp_fit", &got, &want)
 }
 
 fn rectify(ctx: &GpuContext) -> Result<()> {
@@ -222,6 +233,7 @@ pub(crate) struct Kernels<'a> {
     pub(crate) voxelize: &'a mut GpuVoxelize,
     pub(crate) tcvf: &'a mut GpuTcvf,
     pub(crate) icp_nn: &'a mut GpuIcpNn,
+    pub(crate) icp_fit: &'a mut GpuIcpFit,
 }
 
 /// Runs every kernel's known-answer test; the first that differs from its CPU twin is the error.
@@ -231,5 +243,5 @@ pub(crate) fn run(ctx: &GpuContext, k: Kernels<'_>) -> Result<()> {
     rectify(ctx)?;
     voxelize(ctx, k.voxelize)?;
     tcvf(ctx, k.tcvf)?;
-    icp_nn(ctx, k.icp_nn)
+    icp_nn(ctx, k.icp_nn, k.icp_fit)
 }
