@@ -1,39 +1,42 @@
 // The sums of one ICP iteration's fit from the correspondences of icp_nn.wgsl: the median
-// select of the matched squared distances (`reset`, then four rounds of `histogram` + `pick`), each kept
-// pair's terms rounded to integers and added as 64-bit integers per workgroup (`sums`), and
-// the workgroups' partial sums added up (`total`). Twin of fallback/src/icp_fit.rs; integer
-// sums do not depend on the order of their additions, so the bits are the CPU's.
+// select of the matched squared distances (`reset`, then four rounds of `histogram` + `pick`),
+// the frame of the sums from the kept pairs (`bounds`: their box and largest residual as
+// integer minima and maxima; `frame`: the box centre and two powers of two), each kept pair's
+// terms rounded to integers and added as 64-bit integers per workgroup (`sums`), and the
+// workgroups' partial sums added up (`total`). Twin of fallback/src/icp_fit.rs; integer sums
+// do not depend on the order of their additions, so the bits are the CPU's.
 
 // Kept in sync with aerograsp_fallback::icp_fit::IcpFitParams.
 struct IcpFitParams {
     row0: vec4<f32>,
     row1: vec4<f32>,
     row2: vec4<f32>,
-    centre_x: f32,
-    centre_y: f32,
-    centre_z: f32,
-    scale_a: f32,
-    scale_r: f32,
     factor2: f32,
     use_median: u32,
     num_source: u32,
+    pad: u32,
 }
 
-// Kept in sync with aerograsp_fallback::icp_fit::MedianState.
-struct MedianState {
+// Kept in sync with aerograsp_fallback::icp_fit::FitState.
+struct FitState {
     round: u32,
     prefix: u32,
     rank: u32,
     found: u32,
     keep: u32,
+    centre_x: f32,
+    centre_y: f32,
+    centre_z: f32,
+    scale_a: f32,
+    scale_r: f32,
     pad0: u32,
     pad1: u32,
-    pad2: u32,
 }
 
 const NO_MATCH: u32 = 0xffffffffu;
 const NUM_SUMS: u32 = 27u;
-const QUANTUM: f32 = 1073741824.0;
+const QUANTUM: f32 = 4294967296.0;
+const BOUND_WORDS: u32 = 8u;
 const GROUP: u32 = 64u;
 const BINS: u32 = 256u;
 const ROUNDS: u32 = 4u;
@@ -59,11 +62,14 @@ const FOUND: u32 = 26u;
 // Per map point: 1 on the plane, 0 off it.
 @group(0) @binding(4) var<storage, read> on_plane: array<u32>;
 @group(0) @binding(5) var<storage, read_write> hist: array<atomic<u32>, 256>;
-@group(0) @binding(6) var<storage, read_write> state: MedianState;
+@group(0) @binding(6) var<storage, read_write> state: FitState;
 // Per workgroup of `sums`: NUM_SUMS sums as (lo, hi) words.
 @group(0) @binding(7) var<storage, read_write> partials: array<vec2<u32>>;
 // The NUM_SUMS sums as (lo, hi) words.
 @group(0) @binding(8) var<storage, read_write> result: array<vec2<u32>, 27>;
+// The kept source points' box as order keys (low x, y, z, high x, y, z) and the bits of the
+// largest kept residual component.
+@group(0) @binding(9) var<storage, read_write> bounds: array<atomic<u32>, 8>;
 
 var<workgroup> acc: array<array<vec2<u32>, 27>, 64>;
 
@@ -82,12 +88,36 @@ fn wide(v: i32) -> vec2<u32> {
     return vec2<u32>(bitcast<u32>(v), select(0u, 0xffffffffu, v < 0));
 }
 
+// x, or zero below the smallest normal (what a GPU that flushes would see).
+fn flushed(x: f32) -> f32 {
+    return select(x, 0.0, abs(x) < MIN_NORMAL);
+}
+
 // x rounded to a multiple of 1 / QUANTUM, as that multiple; below the smallest normal, zero.
 fn quantize(x: f32) -> i32 {
-    if (abs(x) < MIN_NORMAL) {
-        return 0;
+    return i32(round(flushed(x) * QUANTUM));
+}
+
+// A key of x's bits that orders as the numbers.
+fn order_key(x: f32) -> u32 {
+    let b = bitcast<u32>(x);
+    return select(b | 0x80000000u, ~b, (b & 0x80000000u) != 0u);
+}
+
+// The number whose order key is k.
+fn from_order_key(k: u32) -> f32 {
+    return bitcast<f32>(select(~k, k & 0x7fffffffu, (k & 0x80000000u) != 0u));
+}
+
+// The largest power of two 2^k with x * 2^k < 1/4, from x's exponent (x >= 0); 1 for zero
+// and values below the smallest normal.
+fn quarter_scale(x: f32) -> f32 {
+    let e = (bitcast<u32>(x) >> 23u) & 0xffu;
+    if (e == 0u) {
+        return 1.0;
     }
-    return i32(round(x * QUANTUM));
+    let biased = u32(clamp(251 - i32(e), 1, 254));
+    return bitcast<f32>(biased << 23u);
 }
 
 // Source point i under the current transform: icp_nn.wgsl's arithmetic.
@@ -100,10 +130,17 @@ fn transformed(i: u32) -> vec3<f32> {
     );
 }
 
-// The state before the first round: keep every match unless the rounds decide otherwise.
+// The state before the first round: keep every match unless the rounds decide otherwise;
+// the bounds empty.
 @compute @workgroup_size(1)
 fn reset() {
-    state = MedianState(0u, 0u, 0u, 0u, 0x7f800000u, 0u, 0u, 0u);
+    state = FitState(0u, 0u, 0u, 0u, 0x7f800000u, 0.0, 0.0, 0.0, 1.0, 1.0, 0u, 0u);
+    for (var k = 0u; k < 3u; k += 1u) {
+        atomicStore(&bounds[k], 0xffffffffu);
+        atomicStore(&bounds[3u + k], 0u);
+    }
+    atomicStore(&bounds[6u], 0u);
+    atomicStore(&bounds[7u], 0u);
 }
 
 // One round of the median select: the histogram of byte 3 - round of the matched distances'
@@ -157,6 +194,54 @@ fn pick() {
     state = st;
 }
 
+// Source point i's kept pair widens the box of the source points under the transform and
+// raises the largest residual component.
+@compute @workgroup_size(64)
+fn bound(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if (i >= params.num_source) {
+        return;
+    }
+    let m = matches[i];
+    if (m.x == NO_MATCH || !(bitcast<f32>(m.y) <= bitcast<f32>(state.keep))) {
+        return;
+    }
+    let s = transformed(i);
+    let j = m.x;
+    let mp = vec3<f32>(map_xyz[3u * j], map_xyz[3u * j + 1u], map_xyz[3u * j + 2u]);
+    var vmax = 0.0;
+    for (var c = 0u; c < 3u; c += 1u) {
+        let k = order_key(flushed(s[c]));
+        atomicMin(&bounds[c], k);
+        atomicMax(&bounds[3u + c], k);
+        vmax = max(vmax, flushed(abs(mp[c] - s[c])));
+    }
+    atomicMax(&bounds[6u], bitcast<u32>(vmax));
+}
+
+// The frame of the sums from the bounds: the box centre, scale_a from its half-width and
+// scale_r from the largest residual; the start frame when nothing was kept.
+@compute @workgroup_size(1)
+fn frame() {
+    let lo_x = atomicLoad(&bounds[0u]);
+    if (lo_x > atomicLoad(&bounds[3u])) {
+        return;
+    }
+    var half = 0.0;
+    var c = vec3<f32>(0.0, 0.0, 0.0);
+    for (var k = 0u; k < 3u; k += 1u) {
+        let lo = from_order_key(atomicLoad(&bounds[k]));
+        let hi = from_order_key(atomicLoad(&bounds[3u + k]));
+        c[k] = 0.5 * lo + 0.5 * hi;
+        half = max(max(half, hi - c[k]), c[k] - lo);
+    }
+    state.centre_x = c.x;
+    state.centre_y = c.y;
+    state.centre_z = c.z;
+    state.scale_a = quarter_scale(half);
+    state.scale_r = quarter_scale(bitcast<f32>(atomicLoad(&bounds[6u])));
+}
+
 // The terms of source point i, added into this invocation's row of `acc`.
 fn add_terms(i: u32, lid: u32) {
     let m = matches[i];
@@ -171,9 +256,9 @@ fn add_terms(i: u32, lid: u32) {
     let s = transformed(i);
     let j = m.x;
     let mp = vec3<f32>(map_xyz[3u * j], map_xyz[3u * j + 1u], map_xyz[3u * j + 2u]);
-    let c = vec3<f32>(params.centre_x, params.centre_y, params.centre_z);
-    let v = (mp - s) * params.scale_r;
-    let u = (s - c) * params.scale_a;
+    let c = vec3<f32>(state.centre_x, state.centre_y, state.centre_z);
+    let v = (mp - s) * state.scale_r;
+    let u = (s - c) * state.scale_a;
     let off = on_plane[j] == 0u;
     acc[lid][KEPT] = add64(acc[lid][KEPT], wide(1));
     if (off) {

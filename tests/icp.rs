@@ -435,3 +435,106 @@ fn the_default_rotation_epsilon_goes_on_where_pcls_threshold_stops() {
         assert!(e.to_string().contains("epsilon"), "{e}");
     }
 }
+
+/// Epsilon 0 runs every iteration (what a timing against the peers' 30 iterations needs); a
+/// positive epsilon below what `f32` placement resolves stops once the steps are rounding
+/// (the parasaurolophus, in mm about 100 mm from the origin, wanders by ~1e-5 mm there).
+#[test]
+fn epsilon_zero_runs_every_iteration_and_a_tiny_one_stops_at_the_f32_floor() {
+    let map = common::ply_xyz("clouds/parasaurolophus_6700.ply");
+    let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [20.0, -10.0, 15.0]);
+    let source = common::apply(&truth.try_inverse().unwrap(), &map);
+    let run = |epsilon: f64| {
+        let params = IcpParams {
+            max_correspondence: 50.0,
+            iterations: 60,
+            epsilon,
+            rotation_epsilon: 0.0,
+            rejection: Rejection::NONE,
+            mode: IcpMode::Rigid,
+            median_factor: None,
+        };
+        align_cpu(&source, &map, &Matrix4::identity(), &params).unwrap()
+    };
+    let all = run(0.0);
+    assert_eq!((all.iterations, all.converged), (60, false));
+    let floor = run(1e-300);
+    assert!(floor.converged && floor.iterations < 60, "{floor:?}");
+    let err = floor.transform * truth.try_inverse().unwrap();
+    assert!(translation(&err) < 1e-4, "{}", translation(&err));
+}
+
+/// What a review found of the first fixed-point sums: one map point 2.5 km away that matches
+/// nothing, or a correspondence distance of 1000 m over a 15 cm bunny, made the sums too coarse
+/// (40° off, "converged"). The sums are now relative to the kept pairs: the same answer.
+#[test]
+fn a_far_unmatched_map_point_or_a_huge_distance_changes_nothing() {
+    let map = common::ply_xyz("clouds/bunny.ply");
+    let truth = common::rigid([1.0, 2.0, 3.0], 10.0, [0.02, -0.01, 0.015]);
+    let source = common::apply(&truth.try_inverse().unwrap(), &map);
+    let params = |max_correspondence: f64| IcpParams {
+        max_correspondence,
+        iterations: 100,
+        epsilon: 1e-18,
+        rotation_epsilon: 1e-5,
+        rejection: Rejection::NONE,
+        mode: IcpMode::Rigid,
+        median_factor: None,
+    };
+    let mut far = map.clone();
+    far.push([2500.0; 3]);
+    for (name, target, max) in [
+        ("plain", &map, 0.05),
+        ("a far point", &far, 0.05),
+        ("max 1000", &map, 1000.0),
+    ] {
+        let r = align_cpu(&source, target, &Matrix4::identity(), &params(max)).unwrap();
+        let err = r.transform * truth.try_inverse().unwrap();
+        let (dt, dr) = (translation(&err) * 1000.0, rotation_deg(&err));
+        assert!(
+            dt < 1e-4 && dr < 1e-4 && r.converged,
+            "{name}: {dt} mm {dr}°, {r:?}"
+        );
+    }
+}
+
+/// Maps that f32 cannot resolve are refused, naming why: one 1e6 m from the origin at a 0.1 m
+/// distance (coordinates 6 cm apart there: a review saw 68° off, "converged"), and one 1e-17
+/// wide (squared distances below the smallest normal f32). Every correspondence dropped by the
+/// median rejection says so.
+#[test]
+fn unresolvable_maps_are_refused_and_an_empty_median_says_so() {
+    let map = common::ply_xyz("clouds/bunny.ply");
+    let params = IcpParams {
+        max_correspondence: 0.1,
+        ..IcpParams::default()
+    };
+    let far: Vec<[f32; 3]> = map.iter().map(|p| [p[0] + 1e6, p[1], p[2]]).collect();
+    let e = align_cpu(&far, &far, &Matrix4::identity(), &params)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("reaches") && e.contains("2^20"), "{e}");
+    // 1e5 m away is still resolved.
+    let near: Vec<[f32; 3]> = map.iter().map(|p| [p[0] + 1e5, p[1], p[2]]).collect();
+    assert!(align_cpu(&near, &near, &Matrix4::identity(), &params).is_ok());
+    let tiny: Vec<[f32; 3]> = map.iter().map(|p| p.map(|v| v * 1e-16)).collect();
+    let tiny_params = IcpParams {
+        max_correspondence: 1e-18,
+        ..params
+    };
+    let e = align_cpu(&tiny, &tiny, &Matrix4::identity(), &tiny_params)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("map spans") && e.contains("2^-50"), "{e}");
+    let source = common::apply(&common::rigid([0.0, 0.0, 1.0], 2.0, [0.01, 0.0, 0.0]), &map);
+    let median = IcpParams {
+        median_factor: Some(1e-30),
+        ..params
+    };
+    let r = align_cpu(&source, &map, &Matrix4::identity(), &median).unwrap();
+    assert_eq!(r.rejected, Some(Rejected::TooFewCorrespondences(0)));
+    assert_eq!(
+        r.rejected.unwrap().to_string(),
+        "no correspondence kept by the median rejection"
+    );
+}

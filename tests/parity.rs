@@ -383,7 +383,8 @@ proptest! {
     /// `icp_fit` (the search, the median select and the fixed-point sums) over the accepted
     /// space: empty and one-point clouds, thousands of points, the correspondence distance at
     /// its limits 1e-18 and 1e18 (the clouds scaled with it), the median rejection off, at 1 and
-    /// in between, and every share of map points on the plane. On a software adapter the sums
+    /// in between, every share of map points on the plane, and a far map point that matches
+    /// nothing. On a software adapter the sums
     /// and the median state are bit for bit the CPU's; on a GPU that fuses multiply-adds a
     /// near-tie correspondence may differ (see `icp_nn` above), so there the counts must agree
     /// within the points and the sums within a part in 1e4 of their largest value.
@@ -393,14 +394,19 @@ proptest! {
         seed in any::<u64>(), deg in 0.0f64..30.0,
         scale in prop_oneof![Just(1e-17f64), 1e-3f64..1e3, Just(1e19)],
         median in prop_oneof![Just(None), Just(Some(1.0)), (0.5f64..4.0).prop_map(Some)],
-        plane_every in 0usize..4,
+        plane_every in 0usize..4, far in any::<bool>(),
     ) {
-        use aerograsp::fallback::icp_fit::{sum, FitScales};
-        use aerograsp::fallback::icp_nn::{bounds, MapGrid};
+        use aerograsp::fallback::icp_fit::{sum, IcpFitParams};
+        use aerograsp::fallback::icp_nn::MapGrid;
         let mut rng = Rng(seed);
         let mut u = || (rng.next() >> 40) as f32 / (1u64 << 24) as f32;
         let sc = scale as f32;
-        let map: Vec<[f32; 3]> = (0..m).map(|_| [u() * sc, u() * 0.7 * sc, u() * 0.3 * sc]).collect();
+        let mut map: Vec<[f32; 3]> = (0..m).map(|_| [u() * sc, u() * 0.7 * sc, u() * 0.3 * sc]).collect();
+        // A map point far from everything, matched by nothing (the frame must ignore it).
+        if far {
+            map.push([2500.0 * sc; 3]);
+        }
+        let m = map.len();
         // Some source points duplicate map points exactly; the rest are spread beyond the map.
         let source: Vec<[f32; 3]> = (0..n)
             .map(|i| if i % 5 == 0 && m > 0 { map[i % m] } else { [(u() * 1.2 - 0.1) * sc, u() * 0.8 * sc, u() * 0.4 * sc] })
@@ -411,10 +417,8 @@ proptest! {
         let t = common::rigid([1.0, 2.0, 0.5], deg, [0.01 * scale, -0.02 * scale, 0.005 * scale]);
         let rows = aerograsp::geometry::rigid::rows_f32(&t);
         let grid = MapGrid::new(&map, max).unwrap();
-        let (lo, hi) = bounds(&map);
-        let scales = FitScales::new(lo, hi, max).unwrap();
         let kp = grid.params(rows, n, max);
-        let fp = scales.params(rows, n, median);
+        let fp = IcpFitParams::new(rows, n, median);
         let run = |e: &mut Engine| e.icp_fit(&grid, &source, &map, &on_plane)?.fit(&kp, &fp);
         let cpu = with_engines(|e| run(&mut e.cpu)).unwrap();
         let (sums, state) = cpu;
@@ -453,8 +457,8 @@ proptest! {
 /// limits): the GPU's sums are the CPU's, with and without the median rejection.
 #[test]
 fn icp_fit_on_a_large_cloud_cpu_equals_gpu() {
-    use aerograsp::fallback::icp_fit::FitScales;
-    use aerograsp::fallback::icp_nn::{bounds, MapGrid};
+    use aerograsp::fallback::icp_fit::IcpFitParams;
+    use aerograsp::fallback::icp_nn::MapGrid;
     let mut rng = Rng(5);
     let mut u = || (rng.next() >> 40) as f32 / (1u64 << 24) as f32;
     let map: Vec<[f32; 3]> = (0..100_000).map(|_| [u() * 4.0, u() * 3.0, u()]).collect();
@@ -470,11 +474,9 @@ fn icp_fit_on_a_large_cloud_cpu_equals_gpu() {
         [0.01, 0.0, 0.0],
     ));
     let grid = MapGrid::new(&map, max).unwrap();
-    let (lo, hi) = bounds(&map);
-    let scales = FitScales::new(lo, hi, max).unwrap();
     for median in [None, Some(2.0)] {
         let kp = grid.params(rows, source.len(), max);
-        let fp = scales.params(rows, source.len(), median);
+        let fp = IcpFitParams::new(rows, source.len(), median);
         let results = with_engines(|e| {
             let mut all = vec![(
                 "cpu",

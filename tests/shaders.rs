@@ -285,7 +285,7 @@ fn icp_nn_shader_matches_rust() {
 
 #[test]
 fn icp_fit_shader_matches_rust() {
-    use aerograsp::fallback::icp_fit::{self as fit, sum, IcpFitParams, MedianState};
+    use aerograsp::fallback::icp_fit::{self as fit, sum, FitState, IcpFitParams};
     let m = module("icp_fit");
     type P = IcpFitParams;
     assert_layout(
@@ -296,20 +296,16 @@ fn icp_fit_shader_matches_rust() {
             ("row0", offset_of!(P, transform)),
             ("row1", offset_of!(P, transform) + 16),
             ("row2", offset_of!(P, transform) + 32),
-            ("centre_x", offset_of!(P, centre)),
-            ("centre_y", offset_of!(P, centre) + 4),
-            ("centre_z", offset_of!(P, centre) + 8),
-            ("scale_a", offset_of!(P, scale_a)),
-            ("scale_r", offset_of!(P, scale_r)),
             ("factor2", offset_of!(P, factor2)),
             ("use_median", offset_of!(P, use_median)),
             ("num_source", offset_of!(P, num_source)),
+            ("pad", offset_of!(P, pad)),
         ],
     );
-    type S = MedianState;
+    type S = FitState;
     assert_layout(
         &m,
-        "MedianState",
+        "FitState",
         size_of::<S>(),
         &[
             ("round", offset_of!(S, round)),
@@ -317,9 +313,13 @@ fn icp_fit_shader_matches_rust() {
             ("rank", offset_of!(S, rank)),
             ("found", offset_of!(S, found)),
             ("keep", offset_of!(S, keep)),
+            ("centre_x", offset_of!(S, centre)),
+            ("centre_y", offset_of!(S, centre) + 4),
+            ("centre_z", offset_of!(S, centre) + 8),
+            ("scale_a", offset_of!(S, scale_a)),
+            ("scale_r", offset_of!(S, scale_r)),
             ("pad0", offset_of!(S, pad)),
             ("pad1", offset_of!(S, pad) + 4),
-            ("pad2", offset_of!(S, pad) + 8),
         ],
     );
     for (name, v) in [
@@ -327,6 +327,7 @@ fn icp_fit_shader_matches_rust() {
         ("GROUP", fit::GROUP as usize),
         ("BINS", fit::BINS),
         ("ROUNDS", fit::ROUNDS as usize),
+        ("BOUND_WORDS", fit::BOUND_WORDS),
         ("KEPT", sum::KEPT),
         ("R", sum::R),
         ("OFF", sum::OFF),
@@ -340,7 +341,15 @@ fn icp_fit_shader_matches_rust() {
     }
     assert_eq!(
         entry_points(&m),
-        ["reset", "histogram", "pick", "sums", "total"]
+        [
+            "reset",
+            "histogram",
+            "pick",
+            "bound",
+            "frame",
+            "sums",
+            "total"
+        ]
     );
 }
 

@@ -48,7 +48,7 @@ impl BackendArg {
         if engine.is_software_gpu() {
             eprintln!(
                 "aerograsp: note: this GPU is a software rasteriser on the CPU: the same results \
-                 as --backend cpu, 10-40x slower (for testing the GPU path, not for speed)"
+                 as --backend cpu, 10-40x slower (ICP 100-200x; for testing the GPU path, not for speed)"
             );
         }
         Ok(engine)

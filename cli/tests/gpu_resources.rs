@@ -59,7 +59,7 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 #[test]
 fn frames_after_warm_up_create_no_gpu_objects() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let mut per_frame: Vec<(usize, GpuCreations, bool)> = Vec::new();
+    let mut per_frame: Vec<(usize, GpuCreations, bool, bool)> = Vec::new();
     let mut last = GpuCreations::default();
     let ran = replay_street1(6.0, |report, p| {
         let now = p.gpu_creations().expect("on the GPU");
@@ -74,6 +74,7 @@ fn frames_after_warm_up_create_no_gpu_objects() {
                 pipelines: now.pipelines - before.pipelines,
             },
             report.corners > 0,
+            !matches!(report.icp, aerograsp::pipeline::IcpOutcome::NotRun { .. }),
         ));
     });
     if ran.is_none() {
@@ -87,7 +88,7 @@ fn frames_after_warm_up_create_no_gpu_objects() {
     );
     let creating: Vec<_> = per_frame
         .iter()
-        .filter(|(_, c, _)| *c != GpuCreations::default())
+        .filter(|(_, c, _, _)| *c != GpuCreations::default())
         .collect();
     assert!(
         creating.len() * 5 <= vision.len(),
@@ -96,17 +97,25 @@ fn frames_after_warm_up_create_no_gpu_objects() {
         vision.len()
     );
     assert!(
-        creating.iter().all(|(_, c, _)| c.pipelines == 0),
+        creating.iter().all(|(_, c, _, _)| c.pipelines == 0),
         "{creating:?}"
     );
-    // Each creating frame re-creates at most every buffer of one pipeline's kernels: none
-    // creates more than the first frame did.
-    let first = creating.first().map(|c| c.1).unwrap_or_default();
+    // The warm-up, up to the first frame that runs ICP, creates every kernel's objects once;
+    // a later creating frame re-creates at most those of some kernels (a capacity
+    // outgrown): none creates more than the warm-up did.
+    let warm_end = per_frame.iter().position(|f| f.3).expect("a frame ran ICP");
+    let warm = per_frame[..=warm_end]
+        .iter()
+        .fold(GpuCreations::default(), |a, f| GpuCreations {
+            buffers: a.buffers + f.1.buffers,
+            bind_groups: a.bind_groups + f.1.bind_groups,
+            pipelines: a.pipelines + f.1.pipelines,
+        });
     assert!(
-        creating
+        per_frame[warm_end + 1..]
             .iter()
-            .all(|(_, c, _)| c.buffers <= first.buffers && c.bind_groups <= first.bind_groups),
-        "{creating:?}"
+            .all(|(_, c, _, _)| c.buffers <= warm.buffers && c.bind_groups <= warm.bind_groups),
+        "warm-up {warm:?}, then {creating:?}"
     );
 }
 

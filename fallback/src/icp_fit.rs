@@ -2,42 +2,51 @@
 //! median-distance rejection and the moments that the rigid, translation-only and
 //! on-a-plane fits need, in integers, so that both backends give the same bits.
 //!
-//! Three passes, as in `shaders/icp_fit.wgsl`:
+//! The passes, as in `shaders/icp_fit.wgsl`:
 //! 1. **The median** of the matched squared distances, as their `f32` bits (a squared distance
 //!    is `>= +0`, so its bits order as the numbers): four rounds of a 256-bin `histogram` of one
 //!    byte of the bits, among the distances whose higher bytes equal the prefix found so far,
 //!    each followed by a `pick` of the bin that holds the wanted rank. The result is exactly
 //!    the element of rank `found / 2` of the sorted distances (what `select_nth_unstable`
 //!    gives). The rejection keeps a correspondence whose `d² <= median · factor²`.
-//! 2. **The sums** (`sums`): every kept correspondence adds its terms, each an `f32` scaled by
-//!    a power of two into `[-1/2, 1/2]` and rounded to a multiple of `2^-30` as an integer,
-//!    to 64-bit integer sums ([`FitSums`]). Integer addition is associative, so the order of
-//!    the additions (a workgroup's tree, a serial loop) cannot change a bit.
-//! 3. **The total** (`total`): the workgroups' partial sums added up.
+//! 2. **The frame** of the sums, from the kept pairs themselves: `bounds` takes the box of
+//!    their source points under the transform and their largest residual component (integer
+//!    minima and maxima of order-preserving keys of the `f32` bits), and `frame` puts the
+//!    reference point `c` at the box's centre and picks two powers of two, `scale_a` and
+//!    `scale_r`, from the exponents of the box's half-width and of the largest residual. The
+//!    sums are then relative to what this iteration matched: a map point that matches nothing
+//!    (however far) and a correspondence distance far above the residuals cost no precision.
+//! 3. **The sums** (`sums`): every kept correspondence adds its terms, each an `f32` below 1/4
+//!    in magnitude rounded to a multiple of `2^-32` as an integer, to 64-bit integer sums
+//!    ([`FitSums`]). Integer addition is associative, so the order of the additions (a
+//!    workgroup's tree, a serial loop) cannot change a bit.
+//! 4. **The total** (`total`): the workgroups' partial sums added up.
 //!
 //! The terms of a kept pair, `s'` the source point under the transform (the same `f32`
 //! arithmetic as the search's, [`transform_point`]) and `m` its map point:
-//! `v = (m − s') · scale_r` (the residual) and `u = (s' − c) · scale_a` (the point about the
-//! reference `c`, the map's box centre). `scale_r` and `scale_a` are powers of two chosen by
-//! [`FitScales::new`] so that `|v|, |u| <= 1/2` for any pair within the correspondence
-//! distance of the map. A value below the smallest normal `f32` counts as zero on both
-//! backends (a GPU may flush it).
+//! `v = (m − s') · scale_r` (the residual) and `u = (s' − c) · scale_a` (the point about `c`).
+//! A value below the smallest normal `f32` counts as zero on both backends (a GPU may flush
+//! it).
 //!
-//! Precision: a term's rounding is at most `2^-31` of its scale: at a 0.1 m correspondence
-//! distance a residual is resolved to 0.2 nm, and a point of a map 4 m wide to 2 nm.
+//! Precision: a term's rounding is at most `2^-33` of its scale, so `2^-31` of the largest
+//! kept residual (for the residual sums) or of the kept points' half-width (for the point
+//! sums), whatever the map's extent and the correspondence distance.
 use crate::icp_nn::{transform_point, NO_MATCH};
 use crate::KernelError;
 
 /// Number of sums in [`FitSums`].
 pub const NUM_SUMS: usize = 27;
 /// Terms are rounded to multiples of `1 / QUANTUM`.
-pub const QUANTUM: f32 = (1u64 << 30) as f32;
-/// Workgroup size of the `histogram` and `sums` passes.
+pub const QUANTUM: f32 = (1u64 << 32) as f32;
+/// Workgroup size of the point passes.
 pub const GROUP: u32 = 64;
 /// Bins of one `histogram` round (one byte of the bits).
 pub const BINS: usize = 256;
 /// Rounds of the median select (four bytes).
 pub const ROUNDS: u32 = 4;
+/// Words of the `bounds` pass: the box's low keys (3), its high keys (3), the largest
+/// residual's bits, padding.
+pub const BOUND_WORDS: usize = 8;
 
 /// Indices into [`FitSums::sums`].
 pub mod sum {
@@ -65,24 +74,34 @@ pub mod sum {
 pub struct IcpFitParams {
     /// Rows of the 3x4 transform source → map (the search's).
     pub transform: [[f32; 4]; 3],
-    /// The reference point `c` of the `u` terms.
-    pub centre: [f32; 3],
-    /// `scale_a`, a power of two.
-    pub scale_a: f32,
-    /// `scale_r`, a power of two.
-    pub scale_r: f32,
     /// `factor²` of the median rejection.
     pub factor2: f32,
     /// 1: reject beyond `median · factor²`; 0: keep every match.
     pub use_median: u32,
     /// Number of source points.
     pub num_source: u32,
+    /// Padding.
+    pub pad: u32,
 }
 
-/// Where the median select stands. Kept in sync with `MedianState` in the shader.
+impl IcpFitParams {
+    /// The parameters of one call; `median_factor` as given (its square rounded to `f32`).
+    pub fn new(transform: [[f32; 4]; 3], num_source: usize, median_factor: Option<f64>) -> Self {
+        Self {
+            transform,
+            factor2: median_factor.map_or(0.0, |f| (f * f) as f32),
+            use_median: u32::from(median_factor.is_some()),
+            num_source: num_source as u32,
+            pad: 0,
+        }
+    }
+}
+
+/// Where the median select stands, and the frame of the sums. Kept in sync with `FitState`
+/// in the shader.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct MedianState {
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct FitState {
     /// Rounds done.
     pub round: u32,
     /// The bytes of the median's bits found so far, in place.
@@ -93,19 +112,29 @@ pub struct MedianState {
     pub found: u32,
     /// The bits of the largest kept `d²` (`+inf` keeps all).
     pub keep: u32,
+    /// The reference point `c` of the `u` terms: the kept source points' box centre.
+    pub centre: [f32; 3],
+    /// `scale_a`, a power of two: the kept points' half-width times it is below 1/4.
+    pub scale_a: f32,
+    /// `scale_r`, a power of two: the largest kept residual component times it is below 1/4.
+    pub scale_r: f32,
     /// Padding.
-    pub pad: [u32; 3],
+    pub pad: [u32; 2],
 }
 
-impl MedianState {
-    /// The state before the first round: keep every match unless the rounds decide otherwise.
-    pub const START: MedianState = MedianState {
+impl FitState {
+    /// The state before the first round: keep every match unless the rounds decide otherwise;
+    /// the frame not yet set.
+    pub const START: FitState = FitState {
         round: 0,
         prefix: 0,
         rank: 0,
         found: 0,
         keep: 0x7f80_0000,
-        pad: [0; 3],
+        centre: [0.0; 3],
+        scale_a: 1.0,
+        scale_r: 1.0,
+        pad: [0; 2],
     };
 }
 
@@ -140,82 +169,9 @@ impl FitSums {
     }
 }
 
-/// The scales and reference point of an alignment (fixed while the map is).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FitScales {
-    /// The reference point `c`: the map's box centre.
-    pub centre: [f32; 3],
-    /// `scale_a`: a power of two with `(half the box's widest side + max_dist) · scale_a <=
-    /// 1/2`.
-    pub scale_a: f32,
-    /// `scale_r`: a power of two with `max_dist · scale_r <= 1/2`.
-    pub scale_r: f32,
-}
-
-/// The largest power of two `2^k <= 1 / (2 x)` for `x > 0` (so `x · 2^k <= 1/2`).
-fn scale_for(x: f64) -> Result<f32, KernelError> {
-    let k = (0.5 / x).log2().floor();
-    let s = (2f64).powi(k as i32);
-    let s = if x * s > 0.5 { s / 2.0 } else { s };
-    let f = s as f32;
-    if !(x.is_finite() && x > 0.0 && f.is_normal() && f64::from(f) == s) {
-        return Err(KernelError::InvalidValue {
-            name: "icp_fit extent",
-            value: format!("{x:?}"),
-            range: "a positive extent whose scale 1/(2x) is a normal f32 power of two",
-        });
-    }
-    Ok(f)
-}
-
-impl FitScales {
-    /// Scales for a map within `lo..=hi` (finite) and correspondences up to `max_dist`.
-    ///
-    /// # Errors
-    /// [`KernelError::InvalidValue`] when a scale is not a normal `f32` (extents beyond about
-    /// `2^±125`).
-    pub fn new(lo: [f32; 3], hi: [f32; 3], max_dist: f32) -> Result<Self, KernelError> {
-        let max = f64::from(max_dist);
-        let mut half = 0f64;
-        let mut centre = [0f32; 3];
-        for c in 0..3 {
-            let (l, h) = (f64::from(lo[c]), f64::from(hi[c]));
-            centre[c] = (0.5 * (l + h)) as f32;
-            // The rounded centre may sit off the middle: the farther side counts.
-            let m = f64::from(centre[c]);
-            half = half.max(h - m).max(m - l);
-        }
-        // A pair's source point lies within max_dist (and the f32 rounding of its terms) of
-        // its map point: a margin of 1/64 covers that rounding.
-        Ok(Self {
-            centre,
-            scale_a: scale_for((half + max) * (1.0 + 1.0 / 64.0))?,
-            scale_r: scale_for(max * (1.0 + 1.0 / 64.0))?,
-        })
-    }
-
-    /// The parameters of one call; `median_factor` as given (its square rounded to `f32`).
-    pub fn params(
-        &self,
-        transform: [[f32; 4]; 3],
-        num_source: usize,
-        median_factor: Option<f64>,
-    ) -> IcpFitParams {
-        IcpFitParams {
-            transform,
-            centre: self.centre,
-            scale_a: self.scale_a,
-            scale_r: self.scale_r,
-            factor2: median_factor.map_or(0.0, |f| (f * f) as f32),
-            use_median: u32::from(median_factor.is_some()),
-            num_source: num_source as u32,
-        }
-    }
-}
-
 /// Pass 1, one round: the histogram of byte `3 − round` of the matched distances' bits among
 /// those whose higher bytes equal the prefix.
-pub fn histogram(state: &MedianState, matches: &[(u32, f32)], hist: &mut [u32; BINS]) {
+pub fn histogram(state: &FitState, matches: &[(u32, f32)], hist: &mut [u32; BINS]) {
     let shift = 24 - 8 * state.round;
     // The bits above this round's byte.
     let high = if state.round == 0 {
@@ -233,7 +189,7 @@ pub fn histogram(state: &MedianState, matches: &[(u32, f32)], hist: &mut [u32; B
 
 /// Pass 1, after each round: the bin holding the wanted rank joins the prefix; the histogram
 /// is cleared for the next round; after the last round `keep = median · factor²`.
-pub fn pick(p: &IcpFitParams, state: &mut MedianState, hist: &mut [u32; BINS]) {
+pub fn pick(p: &IcpFitParams, state: &mut FitState, hist: &mut [u32; BINS]) {
     if state.round == 0 {
         state.found = hist.iter().sum();
         state.rank = state.found / 2;
@@ -256,8 +212,8 @@ pub fn pick(p: &IcpFitParams, state: &mut MedianState, hist: &mut [u32; BINS]) {
 }
 
 /// Pass 1 whole: the state after the four rounds (the start state when `use_median` is 0).
-pub fn median(p: &IcpFitParams, matches: &[(u32, f32)]) -> MedianState {
-    let mut state = MedianState::START;
+pub fn median(p: &IcpFitParams, matches: &[(u32, f32)]) -> FitState {
+    let mut state = FitState::START;
     if p.use_median != 0 {
         let mut hist = [0u32; BINS];
         for _ in 0..ROUNDS {
@@ -268,21 +224,119 @@ pub fn median(p: &IcpFitParams, matches: &[(u32, f32)]) -> MedianState {
     state
 }
 
+/// `x`, or zero below the smallest normal `f32` (what a GPU that flushes would see).
+#[inline]
+pub fn flushed(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE {
+        0.0
+    } else {
+        x
+    }
+}
+
+/// A key of `x`'s bits that orders as the numbers (negative numbers reversed below the
+/// positive ones), for integer minima and maxima.
+#[inline]
+pub fn order_key(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b & 0x8000_0000 != 0 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
+}
+
+/// The number whose [`order_key`] is `k`.
+#[inline]
+pub fn from_order_key(k: u32) -> f32 {
+    f32::from_bits(if k & 0x8000_0000 != 0 {
+        k & 0x7fff_ffff
+    } else {
+        !k
+    })
+}
+
+/// The `bounds` words before the pass: empty box, no residual.
+pub const BOUNDS_START: [u32; BOUND_WORDS] = [u32::MAX, u32::MAX, u32::MAX, 0, 0, 0, 0, 0];
+
+/// Whether source point `i` is a kept correspondence at `keep`.
+#[inline]
+fn kept(matches: &[(u32, f32)], keep: f32, i: usize) -> Option<u32> {
+    let (j, d2) = matches[i];
+    (j != NO_MATCH && d2 <= keep).then_some(j)
+}
+
+/// Pass 2a, one point: its kept pair widens the box of the source points under the transform
+/// and raises the largest residual component.
+pub fn bound_point(
+    p: &IcpFitParams,
+    keep: f32,
+    source: &[[f32; 3]],
+    matches: &[(u32, f32)],
+    map: &[[f32; 3]],
+    i: usize,
+    bounds: &mut [u32; BOUND_WORDS],
+) {
+    let Some(j) = kept(matches, keep, i) else {
+        return;
+    };
+    let s = transform_point(&p.transform, source[i]);
+    let m = map[j as usize];
+    let mut vmax = 0f32;
+    for c in 0..3 {
+        let k = order_key(flushed(s[c]));
+        bounds[c] = bounds[c].min(k);
+        bounds[3 + c] = bounds[3 + c].max(k);
+        vmax = vmax.max(flushed((m[c] - s[c]).abs()));
+    }
+    bounds[6] = bounds[6].max(vmax.to_bits());
+}
+
+/// The largest power of two `2^k` with `x · 2^k < 1/4`, from `x`'s exponent alone (`x >= 0`):
+/// 1 for zero and for values below the smallest normal.
+#[inline]
+pub fn quarter_scale(x: f32) -> f32 {
+    let e = (x.to_bits() >> 23) & 0xff;
+    if e == 0 {
+        return 1.0;
+    }
+    // x < 2^(e - 126), so x · 2^(124 - e) < 1/4; biased exponent 251 - e.
+    let biased = (251i32 - e as i32).clamp(1, 254) as u32;
+    f32::from_bits(biased << 23)
+}
+
+/// Pass 2b: the frame from the bounds (the centre, `scale_a`, `scale_r`); the start frame when
+/// nothing was kept.
+pub fn frame(state: &mut FitState, bounds: &[u32; BOUND_WORDS]) {
+    if bounds[0] > bounds[3] {
+        state.centre = [0.0; 3];
+        state.scale_a = 1.0;
+        state.scale_r = 1.0;
+        return;
+    }
+    let mut half = 0f32;
+    for c in 0..3 {
+        let (lo, hi) = (from_order_key(bounds[c]), from_order_key(bounds[3 + c]));
+        let centre = 0.5 * lo + 0.5 * hi;
+        state.centre[c] = centre;
+        half = half.max(hi - centre).max(centre - lo);
+    }
+    state.scale_a = quarter_scale(half);
+    state.scale_r = quarter_scale(f32::from_bits(bounds[6]));
+}
+
 /// `x` rounded to a multiple of `1 / QUANTUM`, as that multiple; values below the smallest
 /// normal `f32` count as zero.
 #[inline]
 pub fn quantize(x: f32) -> i32 {
-    if x.abs() < f32::MIN_POSITIVE {
-        return 0;
-    }
-    (x * QUANTUM).round_ties_even() as i32
+    (flushed(x) * QUANTUM).round_ties_even() as i32
 }
 
 /// The terms of source point `i` ([`sum`] names them): zero when unmatched; the count
 /// [`sum::FOUND`] only when matched but rejected.
 pub fn terms(
     p: &IcpFitParams,
-    keep: f32,
+    state: &FitState,
     source: &[[f32; 3]],
     matches: &[(u32, f32)],
     map: &[[f32; 3]],
@@ -290,21 +344,20 @@ pub fn terms(
     i: usize,
 ) -> [i32; NUM_SUMS] {
     let mut t = [0i32; NUM_SUMS];
-    let (j, d2) = matches[i];
-    if j == NO_MATCH {
+    if matches[i].0 == NO_MATCH {
         return t;
     }
     t[sum::FOUND] = 1;
-    if d2.is_nan() || d2 > keep {
+    let Some(j) = kept(matches, f32::from_bits(state.keep), i) else {
         return t;
-    }
+    };
     let s = transform_point(&p.transform, source[i]);
     let m = map[j as usize];
     let mut v = [0f32; 3];
     let mut u = [0f32; 3];
     for c in 0..3 {
-        v[c] = (m[c] - s[c]) * p.scale_r;
-        u[c] = (s[c] - p.centre[c]) * p.scale_a;
+        v[c] = (m[c] - s[c]) * state.scale_r;
+        u[c] = (s[c] - state.centre[c]) * state.scale_a;
     }
     let off = on_plane[j as usize] == 0;
     t[sum::KEPT] = 1;
@@ -327,19 +380,18 @@ pub fn terms(
     t
 }
 
-/// Passes 2 and 3: the sums of every source point's terms at `keep` (the median state's).
+/// Passes 3 and 4: the sums of every source point's terms in the state's frame at its `keep`.
 pub fn sums(
     p: &IcpFitParams,
-    state: &MedianState,
+    state: &FitState,
     source: &[[f32; 3]],
     matches: &[(u32, f32)],
     map: &[[f32; 3]],
     on_plane: &[u32],
 ) -> FitSums {
-    let keep = f32::from_bits(state.keep);
     let mut out = FitSums::default();
     for i in 0..matches.len().min(source.len()) {
-        let t = terms(p, keep, source, matches, map, on_plane, i);
+        let t = terms(p, state, source, matches, map, on_plane, i);
         for (o, v) in out.sums.iter_mut().zip(t) {
             *o = o.wrapping_add(i64::from(v));
         }
@@ -347,7 +399,8 @@ pub fn sums(
     out
 }
 
-/// The whole kernel: the median select, then the sums.
+/// The whole kernel: the median select, the frame, then the sums; the sums with the state
+/// (the median's and the frame's).
 ///
 /// # Errors
 /// [`KernelError::BadLength`] when `matches` and `source` differ in length, `on_plane` and `map`
@@ -358,10 +411,16 @@ pub fn icp_fit(
     matches: &[(u32, f32)],
     map: &[[f32; 3]],
     on_plane: &[u32],
-) -> Result<FitSums, KernelError> {
+) -> Result<(FitSums, FitState), KernelError> {
     check(source.len(), matches, map.len(), on_plane.len())?;
-    let state = median(p, matches);
-    Ok(sums(p, &state, source, matches, map, on_plane))
+    let mut state = median(p, matches);
+    let keep = f32::from_bits(state.keep);
+    let mut bounds = BOUNDS_START;
+    for i in 0..source.len() {
+        bound_point(p, keep, source, matches, map, i, &mut bounds);
+    }
+    frame(&mut state, &bounds);
+    Ok((sums(p, &state, source, matches, map, on_plane), state))
 }
 
 /// The lengths [`icp_fit`] needs.
@@ -436,11 +495,7 @@ mod tests {
                     .filter(|m| m.0 != NO_MATCH)
                     .map(|m| m.1)
                     .collect();
-                let p = FitScales::new([0.0; 3], [1.0; 3], 0.1).unwrap().params(
-                    IDENTITY,
-                    n,
-                    Some(f64::from(factor)),
-                );
+                let p = IcpFitParams::new(IDENTITY, n, Some(f64::from(factor)));
                 let st = median(&p, &matches);
                 assert_eq!(st.found as usize, d.len());
                 if d.is_empty() {
@@ -451,26 +506,88 @@ mod tests {
                     assert_eq!(st.prefix, want.to_bits(), "n {n}");
                     assert_eq!(f32::from_bits(st.keep), want * factor * factor);
                 }
-                let off = p.params_without_median();
-                assert_eq!(median(&off, &matches), MedianState::START);
-            }
-        }
-    }
-
-    impl IcpFitParams {
-        fn params_without_median(&self) -> Self {
-            Self {
-                use_median: 0,
-                factor2: 0.0,
-                ..*self
+                let off = IcpFitParams::new(IDENTITY, n, None);
+                assert_eq!(median(&off, &matches), FitState::START);
             }
         }
     }
 
     #[test]
+    fn order_keys_order_as_the_numbers() {
+        let xs = [
+            f32::MIN,
+            -1e30,
+            -1.5,
+            -f32::MIN_POSITIVE,
+            -0.0,
+            0.0,
+            f32::MIN_POSITIVE,
+            1e-20,
+            1.0,
+            3e38,
+        ];
+        for w in xs.windows(2) {
+            assert!(order_key(w[0]) < order_key(w[1]), "{w:?}");
+        }
+        for x in xs {
+            assert_eq!(from_order_key(order_key(x)).to_bits(), x.to_bits());
+        }
+    }
+
+    #[test]
+    fn quarter_scales_are_the_largest_powers_of_two_below_a_quarter() {
+        for x in [
+            f32::MIN_POSITIVE,
+            1e-30,
+            0.1,
+            0.25,
+            0.2500001,
+            1.0,
+            1.9999999,
+            3.0,
+            1e18,
+            1e30,
+        ] {
+            let s = quarter_scale(x);
+            assert!(s.is_normal() && s.to_bits() & 0x007f_ffff == 0, "{x}: {s}");
+            let y = f64::from(x) * f64::from(s);
+            assert!((0.125..0.25).contains(&y), "{x}: {s} gives {y}");
+        }
+        assert_eq!(quarter_scale(0.0), 1.0);
+        assert_eq!(quarter_scale(1e-40), 1.0);
+    }
+
+    /// The f64 moments of the kept pairs about the state's centre, for comparison.
+    fn f64_moments(
+        source: &[[f32; 3]],
+        map: &[[f32; 3]],
+        matches: &[(u32, f32)],
+        centre: [f32; 3],
+    ) -> (i64, [f64; 3], [f64; 3], [f64; 9]) {
+        let (mut kept, mut r, mut a, mut ar) = (0i64, [0f64; 3], [0f64; 3], [0f64; 9]);
+        for (i, &(j, _)) in matches.iter().enumerate() {
+            if j == NO_MATCH {
+                continue;
+            }
+            let m = map[j as usize];
+            kept += 1;
+            for c in 0..3 {
+                let v = f64::from(m[c]) - f64::from(source[i][c]);
+                let u = f64::from(source[i][c]) - f64::from(centre[c]);
+                r[c] += v;
+                a[c] += u;
+                for e in 0..3 {
+                    let v = f64::from(m[e]) - f64::from(source[i][e]);
+                    ar[3 * c + e] += u * v;
+                }
+            }
+        }
+        (kept, r, a, ar)
+    }
+
+    #[test]
     fn the_sums_are_the_terms_within_their_rounding() {
         let mut rng = SplitMix64(3);
-        let max = 0.1f32;
         let map = cloud(&mut rng, 500, 4.0);
         let source: Vec<[f32; 3]> = map
             .iter()
@@ -486,41 +603,27 @@ mod tests {
                 _ => (i as u32, crate::icp_nn::dist2(*s, *m)),
             })
             .collect();
-        let (lo, hi) = crate::icp_nn::bounds(&map);
-        let sc = FitScales::new(lo, hi, max).unwrap();
-        let p = sc.params(IDENTITY, source.len(), None);
-        let s = icp_fit(&p, &source, &matches, &map, &on_plane).unwrap();
-        // The same moments in f64.
-        let (mut kept, mut off, mut r, mut a, mut ar) =
-            (0i64, 0i64, [0f64; 3], [0f64; 3], [0f64; 9]);
-        for (i, &(j, _)) in matches.iter().enumerate() {
-            if j == NO_MATCH {
-                continue;
-            }
-            kept += 1;
-            off += i64::from(on_plane[j as usize] == 0);
-            for c in 0..3 {
-                let v = f64::from(map[i][c]) - f64::from(source[i][c]);
-                let u = f64::from(source[i][c]) - f64::from(sc.centre[c]);
-                r[c] += v;
-                a[c] += u;
-                for e in 0..3 {
-                    let v = f64::from(map[i][e]) - f64::from(source[i][e]);
-                    ar[3 * c + e] += u * v;
-                }
-            }
-        }
+        let p = IcpFitParams::new(IDENTITY, source.len(), None);
+        let (s, st) = icp_fit(&p, &source, &matches, &map, &on_plane).unwrap();
+        let (kept, r, a, ar) = f64_moments(&source, &map, &matches, st.centre);
+        let off = matches
+            .iter()
+            .filter(|m| m.0 != NO_MATCH && on_plane[m.0 as usize] == 0)
+            .count() as i64;
         let q = f64::from(QUANTUM);
         assert_eq!(s.sums[sum::KEPT], kept);
         assert_eq!(s.sums[sum::FOUND], kept);
         assert_eq!(s.sums[sum::OFF], off);
+        // The frame: the kept points' box (half-width about 2) and residuals (below 0.025).
+        assert_eq!(st.scale_a, 1.0 / 16.0);
+        assert_eq!(st.scale_r, 8.0);
         let n = kept as f64;
-        let (sa, sr) = (f64::from(sc.scale_a), f64::from(sc.scale_r));
+        let (sa, sr) = (f64::from(st.scale_a), f64::from(st.scale_r));
         for c in 0..3 {
             // Each term is off by at most half a quantum plus its f32 rounding.
             let got = s.sums[sum::R + c] as f64 / q / sr;
             assert!(
-                (got - r[c]).abs() <= n * (0.5 / q / sr + 1e-7),
+                (got - r[c]).abs() <= n * (0.5 / q / sr + 1e-9),
                 "{got} {}",
                 r[c]
             );
@@ -533,14 +636,38 @@ mod tests {
             for e in 0..3 {
                 let got = s.sums[sum::AR + 3 * c + e] as f64 / q / sa / sr;
                 let want = ar[3 * c + e];
-                assert!((got - want).abs() <= n * 1e-7, "{got} {want}");
+                assert!((got - want).abs() <= n * 1e-8, "{got} {want}");
             }
         }
-        // Every term within 1/2: no term is clipped.
-        for i in 0..source.len() {
-            let t = terms(&p, f32::INFINITY, &source, &matches, &map, &on_plane, i);
-            assert!(t.iter().all(|v| v.unsigned_abs() <= 1 << 29), "{t:?}");
-        }
+    }
+
+    /// The regression a review found: one far map point that matches nothing, or a
+    /// correspondence distance far above the residuals, made the sums too coarse to fit.
+    #[test]
+    fn the_frame_follows_the_kept_pairs_not_the_map_or_the_distance() {
+        let mut rng = SplitMix64(5);
+        let base = cloud(&mut rng, 400, 0.15);
+        let source: Vec<[f32; 3]> = base
+            .iter()
+            .map(|m| m.map(|v| v + (rng.unit() - 0.5) * 1e-6))
+            .collect();
+        let matches: Vec<(u32, f32)> = source
+            .iter()
+            .zip(&base)
+            .enumerate()
+            .map(|(i, (s, m))| (i as u32, crate::icp_nn::dist2(*s, *m)))
+            .collect();
+        let p = IcpFitParams::new(IDENTITY, source.len(), None);
+        let plain = icp_fit(&p, &source, &matches, &base, &vec![0; base.len()]).unwrap();
+        let mut far = base.clone();
+        far.push([2500.0; 3]);
+        let with_far = icp_fit(&p, &source, &matches, &far, &vec![0; far.len()]).unwrap();
+        assert_eq!(plain, with_far);
+        // The residuals (below 5e-7) are resolved to 2^-31 of themselves.
+        assert_eq!(plain.1.scale_r, 2f32.powi(18));
+        assert!(plain.0.sums[sum::R..sum::R + 3]
+            .iter()
+            .any(|v| v.abs() > 1 << 20));
     }
 
     #[test]
@@ -552,10 +679,7 @@ mod tests {
         let matches: Vec<(u32, f32)> = (0..300)
             .map(|i| ((i * 7 % 300) as u32, rng.unit() * 0.01))
             .collect();
-        let (lo, hi) = crate::icp_nn::bounds(&map);
-        let p = FitScales::new(lo, hi, 0.1)
-            .unwrap()
-            .params(IDENTITY, 300, Some(2.0));
+        let p = IcpFitParams::new(IDENTITY, 300, Some(2.0));
         let a = icp_fit(&p, &source, &matches, &map, &on_plane).unwrap();
         let (mut s2, mut m2): (Vec<_>, Vec<_>) = (source.clone(), matches.clone());
         s2.reverse();
@@ -564,28 +688,37 @@ mod tests {
     }
 
     #[test]
-    fn scales_are_powers_of_two_that_bound_the_terms() {
-        for (lo, hi, max) in [
-            ([0.0f32; 3], [0.0f32; 3], 1e-18f32),
-            ([-1e18; 3], [1e18; 3], 1e18),
-            ([0.0; 3], [4.0, 1.0, 2.0], 0.1),
-            ([5.0; 3], [5.0; 3], 0.05),
-        ] {
-            let s = FitScales::new(lo, hi, max).unwrap();
-            for x in [s.scale_a, s.scale_r] {
-                assert!(x.is_normal() && x.to_bits() & 0x007f_ffff == 0, "{x}");
+    fn every_term_is_within_a_quarter_at_any_scale() {
+        for scale in [1e-17f32, 1e-3, 1.0, 1e3, 1e19] {
+            let mut rng = SplitMix64(13);
+            let map = cloud(&mut rng, 200, scale);
+            let source: Vec<[f32; 3]> = map
+                .iter()
+                .map(|m| m.map(|v| v + (rng.unit() - 0.5) * scale * 0.1))
+                .collect();
+            let matches: Vec<(u32, f32)> = (0..200)
+                .map(|i| (i as u32, crate::icp_nn::dist2(source[i], map[i])))
+                .collect();
+            let on_plane = vec![0u32; 200];
+            let p = IcpFitParams::new(IDENTITY, 200, None);
+            let (_, st) = icp_fit(&p, &source, &matches, &map, &on_plane).unwrap();
+            for i in 0..200 {
+                let t = terms(&p, &st, &source, &matches, &map, &on_plane, i);
+                assert!(
+                    t.iter().all(|v| v.unsigned_abs() <= 1 << 30),
+                    "{scale}: {t:?}"
+                );
+                // Not all zero: the scales fit the data.
+                assert!(t[sum::A..sum::A + 3]
+                    .iter()
+                    .any(|v| v.unsigned_abs() > 1 << 20));
             }
-            assert!(f64::from(max) * f64::from(s.scale_r) <= 0.5);
-            assert!(f64::from(max) * f64::from(s.scale_r) > 0.2);
         }
-        assert!(FitScales::new([0.0; 3], [0.0; 3], 1e-40).is_err());
     }
 
     #[test]
     fn bad_lengths_are_errors() {
-        let p = FitScales::new([0.0; 3], [1.0; 3], 0.1)
-            .unwrap()
-            .params(IDENTITY, 1, None);
+        let p = IcpFitParams::new(IDENTITY, 1, None);
         let one = [[0f32; 3]];
         assert!(icp_fit(&p, &one, &[], &one, &[0]).is_err());
         assert!(icp_fit(&p, &one, &[(0, 0.0)], &one, &[]).is_err());

@@ -7,7 +7,7 @@
 
 use crate::compute::backend::Backend;
 use crate::fallback::epipolar_ssd::{self as es, SsdMatch, SsdParams, SsdPoint};
-use crate::fallback::icp_fit::{self as fit, FitSums, IcpFitParams, MedianState};
+use crate::fallback::icp_fit::{self as fit, FitState, FitSums, IcpFitParams};
 use crate::fallback::icp_nn::{self as nn, IcpNnParams, MapGrid};
 use crate::fallback::rectify::{self as remap, RemapParams};
 use crate::fallback::shi_tomasi::{self as st, Candidate, ShiTomasiParams, ShiTomasiScratch};
@@ -487,12 +487,13 @@ impl IcpNn<'_> {
     }
 
     /// The search under the transform of `p`, then `icp_fit` with `f` (the same transform and
-    /// point count) on its matches: the fit's sums and the median select's state.
+    /// point count) on its matches: the fit's sums and its state (the median select's, and the
+    /// frame the sums are in).
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] when this search was made by [`Engine::icp_nn`] (no map for
     /// the fit) or `f` does not match `p`.
-    pub fn fit(&mut self, p: &IcpNnParams, f: &IcpFitParams) -> Result<(FitSums, MedianState)> {
+    pub fn fit(&mut self, p: &IcpNnParams, f: &IcpFitParams) -> Result<(FitSums, FitState)> {
         if f.num_source != p.num_source || f.transform != p.transform {
             return Err(Error::param(
                 "icp_fit",
@@ -509,9 +510,7 @@ impl IcpNn<'_> {
             } => {
                 let (map, on_plane) = map.ok_or_else(no_map)?;
                 tree.correspondences(p, source, matches);
-                fit::check(source.len(), matches, map.len(), on_plane.len())?;
-                let state = fit::median(f, matches);
-                Ok((fit::sums(f, &state, source, matches, map, on_plane), state))
+                Ok(fit::icp_fit(f, source, matches, map, on_plane)?)
             }
             #[cfg(feature = "gpu")]
             NnInner::Gpu { nn, fit } => fit.as_mut().ok_or_else(no_map)?.iterate(nn, p, f),

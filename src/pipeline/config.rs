@@ -743,6 +743,20 @@ impl Config {
                 crate::fallback::icp_nn::MAX_DIST_RANGE_TEXT
             ),
         )?;
+        // The map lies within the work zone: ICP refuses a map that reaches more than 2^20
+        // correspondence distances from the origin (f32 coordinates too coarse there).
+        let reach = crate::stages::icp::MAX_REACH_RATIO * i.max_correspondence;
+        check(
+            "icp.max_correspondence",
+            p.work_zone <= reach,
+            &format!(
+                "{} m is too small for the work zone of ±{} m: f32 coordinates there cannot \
+                 resolve it (icp.max_correspondence >= {:e} m, 2^-20 of the zone)",
+                i.max_correspondence,
+                p.work_zone,
+                p.work_zone / crate::stages::icp::MAX_REACH_RATIO
+            ),
+        )?;
         finite_pos("icp.max_fitness", i.max_fitness)?;
         finite_pos("icp.max_translation", i.max_translation)?;
         finite_pos("icp.max_rotation_deg", i.max_rotation_deg)?;
@@ -1028,8 +1042,19 @@ mod tests {
         range(
             "icp",
             "max_correspondence",
-            &["0.0", "1e-19", "1.1e18", "1e300", "inf", "nan"],
-            &["1e-18", "1e18"],
+            &["0.0", "1e-19", "1e-6", "1.1e18", "1e300", "inf", "nan"],
+            &["3e-6", "1e18"],
+        );
+        // The kernel's limit 1e-18 with a work zone that f32 resolves at it; the default zone
+        // (±3 m) needs 3 / 2^20 m.
+        let tiny = "[map]\nwork_zone = 1e-12\nvoxel = 1e-14\n[icp]\nmax_correspondence = 1e-18\n";
+        Config::from_toml(tiny).unwrap();
+        let err = Config::from_toml("[icp]\nmax_correspondence = 2.8e-6\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("icp.max_correspondence") && err.contains("work zone of ±3 m"),
+            "{err}"
         );
     }
 

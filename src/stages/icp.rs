@@ -7,7 +7,7 @@ use std::borrow::Cow;
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
 use crate::compute::Engine;
-use crate::fallback::icp_fit::{sum, FitScales, FitSums, QUANTUM};
+use crate::fallback::icp_fit::{sum, FitState, FitSums, IcpFitParams, QUANTUM};
 use crate::fallback::icp_nn::{self, MapGrid};
 use crate::geometry::rigid::{
     from_rows_f32, orthonormalized, rigid_from_moments, rigid_inverse, rotation_deg, rows_f32,
@@ -60,9 +60,10 @@ pub struct IcpParams {
     pub iterations: usize,
     /// Converged when an iteration moves the estimate by at most this squared translation
     /// (PCL's transformation epsilon), >= 0, and rotates it by at most `rotation_epsilon`.
-    /// The kernels place the points in `f32`, so a value below the square of `2^-23` times
-    /// the farthest placed point's distance from the origin counts as that square (a smaller
-    /// move is rounding, and the iterations would wander within it).
+    /// The kernels place the points in `f32`, so a positive value below the square of
+    /// `2^-23` times the farthest placed point's distance from the origin counts as that
+    /// square (a smaller move is rounding, and the iterations would wander within it); 0 runs
+    /// every iteration (unless one moves by exactly nothing).
     pub epsilon: f64,
     /// Converged needs also `1 − cos θ <= rotation_epsilon` for the iteration's rotation
     /// angle θ, >= 0. PCL's rotation threshold (cos θ >= 0.99999) is 1e-5 (θ ≈ 0.26°), which
@@ -127,7 +128,7 @@ fn plane_flags(map: &[[f32; 3]], mode: &IcpMode) -> Vec<u32> {
 }
 
 /// One iteration's kept correspondences as the fits need them, from `icp_fit`'s sums: with
-/// `s` a source point under the transform, `m` its map point, `c` the map's box centre,
+/// `s` a source point under the transform, `m` its map point, `c` the kept points' box centre,
 /// `u = s − c` and `r = m − s`.
 struct Moments {
     /// Kept pairs.
@@ -149,10 +150,10 @@ struct Moments {
 }
 
 impl Moments {
-    fn new(f: &FitSums, scales: &FitScales) -> Self {
+    fn new(f: &FitSums, frame: &FitState) -> Self {
         let s = &f.sums;
         let q = f64::from(QUANTUM);
-        let (sa, sr) = (f64::from(scales.scale_a), f64::from(scales.scale_r));
+        let (sa, sr) = (f64::from(frame.scale_a), f64::from(frame.scale_r));
         let v = |i: usize, scale: f64| Vector3::from_fn(|c, _| s[i + c] as f64 / q / scale);
         let mut uu = Matrix3::zeros();
         let mut k = sum::AA;
@@ -166,7 +167,7 @@ impl Moments {
         Self {
             kept: s[sum::KEPT] as usize,
             off: s[sum::OFF] as usize,
-            centre: Vector3::from(scales.centre.map(f64::from)),
+            centre: Vector3::from(frame.centre.map(f64::from)),
             r: v(sum::R, sr),
             r_off: v(sum::R_OFF, sr),
             u: v(sum::A, sa),
@@ -232,7 +233,8 @@ impl Default for IcpParams {
 pub enum Rejected {
     /// No source point had a map point within the correspondence distance.
     NoCorrespondences,
-    /// Fewer than three correspondences: the fit is undetermined.
+    /// Fewer than three correspondences (kept by the median rejection, when on; 0 when it
+    /// dropped every one): the fit is undetermined.
     TooFewCorrespondences(usize),
     /// The fitness score exceeded the threshold.
     Fitness {
@@ -261,6 +263,10 @@ impl std::fmt::Display for Rejected {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Rejected::NoCorrespondences => write!(f, "no correspondences"),
+            Rejected::TooFewCorrespondences(0) => {
+                write!(f, "no correspondence kept by the median rejection")
+            }
+            Rejected::TooFewCorrespondences(1) => write!(f, "only 1 correspondence"),
             Rejected::TooFewCorrespondences(n) => write!(f, "only {n} correspondences"),
             Rejected::Fitness { fitness, max } => write!(f, "fitness {fitness:.6e} > {max}"),
             Rejected::Translation { distance, max } => {
@@ -311,8 +317,10 @@ pub fn check_max_correspondence(v: f64) -> Result<f32> {
 }
 
 /// Checks that [`align`] can search `map` (its finite points) at `params.max_correspondence`:
-/// the distance within 1e-18..=1e18 and the map spanning at most 2^24 times it along every axis
-/// ([`icp_nn::MAX_EXTENT_RATIO`]); beyond that `f32` coordinates cannot resolve the distance.
+/// the distance within 1e-18..=1e18, the map spanning at most 2^24 times it along every axis
+/// ([`icp_nn::MAX_EXTENT_RATIO`]) and reaching at most 2^20 times it from the origin
+/// ([`MAX_REACH_RATIO`]), beyond which `f32` coordinates cannot resolve the distance, and its
+/// box, unless a single point, at least [`MIN_MAP_SIDE`] wide.
 pub fn check_map(map: &[[f32; 3]], params: &IcpParams) -> Result<()> {
     let max = check_max_correspondence(params.max_correspondence)?;
     check_finite_map(&finite_only(map), max, params)
@@ -334,7 +342,51 @@ fn check_finite_map(map: &[[f32; 3]], max: f32, params: &IcpParams) -> Result<()
             ),
         ));
     }
+    let side = (0..3)
+        .map(|c| f64::from(hi[c]) - f64::from(lo[c]))
+        .fold(0.0, f64::max);
+    if side > 0.0 && side < MIN_MAP_SIDE {
+        return Err(Error::param(
+            "map",
+            format!(
+                "the map spans {:e}, below 2^-50 (8.9e-16): the squared distances between \
+                 its points fall below the smallest normal f32 (a GPU flushes them to 0)",
+                side as f32
+            ),
+        ));
+    }
+    let reach = lo
+        .iter()
+        .chain(&hi)
+        .map(|v| f64::from(v.abs()))
+        .fold(0.0, f64::max);
+    if reach > MAX_REACH_RATIO * f64::from(max) {
+        return Err(Error::param(
+            "max_correspondence",
+            format!(
+                "the map reaches {reach:e} from the origin, more than 2^20 times the maximum \
+                 correspondence distance {:?}: f32 coordinates there are {:e} apart, too coarse \
+                 for it (move the clouds nearer the origin)",
+                params.max_correspondence,
+                ulp(reach as f32)
+            ),
+        ));
+    }
     Ok(())
+}
+
+/// Smallest nonzero side of a map's box that [`check_map`] accepts (2^-50): below it the
+/// squared distances between the points underflow `f32`'s normal range.
+pub const MIN_MAP_SIDE: f64 = 8.881_784_197_001_252e-16;
+
+/// Largest distance from the origin of a map point, in maximum correspondence distances
+/// (2^20), that [`check_map`] accepts: there `f32` coordinates are at most 1/8 of the
+/// distance apart.
+pub const MAX_REACH_RATIO: f64 = 1_048_576.0;
+
+/// The spacing of `f32` values at `x` (its unit in the last place).
+fn ulp(x: f32) -> f32 {
+    f32::from_bits(x.abs().to_bits() + 1) - x.abs()
 }
 
 /// `points` without those with a NaN or infinite coordinate, copied only when there are some.
@@ -417,8 +469,6 @@ pub fn align(
     check_finite_map(map, max, params)?;
     let grid = MapGrid::new(map, max)?;
     let on_plane = plane_flags(map, &params.mode);
-    let (lo, hi) = icp_nn::bounds(map);
-    let scales = FitScales::new(lo, hi, max)?;
     let mut nn = engine.icp_fit(&grid, source, map, &on_plane)?;
     // The farthest source point from the origin (a rotation keeps the distance).
     let radius = source.iter().fold(0f64, |r, p| {
@@ -434,19 +484,19 @@ pub fn align(
         // transform, so it applies to it (the estimate stays f64, and stands still, converged,
         // once the rows no longer change).
         let rows = rows_f32(&t);
-        let (sums, _) = nn.fit(
+        let (sums, frame) = nn.fit(
             &grid.params(rows, source.len(), max),
-            &scales.params(rows, source.len(), params.median_factor),
+            &IcpFitParams::new(rows, source.len(), params.median_factor),
         )?;
         iterations += 1;
-        let m = Moments::new(&sums, &scales);
+        let m = Moments::new(&sums, &frame);
         let step = match params.mode {
             IcpMode::Rigid => m.rigid(),
             IcpMode::TranslationOnly => m.translation(),
             IcpMode::TranslationOnPlane { normal, .. } => m.translation_on_plane(&normal.into()),
         };
         let Some(step) = step else {
-            rejected = Some(if m.kept == 0 {
+            rejected = Some(if sums.sums[sum::FOUND] == 0 {
                 Rejected::NoCorrespondences
             } else {
                 Rejected::TooFewCorrespondences(m.kept)
@@ -467,9 +517,14 @@ pub fn align(
         let cos = 0.5 * (moved[(0, 0)] + moved[(1, 1)] + moved[(2, 2)] - 1.0);
         let dt2 = moved[(0, 3)].powi(2) + moved[(1, 3)].powi(2) + moved[(2, 3)].powi(2);
         // The kernels place a point in f32: a move below that resolution at the points'
-        // distance from the origin is noise, not progress (epsilon is raised to it).
+        // distance from the origin is noise, not progress (a positive epsilon is raised to
+        // it; 0 runs every iteration).
         let floor = f32::EPSILON as f64 * (radius + t.fixed_view::<3, 1>(0, 3).norm());
-        if 1.0 - cos <= params.rotation_epsilon && dt2 <= params.epsilon.max(floor * floor) {
+        let epsilon = match params.epsilon > 0.0 {
+            true => params.epsilon.max(floor * floor),
+            false => 0.0,
+        };
+        if 1.0 - cos <= params.rotation_epsilon && dt2 <= epsilon {
             converged = true;
             break;
         }

@@ -22,7 +22,9 @@ pub struct IcpArgs {
     /// Largest number of iterations.
     #[arg(long, default_value_t = IcpParams::default().iterations, allow_negative_numbers = true)]
     iterations: usize,
-    /// Convergence: squared translation of an iteration at most this (>= 0).
+    /// Convergence: squared translation of an iteration at most this (>= 0; 0 runs every
+    /// iteration; a positive value below what f32 placement resolves, (2^-23 x the points'
+    /// distance from the origin)^2, counts as that).
     #[arg(long, default_value_t = IcpParams::default().epsilon, value_parser = non_negative, allow_negative_numbers = true)]
     epsilon: f64,
     /// Convergence: and 1 − cos of the iteration's rotation angle at most this (>= 0; PCL's

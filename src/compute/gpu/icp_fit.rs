@@ -5,37 +5,56 @@
 
 use crate::compute::gpu::icp_nn::GpuIcpNn;
 use crate::compute::gpu::{shaders, Copy, GpuContext, Kernel, Pass};
-use crate::fallback::icp_fit::{self as fit, FitSums, IcpFitParams, MedianState, NUM_SUMS};
+use crate::fallback::icp_fit::{self as fit, FitState, FitSums, IcpFitParams, NUM_SUMS};
 use crate::fallback::icp_nn::IcpNnParams;
 use crate::{Error, Result};
 
 const KERNEL: &str = "icp_fit";
-const ENTRIES: [&str; 5] = ["reset", "histogram", "pick", "sums", "total"];
+const ENTRIES: [&str; 7] = [
+    "reset",
+    "histogram",
+    "pick",
+    "bound",
+    "frame",
+    "sums",
+    "total",
+];
 /// Bytes of the sums: (lo, hi) words.
 const SUM_BYTES: u64 = NUM_SUMS as u64 * 8;
 
-/// The map-side buffers (kept while the next map fits) and the bind groups on them and on
-/// the search's buffers (made again when either changes).
+/// The fit's own buffers, kept while the next map and source fit their capacities.
 #[derive(Debug)]
 struct Buffers {
     /// Capacities: map points, partial sums (workgroups).
     caps: [usize; 2],
-    /// The search's buffers' generation the bind groups were made on.
-    nn_generation: u64,
     params: wgpu::Buffer,
     map: wgpu::Buffer,
     flags: wgpu::Buffer,
+    hist: wgpu::Buffer,
     state: wgpu::Buffer,
+    partials: wgpu::Buffer,
     total: wgpu::Buffer,
     staging: wgpu::Buffer,
-    groups: [wgpu::BindGroup; 5],
+    bounds: wgpu::Buffer,
 }
+
+/// The bind groups of the seven entries, on the fit's buffers and the search's.
+#[derive(Debug)]
+struct Groups {
+    /// The search's buffers' generation that groups 1, 3 and 5 were made on.
+    nn_generation: u64,
+    groups: [wgpu::BindGroup; 7],
+}
+
+/// The entries whose bind groups name the search's buffers (source points, matches).
+const ON_SEARCH: [usize; 3] = [1, 3, 5];
 
 /// GPU fit sums. Same sums as [`aerograsp_fallback::icp_fit::icp_fit`] on the same matches.
 #[derive(Debug)]
 pub struct GpuIcpFit {
     k: Kernel,
     buffers: Option<Buffers>,
+    groups: Option<Groups>,
     num_map: usize,
 }
 
@@ -45,6 +64,7 @@ impl GpuIcpFit {
         Ok(Self {
             k: Kernel::new(ctx, KERNEL, shaders::ICP_FIT, &ENTRIES)?,
             buffers: None,
+            groups: None,
             num_map: 0,
         })
     }
@@ -65,66 +85,89 @@ impl GpuIcpFit {
         ctx.check_binding(KERNEL, "map points", map.len() as u64 * 12)?;
         ctx.check_binding(KERNEL, "partial sums", num_groups as u64 * SUM_BYTES)?;
         let need = [map.len(), num_groups];
-        let fits = matches!(&self.buffers, Some(b) if b.caps.iter().zip(&need).all(|(c, n)| c >= n)
-            && b.nn_generation == nn.generation());
+        let fits =
+            matches!(&self.buffers, Some(b) if b.caps.iter().zip(&need).all(|(c, n)| c >= n));
         if !fits {
-            let caps = match &self.buffers {
-                Some(b) if b.caps.iter().zip(&need).all(|(c, n)| c >= n) => b.caps,
-                _ => [ctx.capacity(need[0], 12), ctx.capacity(need[1], SUM_BYTES)],
-            };
-            let b = ctx.scoped("icp_fit buffers", || {
-                let params = ctx.uniform(
+            let caps = [ctx.capacity(need[0], 12), ctx.capacity(need[1], SUM_BYTES)];
+            let state_bytes = std::mem::size_of::<FitState>() as u64;
+            let b = ctx.scoped("icp_fit buffers", || Buffers {
+                caps,
+                params: ctx.uniform(
                     "icp_fit params",
                     &<IcpFitParams as bytemuck::Zeroable>::zeroed(),
-                );
-                let mapb = ctx.storage("icp_fit map", caps[0] as u64 * 12);
-                let flags = ctx.storage("icp_fit flags", caps[0] as u64 * 4);
-                let hist = ctx.storage("icp_fit histogram", fit::BINS as u64 * 4);
-                let state =
-                    ctx.storage("icp_fit median", std::mem::size_of::<MedianState>() as u64);
-                let partials = ctx.storage("icp_fit partials", caps[1] as u64 * SUM_BYTES);
-                let total = ctx.storage("icp_fit total", SUM_BYTES);
-                let staging = ctx.staging(
-                    "icp_fit staging",
-                    std::mem::size_of::<MedianState>() as u64 + SUM_BYTES,
-                );
-                let groups = [
-                    self.k.bind(0, &[(6, &state)]),
-                    self.k
-                        .bind(1, &[(0, &params), (2, matches), (5, &hist), (6, &state)]),
-                    self.k.bind(2, &[(0, &params), (5, &hist), (6, &state)]),
-                    self.k.bind(
-                        3,
-                        &[
-                            (0, &params),
-                            (1, src),
-                            (2, matches),
-                            (3, &mapb),
-                            (4, &flags),
-                            (6, &state),
-                            (7, &partials),
-                        ],
-                    ),
-                    self.k.bind(4, &[(0, &params), (7, &partials), (8, &total)]),
-                ];
-                Buffers {
-                    caps,
-                    nn_generation: nn.generation(),
-                    params,
-                    map: mapb,
-                    flags,
-                    state,
-                    total,
-                    staging,
-                    groups,
-                }
+                ),
+                map: ctx.storage("icp_fit map", caps[0] as u64 * 12),
+                flags: ctx.storage("icp_fit flags", caps[0] as u64 * 4),
+                hist: ctx.storage("icp_fit histogram", fit::BINS as u64 * 4),
+                state: ctx.storage("icp_fit state", state_bytes),
+                partials: ctx.storage("icp_fit partials", caps[1] as u64 * SUM_BYTES),
+                total: ctx.storage("icp_fit total", SUM_BYTES),
+                staging: ctx.staging("icp_fit staging", state_bytes + SUM_BYTES),
+                bounds: ctx.storage("icp_fit bounds", fit::BOUND_WORDS as u64 * 4),
             })?;
             self.buffers = Some(b);
+            self.groups = None;
         }
         let b = self
             .buffers
             .as_ref()
             .ok_or_else(|| Error::Gpu("icp_fit: buffers missing".into()))?;
+        let generation = nn.generation();
+        let k = &self.k;
+        let bind = |entry: usize| -> wgpu::BindGroup {
+            match entry {
+                0 | 4 => k.bind(entry, &[(6, &b.state), (9, &b.bounds)]),
+                1 => k.bind(
+                    1,
+                    &[(0, &b.params), (2, matches), (5, &b.hist), (6, &b.state)],
+                ),
+                2 => k.bind(2, &[(0, &b.params), (5, &b.hist), (6, &b.state)]),
+                3 => k.bind(
+                    3,
+                    &[
+                        (0, &b.params),
+                        (1, src),
+                        (2, matches),
+                        (3, &b.map),
+                        (6, &b.state),
+                        (9, &b.bounds),
+                    ],
+                ),
+                5 => k.bind(
+                    5,
+                    &[
+                        (0, &b.params),
+                        (1, src),
+                        (2, matches),
+                        (3, &b.map),
+                        (4, &b.flags),
+                        (6, &b.state),
+                        (7, &b.partials),
+                    ],
+                ),
+                _ => k.bind(6, &[(0, &b.params), (7, &b.partials), (8, &b.total)]),
+            }
+        };
+        match &mut self.groups {
+            Some(g) if g.nn_generation == generation => {}
+            // The search's buffers changed: only the groups on them are made again.
+            Some(g) => {
+                ctx.scoped("icp_fit bind groups", || {
+                    for e in ON_SEARCH {
+                        g.groups[e] = bind(e);
+                    }
+                })?;
+                g.nn_generation = generation;
+            }
+            None => {
+                let groups =
+                    ctx.scoped("icp_fit bind groups", || [0, 1, 2, 3, 4, 5, 6].map(bind))?;
+                self.groups = Some(Groups {
+                    nn_generation: generation,
+                    groups,
+                });
+            }
+        }
         let q = ctx.queue();
         q.write_buffer(&b.map, 0, bytemuck::cast_slice(map));
         q.write_buffer(&b.flags, 0, bytemuck::cast_slice(on_plane));
@@ -140,12 +183,11 @@ impl GpuIcpFit {
         nn: &GpuIcpNn,
         p: &IcpNnParams,
         f: &IcpFitParams,
-    ) -> Result<(FitSums, MedianState)> {
-        let b = self
-            .buffers
-            .as_ref()
-            .ok_or_else(|| Error::Gpu("icp_fit: set_map was not called".into()))?;
-        if b.nn_generation != nn.generation() {
+    ) -> Result<(FitSums, FitState)> {
+        let (Some(b), Some(groups)) = (self.buffers.as_ref(), self.groups.as_ref()) else {
+            return Err(Error::Gpu("icp_fit: set_map was not called".into()));
+        };
+        if groups.nn_generation != nn.generation() {
             return Err(Error::Gpu(
                 "icp_fit: the search's buffers changed since set_map".into(),
             ));
@@ -161,7 +203,7 @@ impl GpuIcpFit {
             .write_buffer(&b.params, 0, bytemuck::bytes_of(f));
         let size = ctx.groups_1d(f.num_source)?;
         let e = &self.k.entries;
-        let g = &b.groups;
+        let g = &groups.groups;
         let mut after: Vec<Pass<'_>> = vec![(&e[0], &g[0], [1, 1, 1])];
         if f.use_median != 0 {
             for _ in 0..fit::ROUNDS {
@@ -171,14 +213,16 @@ impl GpuIcpFit {
         }
         after.push((&e[3], &g[3], size));
         after.push((&e[4], &g[4], [1, 1, 1]));
-        let state_bytes = std::mem::size_of::<MedianState>() as u64;
+        after.push((&e[5], &g[5], size));
+        after.push((&e[6], &g[6], [1, 1, 1]));
+        let state_bytes = std::mem::size_of::<FitState>() as u64;
         let copies = [
             Copy::new(&b.state, 0, state_bytes),
             Copy::new(&b.total, 0, SUM_BYTES),
         ];
         let Some((_, more)) = nn.search(p, false, &after, &[(&b.staging, &copies)])? else {
             // No source points, no dispatch: what the twin gives on no matches.
-            return Ok((FitSums::default(), fit::median(f, &[])));
+            return fit::icp_fit(f, &[], &[], &[], &[]).map_err(Error::from);
         };
         let back = more
             .first()
@@ -189,7 +233,7 @@ impl GpuIcpFit {
         if st.len() as u64 != state_bytes || tot.len() as u64 != SUM_BYTES {
             return Err(Error::Gpu("icp_fit: readback short".into()));
         }
-        let state: MedianState = bytemuck::pod_read_unaligned(st);
+        let state: FitState = bytemuck::pod_read_unaligned(st);
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(tot);
         Ok((FitSums::from_words(&words), state))
     }

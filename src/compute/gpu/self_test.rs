@@ -21,7 +21,7 @@ use crate::compute::gpu::tcvf::GpuTcvf;
 use crate::compute::gpu::voxelize::GpuVoxelize;
 use crate::compute::gpu::GpuContext;
 use crate::fallback::epipolar_ssd::{self as es, SsdParams, SsdPoint};
-use crate::fallback::icp_fit::{self as fit, FitScales};
+use crate::fallback::icp_fit::{self as fit, IcpFitParams};
 use crate::fallback::icp_nn::{self as nn, MapGrid};
 use crate::fallback::rectify::{self as remap, RemapParams};
 use crate::fallback::shi_tomasi::{self as st, ShiTomasiParams, ShiTomasiScratch};
@@ -191,11 +191,10 @@ fn icp_nn(ctx: &GpuContext, k: &mut GpuIcpNn, f: &mut GpuIcpFit) -> Result<()> {
     k.correspondences(&p, &mut gpu)?;
     compare(&ctx.adapter_name(), "icp_nn", &gpu, &cpu)?;
     let on_plane: Vec<u32> = (0..map.len()).map(|j| u32::from(j % 3 == 0)).collect();
-    let (lo, hi) = nn::bounds(&map);
-    let fp = FitScales::new(lo, hi, max)?.params(identity, source.len(), Some(1.5));
+    let fp = IcpFitParams::new(identity, source.len(), Some(1.5));
     let want = fit::icp_fit(&fp, &source, &cpu, &map, &on_plane)?;
     f.set_map(k, &map, &on_plane)?;
-    let (got, _) = f.iterate(k, &p, &fp)?;
+    let got = f.iterate(k, &p, &fp)?;
     compare(&ctx.adapter_name(), "icp_fit", &got, &want)
 }
 
