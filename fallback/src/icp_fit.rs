@@ -225,7 +225,7 @@ pub fn median(p: &IcpFitParams, matches: &[(u32, f32)]) -> FitState {
 }
 
 /// `x`, or zero below the smallest normal `f32` (what a GPU that flushes would see).
-#[inline]
+#[inline(always)]
 pub fn flushed(x: f32) -> f32 {
     if x.abs() < f32::MIN_POSITIVE {
         0.0
@@ -236,7 +236,7 @@ pub fn flushed(x: f32) -> f32 {
 
 /// A key of `x`'s bits that orders as the numbers (negative numbers reversed below the
 /// positive ones), for integer minima and maxima.
-#[inline]
+#[inline(always)]
 pub fn order_key(x: f32) -> u32 {
     let b = x.to_bits();
     if b & 0x8000_0000 != 0 {
@@ -260,7 +260,7 @@ pub fn from_order_key(k: u32) -> f32 {
 pub const BOUNDS_START: [u32; BOUND_WORDS] = [u32::MAX, u32::MAX, u32::MAX, 0, 0, 0, 0, 0];
 
 /// Whether source point `i` is a kept correspondence at `keep`.
-#[inline]
+#[inline(always)]
 fn kept(matches: &[(u32, f32)], keep: f32, i: usize) -> Option<u32> {
     let (j, d2) = matches[i];
     (j != NO_MATCH && d2 <= keep).then_some(j)
@@ -268,6 +268,7 @@ fn kept(matches: &[(u32, f32)], keep: f32, i: usize) -> Option<u32> {
 
 /// Pass 2a, one point: its kept pair widens the box of the source points under the transform
 /// and raises the largest residual component.
+#[inline(always)]
 pub fn bound_point(
     p: &IcpFitParams,
     keep: f32,
@@ -290,6 +291,25 @@ pub fn bound_point(
         vmax = vmax.max(flushed((m[c] - s[c]).abs()));
     }
     bounds[6] = bounds[6].max(vmax.to_bits());
+}
+
+/// Pass 2a whole: the bounds of every source point's kept pair at `keep`.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+pub fn bounds(
+    p: &IcpFitParams,
+    keep: f32,
+    source: &[[f32; 3]],
+    matches: &[(u32, f32)],
+    map: &[[f32; 3]],
+) -> [u32; BOUND_WORDS] {
+    let mut b = BOUNDS_START;
+    for i in 0..matches.len().min(source.len()) {
+        bound_point(p, keep, source, matches, map, i, &mut b);
+    }
+    b
 }
 
 /// The largest power of two `2^k` with `x · 2^k < 1/4`, from `x`'s exponent alone (`x >= 0`):
@@ -325,15 +345,23 @@ pub fn frame(state: &mut FitState, bounds: &[u32; BOUND_WORDS]) {
     state.scale_r = quarter_scale(f32::from_bits(bounds[6]));
 }
 
+/// `1.5 · 2^52`: added to an `f64` below `2^51` in magnitude, it rounds it to an integer
+/// (ties to even), which then sits in the low bits of the sum's bits.
+const ROUNDER: f64 = 6_755_399_441_055_744.0;
+
 /// `x` rounded to a multiple of `1 / QUANTUM`, as that multiple; values below the smallest
-/// normal `f32` count as zero.
-#[inline]
+/// normal `f32` count as zero. `x · QUANTUM` is the shader's `f32` product, rounded to the
+/// nearest integer (ties to even) through `f64` without a branch or a saturating conversion,
+/// so that loops over it vectorise; equal to `round_ties_even` for `|x| < 1/2`, which the
+/// frame guarantees (every term is below 1/4).
+#[inline(always)]
 pub fn quantize(x: f32) -> i32 {
-    (flushed(x) * QUANTUM).round_ties_even() as i32
+    ((f64::from(flushed(x) * QUANTUM) + ROUNDER).to_bits() as u32) as i32
 }
 
 /// The terms of source point `i` ([`sum`] names them): zero when unmatched; the count
 /// [`sum::FOUND`] only when matched but rejected.
+#[inline(always)]
 pub fn terms(
     p: &IcpFitParams,
     state: &FitState,
@@ -381,6 +409,11 @@ pub fn terms(
 }
 
 /// Passes 3 and 4: the sums of every source point's terms in the state's frame at its `keep`.
+/// Compiled for AVX2 too, where the rounding is one instruction (the same bits: no fusing).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
 pub fn sums(
     p: &IcpFitParams,
     state: &FitState,
@@ -399,6 +432,116 @@ pub fn sums(
     out
 }
 
+/// The kept pairs in columns, scaled (`u`, `v` per axis) with their plane flags: the
+/// scratch of [`sums_by_columns`], kept between calls so that an iteration allocates nothing.
+#[derive(Clone, Debug, Default)]
+pub struct FitColumns {
+    u: [Vec<f32>; 3],
+    v: [Vec<f32>; 3],
+    off: Vec<bool>,
+}
+
+/// `Σ quantize(x)` over a column, as 64-bit.
+#[inline(always)]
+fn column_sum(xs: &[f32]) -> i64 {
+    xs.iter().map(|&x| i64::from(quantize(x))).sum()
+}
+
+/// `Σ quantize(a·b)` over two columns.
+#[inline(always)]
+fn product_sum(a: &[f32], b: &[f32]) -> i64 {
+    a.iter()
+        .zip(b)
+        .map(|(&x, &y)| i64::from(quantize(x * y)))
+        .sum()
+}
+
+/// [`sums`] by another schedule, for the CPU: the kept pairs' `u` and `v` gathered into
+/// columns (the same `f32` arithmetic), then each sum one pass over its columns, which the
+/// compiler vectorises. Integer sums do not depend on the order: the same bits as [`sums`]
+/// (tested).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+pub fn sums_by_columns(
+    p: &IcpFitParams,
+    state: &FitState,
+    source: &[[f32; 3]],
+    matches: &[(u32, f32)],
+    map: &[[f32; 3]],
+    on_plane: &[u32],
+    cols: &mut FitColumns,
+) -> FitSums {
+    for c in cols.u.iter_mut().chain(cols.v.iter_mut()) {
+        c.clear();
+    }
+    cols.off.clear();
+    let keep = f32::from_bits(state.keep);
+    let mut found = 0i64;
+    for i in 0..matches.len().min(source.len()) {
+        if matches[i].0 == NO_MATCH {
+            continue;
+        }
+        found += 1;
+        let Some(j) = kept(matches, keep, i) else {
+            continue;
+        };
+        let s = transform_point(&p.transform, source[i]);
+        let m = map[j as usize];
+        for c in 0..3 {
+            cols.v[c].push((m[c] - s[c]) * state.scale_r);
+            cols.u[c].push((s[c] - state.centre[c]) * state.scale_a);
+        }
+        cols.off.push(on_plane[j as usize] == 0);
+    }
+    let mut out = FitSums::default();
+    let t = &mut out.sums;
+    t[sum::FOUND] = found;
+    t[sum::KEPT] = cols.off.len() as i64;
+    t[sum::OFF] = cols.off.iter().filter(|&&o| o).count() as i64;
+    for c in 0..3 {
+        t[sum::R + c] = column_sum(&cols.v[c]);
+        t[sum::R_OFF + c] = cols.v[c]
+            .iter()
+            .zip(&cols.off)
+            .map(|(&x, &o)| if o { i64::from(quantize(x)) } else { 0 })
+            .sum();
+        t[sum::A + c] = column_sum(&cols.u[c]);
+        for d in 0..3 {
+            t[sum::AR + 3 * c + d] = product_sum(&cols.u[c], &cols.v[d]);
+        }
+    }
+    let mut k = sum::AA;
+    for c in 0..3 {
+        for d in c..3 {
+            t[k] = product_sum(&cols.u[c], &cols.u[d]);
+            k += 1;
+        }
+    }
+    out
+}
+
+/// [`icp_fit`] for the CPU: the same sums and state, by [`bounds`] and [`sums_by_columns`].
+///
+/// # Errors
+/// As [`icp_fit`].
+pub fn icp_fit_by_columns(
+    p: &IcpFitParams,
+    source: &[[f32; 3]],
+    matches: &[(u32, f32)],
+    map: &[[f32; 3]],
+    on_plane: &[u32],
+    cols: &mut FitColumns,
+) -> Result<(FitSums, FitState), KernelError> {
+    check(source.len(), matches, map.len(), on_plane.len())?;
+    let mut state = median(p, matches);
+    let bounds = bounds(p, f32::from_bits(state.keep), source, matches, map);
+    frame(&mut state, &bounds);
+    let sums = sums_by_columns(p, &state, source, matches, map, on_plane, cols);
+    Ok((sums, state))
+}
+
 /// The whole kernel: the median select, the frame, then the sums; the sums with the state
 /// (the median's and the frame's).
 ///
@@ -414,11 +557,7 @@ pub fn icp_fit(
 ) -> Result<(FitSums, FitState), KernelError> {
     check(source.len(), matches, map.len(), on_plane.len())?;
     let mut state = median(p, matches);
-    let keep = f32::from_bits(state.keep);
-    let mut bounds = BOUNDS_START;
-    for i in 0..source.len() {
-        bound_point(p, keep, source, matches, map, i, &mut bounds);
-    }
+    let bounds = bounds(p, f32::from_bits(state.keep), source, matches, map);
     frame(&mut state, &bounds);
     Ok((sums(p, &state, source, matches, map, on_plane), state))
 }
@@ -713,6 +852,69 @@ mod tests {
                     .iter()
                     .any(|v| v.unsigned_abs() > 1 << 20));
             }
+        }
+    }
+
+    #[test]
+    fn quantize_rounds_half_to_even_as_the_shader() {
+        let mut rng = SplitMix64(17);
+        let q = QUANTUM;
+        let mut xs: Vec<f32> = (0..100_000)
+            .map(|_| (rng.unit() - 0.5) * 2f32.powi(-(rng.unit() * 40.0) as i32))
+            .collect();
+        // Ties at every scale, both signs, the flush boundary and the bound 1/2.
+        for k in 0..30 {
+            for t in [0.5f32, 1.5, 2.5, 1e3 + 0.5] {
+                xs.push(t / q * 2f32.powi(k) / 2f32.powi(k));
+                xs.push(-t / q);
+            }
+        }
+        xs.extend([
+            0.0,
+            -0.0,
+            1e-39,
+            -1e-39,
+            f32::MIN_POSITIVE,
+            0.4999999,
+            -0.4999999,
+        ]);
+        for x in xs {
+            let want = (flushed(x) * q).round_ties_even() as i32;
+            assert_eq!(quantize(x), want, "{x:e}");
+        }
+    }
+
+    #[test]
+    fn the_columns_give_the_sums_bit_for_bit() {
+        let mut cols = FitColumns::default();
+        for (seed, n, scale, median) in [
+            (1u64, 0usize, 1.0f32, None),
+            (2, 1, 1.0, Some(1.0)),
+            (3, 500, 1e-17, None),
+            (4, 2000, 3.0, Some(1.5)),
+            (5, 3000, 1e19, Some(0.7)),
+            (6, 777, 0.1, None),
+        ] {
+            let mut rng = SplitMix64(seed);
+            let map = cloud(&mut rng, n.max(1), scale);
+            let source: Vec<[f32; 3]> = map
+                .iter()
+                .take(n)
+                .map(|m| m.map(|v| v + (rng.unit() - 0.5) * scale * 0.02))
+                .collect();
+            let matches: Vec<(u32, f32)> = (0..n)
+                .map(|i| match i % 6 {
+                    5 => (NO_MATCH, 0.0),
+                    4 => (((i * 7) % map.len()) as u32, f32::NAN),
+                    _ => (i as u32, crate::icp_nn::dist2(source[i], map[i])),
+                })
+                .collect();
+            let on_plane: Vec<u32> = (0..map.len()).map(|j| u32::from(j % 3 == 1)).collect();
+            let p = IcpFitParams::new(IDENTITY, n, median);
+            let want = icp_fit(&p, &source, &matches, &map, &on_plane).unwrap();
+            let got =
+                icp_fit_by_columns(&p, &source, &matches, &map, &on_plane, &mut cols).unwrap();
+            assert_eq!(got, want, "seed {seed}");
         }
     }
 

@@ -229,7 +229,7 @@ impl MapGrid {
 }
 
 /// `R · p + t` with the 3x4 transform, unfused, in the shader's order.
-#[inline]
+#[inline(always)]
 pub fn transform_point(t: &[[f32; 4]; 3], p: [f32; 3]) -> [f32; 3] {
     let mut out = [0f32; 3];
     for r in 0..3 {

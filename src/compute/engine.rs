@@ -392,6 +392,7 @@ impl Engine {
             source,
             fit: None,
             matches: Vec::new(),
+            columns: Box::default(),
         }))
     }
 
@@ -435,6 +436,7 @@ impl Engine {
             source,
             fit: Some((map, on_plane)),
             matches: Vec::with_capacity(source.len()),
+            columns: Box::default(),
         }))
     }
 
@@ -460,6 +462,8 @@ enum NnInner<'a> {
         fit: Option<(&'a [[f32; 3]], &'a [u32])>,
         /// The last search's matches, for `icp_fit`.
         matches: Vec<(u32, f32)>,
+        /// The fit's columns, kept between iterations.
+        columns: Box<fit::FitColumns>,
     },
     #[cfg(feature = "gpu")]
     Gpu {
@@ -507,10 +511,13 @@ impl IcpNn<'_> {
                 source,
                 fit: map,
                 matches,
+                columns,
             } => {
                 let (map, on_plane) = map.ok_or_else(no_map)?;
                 tree.correspondences(p, source, matches);
-                Ok(fit::icp_fit(f, source, matches, map, on_plane)?)
+                Ok(fit::icp_fit_by_columns(
+                    f, source, matches, map, on_plane, columns,
+                )?)
             }
             #[cfg(feature = "gpu")]
             NnInner::Gpu { nn, fit } => fit.as_mut().ok_or_else(no_map)?.iterate(nn, p, f),

@@ -248,6 +248,23 @@ pub struct EkfConfig {
     pub bias_noise: f64,
     /// Standard deviation of an ICP position, metres.
     pub icp_noise: f64,
+    /// The correspondences' RMS distance (the square root of ICP's fitness), metres, up to
+    /// which an accepted ICP position has [`EkfConfig::icp_noise`]; beyond it the noise grows
+    /// in proportion, so that a loose fit (few points, sliding along a surface) corrects the
+    /// filter less. 0 keeps `icp_noise` for every fit.
+    pub icp_fit_rms: f64,
+}
+
+impl EkfConfig {
+    /// The standard deviation of an accepted ICP position of this fitness (map units²):
+    /// `icp_noise · max(1, √fitness / icp_fit_rms)`.
+    pub fn icp_sigma(&self, fitness: f64) -> f64 {
+        if self.icp_fit_rms > 0.0 && fitness.is_finite() {
+            self.icp_noise * (fitness.max(0.0).sqrt() / self.icp_fit_rms).max(1.0)
+        } else {
+            self.icp_noise
+        }
+    }
 }
 
 impl Default for EkfConfig {
@@ -259,6 +276,7 @@ impl Default for EkfConfig {
             jerk_noise: 5.0,
             bias_noise: 0.01,
             icp_noise: 0.01,
+            icp_fit_rms: 0.015,
         }
     }
 }
@@ -553,6 +571,7 @@ accel_noise = 0.05             # m/s^2 per sample
 jerk_noise = 5.0               # process noise of the acceleration, m/s^3 per sqrt(s)
 bias_noise = 0.01              # process noise of the bias, m/s^2 per sqrt(s)
 icp_noise = 0.01               # standard deviation of an ICP position, metres
+icp_fit_rms = 0.015            # beyond this RMS correspondence distance (m) the ICP noise grows with it; 0: never
 
 [floor]
 threshold = 0.01               # RANSAC inlier distance, metres
@@ -780,6 +799,11 @@ impl Config {
         ] {
             finite_pos(key, v)?;
         }
+        check(
+            "ekf.icp_fit_rms",
+            e.icp_fit_rms.is_finite() && e.icp_fit_rms >= 0.0,
+            &format!("{} is not finite and >= 0", e.icp_fit_rms),
+        )?;
         let f = &self.floor;
         finite_pos("floor.threshold", f.threshold)?;
         check(
@@ -1045,6 +1069,12 @@ mod tests {
             &["0.0", "1e-19", "1e-6", "1.1e18", "1e300", "inf", "nan"],
             &["3e-6", "1e18"],
         );
+        range(
+            "ekf",
+            "icp_fit_rms",
+            &["-0.01", "nan", "inf"],
+            &["0.0", "0.015", "1.0"],
+        );
         // The kernel's limit 1e-18 with a work zone that f32 resolves at it; the default zone
         // (±3 m) needs 3 / 2^20 m.
         let tiny = "[map]\nwork_zone = 1e-12\nvoxel = 1e-14\n[icp]\nmax_correspondence = 1e-18\n";
@@ -1056,6 +1086,21 @@ mod tests {
             err.contains("icp.max_correspondence") && err.contains("work zone of ±3 m"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_loose_icp_fit_corrects_the_filter_less() {
+        let e = EkfConfig::default();
+        // Within 15 mm RMS the configured noise; at 45 mm three times it.
+        assert_eq!(e.icp_sigma(1e-4), e.icp_noise);
+        assert_eq!(e.icp_sigma(0.015f64.powi(2)), e.icp_noise);
+        assert!((e.icp_sigma(0.045f64.powi(2)) - 3.0 * e.icp_noise).abs() < 1e-15);
+        assert_eq!(e.icp_sigma(f64::NAN), e.icp_noise);
+        let off = EkfConfig {
+            icp_fit_rms: 0.0,
+            ..e
+        };
+        assert_eq!(off.icp_sigma(1.0), off.icp_noise);
     }
 
     #[test]

@@ -1177,7 +1177,8 @@ impl Pipeline {
                             .try_inverse()
                             .unwrap_or_else(Matrix4::identity);
                     let p = Vector3::new(body[(0, 3)], body[(1, 3)], body[(2, 3)]);
-                    self.ekf.update_position(&p, self.config.ekf.icp_noise);
+                    self.ekf
+                        .update_position(&p, self.config.ekf.icp_sigma(r.fitness));
                     IcpOutcome::Accepted {
                         fitness: r.fitness,
                         iterations: r.iterations,
