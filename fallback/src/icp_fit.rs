@@ -919,12 +919,91 @@ mod tests {
     }
 
     #[test]
+    fn sums_come_back_from_the_shaders_words() {
+        let mut want = FitSums::default();
+        for (k, v) in want.sums.iter_mut().enumerate() {
+            *v = match k % 4 {
+                0 => -1 - k as i64,
+                1 => (1i64 << 40) + k as i64,
+                2 => -(3i64 << 50),
+                _ => k as i64,
+            };
+        }
+        let words: Vec<u32> = want
+            .sums
+            .iter()
+            .flat_map(|&v| [v as u64 as u32, ((v as u64) >> 32) as u32])
+            .collect();
+        assert_eq!(FitSums::from_words(&words), want);
+        // Short input: the missing words are zero.
+        assert_eq!(FitSums::from_words(&[]), FitSums::default());
+    }
+
+    #[test]
+    fn subnormal_coordinates_bound_as_zero() {
+        // A GPU may flush a subnormal result to zero: the bounds treat it as zero on both.
+        let p = IcpFitParams::new(IDENTITY, 2, None);
+        let map = [[1e-40f32, -1e-40, 0.0], [1.0, 1.0, 1.0]];
+        let flushed_map = [[0.0f32; 3], [1.0, 1.0, 1.0]];
+        let matches = [(0u32, 0.0f32), (1, 0.0)];
+        let b = bounds(&p, f32::INFINITY, &map, &matches, &map);
+        assert_eq!(
+            b,
+            bounds(&p, f32::INFINITY, &flushed_map, &matches, &flushed_map)
+        );
+        assert_eq!(from_order_key(b[0]), 0.0);
+        assert_eq!(flushed(f32::MIN_POSITIVE), f32::MIN_POSITIVE);
+        assert_eq!(flushed(-1e-40), 0.0);
+    }
+
+    #[test]
+    fn the_frame_is_the_kept_points_box_centre_and_their_scales() {
+        let source = [
+            [-1.0f32, 0.0, 5.0],
+            [3.0, 2.0, 5.0],
+            [1.0, 1.0, 5.0],
+            [50.0; 3],
+        ];
+        let map: Vec<[f32; 3]> = source.iter().map(|s| [s[0] + 0.01, s[1], s[2]]).collect();
+        // The fourth pair is rejected (d² above keep): it must not widen the box.
+        let matches = [(0u32, 1e-4f32), (1, 1e-4), (2, 1e-4), (3, 1.0)];
+        let p = IcpFitParams::new(IDENTITY, 4, None);
+        let mut st = FitState {
+            keep: 0.5f32.to_bits(),
+            ..FitState::START
+        };
+        frame(&mut st, &bounds(&p, 0.5, &source, &matches, &map));
+        assert_eq!(st.centre, [1.0, 1.0, 5.0]);
+        // Half-width 2: 2^-4; largest residual 0.01 (as f32 arithmetic gives it): 2^4.
+        assert_eq!((st.scale_a, st.scale_r), (1.0 / 16.0, 16.0));
+        // One kept pair: the box is its point, the scale for a zero width 1.
+        let mut one = FitState::START;
+        frame(
+            &mut one,
+            &bounds(&p, 0.5, &source[..1], &matches[..1], &map),
+        );
+        assert_eq!(one.centre, source[0]);
+        assert_eq!(one.scale_a, 1.0);
+        // None kept: the start frame.
+        let mut none = FitState::START;
+        frame(&mut none, &bounds(&p, 0.0, &source, &matches, &map));
+        assert_eq!(none, FitState::START);
+    }
+
+    #[test]
     fn bad_lengths_are_errors() {
         let p = IcpFitParams::new(IDENTITY, 1, None);
         let one = [[0f32; 3]];
         assert!(icp_fit(&p, &one, &[], &one, &[0]).is_err());
         assert!(icp_fit(&p, &one, &[(0, 0.0)], &one, &[]).is_err());
-        assert!(icp_fit(&p, &one, &[(1, 0.0)], &one, &[0]).is_err());
+        assert!(matches!(
+            icp_fit(&p, &one, &[(1, 0.0)], &one, &[0]),
+            Err(KernelError::BadLength {
+                expected: 2,
+                got: 1,
+                ..
+            })
+        ));
         assert!(icp_fit(&p, &one, &[(NO_MATCH, 0.0)], &one, &[0]).is_ok());
         assert!(icp_fit(&p, &[], &[], &[], &[]).is_ok());
     }
