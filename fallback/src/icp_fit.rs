@@ -269,7 +269,7 @@ fn kept(matches: &[(u32, f32)], keep: f32, i: usize) -> Option<u32> {
 /// Pass 2a, one point: its kept pair widens the box of the source points under the transform
 /// and raises the largest residual component.
 #[inline(always)]
-pub fn bound_point(
+pub fn bound(
     p: &IcpFitParams,
     keep: f32,
     source: &[[f32; 3]],
@@ -294,10 +294,6 @@ pub fn bound_point(
 }
 
 /// Pass 2a whole: the bounds of every source point's kept pair at `keep`.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
-    "x86_64+avx2+fma"
-))]
 pub fn bounds(
     p: &IcpFitParams,
     keep: f32,
@@ -307,7 +303,7 @@ pub fn bounds(
 ) -> [u32; BOUND_WORDS] {
     let mut b = BOUNDS_START;
     for i in 0..matches.len().min(source.len()) {
-        bound_point(p, keep, source, matches, map, i, &mut b);
+        bound(p, keep, source, matches, map, i, &mut b);
     }
     b
 }
@@ -409,11 +405,6 @@ pub fn terms(
 }
 
 /// Passes 3 and 4: the sums of every source point's terms in the state's frame at its `keep`.
-/// Compiled for AVX2 too, where the rounding is one instruction (the same bits: no fusing).
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
-    "x86_64+avx2+fma"
-))]
 pub fn sums(
     p: &IcpFitParams,
     state: &FitState,
@@ -432,8 +423,10 @@ pub fn sums(
     out
 }
 
-/// The kept pairs in columns, scaled (`u`, `v` per axis) with their plane flags: the
-/// scratch of [`sums_by_columns`], kept between calls so that an iteration allocates nothing.
+/// The kept pairs in columns: first the source points under the transform (`u`) and their
+/// residuals (`v`), then, once the frame is known, both scaled in place; with the plane
+/// flags. The scratch of [`icp_fit_by_columns`], kept between calls so that an iteration
+/// allocates nothing.
 #[derive(Clone, Debug, Default)]
 pub struct FitColumns {
     u: [Vec<f32>; 3],
@@ -456,29 +449,28 @@ fn product_sum(a: &[f32], b: &[f32]) -> i64 {
         .sum()
 }
 
-/// [`sums`] by another schedule, for the CPU: the kept pairs' `u` and `v` gathered into
-/// columns (the same `f32` arithmetic), then each sum one pass over its columns, which the
-/// compiler vectorises. Integer sums do not depend on the order: the same bits as [`sums`]
-/// (tested).
+/// Passes 2a and 3's gathering, for the CPU: each kept pair's source point under the
+/// transform and its residual into the columns (one transform per pair), and the bounds
+/// that [`bound`] gives, from those same values; returns the matched count and the bounds.
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
     "x86_64+avx2+fma"
 ))]
-pub fn sums_by_columns(
+fn gather(
     p: &IcpFitParams,
-    state: &FitState,
+    keep: f32,
     source: &[[f32; 3]],
     matches: &[(u32, f32)],
     map: &[[f32; 3]],
     on_plane: &[u32],
     cols: &mut FitColumns,
-) -> FitSums {
+) -> (i64, [u32; BOUND_WORDS]) {
     for c in cols.u.iter_mut().chain(cols.v.iter_mut()) {
         c.clear();
     }
     cols.off.clear();
-    let keep = f32::from_bits(state.keep);
     let mut found = 0i64;
+    let mut bounds = BOUNDS_START;
     for i in 0..matches.len().min(source.len()) {
         if matches[i].0 == NO_MATCH {
             continue;
@@ -489,11 +481,38 @@ pub fn sums_by_columns(
         };
         let s = transform_point(&p.transform, source[i]);
         let m = map[j as usize];
+        let mut vmax = 0f32;
         for c in 0..3 {
-            cols.v[c].push((m[c] - s[c]) * state.scale_r);
-            cols.u[c].push((s[c] - state.centre[c]) * state.scale_a);
+            let r = m[c] - s[c];
+            let k = order_key(flushed(s[c]));
+            bounds[c] = bounds[c].min(k);
+            bounds[3 + c] = bounds[3 + c].max(k);
+            vmax = vmax.max(flushed(r.abs()));
+            cols.u[c].push(s[c]);
+            cols.v[c].push(r);
         }
+        bounds[6] = bounds[6].max(vmax.to_bits());
         cols.off.push(on_plane[j as usize] == 0);
+    }
+    (found, bounds)
+}
+
+/// [`sums`] by another schedule, for the CPU, on the gathered columns: `u` and `v` scaled in
+/// place (the shader's `(s − c) · scale_a` and `(m − s) · scale_r`), then each sum one pass
+/// over its columns, which the compiler vectorises. Integer sums do not depend on the order:
+/// the same bits as [`sums`] (tested).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn sums_by_columns(state: &FitState, found: i64, cols: &mut FitColumns) -> FitSums {
+    for c in 0..3 {
+        for x in &mut cols.u[c] {
+            *x = (*x - state.centre[c]) * state.scale_a;
+        }
+        for x in &mut cols.v[c] {
+            *x *= state.scale_r;
+        }
     }
     let mut out = FitSums::default();
     let t = &mut out.sums;
@@ -522,7 +541,7 @@ pub fn sums_by_columns(
     out
 }
 
-/// [`icp_fit`] for the CPU: the same sums and state, by [`bounds`] and [`sums_by_columns`].
+/// [`icp_fit`] for the CPU: the same sums and state, the pairs gathered once into columns.
 ///
 /// # Errors
 /// As [`icp_fit`].
@@ -536,10 +555,10 @@ pub fn icp_fit_by_columns(
 ) -> Result<(FitSums, FitState), KernelError> {
     check(source.len(), matches, map.len(), on_plane.len())?;
     let mut state = median(p, matches);
-    let bounds = bounds(p, f32::from_bits(state.keep), source, matches, map);
+    let keep = f32::from_bits(state.keep);
+    let (found, bounds) = gather(p, keep, source, matches, map, on_plane, cols);
     frame(&mut state, &bounds);
-    let sums = sums_by_columns(p, &state, source, matches, map, on_plane, cols);
-    Ok((sums, state))
+    Ok((sums_by_columns(&state, found, cols), state))
 }
 
 /// The whole kernel: the median select, the frame, then the sums; the sums with the state

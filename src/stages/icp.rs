@@ -329,22 +329,20 @@ pub fn check_map(map: &[[f32; 3]], params: &IcpParams) -> Result<()> {
 /// [`check_map`] on a map of finite points, at the checked distance `max`.
 fn check_finite_map(map: &[[f32; 3]], max: f32, params: &IcpParams) -> Result<()> {
     let (lo, hi) = icp_nn::bounds(map);
+    // The box's widest side.
+    let side = (0..3)
+        .map(|c| f64::from(hi[c]) - f64::from(lo[c]))
+        .fold(0.0, f64::max);
     if icp_nn::check_extent(lo, hi, max).is_err() {
-        let span = (0..3)
-            .map(|c| f64::from(hi[c]) - f64::from(lo[c]))
-            .fold(0.0, f64::max);
         return Err(Error::param(
             "max_correspondence",
             format!(
                 "the map spans {:e} along an axis, more than 2^24 times the maximum \
                  correspondence distance {:?} (f32 coordinates cannot resolve it there)",
-                span as f32, params.max_correspondence
+                side as f32, params.max_correspondence
             ),
         ));
     }
-    let side = (0..3)
-        .map(|c| f64::from(hi[c]) - f64::from(lo[c]))
-        .fold(0.0, f64::max);
     if side > 0.0 && side < MIN_MAP_SIDE {
         return Err(Error::param(
             "map",
