@@ -452,6 +452,12 @@ fn product_sum(a: &[f32], b: &[f32]) -> i64 {
 /// Passes 2a and 3's gathering, for the CPU: each kept pair's source point under the
 /// transform and its residual into the columns (one transform per pair), and the bounds
 /// that [`bound`] gives, from those same values; returns the matched count and the bounds.
+///
+/// The pairs are compacted without a branch (every point is transformed and written at the
+/// next free row, which advances only for a kept pair), and the bounds are then integer
+/// minima and maxima over whole columns, which the compiler vectorises: the same words as
+/// [`bound`]'s per-pair updates, since a minimum or maximum does not depend on the order
+/// (the residual's over `f32::max` from zero, which skips a NaN as [`bound`]'s does).
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512dq+avx512vl+avx512bw+avx2+fma",
     "x86_64+avx2+fma"
@@ -465,35 +471,57 @@ fn gather(
     on_plane: &[u32],
     cols: &mut FitColumns,
 ) -> (i64, [u32; BOUND_WORDS]) {
-    for c in cols.u.iter_mut().chain(cols.v.iter_mut()) {
-        c.clear();
-    }
-    cols.off.clear();
+    let n = matches.len().min(source.len());
     let mut found = 0i64;
-    let mut bounds = BOUNDS_START;
-    for i in 0..matches.len().min(source.len()) {
-        if matches[i].0 == NO_MATCH {
-            continue;
-        }
-        found += 1;
-        let Some(j) = kept(matches, keep, i) else {
-            continue;
-        };
-        let s = transform_point(&p.transform, source[i]);
-        let m = map[j as usize];
-        let mut vmax = 0f32;
-        for c in 0..3 {
-            let r = m[c] - s[c];
-            let k = order_key(flushed(s[c]));
-            bounds[c] = bounds[c].min(k);
-            bounds[3 + c] = bounds[3 + c].max(k);
-            vmax = vmax.max(flushed(r.abs()));
-            cols.u[c].push(s[c]);
-            cols.v[c].push(r);
-        }
-        bounds[6] = bounds[6].max(vmax.to_bits());
-        cols.off.push(on_plane[j as usize] == 0);
+    for m in &matches[..n] {
+        found += i64::from(m.0 != NO_MATCH);
     }
+    let mut rows = 0;
+    // Without a map nothing matched (`check` holds every match inside the map).
+    if !map.is_empty() && !on_plane.is_empty() {
+        for c in cols.u.iter_mut().chain(cols.v.iter_mut()) {
+            c.resize(n, 0.0);
+        }
+        cols.off.resize(n, false);
+        let [u0, u1, u2] = &mut cols.u;
+        let [v0, v1, v2] = &mut cols.v;
+        for (&(j, d2), &q) in matches[..n].iter().zip(source) {
+            let is_kept = j != NO_MATCH && d2 <= keep;
+            let j = if is_kept { j as usize } else { 0 };
+            let s = transform_point(&p.transform, q);
+            let m = map[j];
+            u0[rows] = s[0];
+            u1[rows] = s[1];
+            u2[rows] = s[2];
+            v0[rows] = m[0] - s[0];
+            v1[rows] = m[1] - s[1];
+            v2[rows] = m[2] - s[2];
+            cols.off[rows] = on_plane[j] == 0;
+            rows += usize::from(is_kept);
+        }
+    }
+    for c in cols.u.iter_mut().chain(cols.v.iter_mut()) {
+        c.truncate(rows);
+    }
+    cols.off.truncate(rows);
+    // Plain loops: a closure or an iterator adapter would be a function of its own, compiled
+    // without this function's target features and not inlined into it.
+    let mut bounds = BOUNDS_START;
+    let mut vmax = 0f32;
+    for c in 0..3 {
+        let (mut lo, mut hi) = (u32::MAX, 0u32);
+        for &x in &cols.u[c] {
+            let k = order_key(flushed(x));
+            lo = lo.min(k);
+            hi = hi.max(k);
+        }
+        bounds[c] = lo;
+        bounds[3 + c] = hi;
+        for &r in &cols.v[c] {
+            vmax = vmax.max(flushed(r.abs()));
+        }
+    }
+    bounds[6] = vmax.to_bits();
     (found, bounds)
 }
 
@@ -929,12 +957,29 @@ mod tests {
                 })
                 .collect();
             let on_plane: Vec<u32> = (0..map.len()).map(|j| u32::from(j % 3 == 1)).collect();
-            let p = IcpFitParams::new(IDENTITY, n, median);
-            let want = icp_fit(&p, &source, &matches, &map, &on_plane).unwrap();
-            let got =
-                icp_fit_by_columns(&p, &source, &matches, &map, &on_plane, &mut cols).unwrap();
-            assert_eq!(got, want, "seed {seed}");
+            // The identity, and a turn of 30 degrees about z with a shift.
+            let (c, s) = (0.866_025_4f32, 0.5f32);
+            let turn = [
+                [c, -s, 0.0, 0.3 * scale],
+                [s, c, 0.0, -0.1 * scale],
+                [0.0, 0.0, 1.0, 0.02 * scale],
+            ];
+            for transform in [IDENTITY, turn] {
+                let p = IcpFitParams::new(transform, n, median);
+                let want = icp_fit(&p, &source, &matches, &map, &on_plane).unwrap();
+                let got =
+                    icp_fit_by_columns(&p, &source, &matches, &map, &on_plane, &mut cols).unwrap();
+                assert_eq!(got, want, "seed {seed}");
+            }
         }
+        // No map: nothing matched, no pair kept (the scratch still holds the last call's).
+        let p = IcpFitParams::new(IDENTITY, 2, None);
+        let source = [[1.0f32, 2.0, 3.0]; 2];
+        let matches = [(NO_MATCH, 0.0f32); 2];
+        let want = icp_fit(&p, &source, &matches, &[], &[]).unwrap();
+        let got = icp_fit_by_columns(&p, &source, &matches, &[], &[], &mut cols).unwrap();
+        assert_eq!(got, want);
+        assert_eq!(got.0.sums[sum::KEPT], 0);
     }
 
     #[test]
