@@ -1180,7 +1180,10 @@ fn train_run_model_and_eval_labels() {
             assert!((0.0..=1.0).contains(&c), "{o}");
         }
         // Views carry one probability list per classifier (17 and 6 classes), summing to 1.
+        // A report carries a candidate's probabilities only in the frame that described it
+        // (not again in the blurry frames after it), so that they add up to its views.
         let mut views = 0;
+        let mut per_id: std::collections::BTreeMap<u64, (u64, Vec<f64>)> = Default::default();
         for r in reports(&out) {
             for c in r["candidates"].as_array().unwrap() {
                 let p = c["recognition"]["frame_probabilities"].as_array().unwrap();
@@ -1198,10 +1201,46 @@ fn train_run_model_and_eval_labels() {
                         .collect();
                     assert_eq!(v.len(), n);
                     assert!((v.iter().sum::<f64>() - 1.0).abs() < 1e-6, "{v:?}");
+                    if n == 17 {
+                        let e = per_id
+                            .entry(c["id"].as_u64().unwrap())
+                            .or_insert((0, vec![0.0; 17]));
+                        e.0 += 1;
+                        for (a, b) in e.1.iter_mut().zip(&v) {
+                            *a += b;
+                        }
+                    }
                 }
             }
         }
         assert!(views > 0, "no candidate was ever wholly in view");
+        // Each object's views and label follow from those probabilities: rejected when the
+        // mean of "not an object" (the last class) exceeds one half (the default
+        // `recognition.reject_probability`), else the most probable object.
+        let mut kept = 0;
+        for o in list {
+            let n = o["views"].as_u64().unwrap();
+            let Some((seen, sum)) = per_id.get(&o["id"].as_u64().unwrap()) else {
+                assert_eq!(n, 0, "{o}");
+                continue;
+            };
+            assert_eq!(*seen, n, "views of {o}");
+            let mean: Vec<f64> = sum.iter().map(|s| s / n as f64).collect();
+            let rejected = o["rejected"].as_bool().unwrap();
+            assert_eq!(rejected, mean[16] > 0.5, "{o}: {mean:?}");
+            let c = o["confidence"].as_f64().unwrap();
+            if rejected {
+                assert_eq!(o["label"], "not_an_object");
+                assert!((c - mean[16]).abs() < 1e-9, "{o}: {mean:?}");
+            } else {
+                kept += 1;
+                assert_ne!(o["label"], "not_an_object");
+                assert_ne!(o["category"], "not_an_object");
+                let best = mean[..16].iter().cloned().fold(0.0, f64::max);
+                assert!((c - best).abs() < 1e-9, "{o}: {mean:?}");
+            }
+        }
+        assert!(kept > 0, "every object rejected");
         let e = eval(&rec, &out);
         let r = &e["recognition"];
         for g in ["objects", "categories"] {

@@ -453,11 +453,23 @@ pub struct RecognitionConfig {
     /// 0–3: at most 10 candidates were in view at once); 4 cut the recognition time by about
     /// 40 % and moved the testbed's category F from 0.377 to 0.315 (see the README).
     pub max_per_frame: usize,
+    /// A candidate is rejected as "not an object" when the mean probability of that class
+    /// over its views (the objects classifier's, or the categories' without one) exceeds
+    /// this; otherwise its label and category are the most probable of the other classes.
+    /// 0.5: rejected when "not an object" is more probable than all the objects together,
+    /// the question the rejection asks. 0 keeps the rule before it: rejected only when "not
+    /// an object" is the single most probable class, and each classifier's label its most
+    /// probable class of all, which let the mass spread over look-alike objects (four cans)
+    /// reject an object (measured both ways in the README); 1 never rejects.
+    pub reject_probability: f64,
 }
 
 impl Default for RecognitionConfig {
     fn default() -> Self {
-        Self { max_per_frame: 8 }
+        Self {
+            max_per_frame: 8,
+            reject_probability: 0.5,
+        }
     }
 }
 
@@ -599,6 +611,7 @@ top_quantile = 0.9             # a prism's top: this quantile of its points' hei
 
 [recognition]
 max_per_frame = 8              # candidates described per frame at most, fewest views first (0: all)
+reject_probability = 0.5       # rejected when the mean probability of "not an object" exceeds this (0: when it is the most probable class)
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)
@@ -897,6 +910,12 @@ impl Config {
             (0.0..=1.0).contains(&d.top_quantile),
             &format!("{} is not in 0..=1", d.top_quantile),
         )?;
+        let r = &self.recognition;
+        check(
+            "recognition.reject_probability",
+            (0.0..=1.0).contains(&r.reject_probability),
+            &format!("{} is not in 0..=1", r.reject_probability),
+        )?;
         Ok(())
     }
 
@@ -1047,6 +1066,12 @@ mod tests {
         for key in ["footprint_from", "top_quantile"] {
             range("candidates", key, &["-0.1", "1.01", "nan"], &["0.0", "1.0"]);
         }
+        range(
+            "recognition",
+            "reject_probability",
+            &["-0.1", "1.01", "nan", "inf"],
+            &["0.0", "0.5", "1.0"],
+        );
         range(
             "map",
             "entry_std_dev",

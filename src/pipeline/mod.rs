@@ -835,6 +835,13 @@ impl Pipeline {
         let frame = self.frames;
         self.frames += 1;
         let t = (t_left_ns - t0) as f64 * 1e-9;
+        // The candidates carry this frame's probabilities only once recognition has described
+        // them in it: a pair skipped before (blurry, or a fault) reports none.
+        for c in &mut self.candidates {
+            if let Some(r) = &mut c.recognition {
+                r.frame_probabilities.clear();
+            }
+        }
 
         let tt = Instant::now();
         let blur = self.blur.check(left);
@@ -1756,6 +1763,11 @@ impl Pipeline {
             eligible.truncate(cap);
         }
         let chosen: std::collections::BTreeSet<u32> = eligible.iter().map(|&(_, id)| id).collect();
+        let classes: Vec<(Granularity, &[String])> = r
+            .classifiers
+            .iter()
+            .map(|c| (c.granularity, c.classes.as_slice()))
+            .collect();
         for cand in &mut self.candidates {
             let mut frame = Vec::new();
             if chosen.contains(&cand.id) {
@@ -1785,7 +1797,12 @@ impl Pipeline {
                 }
                 sums.views += 1;
             }
-            cand.recognition = Some(summarise(r, sums, frame));
+            cand.recognition = Some(summarise(
+                &classes,
+                sums,
+                frame,
+                self.config.recognition.reject_probability,
+            ));
         }
         // Forget the sums of candidates that are gone (their ids are never reused).
         self.views.retain(|id, _| live.contains(id));
@@ -1793,11 +1810,16 @@ impl Pipeline {
     }
 }
 
-/// A candidate's recognition from its view sums.
+/// A candidate's recognition from its view sums. It is rejected when the lead classifier's
+/// (the objects', or the only one) mean probability of "not an object" exceeds
+/// `reject_above`; then each classifier's label is its most probable class of all, otherwise
+/// the most probable of the others. `reject_above == 0`: the rule before, rejected when "not
+/// an object" is the lead's most probable class, every label the most probable of all.
 fn summarise(
-    r: &Recogniser,
+    classifiers: &[(Granularity, &[String])],
     sums: &ViewSums,
     frame_probabilities: Vec<Vec<f64>>,
+    reject_above: f64,
 ) -> candidates::Recognition {
     let mut out = candidates::Recognition {
         views: sums.views,
@@ -1810,20 +1832,34 @@ fn summarise(
     if sums.views == 0 {
         return out;
     }
+    let views = sums.views as f64;
     // The objects classifier decides confidence and rejection when there is one.
-    let lead = r
-        .classifiers
+    let lead = classifiers
         .iter()
-        .position(|c| c.granularity == Granularity::Objects)
+        .position(|(g, _)| *g == Granularity::Objects)
         .unwrap_or(0);
-    for (i, (c, s)) in r.classifiers.iter().zip(&sums.sums).enumerate() {
-        let (best, total) = crate::stages::svm::argmax(s);
-        let name = c.classes.get(best).cloned().unwrap_or_default();
+    let negative = |classes: &[String]| classes.iter().position(|n| n == NOT_AN_OBJECT);
+    if let (Some((_, c)), Some(s)) = (classifiers.get(lead), sums.sums.get(lead)) {
+        out.rejected = negative(c).is_some_and(|k| {
+            if reject_above > 0.0 {
+                s.get(k).is_some_and(|&p| p / views > reject_above)
+            } else {
+                crate::stages::svm::argmax(s).0 == k
+            }
+        });
+    }
+    for (i, ((granularity, c), s)) in classifiers.iter().zip(&sums.sums).enumerate() {
+        // The most probable class, leaving "not an object" out of a candidate kept.
+        let skip = negative(c).filter(|_| !out.rejected && reject_above > 0.0);
+        let (best, total) = s.iter().enumerate().filter(|&(k, _)| Some(k) != skip).fold(
+            (0, f64::NEG_INFINITY),
+            |b, (k, &v)| if v > b.1 { (k, v) } else { b },
+        );
+        let name = c.get(best).cloned().unwrap_or_default();
         if i == lead {
-            out.confidence = total / sums.views as f64;
-            out.rejected = name == NOT_AN_OBJECT;
+            out.confidence = total / views;
         }
-        match c.granularity {
+        match granularity {
             Granularity::Objects => out.label = Some(name),
             Granularity::Categories => out.category = Some(name),
         }
@@ -1842,6 +1878,92 @@ pub fn angle_between(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn names(n: &[&str]) -> Vec<String> {
+        n.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn rejection_weighs_not_an_object_against_all_the_objects_together() {
+        let objects = names(&["cola", "beer", "box", NOT_AN_OBJECT]);
+        let categories = names(&["can", "box", NOT_AN_OBJECT]);
+        let both = [
+            (Granularity::Objects, objects.as_slice()),
+            (Granularity::Categories, categories.as_slice()),
+        ];
+        let sums = |views, o: [f64; 4], c: [f64; 3]| ViewSums {
+            views,
+            sums: vec![o.to_vec(), c.to_vec()],
+        };
+        // Two views: the two cans hold 0.6 between them, "not an object" 0.4 on average.
+        let spread = sums(2, [0.5, 0.7, 0.0, 0.8], [1.0, 0.2, 0.8]);
+        let r = summarise(&both, &spread, vec![vec![0.1]], 0.5);
+        assert!(!r.rejected);
+        assert_eq!(r.label.as_deref(), Some("beer"));
+        assert_eq!(r.category.as_deref(), Some("can"));
+        assert!((r.confidence - 0.35).abs() < 1e-12, "{}", r.confidence);
+        assert_eq!(
+            (r.views, r.frame_probabilities.clone()),
+            (2, vec![vec![0.1]])
+        );
+        // The rule before: "not an object" is the most probable single class.
+        let r = summarise(&both, &spread, Vec::new(), 0.0);
+        assert!(r.rejected);
+        assert_eq!(r.label.as_deref(), Some(NOT_AN_OBJECT));
+        assert_eq!(r.category.as_deref(), Some("can"));
+        assert!((r.confidence - 0.4).abs() < 1e-12);
+        // Kept by either rule, the category still leaves "not an object" out only by the new
+        // one (the rule before takes each classifier's most probable class of all).
+        let split = sums(1, [0.6, 0.0, 0.0, 0.4], [0.3, 0.2, 0.5]);
+        let r = summarise(&both, &split, Vec::new(), 0.5);
+        assert_eq!((r.rejected, r.category.as_deref()), (false, Some("can")));
+        let r = summarise(&both, &split, Vec::new(), 0.0);
+        assert_eq!(
+            (r.rejected, r.label.as_deref(), r.category.as_deref()),
+            (false, Some("cola"), Some(NOT_AN_OBJECT))
+        );
+        // Above the threshold it rejects, at it (exactly one half) it keeps.
+        let most = sums(1, [0.2, 0.1, 0.1, 0.6], [0.3, 0.1, 0.6]);
+        let r = summarise(&both, &most, Vec::new(), 0.5);
+        assert!(r.rejected);
+        assert_eq!(r.label.as_deref(), Some(NOT_AN_OBJECT));
+        assert_eq!(r.category.as_deref(), Some(NOT_AN_OBJECT));
+        assert!((r.confidence - 0.6).abs() < 1e-12);
+        assert!(!summarise(&both, &most, Vec::new(), 0.6).rejected);
+        let half = sums(2, [0.5, 0.3, 0.2, 1.0], [0.8, 0.2, 1.0]);
+        let r = summarise(&both, &half, Vec::new(), 0.5);
+        assert_eq!((r.rejected, r.label.as_deref()), (false, Some("cola")));
+        // 1 never rejects, even a certain "not an object".
+        let sure = sums(1, [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0]);
+        let r = summarise(&both, &sure, Vec::new(), 1.0);
+        assert_eq!(
+            (r.rejected, r.label.as_deref(), r.category.as_deref()),
+            (false, Some("cola"), Some("can"))
+        );
+        assert!(summarise(&both, &sure, Vec::new(), 0.99).rejected);
+        // Without the objects classifier the categories decide.
+        let only = [(Granularity::Categories, categories.as_slice())];
+        let c = ViewSums {
+            views: 1,
+            sums: vec![vec![0.3, 0.1, 0.6]],
+        };
+        let r = summarise(&only, &c, Vec::new(), 0.5);
+        assert_eq!((r.rejected, r.label.clone()), (true, None));
+        let c = ViewSums {
+            views: 1,
+            sums: vec![vec![0.3, 0.25, 0.45]],
+        };
+        let r = summarise(&only, &c, Vec::new(), 0.5);
+        assert_eq!((r.rejected, r.category.as_deref()), (false, Some("can")));
+        assert!((r.confidence - 0.3).abs() < 1e-12);
+        // No view yet: no label.
+        let none = ViewSums {
+            views: 0,
+            sums: vec![vec![0.0; 4], vec![0.0; 3]],
+        };
+        let r = summarise(&both, &none, Vec::new(), 0.5);
+        assert_eq!((r.label, r.category, r.rejected), (None, None, false));
+    }
 
     fn assert_send<T: Send>() {}
 
