@@ -62,6 +62,7 @@ pub fn to_file(r: &Recogniser, training: TrainingRecord) -> ModelFile {
                         b: m.b,
                     })
                     .collect(),
+                heights: c.heights.clone(),
             })
             .collect(),
         training,
@@ -143,6 +144,7 @@ pub fn from_file(m: &ModelFile, path: &Path) -> Result<Recogniser> {
             granularity,
             classes: c.classes.clone(),
             svm,
+            heights: c.heights.clone(),
         });
     }
     let r = Recogniser {
@@ -210,6 +212,7 @@ mod tests {
                 granularity: Granularity::Objects,
                 classes: vec!["cola".into(), "beer".into(), NOT_AN_OBJECT.into()],
                 svm,
+                heights: vec![vec![0.122], vec![0.12], Vec::new()],
             }],
         }
     }
@@ -257,6 +260,28 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("twice"));
+        // Heights: none at all is a model without the cue; otherwise one list a class, the
+        // negative's empty, every height in (0, 100] m.
+        let mut m = to_file(&r, m.training.clone());
+        m.classifiers[0].heights.clear();
+        assert!(from_file(&m, &path).unwrap().classifiers[0]
+            .heights
+            .is_empty());
+        for bad in [
+            vec![vec![0.122], vec![0.12]],
+            vec![vec![0.122], vec![0.12], vec![0.1]],
+            vec![vec![0.122], vec![-0.12], Vec::new()],
+            vec![vec![0.0], vec![0.12], Vec::new()],
+            vec![vec![101.0], vec![0.12], Vec::new()],
+        ] {
+            let mut m = to_file(&r, m.training.clone());
+            m.classifiers[0].heights = bad.clone();
+            let e = from_file(&m, &path).unwrap_err().to_string();
+            assert!(
+                e.contains("heights") && e.contains("model.json"),
+                "{bad:?}: {e}"
+            );
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 }

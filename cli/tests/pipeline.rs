@@ -1216,7 +1216,41 @@ fn train_run_model_and_eval_labels() {
         assert!(views > 0, "no candidate was ever wholly in view");
         // Each object's views and label follow from those probabilities: rejected when the
         // mean of "not an object" (the last class) exceeds one half (the default
-        // `recognition.reject_probability`), else the most probable object.
+        // `recognition.reject_probability`), else the most probable object with each
+        // probability weighted by the height cue (the defaults, the model's heights and the
+        // candidate's height in the last report).
+        let model_json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        let lead = &model_json["classifiers"][0];
+        assert_eq!(lead["granularity"], "objects");
+        let class_names: Vec<String> = lead["classes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_str().unwrap().to_string())
+            .collect();
+        let class_heights: Vec<Vec<f64>> = lead["heights"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| {
+                h.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect();
+        assert_eq!(class_heights.len(), 17);
+        assert!(class_heights[..16]
+            .iter()
+            .all(|h| h.len() == 1 && h[0] > 0.005));
+        assert!(class_heights[16].is_empty());
+        let mut height_of = std::collections::BTreeMap::new();
+        for r in reports(&out) {
+            for c in r["candidates"].as_array().unwrap() {
+                height_of.insert(c["id"].as_u64().unwrap(), c["height"].as_f64().unwrap());
+            }
+        }
         let mut kept = 0;
         for o in list {
             let n = o["views"].as_u64().unwrap();
@@ -1234,10 +1268,22 @@ fn train_run_model_and_eval_labels() {
                 assert!((c - mean[16]).abs() < 1e-9, "{o}: {mean:?}");
             } else {
                 kept += 1;
-                assert_ne!(o["label"], "not_an_object");
                 assert_ne!(o["category"], "not_an_object");
-                let best = mean[..16].iter().cloned().fold(0.0, f64::max);
-                assert!((c - best).abs() < 1e-9, "{o}: {mean:?}");
+                let h = height_of[&o["id"].as_u64().unwrap()];
+                let weighted: Vec<f64> = (0..16)
+                    .map(|k| {
+                        mean[k]
+                            * aerograsp::stages::recognition::height_likelihood(
+                                h,
+                                &class_heights[k],
+                                0.025,
+                                0.28,
+                            )
+                    })
+                    .collect();
+                let best = (0..16).fold(0, |b, k| if weighted[k] > weighted[b] { k } else { b });
+                assert_eq!(o["label"], class_names[best].as_str(), "{o}: {mean:?}");
+                assert!((c - mean[best]).abs() < 1e-9, "{o}: {mean:?}");
             }
         }
         assert!(kept > 0, "every object rejected");
@@ -1341,7 +1387,7 @@ fn train_run_model_and_eval_labels() {
     for (content, needle) in [
         (text[..text.len() / 3].to_string(), "cut short"),
         (
-            text.replacen("\"version\":1", "\"version\":7", 1),
+            text.replacen("\"version\":2", "\"version\":7", 1),
             "model version 7",
         ),
         ("{\"format\": \"x\"}".to_string(), "not an aerograsp model"),

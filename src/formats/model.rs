@@ -3,7 +3,7 @@
 //! vocabulary and the SVMs (paper Section 2.8).
 //!
 //! ```json
-//! {"format": "aerograsp-model", "version": 1,
+//! {"format": "aerograsp-model", "version": 2,
 //!  "features": {"patch": "hull", "grow_px": 3.0, "descriptor_size": 8.0, "max_corners": 200,
 //!               "min_distance": 3.0, "quality": 0.01, "norm": "l2", "grey_bins": 16,
 //!               "grey_weight": 1.0},
@@ -11,7 +11,8 @@
 //!  "classifiers": [{"granularity": "objects", "classes": ["cola", ..., "not_an_object"],
 //!                   "gamma": 1.0, "support": [[...], ...],
 //!                   "machines": [{"first": 0, "second": 1, "terms": [[sv, coef], ...],
-//!                                 "rho": 0.1, "a": -2.3, "b": 0.01}, ...]}],
+//!                                 "rho": 0.1, "a": -2.3, "b": 0.01}, ...],
+//!                   "heights": [[0.122], ..., []]}],
 //!  "training": {"seed": 0, "views": 24, "samples": 500}}
 //! ```
 //!
@@ -30,8 +31,8 @@ use crate::{Error, Result};
 
 /// The `format` field of a model file.
 pub const MODEL_FORMAT: &str = "aerograsp-model";
-/// The version this build writes and reads.
-pub const MODEL_VERSION: u32 = 1;
+/// The version this build writes and reads (2: each classifier's class heights).
+pub const MODEL_VERSION: u32 = 2;
 
 /// The feature settings of a model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,6 +99,9 @@ pub struct ClassifierRecord {
     pub support: Vec<Vec<f32>>,
     /// Machines, one per pair of classes.
     pub machines: Vec<MachineRecord>,
+    /// Per class, the heights of its objects, metres (`stages::recognition::Classifier`'s
+    /// `heights`; empty: unknown).
+    pub heights: Vec<Vec<f64>>,
 }
 
 /// How the model was trained (for the record; nothing reads it back into computation).
@@ -299,6 +303,7 @@ mod tests {
                     a: -2.5,
                     b: 1e-300,
                 }],
+                heights: vec![vec![0.122], Vec::new()],
             }],
             training: TrainingRecord {
                 seed: u64::MAX,
@@ -351,12 +356,12 @@ mod tests {
         assert!(err("").contains("cut short"));
         assert!(err("{\"format\": \"something\"}").contains("not an aerograsp model"));
         assert!(err("[1, 2]").contains("m.json"));
-        let v2 = text.replace("\"version\":1", "\"version\":2");
-        assert!(err(&v2).contains("model version 2, this build reads version 1"));
-        let nov = text.replace("\"version\":1,", "");
+        let v2 = text.replace("\"version\":2", "\"version\":1");
+        assert!(err(&v2).contains("model version 1, this build reads version 2"));
+        let nov = text.replace("\"version\":2,", "");
         assert!(err(&nov).contains("model version missing"));
-        let vs = text.replace("\"version\":1", "\"version\":\"1\"");
-        assert!(err(&vs).contains("model version \"1\", this build"));
+        let vs = text.replace("\"version\":2", "\"version\":\"2\"");
+        assert!(err(&vs).contains("model version \"2\", this build"));
         let nof = text.replace("\"format\":\"aerograsp-model\",", "");
         assert!(err(&nof).contains("no \"format\""));
         // A file written before the grey-level histogram has none, and reads as such.

@@ -26,6 +26,9 @@ pub struct Candidate {
     /// The dominant axis: the eigenvector of the largest eigenvalue, its sign chosen so that its
     /// largest component is positive.
     pub axis: [f64; 3],
+    /// Height of its top above the support plane, metres ([`top_height`]: the prism's top);
+    /// 0 when none of its points is above the plane.
+    pub height: f64,
     /// Time it was first seen, seconds from the start.
     pub first_seen: f64,
     /// Time it was last seen, seconds.
@@ -110,6 +113,39 @@ fn from_moments(centroid: [f64; 3], covariance: [[f64; 3]; 3]) -> GraspData {
         covariance,
         eigenvalues: values,
         eigenvectors: vectors,
+    }
+}
+
+/// The height of a cluster's top above the plane `(n, d)` (`n` pointing up), as
+/// [`prism_data`] takes it: the `top_quantile` quantile of its points' heights (the sorted
+/// heights' element `round((len - 1) · q)`), the highest point's when that is not above the
+/// plane; 0 when no point is above it (or the plane has no normal).
+pub fn top_height(points: &[[f32; 3]], plane: &([f64; 3], f64), top_quantile: f64) -> f64 {
+    let n = Vector3::from(plane.0);
+    let norm = n.norm();
+    if points.is_empty() || !(norm > 0.0 && norm.is_finite()) {
+        return 0.0;
+    }
+    let mut h: Vec<f64> = points
+        .iter()
+        .map(|p| {
+            (n.dot(&Vector3::new(
+                f64::from(p[0]),
+                f64::from(p[1]),
+                f64::from(p[2]),
+            )) + plane.1)
+                / norm
+        })
+        .collect();
+    h.sort_by(f64::total_cmp);
+    let highest = h[h.len() - 1];
+    let k = ((h.len() - 1) as f64 * top_quantile.clamp(0.0, 1.0)).round() as usize;
+    let t = h[k.min(h.len() - 1)];
+    let top = if t > 0.0 { t } else { highest };
+    if top > 0.0 {
+        top
+    } else {
+        0.0
     }
 }
 
@@ -357,6 +393,7 @@ impl Tracker {
                     eigenvalues,
                     eigenvectors,
                     axis: eigenvectors[0],
+                    height: 0.0,
                     first_seen: t,
                     last_seen: t,
                     hull: Vec::new(),
@@ -534,6 +571,25 @@ mod tests {
         }
         let s = prism_data(&sunk, &plane, 0.0, 0.5).unwrap();
         assert!((s.centroid[2] - 0.07).abs() < 1e-6, "{:?}", s.centroid);
+        // The top height is the prism's: twice its centroid's height, by the same rule.
+        for (cloud, q) in [(&pts, 1.0), (&pts, 0.9), (&pts, 0.0), (&sunk, 0.5)] {
+            let top = top_height(cloud, &plane, q);
+            let c = prism_data(cloud, &plane, 0.0, q).unwrap().centroid[2];
+            assert!((top - 2.0 * c).abs() < 1e-6, "{q}: {top} vs {c}");
+        }
+        // On a tilted, unnormalised plane: 2x - 1 = 0 is x = 0.5 with the normal +x.
+        let h = top_height(
+            &[[0.6, 0.0, 0.0], [0.8, 9.0, 9.0]],
+            &([2.0, 0.0, 0.0], -1.0),
+            1.0,
+        );
+        assert!((h - 0.3).abs() < 1e-6, "{h}");
+        // Nothing above the plane, no points, no normal: 0.
+        let plane_up = ([0.0, 0.0, 1.0], -1.0);
+        assert_eq!(top_height(&pts, &plane_up, 0.9), 0.0);
+        assert_eq!(top_height(&[], &plane, 0.9), 0.0);
+        assert_eq!(top_height(&pts, &([0.0; 3], 0.0), 0.9), 0.0);
+        assert_eq!(top_height(&pts, &([f64::NAN, 0.0, 1.0], 0.0), 0.9), 0.0);
     }
 
     #[test]

@@ -462,6 +462,16 @@ pub struct RecognitionConfig {
     /// probable class of all, which let the mass spread over look-alike objects (four cans)
     /// reject an object (measured both ways in the README); 1 never rejects.
     pub reject_probability: f64,
+    /// The height cue: a kept candidate's label and category are the classes of the highest
+    /// mean probability times [`crate::stages::recognition::height_likelihood`] of its
+    /// height (its top above the support plane) given the class's heights in the model.
+    /// This is the log-normal spread of that likelihood (0: no cue, the images alone; the
+    /// rejection never uses it). 0.28 and `height_noise` 0.025 m are the spread and noise
+    /// floor of the heights the loop measured of true objects on simulator seeds 0–3 (RMS
+    /// log error 0.28 about `√(height² + 0.025²)`); seeds 4–7 then gave 0.25.
+    pub height_spread: f64,
+    /// The height the map measures of a flat object, metres (see `height_spread`).
+    pub height_noise: f64,
 }
 
 impl Default for RecognitionConfig {
@@ -469,6 +479,8 @@ impl Default for RecognitionConfig {
         Self {
             max_per_frame: 8,
             reject_probability: 0.5,
+            height_spread: 0.28,
+            height_noise: 0.025,
         }
     }
 }
@@ -612,6 +624,8 @@ top_quantile = 0.9             # a prism's top: this quantile of its points' hei
 [recognition]
 max_per_frame = 8              # candidates described per frame at most, fewest views first (0: all)
 reject_probability = 0.5       # rejected when the mean probability of "not an object" exceeds this (0: when it is the most probable class)
+height_spread = 0.28           # the height cue's log-normal spread (0: labels from the images alone)
+height_noise = 0.025           # the height the map measures of a flat object, metres
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)
@@ -916,6 +930,16 @@ impl Config {
             (0.0..=1.0).contains(&r.reject_probability),
             &format!("{} is not in 0..=1", r.reject_probability),
         )?;
+        check(
+            "recognition.height_spread",
+            (0.0..=10.0).contains(&r.height_spread),
+            &format!("{} is not in 0..=10", r.height_spread),
+        )?;
+        check(
+            "recognition.height_noise",
+            (0.0..=1.0).contains(&r.height_noise),
+            &format!("{} is not in 0..=1", r.height_noise),
+        )?;
         Ok(())
     }
 
@@ -1071,6 +1095,18 @@ mod tests {
             "reject_probability",
             &["-0.1", "1.01", "nan", "inf"],
             &["0.0", "0.5", "1.0"],
+        );
+        range(
+            "recognition",
+            "height_spread",
+            &["-0.1", "10.5", "nan", "inf"],
+            &["0.0", "0.28", "10.0"],
+        );
+        range(
+            "recognition",
+            "height_noise",
+            &["-0.001", "1.5", "nan", "inf"],
+            &["0.0", "0.025", "1.0"],
         );
         range(
             "map",

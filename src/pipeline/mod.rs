@@ -1716,6 +1716,7 @@ impl Pipeline {
         // Each candidate with its own cluster: the tracker returns them in id order.
         for (cand, k) in out.iter_mut() {
             let pts = &point_lists[*k];
+            cand.height = candidates::top_height(pts, &support, top_quantile);
             // Each point projected once: its pixel, and whether it stands off the support plane.
             let seen: Vec<(Option<[f64; 2]>, bool)> = pts
                 .iter()
@@ -1763,11 +1764,12 @@ impl Pipeline {
             eligible.truncate(cap);
         }
         let chosen: std::collections::BTreeSet<u32> = eligible.iter().map(|&(_, id)| id).collect();
-        let classes: Vec<(Granularity, &[String])> = r
+        let classes: Vec<ClassesOf<'_>> = r
             .classifiers
             .iter()
-            .map(|c| (c.granularity, c.classes.as_slice()))
+            .map(|c| (c.granularity, c.classes.as_slice(), c.heights.as_slice()))
             .collect();
+        let rc = &self.config.recognition;
         for cand in &mut self.candidates {
             let mut frame = Vec::new();
             if chosen.contains(&cand.id) {
@@ -1797,12 +1799,12 @@ impl Pipeline {
                 }
                 sums.views += 1;
             }
-            cand.recognition = Some(summarise(
-                &classes,
-                sums,
-                frame,
-                self.config.recognition.reject_probability,
-            ));
+            let cue = HeightCue {
+                height: cand.height,
+                noise: rc.height_noise,
+                spread: rc.height_spread,
+            };
+            cand.recognition = Some(summarise(&classes, sums, frame, rc.reject_probability, cue));
         }
         // Forget the sums of candidates that are gone (their ids are never reused).
         self.views.retain(|id, _| live.contains(id));
@@ -1810,16 +1812,32 @@ impl Pipeline {
     }
 }
 
+/// One classifier as [`summarise`] reads it: granularity, class names, class heights.
+type ClassesOf<'a> = (Granularity, &'a [String], &'a [Vec<f64>]);
+
+/// The height cue of [`summarise`]: the candidate's height (metres) and
+/// `recognition.height_noise` and `height_spread`.
+#[derive(Clone, Copy, Debug)]
+struct HeightCue {
+    height: f64,
+    noise: f64,
+    spread: f64,
+}
+
 /// A candidate's recognition from its view sums. It is rejected when the lead classifier's
 /// (the objects', or the only one) mean probability of "not an object" exceeds
 /// `reject_above`; then each classifier's label is its most probable class of all, otherwise
-/// the most probable of the others. `reject_above == 0`: the rule before, rejected when "not
-/// an object" is the lead's most probable class, every label the most probable of all.
+/// the most probable of the others, each probability weighted by the class's
+/// [`height_likelihood`](crate::stages::recognition::height_likelihood) under `cue` when the
+/// model has heights. `reject_above == 0`: the rule before, rejected when "not an object" is
+/// the lead's most probable class, every label the most probable of all. The confidence is
+/// the lead label's mean probability (the images' alone).
 fn summarise(
-    classifiers: &[(Granularity, &[String])],
+    classifiers: &[ClassesOf<'_>],
     sums: &ViewSums,
     frame_probabilities: Vec<Vec<f64>>,
     reject_above: f64,
+    cue: HeightCue,
 ) -> candidates::Recognition {
     let mut out = candidates::Recognition {
         views: sums.views,
@@ -1836,10 +1854,10 @@ fn summarise(
     // The objects classifier decides confidence and rejection when there is one.
     let lead = classifiers
         .iter()
-        .position(|(g, _)| *g == Granularity::Objects)
+        .position(|(g, _, _)| *g == Granularity::Objects)
         .unwrap_or(0);
     let negative = |classes: &[String]| classes.iter().position(|n| n == NOT_AN_OBJECT);
-    if let (Some((_, c)), Some(s)) = (classifiers.get(lead), sums.sums.get(lead)) {
+    if let (Some((_, c, _)), Some(s)) = (classifiers.get(lead), sums.sums.get(lead)) {
         out.rejected = negative(c).is_some_and(|k| {
             if reject_above > 0.0 {
                 s.get(k).is_some_and(|&p| p / views > reject_above)
@@ -1848,16 +1866,27 @@ fn summarise(
             }
         });
     }
-    for (i, ((granularity, c), s)) in classifiers.iter().zip(&sums.sums).enumerate() {
-        // The most probable class, leaving "not an object" out of a candidate kept.
+    for (i, ((granularity, c, heights), s)) in classifiers.iter().zip(&sums.sums).enumerate() {
+        // The most probable class, leaving "not an object" out of a candidate kept, each
+        // weighted by how well the candidate's height fits it.
         let skip = negative(c).filter(|_| !out.rejected && reject_above > 0.0);
-        let (best, total) = s.iter().enumerate().filter(|&(k, _)| Some(k) != skip).fold(
-            (0, f64::NEG_INFINITY),
-            |b, (k, &v)| if v > b.1 { (k, v) } else { b },
-        );
+        let weight = |k: usize| {
+            heights.get(k).map_or(1.0, |of| {
+                crate::stages::recognition::height_likelihood(cue.height, of, cue.noise, cue.spread)
+            })
+        };
+        let (best, _) = s
+            .iter()
+            .enumerate()
+            .filter(|&(k, _)| Some(k) != skip)
+            .map(|(k, &v)| (k, v * weight(k)))
+            .fold(
+                (0, f64::NEG_INFINITY),
+                |b, (k, v)| if v > b.1 { (k, v) } else { b },
+            );
         let name = c.get(best).cloned().unwrap_or_default();
         if i == lead {
-            out.confidence = total / views;
+            out.confidence = s.get(best).copied().unwrap_or(0.0) / views;
         }
         match granularity {
             Granularity::Objects => out.label = Some(name),
@@ -1887,9 +1916,9 @@ mod tests {
     fn rejection_weighs_not_an_object_against_all_the_objects_together() {
         let objects = names(&["cola", "beer", "box", NOT_AN_OBJECT]);
         let categories = names(&["can", "box", NOT_AN_OBJECT]);
-        let both = [
-            (Granularity::Objects, objects.as_slice()),
-            (Granularity::Categories, categories.as_slice()),
+        let both: [ClassesOf<'_>; 2] = [
+            (Granularity::Objects, objects.as_slice(), &[]),
+            (Granularity::Categories, categories.as_slice(), &[]),
         ];
         let sums = |views, o: [f64; 4], c: [f64; 3]| ViewSums {
             views,
@@ -1897,7 +1926,7 @@ mod tests {
         };
         // Two views: the two cans hold 0.6 between them, "not an object" 0.4 on average.
         let spread = sums(2, [0.5, 0.7, 0.0, 0.8], [1.0, 0.2, 0.8]);
-        let r = summarise(&both, &spread, vec![vec![0.1]], 0.5);
+        let r = summarise(&both, &spread, vec![vec![0.1]], 0.5, NO_CUE);
         assert!(!r.rejected);
         assert_eq!(r.label.as_deref(), Some("beer"));
         assert_eq!(r.category.as_deref(), Some("can"));
@@ -1907,7 +1936,7 @@ mod tests {
             (2, vec![vec![0.1]])
         );
         // The rule before: "not an object" is the most probable single class.
-        let r = summarise(&both, &spread, Vec::new(), 0.0);
+        let r = summarise(&both, &spread, Vec::new(), 0.0, NO_CUE);
         assert!(r.rejected);
         assert_eq!(r.label.as_deref(), Some(NOT_AN_OBJECT));
         assert_eq!(r.category.as_deref(), Some("can"));
@@ -1915,45 +1944,45 @@ mod tests {
         // Kept by either rule, the category still leaves "not an object" out only by the new
         // one (the rule before takes each classifier's most probable class of all).
         let split = sums(1, [0.6, 0.0, 0.0, 0.4], [0.3, 0.2, 0.5]);
-        let r = summarise(&both, &split, Vec::new(), 0.5);
+        let r = summarise(&both, &split, Vec::new(), 0.5, NO_CUE);
         assert_eq!((r.rejected, r.category.as_deref()), (false, Some("can")));
-        let r = summarise(&both, &split, Vec::new(), 0.0);
+        let r = summarise(&both, &split, Vec::new(), 0.0, NO_CUE);
         assert_eq!(
             (r.rejected, r.label.as_deref(), r.category.as_deref()),
             (false, Some("cola"), Some(NOT_AN_OBJECT))
         );
         // Above the threshold it rejects, at it (exactly one half) it keeps.
         let most = sums(1, [0.2, 0.1, 0.1, 0.6], [0.3, 0.1, 0.6]);
-        let r = summarise(&both, &most, Vec::new(), 0.5);
+        let r = summarise(&both, &most, Vec::new(), 0.5, NO_CUE);
         assert!(r.rejected);
         assert_eq!(r.label.as_deref(), Some(NOT_AN_OBJECT));
         assert_eq!(r.category.as_deref(), Some(NOT_AN_OBJECT));
         assert!((r.confidence - 0.6).abs() < 1e-12);
-        assert!(!summarise(&both, &most, Vec::new(), 0.6).rejected);
+        assert!(!summarise(&both, &most, Vec::new(), 0.6, NO_CUE).rejected);
         let half = sums(2, [0.5, 0.3, 0.2, 1.0], [0.8, 0.2, 1.0]);
-        let r = summarise(&both, &half, Vec::new(), 0.5);
+        let r = summarise(&both, &half, Vec::new(), 0.5, NO_CUE);
         assert_eq!((r.rejected, r.label.as_deref()), (false, Some("cola")));
         // 1 never rejects, even a certain "not an object".
         let sure = sums(1, [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0]);
-        let r = summarise(&both, &sure, Vec::new(), 1.0);
+        let r = summarise(&both, &sure, Vec::new(), 1.0, NO_CUE);
         assert_eq!(
             (r.rejected, r.label.as_deref(), r.category.as_deref()),
             (false, Some("cola"), Some("can"))
         );
-        assert!(summarise(&both, &sure, Vec::new(), 0.99).rejected);
+        assert!(summarise(&both, &sure, Vec::new(), 0.99, NO_CUE).rejected);
         // Without the objects classifier the categories decide.
-        let only = [(Granularity::Categories, categories.as_slice())];
+        let only: [ClassesOf<'_>; 1] = [(Granularity::Categories, categories.as_slice(), &[])];
         let c = ViewSums {
             views: 1,
             sums: vec![vec![0.3, 0.1, 0.6]],
         };
-        let r = summarise(&only, &c, Vec::new(), 0.5);
+        let r = summarise(&only, &c, Vec::new(), 0.5, NO_CUE);
         assert_eq!((r.rejected, r.label.clone()), (true, None));
         let c = ViewSums {
             views: 1,
             sums: vec![vec![0.3, 0.25, 0.45]],
         };
-        let r = summarise(&only, &c, Vec::new(), 0.5);
+        let r = summarise(&only, &c, Vec::new(), 0.5, NO_CUE);
         assert_eq!((r.rejected, r.category.as_deref()), (false, Some("can")));
         assert!((r.confidence - 0.3).abs() < 1e-12);
         // No view yet: no label.
@@ -1961,8 +1990,94 @@ mod tests {
             views: 0,
             sums: vec![vec![0.0; 4], vec![0.0; 3]],
         };
-        let r = summarise(&both, &none, Vec::new(), 0.5);
+        let r = summarise(&both, &none, Vec::new(), 0.5, NO_CUE);
         assert_eq!((r.label, r.category, r.rejected), (None, None, false));
+    }
+
+    /// No height cue.
+    const NO_CUE: HeightCue = HeightCue {
+        height: 0.1,
+        noise: 0.025,
+        spread: 0.0,
+    };
+
+    #[test]
+    fn the_height_cue_weighs_the_labels_but_not_the_rejection() {
+        let objects = names(&["cola", "circuit", NOT_AN_OBJECT]);
+        let categories = names(&["can", "circuit", NOT_AN_OBJECT]);
+        let oh = [vec![0.122], vec![0.016], Vec::new()];
+        let ch = [vec![0.122, 0.105], vec![0.016, 0.02], Vec::new()];
+        let both: [ClassesOf<'_>; 2] = [
+            (Granularity::Objects, objects.as_slice(), &oh),
+            (Granularity::Categories, categories.as_slice(), &ch),
+        ];
+        // The images lean to the circuit; a 12 cm tall candidate is the can.
+        let sums = ViewSums {
+            views: 2,
+            sums: vec![vec![0.5, 0.7, 0.8], vec![0.5, 0.7, 0.8]],
+        };
+        let cue = |height| HeightCue {
+            height,
+            noise: 0.025,
+            spread: 0.28,
+        };
+        let r = summarise(&both, &sums, Vec::new(), 0.5, cue(0.12));
+        assert_eq!(
+            (r.rejected, r.label.as_deref(), r.category.as_deref()),
+            (false, Some("cola"), Some("can"))
+        );
+        // The confidence is the label's mean probability, not weighted.
+        assert!((r.confidence - 0.25).abs() < 1e-12, "{}", r.confidence);
+        // A flat one is the circuit; no cue, an unknown height (0) or a model without
+        // heights: the images alone.
+        for (c, h) in [(cue(0.03), &both), (NO_CUE, &both), (cue(0.0), &both)] {
+            let r = summarise(h, &sums, Vec::new(), 0.5, c);
+            assert_eq!(
+                (r.label.as_deref(), r.category.as_deref()),
+                (Some("circuit"), Some("circuit")),
+                "{c:?}"
+            );
+        }
+        let bare: [ClassesOf<'_>; 2] = [
+            (Granularity::Objects, objects.as_slice(), &[]),
+            (Granularity::Categories, categories.as_slice(), &[]),
+        ];
+        let r = summarise(&bare, &sums, Vec::new(), 0.5, cue(0.12));
+        assert_eq!(r.label.as_deref(), Some("circuit"));
+        // The rejection stays the images': a likely "not an object" is rejected at any height.
+        let neg = ViewSums {
+            views: 1,
+            sums: vec![vec![0.1, 0.2, 0.7], vec![0.1, 0.2, 0.7]],
+        };
+        let r = summarise(&both, &neg, Vec::new(), 0.5, cue(0.12));
+        assert_eq!(
+            (r.rejected, r.label.as_deref()),
+            (true, Some(NOT_AN_OBJECT))
+        );
+    }
+
+    #[test]
+    fn height_likelihood_peaks_at_the_measured_height_of_the_class() {
+        use crate::stages::recognition::height_likelihood as l;
+        let expected = (0.1f64 * 0.1 + 0.025 * 0.025).sqrt();
+        assert!((l(expected, &[0.1], 0.025, 0.28) - 1.0).abs() < 1e-12);
+        // One spread away (a factor e^0.28): e^-1/2.
+        let one = l(expected * 0.28f64.exp(), &[0.1], 0.025, 0.28);
+        assert!((one - (-0.5f64).exp()).abs() < 1e-12, "{one}");
+        // The best of a category's heights; symmetric in the log.
+        assert_eq!(l(0.1, &[0.02, 0.1], 0.0, 0.3), 1.0);
+        let (a, b) = (l(0.2, &[0.1], 0.0, 0.3), l(0.05, &[0.1], 0.0, 0.3));
+        assert!((a - b).abs() < 1e-12 && a < 0.1);
+        // No evidence: no heights, no spread, no height.
+        for (h, of, s) in [
+            (0.1, &[][..], 0.3),
+            (0.1, &[0.5][..], 0.0),
+            (0.0, &[0.5][..], 0.3),
+        ] {
+            assert_eq!(l(h, of, 0.025, s), 1.0);
+        }
+        assert_eq!(l(f64::NAN, &[0.5], 0.025, 0.3), 1.0);
+        assert_eq!(l(-1.0, &[0.5], 0.025, 0.3), 1.0);
     }
 
     fn assert_send<T: Send>() {}

@@ -314,6 +314,31 @@ pub struct Classifier {
     pub classes: Vec<String>,
     /// The machine.
     pub svm: super::svm::Svm,
+    /// Per class, in the same order, the heights (metres, standing on the floor) of the
+    /// objects it stands for: one for an object, those of its objects for a category, none
+    /// for [`NOT_AN_OBJECT`]. Empty when unknown (no height cue).
+    pub heights: Vec<Vec<f64>>,
+}
+
+/// Largest object height a model may hold, metres.
+pub const MAX_OBJECT_HEIGHT: f64 = 100.0;
+
+/// How well a measured height `h` (metres: a candidate's top above its support plane) fits a
+/// class whose objects have the heights `of`: `exp(-ln²(h / ĥ) / (2 spread²))` for the best of
+/// them, where `ĥ = √(height² + noise²)` is the height the map measures of an object of that
+/// height (its points' depth noise stretches a flat object most). 1 (no evidence) when `of`
+/// is empty, `spread` is 0 or `h` is not a positive number.
+pub fn height_likelihood(h: f64, of: &[f64], noise: f64, spread: f64) -> f64 {
+    if of.is_empty() || spread <= 0.0 || !(h.is_finite() && h > 0.0) {
+        return 1.0;
+    }
+    of.iter()
+        .map(|&t| {
+            let expected = (t * t + noise * noise).sqrt();
+            let z = (h / expected).ln() / spread;
+            (-0.5 * z * z).exp()
+        })
+        .fold(0.0, f64::max)
 }
 
 /// A trained recogniser: how patches are described, the vocabulary and the classifiers.
@@ -368,6 +393,23 @@ impl Recogniser {
                         c.svm.classes()
                     ),
                 ));
+            }
+            if !c.heights.is_empty() {
+                let fits = c.heights.len() == c.classes.len()
+                    && c.heights.last().is_some_and(Vec::is_empty)
+                    && c.heights
+                        .iter()
+                        .flatten()
+                        .all(|h| h.is_finite() && *h > 0.0 && *h <= MAX_OBJECT_HEIGHT);
+                if !fits {
+                    return Err(Error::param(
+                        "heights",
+                        format!(
+                            "the {} classifier needs none or one list of heights in (0, {MAX_OBJECT_HEIGHT}] m per class, the last ({NOT_AN_OBJECT:?}) empty",
+                            c.granularity.name()
+                        ),
+                    ));
+                }
             }
             if c.classes.last().map(String::as_str) != Some(NOT_AN_OBJECT) {
                 return Err(Error::param(

@@ -170,6 +170,22 @@ impl Sample {
     }
 }
 
+/// An object's height standing as placed: its box's extent along the world's vertical,
+/// `Σ |R₂ₖ| · sizeₖ` for the rotation `R` of its orientation `[w, x, y, z]`.
+fn standing_height(o: &aerograsp::formats::euroc::ObjectTruth) -> f64 {
+    let [w, x, y, z] = o.orientation;
+    let n = (w * w + x * x + y * y + z * z)
+        .sqrt()
+        .max(f64::MIN_POSITIVE);
+    let (w, x, y, z) = (w / n, x / n, y / n, z / n);
+    let row = [
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ];
+    row.iter().zip(o.size).map(|(r, s)| r.abs() * s).sum()
+}
+
 /// `lo + (hi - lo) * u`.
 fn range(rng: &mut SplitMix64, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * f64::from(rng.unit())
@@ -407,12 +423,28 @@ pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
                 },
             })
             .collect();
+        // Each class's heights: its object's, or its category's objects'.
+        let mut heights: Vec<Vec<f64>> = match g {
+            Granularity::Objects => truth.iter().map(|o| vec![standing_height(o)]).collect(),
+            Granularity::Categories => categories
+                .iter()
+                .map(|c| {
+                    truth
+                        .iter()
+                        .filter(|o| o.category == *c)
+                        .map(standing_height)
+                        .collect()
+                })
+                .collect(),
+        };
+        heights.push(Vec::new());
         classes.push(NOT_AN_OBJECT.into());
         let svm = Svm::train(&x, &y, classes.len(), &svm_params)?;
         classifiers.push(Classifier {
             granularity: g,
             classes,
             svm,
+            heights,
         });
     }
     let recogniser = Recogniser {
@@ -465,4 +497,40 @@ pub fn run(a: TrainArgs) -> Result<()> {
         ]
         .into_iter(),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn object(orientation: [f64; 4], size: [f64; 3]) -> aerograsp::formats::euroc::ObjectTruth {
+        aerograsp::formats::euroc::ObjectTruth {
+            id: 1,
+            name: "can".into(),
+            category: "can".into(),
+            position: [0.0; 3],
+            orientation,
+            size,
+            dominant_axis: [0.0, 0.0, 1.0],
+        }
+    }
+
+    #[test]
+    fn the_standing_height_is_the_vertical_extent() {
+        let size = [0.06, 0.04, 0.12];
+        // Upright, turned about the vertical (any yaw): the box's own z.
+        let h = std::f64::consts::FRAC_PI_8;
+        for q in [[1.0, 0.0, 0.0, 0.0], [h.cos(), 0.0, 0.0, h.sin()]] {
+            assert!(
+                (standing_height(&object(q, size)) - 0.12).abs() < 1e-12,
+                "{q:?}"
+            );
+        }
+        // Laid on its side (a quarter turn about x): its y; unnormalised quaternions alike.
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        assert!((standing_height(&object([s, s, 0.0, 0.0], size)) - 0.04).abs() < 1e-12);
+        assert!((standing_height(&object([2.0, 2.0, 0.0, 0.0], size)) - 0.04).abs() < 1e-12);
+        // About y: its x.
+        assert!((standing_height(&object([s, 0.0, s, 0.0], size)) - 0.06).abs() < 1e-12);
+    }
 }
