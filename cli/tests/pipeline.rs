@@ -1272,8 +1272,8 @@ fn train_run_model_and_eval_labels() {
                 let h = height_of[&o["id"].as_u64().unwrap()];
                 let weighted: Vec<f64> = (0..16)
                     .map(|k| {
-                        mean[k]
-                            * aerograsp::stages::recognition::height_likelihood(
+                        mean[k].ln()
+                            + aerograsp::stages::recognition::height_log_likelihood(
                                 h,
                                 &class_heights[k],
                                 0.025,

@@ -440,6 +440,10 @@ impl Default for TrackingConfig {
     }
 }
 
+/// The narrowest height cue `recognition.height_spread` takes (a 1 % spread of the log height;
+/// 0 turns the cue off).
+pub const MIN_HEIGHT_SPREAD: f64 = 0.01;
+
 /// Recognition of the candidates (Section 2.8), when a recogniser is set
 /// ([`crate::pipeline::Pipeline::set_recogniser`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -463,8 +467,9 @@ pub struct RecognitionConfig {
     /// reject an object (measured both ways in the README); 1 never rejects.
     pub reject_probability: f64,
     /// The height cue: a kept candidate's label and category are the classes of the highest
-    /// mean probability times [`crate::stages::recognition::height_likelihood`] of its
-    /// height (its top above the support plane) given the class's heights in the model.
+    /// mean probability times the likelihood of its height (its top above the support plane)
+    /// given the class's heights in the model
+    /// ([`crate::stages::recognition::height_log_likelihood`], compared in the log).
     /// This is the log-normal spread of that likelihood (0: no cue, the images alone; the
     /// rejection never uses it). 0.28 and `height_noise` 0.025 m are the spread and noise
     /// floor of the heights the loop measured of true objects on simulator seeds 0–3 (RMS
@@ -624,7 +629,7 @@ top_quantile = 0.9             # a prism's top: this quantile of its points' hei
 [recognition]
 max_per_frame = 8              # candidates described per frame at most, fewest views first (0: all)
 reject_probability = 0.5       # rejected when the mean probability of "not an object" exceeds this (0: when it is the most probable class)
-height_spread = 0.28           # the height cue's log-normal spread (0: labels from the images alone)
+height_spread = 0.28           # the height cue's log-normal spread, 0.01..=10 (0: labels from the images alone)
 height_noise = 0.025           # the height the map measures of a flat object, metres
 
 [output]
@@ -928,17 +933,20 @@ impl Config {
         check(
             "recognition.reject_probability",
             (0.0..=1.0).contains(&r.reject_probability),
-            &format!("{} is not in 0..=1", r.reject_probability),
+            &format!("{:?} is not in 0..=1", r.reject_probability),
         )?;
         check(
             "recognition.height_spread",
-            (0.0..=10.0).contains(&r.height_spread),
-            &format!("{} is not in 0..=10", r.height_spread),
+            r.height_spread == 0.0 || (MIN_HEIGHT_SPREAD..=10.0).contains(&r.height_spread),
+            &format!(
+                "{:?} is neither 0 (no height cue) nor in {MIN_HEIGHT_SPREAD}..=10",
+                r.height_spread
+            ),
         )?;
         check(
             "recognition.height_noise",
             (0.0..=1.0).contains(&r.height_noise),
-            &format!("{} is not in 0..=1", r.height_noise),
+            &format!("{:?} is not in 0..=1", r.height_noise),
         )?;
         Ok(())
     }
@@ -1099,8 +1107,8 @@ mod tests {
         range(
             "recognition",
             "height_spread",
-            &["-0.1", "10.5", "nan", "inf"],
-            &["0.0", "0.28", "10.0"],
+            &["-0.1", "10.5", "nan", "inf", "0.0099", "1e-300", "-0.0001"],
+            &["0.0", "-0.0", "0.01", "0.28", "10.0"],
         );
         range(
             "recognition",
@@ -1108,6 +1116,16 @@ mod tests {
             &["-0.001", "1.5", "nan", "inf"],
             &["0.0", "0.025", "1.0"],
         );
+        // A tiny or a huge value is named briefly, not in hundreds of digits.
+        for (key, v) in [
+            ("height_spread", "-1e-300"),
+            ("reject_probability", "1e308"),
+        ] {
+            let e = Config::from_toml(&format!("[recognition]\n{key} = {v}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.len() < 120 && e.contains(v), "{e}");
+        }
         range(
             "map",
             "entry_std_dev",

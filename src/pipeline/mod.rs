@@ -1828,7 +1828,7 @@ struct HeightCue {
 /// (the objects', or the only one) mean probability of "not an object" exceeds
 /// `reject_above`; then each classifier's label is its most probable class of all, otherwise
 /// the most probable of the others, each probability weighted by the class's
-/// [`height_likelihood`](crate::stages::recognition::height_likelihood) under `cue` when the
+/// [`height_log_likelihood`](crate::stages::recognition::height_log_likelihood) under `cue` when the
 /// model has heights. `reject_above == 0`: the rule before, rejected when "not an object" is
 /// the lead's most probable class, every label the most probable of all. The confidence is
 /// the lead label's mean probability (the images' alone).
@@ -1868,18 +1868,21 @@ fn summarise(
     }
     for (i, ((granularity, c, heights), s)) in classifiers.iter().zip(&sums.sums).enumerate() {
         // The most probable class, leaving "not an object" out of a candidate kept, each
-        // weighted by how well the candidate's height fits it.
+        // weighted by how well the candidate's height fits it (in the log: a narrow spread
+        // must rank the classes, not underflow them all to 0).
         let skip = negative(c).filter(|_| !out.rejected && reject_above > 0.0);
-        let weight = |k: usize| {
-            heights.get(k).map_or(1.0, |of| {
-                crate::stages::recognition::height_likelihood(cue.height, of, cue.noise, cue.spread)
+        let log_weight = |k: usize| {
+            heights.get(k).map_or(0.0, |of| {
+                crate::stages::recognition::height_log_likelihood(
+                    cue.height, of, cue.noise, cue.spread,
+                )
             })
         };
         let (best, _) = s
             .iter()
             .enumerate()
             .filter(|&(k, _)| Some(k) != skip)
-            .map(|(k, &v)| (k, v * weight(k)))
+            .map(|(k, &v)| (k, v.ln() + log_weight(k)))
             .fold(
                 (0, f64::NEG_INFINITY),
                 |b, (k, v)| if v > b.1 { (k, v) } else { b },
@@ -2044,6 +2047,27 @@ mod tests {
         ];
         let r = summarise(&bare, &sums, Vec::new(), 0.5, cue(0.12));
         assert_eq!(r.label.as_deref(), Some("circuit"));
+        // A spread so narrow that every likelihood would underflow still picks the nearest
+        // height, not the first class (a review found every object labelled "cola").
+        for spread in [0.01, 1e-3, 1e-6] {
+            let narrow = HeightCue {
+                height: 0.03,
+                noise: 0.025,
+                spread,
+            };
+            let r = summarise(&both, &sums, Vec::new(), 0.5, narrow);
+            assert_eq!(
+                (r.label.as_deref(), r.category.as_deref()),
+                (Some("circuit"), Some("circuit")),
+                "{spread}"
+            );
+            let tall = HeightCue {
+                height: 0.12,
+                ..narrow
+            };
+            let r = summarise(&both, &sums, Vec::new(), 0.5, tall);
+            assert_eq!(r.label.as_deref(), Some("cola"), "{spread}");
+        }
         // The rejection stays the images': a likely "not an object" is rejected at any height.
         let neg = ViewSums {
             views: 1,
@@ -2058,26 +2082,29 @@ mod tests {
 
     #[test]
     fn height_likelihood_peaks_at_the_measured_height_of_the_class() {
-        use crate::stages::recognition::height_likelihood as l;
+        use crate::stages::recognition::height_log_likelihood as l;
         let expected = (0.1f64 * 0.1 + 0.025 * 0.025).sqrt();
-        assert!((l(expected, &[0.1], 0.025, 0.28) - 1.0).abs() < 1e-12);
-        // One spread away (a factor e^0.28): e^-1/2.
+        assert!(l(expected, &[0.1], 0.025, 0.28).abs() < 1e-12);
+        // One spread away (a factor e^0.28): -1/2.
         let one = l(expected * 0.28f64.exp(), &[0.1], 0.025, 0.28);
-        assert!((one - (-0.5f64).exp()).abs() < 1e-12, "{one}");
+        assert!((one + 0.5).abs() < 1e-12, "{one}");
         // The best of a category's heights; symmetric in the log.
-        assert_eq!(l(0.1, &[0.02, 0.1], 0.0, 0.3), 1.0);
+        assert_eq!(l(0.1, &[0.02, 0.1], 0.0, 0.3), 0.0);
         let (a, b) = (l(0.2, &[0.1], 0.0, 0.3), l(0.05, &[0.1], 0.0, 0.3));
-        assert!((a - b).abs() < 1e-12 && a < 0.1);
+        assert!((a - b).abs() < 1e-12 && a < -2.0);
+        // A spread so narrow that the likelihoods would underflow still ranks the fits.
+        assert!(l(0.078, &[0.08], 0.0, 1e-6) > l(0.078, &[0.122], 0.0, 1e-6));
+        assert_eq!(l(0.08, &[0.08], 0.0, 1e-300), 0.0);
         // No evidence: no heights, no spread, no height.
         for (h, of, s) in [
             (0.1, &[][..], 0.3),
             (0.1, &[0.5][..], 0.0),
             (0.0, &[0.5][..], 0.3),
         ] {
-            assert_eq!(l(h, of, 0.025, s), 1.0);
+            assert_eq!(l(h, of, 0.025, s), 0.0);
         }
-        assert_eq!(l(f64::NAN, &[0.5], 0.025, 0.3), 1.0);
-        assert_eq!(l(-1.0, &[0.5], 0.025, 0.3), 1.0);
+        assert_eq!(l(f64::NAN, &[0.5], 0.025, 0.3), 0.0);
+        assert_eq!(l(-1.0, &[0.5], 0.025, 0.3), 0.0);
     }
 
     fn assert_send<T: Send>() {}

@@ -324,21 +324,60 @@ pub struct Classifier {
 pub const MAX_OBJECT_HEIGHT: f64 = 100.0;
 
 /// How well a measured height `h` (metres: a candidate's top above its support plane) fits a
-/// class whose objects have the heights `of`: `exp(-ln²(h / ĥ) / (2 spread²))` for the best of
-/// them, where `ĥ = √(height² + noise²)` is the height the map measures of an object of that
-/// height (its points' depth noise stretches a flat object most). 1 (no evidence) when `of`
-/// is empty, `spread` is 0 or `h` is not a positive number.
-pub fn height_likelihood(h: f64, of: &[f64], noise: f64, spread: f64) -> f64 {
+/// class whose objects have the heights `of`, as a log-likelihood: `-ln²(h / ĥ) / (2 spread²)`
+/// for the best of them, where `ĥ = √(height² + noise²)` is the height the map measures of an
+/// object of that height (its points' depth noise stretches a flat object most). 0 (no
+/// evidence) when `of` is empty, `spread` is 0 or `h` is not a positive number. In the log, so
+/// that a narrow spread ranks the classes by their fit instead of underflowing them all to 0.
+pub fn height_log_likelihood(h: f64, of: &[f64], noise: f64, spread: f64) -> f64 {
     if of.is_empty() || spread <= 0.0 || !(h.is_finite() && h > 0.0) {
-        return 1.0;
+        return 0.0;
     }
     of.iter()
         .map(|&t| {
             let expected = (t * t + noise * noise).sqrt();
             let z = (h / expected).ln() / spread;
-            (-0.5 * z * z).exp()
+            -0.5 * z * z
         })
-        .fold(0.0, f64::max)
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// A classifier's heights, when it has any: one list per class, at least one height in
+/// (0, [`MAX_OBJECT_HEIGHT`]] m for every object class, none for [`NOT_AN_OBJECT`].
+fn check_heights(c: &Classifier) -> Result<()> {
+    let g = c.granularity.name();
+    let bad = |what: String| {
+        Err(Error::param(
+            "heights",
+            format!("the {g} classifier: {what}"),
+        ))
+    };
+    if c.heights.len() != c.classes.len() {
+        return bad(format!(
+            "{} lists of heights for {} classes (one per class, or none at all)",
+            c.heights.len(),
+            c.classes.len()
+        ));
+    }
+    for (name, of) in c.classes.iter().zip(&c.heights) {
+        if name == NOT_AN_OBJECT {
+            if !of.is_empty() {
+                return bad(format!(
+                    "{NOT_AN_OBJECT:?} has heights {of:?}, it takes none"
+                ));
+            }
+        } else if of.is_empty() {
+            return bad(format!("class {name:?} has no height"));
+        } else if let Some(h) = of
+            .iter()
+            .find(|h| !(h.is_finite() && **h > 0.0 && **h <= MAX_OBJECT_HEIGHT))
+        {
+            return bad(format!(
+                "class {name:?} has the height {h:?} m, not in (0, {MAX_OBJECT_HEIGHT}]"
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A trained recogniser: how patches are described, the vocabulary and the classifiers.
@@ -395,21 +434,7 @@ impl Recogniser {
                 ));
             }
             if !c.heights.is_empty() {
-                let fits = c.heights.len() == c.classes.len()
-                    && c.heights.last().is_some_and(Vec::is_empty)
-                    && c.heights
-                        .iter()
-                        .flatten()
-                        .all(|h| h.is_finite() && *h > 0.0 && *h <= MAX_OBJECT_HEIGHT);
-                if !fits {
-                    return Err(Error::param(
-                        "heights",
-                        format!(
-                            "the {} classifier needs none or one list of heights in (0, {MAX_OBJECT_HEIGHT}] m per class, the last ({NOT_AN_OBJECT:?}) empty",
-                            c.granularity.name()
-                        ),
-                    ));
-                }
+                check_heights(c)?;
             }
             if c.classes.last().map(String::as_str) != Some(NOT_AN_OBJECT) {
                 return Err(Error::param(
