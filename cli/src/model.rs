@@ -273,6 +273,7 @@ mod tests {
             vec![vec![0.122], vec![-0.12], Vec::new()],
             vec![vec![0.0], vec![0.12], Vec::new()],
             vec![vec![101.0], vec![0.12], Vec::new()],
+            vec![Vec::new(), vec![0.12], Vec::new()],
         ] {
             let mut m = to_file(&r, m.training.clone());
             m.classifiers[0].heights = bad.clone();
@@ -281,6 +282,30 @@ mod tests {
                 e.contains("heights") && e.contains("model.json"),
                 "{bad:?}: {e}"
             );
+        }
+        // The message says what is wrong, and where.
+        let said = |h: Vec<Vec<f64>>| {
+            let mut m = to_file(&r, m.training.clone());
+            m.classifiers[0].heights = h;
+            from_file(&m, &path).unwrap_err().to_string()
+        };
+        for (h, needle) in [
+            (
+                vec![vec![0.1], vec![0.1]],
+                "2 lists of heights for 3 classes",
+            ),
+            (
+                vec![Vec::new(), vec![0.1], Vec::new()],
+                "\"cola\" has no height",
+            ),
+            (
+                vec![vec![0.1], vec![-0.5], Vec::new()],
+                "\"beer\" has the height -0.5",
+            ),
+            (vec![vec![0.1], vec![0.1], vec![0.2]], "takes none"),
+        ] {
+            let e = said(h);
+            assert!(e.contains(needle), "{needle}: {e}");
         }
         std::fs::remove_dir_all(&dir).ok();
     }
