@@ -477,8 +477,9 @@ fn gather(
         found += i64::from(m.0 != NO_MATCH);
     }
     let mut rows = 0;
-    // Without a map nothing matched (`check` holds every match inside the map).
-    if !map.is_empty() && !on_plane.is_empty() {
+    // Without a map nothing matched (`check` holds every match inside the map, and the plane
+    // flags as long as it).
+    if !map.is_empty() {
         for c in cols.u.iter_mut().chain(cols.v.iter_mut()) {
             c.resize(n, 0.0);
         }

@@ -117,35 +117,54 @@ fn from_moments(centroid: [f64; 3], covariance: [[f64; 3]; 3]) -> GraspData {
 }
 
 /// The height of a cluster's top above the plane `(n, d)` (`n` pointing up), as
-/// [`prism_data`] takes it: the `top_quantile` quantile of its points' heights (the sorted
-/// heights' element `round((len - 1) · q)`), the highest point's when that is not above the
-/// plane; 0 when no point is above it (or the plane has no normal).
+/// [`prism_data`] takes it (the same heights, the same rule: [`quantile_top`]); 0 when no
+/// point is above the plane (or the plane has no normal).
 pub fn top_height(points: &[[f32; 3]], plane: &([f64; 3], f64), top_quantile: f64) -> f64 {
-    let n = Vector3::from(plane.0);
-    let norm = n.norm();
-    if points.is_empty() || !(norm > 0.0 && norm.is_finite()) {
+    let Some((n, origin)) = unit_plane(plane) else {
         return 0.0;
-    }
-    let mut h: Vec<f64> = points
-        .iter()
-        .map(|p| {
-            (n.dot(&Vector3::new(
-                f64::from(p[0]),
-                f64::from(p[1]),
-                f64::from(p[2]),
-            )) + plane.1)
-                / norm
-        })
-        .collect();
-    h.sort_by(f64::total_cmp);
-    let highest = h[h.len() - 1];
-    let k = ((h.len() - 1) as f64 * top_quantile.clamp(0.0, 1.0)).round() as usize;
-    let t = h[k.min(h.len() - 1)];
-    let top = if t > 0.0 { t } else { highest };
+    };
+    let mut h: Vec<f64> = points.iter().map(|p| (v3(p) - origin).dot(&n)).collect();
+    let highest = h.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let top = quantile_top(&mut h, highest, top_quantile);
     if top > 0.0 {
         top
     } else {
         0.0
+    }
+}
+
+/// A point as `f64`.
+fn v3(p: &[f32; 3]) -> Vector3<f64> {
+    Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+}
+
+/// The unit normal of the plane `(n, d)` and its point nearest the origin; `None` without a
+/// normal.
+fn unit_plane(plane: &([f64; 3], f64)) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let n = Vector3::from(plane.0);
+    let norm = n.norm();
+    if norm.is_nan() || norm <= 0.0 {
+        return None;
+    }
+    let n = n / norm;
+    Some((n, -(plane.1 / norm) * n))
+}
+
+/// The top of points at `heights` above a plane whose highest is `highest`: the
+/// `top_quantile` quantile (the sorted heights' element `round((len - 1) · q)`; 1 takes
+/// `highest` without sorting), or `highest` again when that is not above the plane. Sorts
+/// `heights`.
+fn quantile_top(heights: &mut [f64], highest: f64, top_quantile: f64) -> f64 {
+    if top_quantile >= 1.0 || heights.is_empty() {
+        return highest;
+    }
+    heights.sort_by(f64::total_cmp);
+    let k = ((heights.len() - 1) as f64 * top_quantile.clamp(0.0, 1.0)).round() as usize;
+    let t = heights[k.min(heights.len() - 1)];
+    if t > 0.0 {
+        t
+    } else {
+        highest
     }
 }
 
@@ -167,13 +186,10 @@ pub fn prism_data(
     footprint_from: f64,
     top_quantile: f64,
 ) -> Option<GraspData> {
-    let n = Vector3::from(plane.0);
-    let norm = n.norm();
-    if points.len() < 3 || norm.is_nan() || norm <= 0.0 {
+    if points.len() < 3 {
         return None;
     }
-    let n = n / norm;
-    let d = plane.1 / norm;
+    let (n, origin) = unit_plane(plane)?;
     let e = if n.x.abs() < 0.9 {
         Vector3::x()
     } else {
@@ -181,8 +197,6 @@ pub fn prism_data(
     };
     let u = n.cross(&e).normalize();
     let v = n.cross(&u);
-    let origin = -d * n;
-    let v3 = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
     let mut top = f64::NEG_INFINITY;
     let all: Vec<[f64; 3]> = points
         .iter()
@@ -199,12 +213,7 @@ pub fn prism_data(
     // the centroid by half as much.
     if top_quantile < 1.0 {
         let mut h: Vec<f64> = all.iter().map(|q| q[2]).collect();
-        h.sort_by(f64::total_cmp);
-        let k = ((h.len() - 1) as f64 * top_quantile.clamp(0.0, 1.0)).round() as usize;
-        let t = h[k.min(h.len() - 1)];
-        if t > 0.0 {
-            top = t;
-        }
+        top = quantile_top(&mut h, top, top_quantile);
     }
     // The footprint comes from the upper part only: the points low around a base are mostly
     // the floor's next to it (matches at the object's silhouette, texture just above the

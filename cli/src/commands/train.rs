@@ -19,6 +19,7 @@ use aerograsp::stages::svm::{Svm, SvmParams};
 use aerograsp::{Backend, Engine, Result};
 use aerograsp_sim::{mask_hull, Scenario, SimParams, Simulator, ViewPoint};
 use clap::{Args, ValueEnum};
+use nalgebra::{Quaternion, UnitQuaternion};
 
 use crate::common::{check_out_file, emit};
 use crate::model::to_file;
@@ -174,16 +175,8 @@ impl Sample {
 /// `Σ |R₂ₖ| · sizeₖ` for the rotation `R` of its orientation `[w, x, y, z]`.
 fn standing_height(o: &aerograsp::formats::euroc::ObjectTruth) -> f64 {
     let [w, x, y, z] = o.orientation;
-    let n = (w * w + x * x + y * y + z * z)
-        .sqrt()
-        .max(f64::MIN_POSITIVE);
-    let (w, x, y, z) = (w / n, x / n, y / n, z / n);
-    let row = [
-        2.0 * (x * z - w * y),
-        2.0 * (y * z + w * x),
-        1.0 - 2.0 * (x * x + y * y),
-    ];
-    row.iter().zip(o.size).map(|(r, s)| r.abs() * s).sum()
+    let r = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).to_rotation_matrix();
+    (0..3).map(|k| r[(2, k)].abs() * o.size[k]).sum()
 }
 
 /// `lo + (hi - lo) * u`.
