@@ -379,6 +379,11 @@ fn the_three_floor_cases_are_told_apart() {
     let street = recording("street1", "4");
     let street_out = replay(&street, "case-street", "cpu", &[]);
     assert_eq!(final_case(&street_out), "learnable");
+    // What its mask hid during the validation lies on the gravel (measured 0).
+    let hidden = reports(&street_out).last().unwrap()["floor"]["hidden_above"]
+        .as_f64()
+        .unwrap();
+    assert!(hidden < 0.005, "{hidden}");
     let testbed = recording("testbed", "4");
     let out = replay(&testbed, "case-testbed", "cpu", &[]);
     assert_eq!(final_case(&out), "unlearnable");
@@ -422,6 +427,34 @@ fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
     assert_eq!(last["floor"]["margin"], 0.012);
     let e = eval(&rec, &out);
     assert!(e["recall"].as_f64().unwrap() >= 0.4, "{e}");
+}
+
+/// A floor model that hides the objects is refused for what its mask hides: the testbed with
+/// seed 7 learns its patchwork in the first frames, before any object point is in the map (no
+/// object pixels to veto it), and the model takes the objects for floor too. During its
+/// validation the corners inside its mask are matched: 3 % of them stand on something, in
+/// the same places frame after frame (street1's gravel: 0). Without the check
+/// (`max_hidden_above = 1`) the model is kept and masks the objects away (over 15 s, 1 of the
+/// 16 objects found, 10 with the check).
+#[test]
+fn a_floor_model_that_hides_the_objects_is_refused() {
+    let rec = seeded_recording("testbed", "7", "4");
+    let out = replay(&rec, "case-testbed-seed7", "cpu", &[]);
+    let last = reports(&out).pop().unwrap();
+    assert_eq!(last["floor"]["case"], "unlearnable");
+    assert!(last["floor"]["object_rejection"].is_null(), "{last}");
+    let hidden = last["floor"]["hidden_above"].as_f64().unwrap();
+    assert!(hidden > 0.02, "{hidden}");
+    assert_eq!(last["floor"]["masked"], false);
+    let off = replay_with(
+        &rec,
+        "case-testbed-seed7-off",
+        "[floor]\nmax_hidden_above = 1.0\n",
+    );
+    let last = reports(&off).pop().unwrap();
+    assert_eq!(last["floor"]["case"], "learnable");
+    assert_eq!(last["floor"]["masked"], true);
+    assert!(last["floor"]["hidden_above"].as_f64().unwrap() > 0.02);
 }
 
 /// Over gravel ICP pairs each point with its nearest map point, and a shifted cloud finds

@@ -308,6 +308,15 @@ pub struct FloorConfig {
     /// fraction of the object pixels, once 50 or more are seen, is refused: the floor is then
     /// unlearnable. (The model is otherwise kept when a later frame's floor confirms it.)
     pub min_object_rejection: f64,
+    /// While a floor model waits for its validation it masks, and what it masks is checked:
+    /// each frame of the validation, the corners inside its mask are matched and triangulated,
+    /// and the model is refused when more than this fraction of those points stand on
+    /// something, above the floor where hidden points come back frame after frame (bad matches
+    /// do not): it hides objects ([`crate::pipeline::FloorReport::hidden_above`]; 1: never).
+    /// 0.01: over the learnable gravel of the simulated streets (seeds 0–7) the fraction was
+    /// 0–0.0037; a patchwork model that took the objects for floor (testbed, seed 7) hid
+    /// 0.030–0.038.
+    pub max_hidden_above: f64,
 }
 
 impl Default for FloorConfig {
@@ -322,6 +331,7 @@ impl Default for FloorConfig {
             max_below_fraction: 0.05,
             components: 3,
             min_object_rejection: 0.5,
+            max_hidden_above: 0.01,
         }
     }
 }
@@ -612,6 +622,7 @@ min_map_points = 200           # the floor is decided on once the map holds this
 max_below_fraction = 0.05      # a plane with more of the map below it (off earlier floors) is not the floor
 components = 3                 # Gaussian components of the floor appearance model
 min_object_rejection = 0.5     # a floor model rejecting less of 50+ object pixels is refused
+max_hidden_above = 0.01        # a floor model whose mask hides more of its points on objects is refused (1: never)
 
 [candidates]
 tolerance = 0.035              # cluster tolerance, metres (Appendix A: 0.035)
@@ -877,6 +888,11 @@ impl Config {
             f.min_object_rejection > 0.0 && f.min_object_rejection <= 1.0,
             &format!("{} is not in (0, 1]", f.min_object_rejection),
         )?;
+        check(
+            "floor.max_hidden_above",
+            (0.0..=1.0).contains(&f.max_hidden_above),
+            &format!("{} is not in 0..=1", f.max_hidden_above),
+        )?;
         let d = &self.candidates;
         let t = &self.tracking;
         finite_pos("tracking.radius", t.radius)?;
@@ -1088,6 +1104,12 @@ mod tests {
                 Config::from_toml(&format!("[{section}]\n{key} = {v}\n")).unwrap();
             }
         };
+        range(
+            "floor",
+            "max_hidden_above",
+            &["-0.01", "1.01", "nan"],
+            &["0.0", "1.0"],
+        );
         range(
             "candidates",
             "floor_noise_margin",

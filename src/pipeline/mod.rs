@@ -15,8 +15,9 @@
 //! frame, through TCVF (Algorithm 1). The map's floor plane is found by RANSAC with its normal
 //! near gravity; the floor case is decided once (Fig. 4): no plane holds the map → uniform; a
 //! plane does → a model of its look is learned and masks at once, and is kept (learnable) when
-//! the next 2 s of floor confirm it, else refused (unlearnable: the floor plane is removed in
-//! 3D only). The rest of the map is clustered into candidates, tracked across frames, each with
+//! the next 2 s of floor confirm it and the corners it hides over those 2 s do not stand on
+//! something above the floor, else refused (unlearnable: the floor plane is removed in 3D
+//! only). The rest of the map is clustered into candidates, tracked across frames, each with
 //! its grasp data (eqs. 5–7, on the solid it bounds on the floor by default) and its convex
 //! hull in the left image.
 //!
@@ -29,6 +30,7 @@ pub mod config;
 pub mod ekf;
 pub mod floor;
 
+use std::collections::HashMap;
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Matrix4, Rotation3, UnitQuaternion, Vector3};
@@ -128,6 +130,12 @@ pub struct FloorReport {
     /// model rejects (a model that rejects less than `floor.min_object_rejection` of them is
     /// refused: the floor is unlearnable).
     pub object_rejection: Option<f64>,
+    /// Once a floor model's validation ended: of the points its mask hid (each frame of the
+    /// validation, corners inside the mask matched and triangulated), the fraction that stand
+    /// on something, 2.4 cm to 0.3 m above the floor, in 2 cm voxels where hidden points came
+    /// back in 3 frames or more (a model hiding more than `floor.max_hidden_above` is refused:
+    /// the floor is unlearnable); `None` before, or with fewer than 100 hidden points.
+    pub hidden_above: Option<f64>,
     /// How close above the floor plane a map point belongs to the floor this frame, metres:
     /// `candidates.floor_margin`, widened in flight by the floor's thickness
     /// (`candidates.floor_noise_margin`).
@@ -334,6 +342,13 @@ pub struct Pipeline {
     /// ([`Pipeline::push_gyro_ahead`]); [`Pipeline::push_imu`] drops those it passes.
     gyro_ahead: Vec<(i64, Vector3<f64>)>,
     floor_rejection: Option<f64>,
+    /// [`FloorReport::hidden_above`].
+    floor_hidden_above: Option<f64>,
+    /// The points the pending floor model's mask hid this frame (rectified left camera
+    /// frame); over its validation, how many, and the voxels of those above the floor.
+    hidden: Vec<[f32; 3]>,
+    hidden_count: usize,
+    hidden_voxels: HashMap<[i64; 3], HiddenVoxel>,
     /// The floor margin of the latest frame that reached the floor stage, metres.
     floor_margin: f64,
     /// Object pixels' features gathered from the frames while the floor case is undecided
@@ -459,6 +474,27 @@ const VALIDATE_WINDOW: usize = 40;
 /// accept to be kept. Measured on the simulated scenarios, seeds 0–3: gravel (street1,
 /// street2) 0.872–0.953, the testbed's patchwork 0.540–0.824 (0.9 refused two gravel floors).
 const MIN_VALIDATION: f64 = 0.85;
+/// During a floor model's validation, each frame matches at most this many corners inside its
+/// mask (the check of `floor.max_hidden_above`).
+const HIDDEN_CORNERS: usize = 500;
+/// A hidden point stands on something when it lies between twice `candidates.floor_margin` and
+/// this above the floor (metres: the objects' heights), in a voxel of this side (metres) where
+/// hidden points were found in this many frames of the validation or more (a bad match does
+/// not come back to the same place; an object hidden by the mask does).
+const HIDDEN_BAND: f64 = 0.3;
+const HIDDEN_VOXEL: f64 = 0.02;
+const HIDDEN_FRAMES: usize = 3;
+/// Fewest hidden points over a validation from which the check decides.
+const MIN_HIDDEN: usize = 100;
+
+/// A voxel of hidden points above the floor during a floor model's validation.
+#[derive(Clone, Copy, Debug)]
+struct HiddenVoxel {
+    /// Frames in which hidden points fell in it, the latest of them, and the points.
+    frames: usize,
+    last: usize,
+    points: usize,
+}
 /// Consecutive attempts without a floor plane that decide a uniform floor.
 const UNIFORM_VOTES: usize = 5;
 /// Most object pixels gathered over the frames for floor learning.
@@ -529,6 +565,10 @@ impl Pipeline {
             uncertain_skips: 0,
             gyro_ahead: Vec::new(),
             floor_rejection: None,
+            floor_hidden_above: None,
+            hidden: Vec::new(),
+            hidden_count: 0,
+            hidden_voxels: HashMap::new(),
             floor_margin: config.candidates.floor_margin,
             object_samples: Vec::new(),
             previous_high: Vec::new(),
@@ -858,6 +898,7 @@ impl Pipeline {
                 masked: false,
                 plane: self.floor_planes.current(),
                 object_rejection: self.floor_rejection,
+                hidden_above: self.floor_hidden_above,
                 margin: self.floor_margin,
             },
             corners: 0,
@@ -940,6 +981,7 @@ impl Pipeline {
         report.floor.case = self.floor_case;
         report.floor.plane = self.floor_planes.current();
         report.floor.object_rejection = self.floor_rejection;
+        report.floor.hidden_above = self.floor_hidden_above;
         report.floor.margin = self.floor_margin;
         report.candidates = self.candidates.clone();
         timings.total = ms(t_all);
@@ -1045,6 +1087,37 @@ impl Pipeline {
                 })
             })
             .unzip();
+        self.hidden.clear();
+        if let Some(mask) = mask.as_ref().filter(|_| self.probes_hidden()) {
+            let mut hidden_only = mask.clone();
+            for v in hidden_only.data_mut() {
+                *v = if *v == 0 { 255 } else { 0 };
+            }
+            let params = corners::CornerParams {
+                max_corners: HIDDEN_CORNERS,
+                ..self.config.corner_params()
+            };
+            let found = corners::detect(&mut self.engine, &l, Some(&hidden_only), &params)?;
+            let matches = stereo::match_corners(
+                &mut self.engine,
+                &l,
+                &r,
+                &found,
+                &self.config.match_params(),
+                &self.rig.rectified,
+            )?;
+            for m in &matches {
+                let p = self.rig.rectified.triangulate_moving(
+                    f64::from(m.x),
+                    f64::from(m.y),
+                    m.disparity,
+                    &motion,
+                );
+                if let Some(p) = p.filter(|p| p[2] >= near && p[2] <= far) {
+                    self.hidden.push(p.map(|v| v as f32));
+                }
+            }
+        }
         report.matches = points.len();
         timings.matching = ms(tt);
 
@@ -1432,6 +1505,17 @@ impl Pipeline {
         }
     }
 
+    /// Whether this frame checks what the pending floor model's mask hides: the frames of its
+    /// validation window.
+    fn probes_hidden(&self) -> bool {
+        match (&self.floor_pending, self.floor_case) {
+            (Some((_, _, at)), FloorCase::Undecided) => {
+                self.frames.saturating_sub(*at) >= VALIDATE_AFTER
+            }
+            _ => false,
+        }
+    }
+
     /// Validates a pending floor model on this frame's floor, once `VALIDATE_AFTER` frames
     /// have passed since it was learned: a floor of one texture (gravel) looks the same a
     /// second later; a patchwork shows patches the model never saw. `Undecided` until then.
@@ -1449,6 +1533,25 @@ impl Pipeline {
         let Some((model, rejection, at)) = self.floor_pending.take() else {
             return FloorCase::Undecided;
         };
+        let margin = 2.0 * self.config.candidates.floor_margin;
+        for q in &self.hidden {
+            let w = transform(world_from_cam, q);
+            let h = signed_distance(plane.0, plane.1, w);
+            self.hidden_count += 1;
+            if h > margin && h < HIDDEN_BAND {
+                let key = w.map(|c| (f64::from(c) / HIDDEN_VOXEL).floor() as i64);
+                let v = self.hidden_voxels.entry(key).or_insert(HiddenVoxel {
+                    frames: 0,
+                    last: usize::MAX,
+                    points: 0,
+                });
+                if v.last != self.frames {
+                    v.frames += 1;
+                    v.last = self.frames;
+                }
+                v.points += 1;
+            }
+        }
         let samples = if self.frames >= at + VALIDATE_AFTER {
             self.floor_samples(map, &plane, left_rect, world_from_cam, &cam_from_world)
         } else {
@@ -1470,7 +1573,17 @@ impl Pipeline {
         v.sort_by(f64::total_cmp);
         let median = v[v.len() / 2];
         self.floor_rejection = rejection;
-        if median >= MIN_VALIDATION {
+        let n = std::mem::take(&mut self.hidden_count);
+        let persistent: usize = std::mem::take(&mut self.hidden_voxels)
+            .values()
+            .filter(|v| v.frames >= HIDDEN_FRAMES)
+            .map(|v| v.points)
+            .sum();
+        self.floor_hidden_above = (n >= MIN_HIDDEN).then(|| persistent as f64 / n as f64);
+        let hides_objects = self
+            .floor_hidden_above
+            .is_some_and(|x| x > self.config.floor.max_hidden_above);
+        if median >= MIN_VALIDATION && !hides_objects {
             self.floor_model = Some(model);
             FloorCase::Learnable
         } else {
