@@ -137,7 +137,8 @@ fn a_frame_submits_once_per_kernel_call() {
                 aerograsp::pipeline::IcpOutcome::Accepted { iterations, .. } => *iterations,
                 _ => 0,
             };
-            rows.push((report.frame, submits, waits, iterations));
+            let probed = report.floor.hidden_points.is_some();
+            rows.push((report.frame, submits, waits, iterations, probed));
         }
     });
     if ran.is_none() {
@@ -145,7 +146,7 @@ fn a_frame_submits_once_per_kernel_call() {
     }
     eprintln!("frame, submits, waits, ICP iterations: {rows:?}");
     assert!(rows.len() >= 20, "{rows:?}");
-    for &(frame, submits, waits, _) in &rows {
+    for &(frame, submits, waits, _, _) in &rows {
         // Every submit is waited for once, with what its kernel's caller needs: no submit
         // without its readback, no second readback for a count's results.
         assert_eq!(submits, waits, "frame {frame}");
@@ -153,11 +154,17 @@ fn a_frame_submits_once_per_kernel_call() {
     // Per sharp frame: the pair's rectification, the corners, the matching, the cloud's and
     // the map's voxels, the TCVF, then one search per ICP iteration (street1: 7 submits at
     // one iteration; 20 submits and 12 waits before the passes and readbacks were joined).
+    // In the 2 s of a floor model's validation a frame also finds and matches the corners
+    // its mask hides: up to 3 more (the corners' count, then their results, and the
+    // matching).
     let n = rows.len() as u64;
     let submits: u64 = rows.iter().map(|r| r.1).sum();
     let iterations: u64 = rows.iter().map(|r| r.3 as u64).sum();
+    let probed = rows.iter().filter(|r| r.4).count() as u64;
+    assert!(probed >= 10, "{rows:?}");
     assert!(
-        submits <= 7 * n + iterations,
-        "{submits} submits over {n} frames and {iterations} ICP iterations"
+        submits <= 7 * n + iterations + 3 * probed,
+        "{submits} submits over {n} frames ({probed} probing what the floor mask hides) and \
+         {iterations} ICP iterations"
     );
 }

@@ -384,6 +384,11 @@ fn the_three_floor_cases_are_told_apart() {
         .as_f64()
         .unwrap();
     assert!(hidden < 0.005, "{hidden}");
+    // ... and its model took the later frames' gravel for floor.
+    let validation = reports(&street_out).last().unwrap()["floor"]["validation"]
+        .as_f64()
+        .unwrap();
+    assert!(validation >= 0.85, "{validation}");
     let testbed = recording("testbed", "4");
     let out = replay(&testbed, "case-testbed", "cpu", &[]);
     assert_eq!(final_case(&out), "unlearnable");
@@ -435,7 +440,7 @@ fn a_floor_model_that_takes_the_objects_for_floor_is_refused() {
 /// validation the corners inside its mask are matched: 3 % of them stand on something, in
 /// the same places frame after frame (street1's gravel: 0). Without the check
 /// (`max_hidden_above = 1`) the model is kept and masks the objects away (over 15 s, 1 of the
-/// 16 objects found, 10 with the check).
+/// 16 objects found, 8 with the check).
 #[test]
 fn a_floor_model_that_hides_the_objects_is_refused() {
     let rec = seeded_recording("testbed", "7", "4");
@@ -445,6 +450,9 @@ fn a_floor_model_that_hides_the_objects_is_refused() {
     assert!(last["floor"]["object_rejection"].is_null(), "{last}");
     let hidden = last["floor"]["hidden_above"].as_f64().unwrap();
     assert!(hidden > 0.02, "{hidden}");
+    // Refused for what it hides alone: it took the later frames' floor for floor (0.925).
+    let validation = last["floor"]["validation"].as_f64().unwrap();
+    assert!(validation >= 0.85, "{validation}");
     assert_eq!(last["floor"]["masked"], false);
     let off = replay_with(
         &rec,
@@ -455,6 +463,30 @@ fn a_floor_model_that_hides_the_objects_is_refused() {
     assert_eq!(last["floor"]["case"], "learnable");
     assert_eq!(last["floor"]["masked"], true);
     assert!(last["floor"]["hidden_above"].as_f64().unwrap() > 0.02);
+}
+
+/// A gravel floor whose later frames the model takes for floor a little less often than the
+/// others (street2 with seed 5: 0.838 over 4 s, 0.844 over 15 s, the other gravel floors of
+/// seeds 0–7 0.876–0.963, the testbed's patchworks 0.537–0.768) is learned at the default
+/// `min_validation` of 0.8; at 0.85, the default before, it was refused and the flight lost
+/// (15 s: precision / recall 0.40 / 0.13, now 0.92 / 0.80).
+#[test]
+fn a_gravel_floor_near_the_validation_threshold_is_learned() {
+    let rec = seeded_recording("street2", "5", "4");
+    let out = replay(&rec, "case-street2-seed5", "cpu", &[]);
+    let floor = reports(&out).pop().unwrap()["floor"].clone();
+    assert_eq!(floor["case"], "learnable", "{floor}");
+    assert_eq!(floor["masked"], true);
+    let validation = floor["validation"].as_f64().unwrap();
+    assert!((0.8..0.85).contains(&validation), "{validation}");
+    let strict = replay_with(
+        &rec,
+        "case-street2-seed5-strict",
+        "[floor]\nmin_validation = 0.85\n",
+    );
+    let floor = reports(&strict).pop().unwrap()["floor"].clone();
+    assert_eq!(floor["case"], "unlearnable", "{floor}");
+    assert_eq!(floor["validation"].as_f64(), Some(validation));
 }
 
 /// Over gravel ICP pairs each point with its nearest map point, and a shifted cloud finds

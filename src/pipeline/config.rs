@@ -317,6 +317,15 @@ pub struct FloorConfig {
     /// 0–0.0037; a patchwork model that took the objects for floor (testbed, seed 7) hid
     /// 0.030–0.038.
     pub max_hidden_above: f64,
+    /// A floor model is kept when, over its 2 s of validation, the median share of the later
+    /// floor's pixels it takes for floor is at least this
+    /// ([`crate::pipeline::FloorReport::validation`]; 0: always); a patchwork shows patches
+    /// the model never saw. 0.8: measured on the simulated scenarios (seeds 0–7), gravel
+    /// (street1, street2) 0.844–0.963 and the testbed's patchwork 0.537–0.768 (a patchwork
+    /// model that takes the objects for floor, 0.925, is refused by `max_hidden_above`); 0.85
+    /// refused street2's gravel of seed 5 (0.844), and with no threshold the testbed's
+    /// patchworks of seeds 1 and 3 lost precision (0.71 → 0.55, 0.81 → 0.64).
+    pub min_validation: f64,
 }
 
 impl Default for FloorConfig {
@@ -332,6 +341,7 @@ impl Default for FloorConfig {
             components: 3,
             min_object_rejection: 0.5,
             max_hidden_above: 0.01,
+            min_validation: 0.8,
         }
     }
 }
@@ -623,6 +633,7 @@ max_below_fraction = 0.05      # a plane with more of the map below it (off earl
 components = 3                 # Gaussian components of the floor appearance model
 min_object_rejection = 0.5     # a floor model rejecting less of 50+ object pixels is refused
 max_hidden_above = 0.01        # a floor model whose mask hides more of its points on objects is refused (1: never)
+min_validation = 0.8           # a floor model taking less of the later floor for floor is refused (0: never)
 
 [candidates]
 tolerance = 0.035              # cluster tolerance, metres (Appendix A: 0.035)
@@ -893,6 +904,11 @@ impl Config {
             (0.0..=1.0).contains(&f.max_hidden_above),
             &format!("{} is not in 0..=1", f.max_hidden_above),
         )?;
+        check(
+            "floor.min_validation",
+            (0.0..=1.0).contains(&f.min_validation),
+            &format!("{} is not in 0..=1", f.min_validation),
+        )?;
         let d = &self.candidates;
         let t = &self.tracking;
         finite_pos("tracking.radius", t.radius)?;
@@ -1107,6 +1123,12 @@ mod tests {
         range(
             "floor",
             "max_hidden_above",
+            &["-0.01", "1.01", "nan"],
+            &["0.0", "1.0"],
+        );
+        range(
+            "floor",
+            "min_validation",
             &["-0.01", "1.01", "nan"],
             &["0.0", "1.0"],
         );

@@ -130,12 +130,21 @@ pub struct FloorReport {
     /// model rejects (a model that rejects less than `floor.min_object_rejection` of them is
     /// refused: the floor is unlearnable).
     pub object_rejection: Option<f64>,
+    /// Once a floor model's validation ended: the median, over its frames, of the share of
+    /// the floor's pixels (an unmasked grid on the floor plane, away from the map's objects)
+    /// that the model took for floor; a model below `floor.min_validation` is refused (the
+    /// floor is unlearnable: a patchwork shows patches the model never saw). `None` before.
+    pub validation: Option<f64>,
     /// Once a floor model's validation ended: of the points its mask hid (each frame of the
     /// validation, corners inside the mask matched and triangulated), the fraction that stand
     /// on something, 2.4 cm to 0.3 m above the floor, in 2 cm voxels where hidden points came
     /// back in 3 frames or more (a model hiding more than `floor.max_hidden_above` is refused:
     /// the floor is unlearnable); `None` before, or with fewer than 100 hidden points.
     pub hidden_above: Option<f64>,
+    /// In a frame of a floor model's validation: how many points its mask hid this frame
+    /// (corners inside the mask, at most 500, matched and triangulated within the depth
+    /// range), the input of `hidden_above`; `None` in the other frames.
+    pub hidden_points: Option<usize>,
     /// How close above the floor plane a map point belongs to the floor this frame, metres:
     /// `candidates.floor_margin`, widened in flight by the floor's thickness
     /// (`candidates.floor_noise_margin`).
@@ -342,6 +351,8 @@ pub struct Pipeline {
     /// ([`Pipeline::push_gyro_ahead`]); [`Pipeline::push_imu`] drops those it passes.
     gyro_ahead: Vec<(i64, Vector3<f64>)>,
     floor_rejection: Option<f64>,
+    /// [`FloorReport::validation`].
+    floor_validation_median: Option<f64>,
     /// [`FloorReport::hidden_above`].
     floor_hidden_above: Option<f64>,
     /// The points the pending floor model's mask hid this frame (rectified left camera
@@ -470,10 +481,6 @@ const VALIDATE_AFTER: usize = 20;
 /// Frames over which a floor model keeps being validated (a patchwork floor may show its
 /// other patches only after the camera has moved).
 const VALIDATE_WINDOW: usize = 40;
-/// Fraction of the later frames' floor pixels (the median over the window) the model must
-/// accept to be kept. Measured on the simulated scenarios, seeds 0–3: gravel (street1,
-/// street2) 0.872–0.953, the testbed's patchwork 0.540–0.824 (0.9 refused two gravel floors).
-const MIN_VALIDATION: f64 = 0.85;
 /// During a floor model's validation, each frame matches at most this many corners inside its
 /// mask (the check of `floor.max_hidden_above`).
 const HIDDEN_CORNERS: usize = 500;
@@ -565,6 +572,7 @@ impl Pipeline {
             uncertain_skips: 0,
             gyro_ahead: Vec::new(),
             floor_rejection: None,
+            floor_validation_median: None,
             floor_hidden_above: None,
             hidden: Vec::new(),
             hidden_count: 0,
@@ -898,7 +906,9 @@ impl Pipeline {
                 masked: false,
                 plane: self.floor_planes.current(),
                 object_rejection: self.floor_rejection,
+                validation: self.floor_validation_median,
                 hidden_above: self.floor_hidden_above,
+                hidden_points: None,
                 margin: self.floor_margin,
             },
             corners: 0,
@@ -981,6 +991,7 @@ impl Pipeline {
         report.floor.case = self.floor_case;
         report.floor.plane = self.floor_planes.current();
         report.floor.object_rejection = self.floor_rejection;
+        report.floor.validation = self.floor_validation_median;
         report.floor.hidden_above = self.floor_hidden_above;
         report.floor.margin = self.floor_margin;
         report.candidates = self.candidates.clone();
@@ -1117,6 +1128,7 @@ impl Pipeline {
                     self.hidden.push(p.map(|v| v as f32));
                 }
             }
+            report.floor.hidden_points = Some(self.hidden.len());
         }
         report.matches = points.len();
         timings.matching = ms(tt);
@@ -1573,6 +1585,7 @@ impl Pipeline {
         v.sort_by(f64::total_cmp);
         let median = v[v.len() / 2];
         self.floor_rejection = rejection;
+        self.floor_validation_median = Some(median);
         let n = std::mem::take(&mut self.hidden_count);
         let persistent: usize = std::mem::take(&mut self.hidden_voxels)
             .values()
@@ -1583,7 +1596,7 @@ impl Pipeline {
         let hides_objects = self
             .floor_hidden_above
             .is_some_and(|x| x > self.config.floor.max_hidden_above);
-        if median >= MIN_VALIDATION && !hides_objects {
+        if median >= self.config.floor.min_validation && !hides_objects {
             self.floor_model = Some(model);
             FloorCase::Learnable
         } else {
