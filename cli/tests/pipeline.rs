@@ -1280,8 +1280,8 @@ fn train_run_model_and_eval_labels() {
         }
         assert!(views > 0, "no candidate was ever wholly in view");
         // Each object's views and label follow from those probabilities: rejected when the
-        // mean of "not an object" (the last class) exceeds one half (the default
-        // `recognition.reject_probability`), else the most probable object with each
+        // mean of "not an object" (the last class) exceeds the default
+        // `recognition.reject_probability` (0.8), else the most probable object with each
         // probability weighted by the height cue (the defaults, the model's heights and the
         // candidate's height in the last report).
         let model_json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
@@ -1326,7 +1326,10 @@ fn train_run_model_and_eval_labels() {
             assert_eq!(*seen, n, "views of {o}");
             let mean: Vec<f64> = sum.iter().map(|s| s / n as f64).collect();
             let rejected = o["rejected"].as_bool().unwrap();
-            assert_eq!(rejected, mean[16] > 0.5, "{o}: {mean:?}");
+            let reject = aerograsp::pipeline::config::Config::default()
+                .recognition
+                .reject_probability;
+            assert_eq!(rejected, mean[16] > reject, "{o}: {mean:?}");
             let c = o["confidence"].as_f64().unwrap();
             if rejected {
                 assert_eq!(o["label"], "not_an_object");

@@ -480,11 +480,14 @@ pub struct RecognitionConfig {
     /// A candidate is rejected as "not an object" when the mean probability of that class
     /// over its views (the objects classifier's, or the categories' without one) exceeds
     /// this; otherwise its label and category are the most probable of the other classes.
-    /// 0.5: rejected when "not an object" is more probable than all the objects together,
-    /// the question the rejection asks. 0 keeps the rule before it: rejected only when "not
-    /// an object" is the single most probable class, and each classifier's label its most
-    /// probable class of all, which let the mass spread over look-alike objects (four cans)
-    /// reject an object (measured both ways in the README); 1 never rejects.
+    /// 0.8: rejected when "not an object" is four times as probable as all the objects
+    /// together. Over the simulated scenarios (seeds 0–7) the candidates rejected at 0.5 were
+    /// 27 true objects and 5 others (the leaked floor and noise clusters mostly score below
+    /// 0.5); at 0.8 Table 2's F-scores rose in 8 of the 16 cells (seeds 0–3 and 4–7), fell
+    /// in 3, street1's, by up to 0.02, and stayed in 5 (see the README). 0 keeps the first rule: rejected only when
+    /// "not an object" is the single most probable class, and each classifier's label its
+    /// most probable class of all, which let the mass spread over look-alike objects (four
+    /// cans) reject an object; 1 never rejects.
     pub reject_probability: f64,
     /// The height cue: a kept candidate's label and category are the classes of the highest
     /// mean probability times the likelihood of its height (its top above the support plane)
@@ -503,7 +506,7 @@ impl Default for RecognitionConfig {
     fn default() -> Self {
         Self {
             max_per_frame: 8,
-            reject_probability: 0.5,
+            reject_probability: 0.8,
             height_spread: 0.28,
             height_noise: 0.025,
         }
@@ -650,7 +653,7 @@ top_quantile = 0.9             # a prism's top: this quantile of its points' hei
 
 [recognition]
 max_per_frame = 8              # candidates described per frame at most, fewest views first (0: all)
-reject_probability = 0.5       # rejected when the mean probability of "not an object" exceeds this (0: when it is the most probable class)
+reject_probability = 0.8       # rejected when the mean probability of "not an object" exceeds this (0: when it is the most probable class)
 height_spread = 0.28           # the height cue's log-normal spread, 0.01..=10 (0: labels from the images alone)
 height_noise = 0.025           # the height the map measures of a flat object, metres
 
