@@ -1063,39 +1063,20 @@ impl Pipeline {
         report.corners = found.len();
         timings.corners = ms(tt);
         let tt = Instant::now();
-        let matches = stereo::match_corners(
-            &mut self.engine,
-            &l,
-            &r,
-            &found,
-            &self.config.match_params(),
-            &self.rig.rectified,
-        )?;
         let motion = if self.config.camera.compensate_offset {
             self.right_motion(t_left_ns, t_right_ns)
         } else {
             RightMotion::NONE
         };
-        let (near, far) = (
-            self.config.matching.min_depth,
-            self.config.matching.max_depth,
-        );
         // Each point with its patch for the tracking (none near the image's border, nor when
         // it is off).
         let tracking = self.config.tracking.enabled;
-        let (points, patches): (Vec<[f32; 3]>, Vec<Option<[u8; track::PATCH_LEN]>>) = matches
-            .iter()
-            .filter_map(|m| {
-                let p = self.rig.rectified.triangulate_moving(
-                    f64::from(m.x),
-                    f64::from(m.y),
-                    m.disparity,
-                    &motion,
-                )?;
-                (p[2] >= near && p[2] <= far).then(|| {
-                    let patch = tracking.then(|| track::patch_at(&l, m.x, m.y)).flatten();
-                    (p.map(|v| v as f32), patch)
-                })
+        let (points, patches): (Vec<[f32; 3]>, Vec<Option<[u8; track::PATCH_LEN]>>) = self
+            .match_in_range(&l, &r, &found, &motion)?
+            .into_iter()
+            .map(|(m, p)| {
+                let patch = tracking.then(|| track::patch_at(&l, m.x, m.y)).flatten();
+                (p, patch)
             })
             .unzip();
         self.hidden.clear();
@@ -1109,25 +1090,8 @@ impl Pipeline {
                 ..self.config.corner_params()
             };
             let found = corners::detect(&mut self.engine, &l, Some(&hidden_only), &params)?;
-            let matches = stereo::match_corners(
-                &mut self.engine,
-                &l,
-                &r,
-                &found,
-                &self.config.match_params(),
-                &self.rig.rectified,
-            )?;
-            for m in &matches {
-                let p = self.rig.rectified.triangulate_moving(
-                    f64::from(m.x),
-                    f64::from(m.y),
-                    m.disparity,
-                    &motion,
-                );
-                if let Some(p) = p.filter(|p| p[2] >= near && p[2] <= far) {
-                    self.hidden.push(p.map(|v| v as f32));
-                }
-            }
+            let hidden = self.match_in_range(&l, &r, &found, &motion)?;
+            self.hidden = hidden.into_iter().map(|(_, p)| p).collect();
             report.floor.hidden_points = Some(self.hidden.len());
         }
         report.matches = points.len();
@@ -1515,6 +1479,42 @@ impl Pipeline {
         } else {
             c.floor_margin
         }
+    }
+
+    /// The corners matched along their epipolar lines and triangulated (the right camera
+    /// moved by `motion`), those within the matching's depth range, with their points in
+    /// the rectified left camera frame.
+    fn match_in_range(
+        &mut self,
+        l: &GrayImage,
+        r: &GrayImage,
+        found: &[corners::Corner],
+        motion: &RightMotion,
+    ) -> Result<Vec<(stereo::StereoMatch, [f32; 3])>> {
+        let matches = stereo::match_corners(
+            &mut self.engine,
+            l,
+            r,
+            found,
+            &self.config.match_params(),
+            &self.rig.rectified,
+        )?;
+        let (near, far) = (
+            self.config.matching.min_depth,
+            self.config.matching.max_depth,
+        );
+        Ok(matches
+            .into_iter()
+            .filter_map(|m| {
+                let p = self.rig.rectified.triangulate_moving(
+                    f64::from(m.x),
+                    f64::from(m.y),
+                    m.disparity,
+                    motion,
+                )?;
+                (p[2] >= near && p[2] <= far).then(|| (m, p.map(|v| v as f32)))
+            })
+            .collect())
     }
 
     /// Whether this frame checks what the pending floor model's mask hides: the frames of its
