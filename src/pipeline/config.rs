@@ -484,10 +484,10 @@ pub struct RecognitionConfig {
     /// together. Over the simulated scenarios (seeds 0–7) the candidates rejected at 0.5 were
     /// 27 true objects and 5 others (the leaked floor and noise clusters mostly score below
     /// 0.5); at 0.8 Table 2's F-scores rose in 8 of the 16 cells (seeds 0–3 and 4–7), fell
-    /// in 3, street1's, by up to 0.02, and stayed in 5 (see the README). 0 keeps the first rule: rejected only when
-    /// "not an object" is the single most probable class, and each classifier's label its
-    /// most probable class of all, which let the mass spread over look-alike objects (four
-    /// cans) reject an object; 1 never rejects.
+    /// in 3, street1's, by up to 0.02, and stayed in 5 (see the README). 0 keeps the first
+    /// rule: rejected only when "not an object" is the single most probable class, and each
+    /// classifier's label its most probable class of all, which let the mass spread over
+    /// look-alike objects (four cans) reject an object; 1 never rejects.
     pub reject_probability: f64,
     /// The height cue: a kept candidate's label and category are the classes of the highest
     /// mean probability times the likelihood of its height (its top above the support plane)

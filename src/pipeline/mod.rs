@@ -355,11 +355,8 @@ pub struct Pipeline {
     floor_validation_median: Option<f64>,
     /// [`FloorReport::hidden_above`].
     floor_hidden_above: Option<f64>,
-    /// The points the pending floor model's mask hid this frame (rectified left camera
-    /// frame); over its validation, how many, and the voxels of those above the floor.
-    hidden: Vec<[f32; 3]>,
-    hidden_count: usize,
-    hidden_voxels: HashMap<[i64; 3], HiddenVoxel>,
+    /// What the pending floor model's mask hid, over its validation.
+    hidden: HiddenCheck,
     /// The floor margin of the latest frame that reached the floor stage, metres.
     floor_margin: f64,
     /// Object pixels' features gathered from the frames while the floor case is undecided
@@ -494,6 +491,16 @@ const HIDDEN_FRAMES: usize = 3;
 /// Fewest hidden points over a validation from which the check decides.
 const MIN_HIDDEN: usize = 100;
 
+/// The check of `floor.max_hidden_above`: the points a pending floor model's mask hid.
+#[derive(Clone, Debug, Default)]
+struct HiddenCheck {
+    /// This frame's (rectified left camera frame).
+    frame: Vec<[f32; 3]>,
+    /// Over the validation: how many, and the voxels of those above the floor.
+    count: usize,
+    voxels: HashMap<[i64; 3], HiddenVoxel>,
+}
+
 /// A voxel of hidden points above the floor during a floor model's validation.
 #[derive(Clone, Copy, Debug)]
 struct HiddenVoxel {
@@ -501,6 +508,51 @@ struct HiddenVoxel {
     frames: usize,
     last: usize,
     points: usize,
+}
+
+impl HiddenCheck {
+    /// Adds this frame's hidden points (frame number `frame_no`) to the validation's: those
+    /// between `margin` and `HIDDEN_BAND` above `plane` into their voxels.
+    fn accumulate(
+        &mut self,
+        frame_no: usize,
+        world_from_cam: &Matrix4<f64>,
+        plane: &([f64; 3], f64),
+        margin: f64,
+    ) {
+        for q in &self.frame {
+            let w = transform(world_from_cam, q);
+            let h = signed_distance(plane.0, plane.1, w);
+            self.count += 1;
+            if h > margin && h < HIDDEN_BAND {
+                let key = w.map(|c| (f64::from(c) / HIDDEN_VOXEL).floor() as i64);
+                let v = self.voxels.entry(key).or_insert(HiddenVoxel {
+                    frames: 0,
+                    last: usize::MAX,
+                    points: 0,
+                });
+                if v.last != frame_no {
+                    v.frames += 1;
+                    v.last = frame_no;
+                }
+                v.points += 1;
+            }
+        }
+    }
+
+    /// Ends the validation: the fraction of its hidden points in voxels seen in
+    /// `HIDDEN_FRAMES` frames or more ([`FloorReport::hidden_above`]), `None` under
+    /// `MIN_HIDDEN` points; the check starts afresh.
+    fn finish(&mut self) -> Option<f64> {
+        let done = std::mem::take(self);
+        let persistent: usize = done
+            .voxels
+            .values()
+            .filter(|v| v.frames >= HIDDEN_FRAMES)
+            .map(|v| v.points)
+            .sum();
+        (done.count >= MIN_HIDDEN).then(|| persistent as f64 / done.count as f64)
+    }
 }
 /// Consecutive attempts without a floor plane that decide a uniform floor.
 const UNIFORM_VOTES: usize = 5;
@@ -574,9 +626,7 @@ impl Pipeline {
             floor_rejection: None,
             floor_validation_median: None,
             floor_hidden_above: None,
-            hidden: Vec::new(),
-            hidden_count: 0,
-            hidden_voxels: HashMap::new(),
+            hidden: HiddenCheck::default(),
             floor_margin: config.candidates.floor_margin,
             object_samples: Vec::new(),
             previous_high: Vec::new(),
@@ -1079,7 +1129,7 @@ impl Pipeline {
                 (p, patch)
             })
             .unzip();
-        self.hidden.clear();
+        self.hidden.frame.clear();
         if let Some(mask) = mask.as_ref().filter(|_| self.probes_hidden()) {
             let mut hidden_only = mask.clone();
             for v in hidden_only.data_mut() {
@@ -1091,8 +1141,8 @@ impl Pipeline {
             };
             let found = corners::detect(&mut self.engine, &l, Some(&hidden_only), &params)?;
             let hidden = self.match_in_range(&l, &r, &found, &motion)?;
-            self.hidden = hidden.into_iter().map(|(_, p)| p).collect();
-            report.floor.hidden_points = Some(self.hidden.len());
+            self.hidden.frame = hidden.into_iter().map(|(_, p)| p).collect();
+            report.floor.hidden_points = Some(self.hidden.frame.len());
         }
         report.matches = points.len();
         timings.matching = ms(tt);
@@ -1545,25 +1595,12 @@ impl Pipeline {
         let Some((model, rejection, at)) = self.floor_pending.take() else {
             return FloorCase::Undecided;
         };
-        let margin = 2.0 * self.config.candidates.floor_margin;
-        for q in &self.hidden {
-            let w = transform(world_from_cam, q);
-            let h = signed_distance(plane.0, plane.1, w);
-            self.hidden_count += 1;
-            if h > margin && h < HIDDEN_BAND {
-                let key = w.map(|c| (f64::from(c) / HIDDEN_VOXEL).floor() as i64);
-                let v = self.hidden_voxels.entry(key).or_insert(HiddenVoxel {
-                    frames: 0,
-                    last: usize::MAX,
-                    points: 0,
-                });
-                if v.last != self.frames {
-                    v.frames += 1;
-                    v.last = self.frames;
-                }
-                v.points += 1;
-            }
-        }
+        self.hidden.accumulate(
+            self.frames,
+            world_from_cam,
+            &plane,
+            2.0 * self.config.candidates.floor_margin,
+        );
         let samples = if self.frames >= at + VALIDATE_AFTER {
             self.floor_samples(map, &plane, left_rect, world_from_cam, &cam_from_world)
         } else {
@@ -1586,13 +1623,7 @@ impl Pipeline {
         let median = v[v.len() / 2];
         self.floor_rejection = rejection;
         self.floor_validation_median = Some(median);
-        let n = std::mem::take(&mut self.hidden_count);
-        let persistent: usize = std::mem::take(&mut self.hidden_voxels)
-            .values()
-            .filter(|v| v.frames >= HIDDEN_FRAMES)
-            .map(|v| v.points)
-            .sum();
-        self.floor_hidden_above = (n >= MIN_HIDDEN).then(|| persistent as f64 / n as f64);
+        self.floor_hidden_above = self.hidden.finish();
         let hides_objects = self
             .floor_hidden_above
             .is_some_and(|x| x > self.config.floor.max_hidden_above);
