@@ -63,6 +63,7 @@ pub fn to_file(r: &Recogniser, training: TrainingRecord) -> ModelFile {
                     })
                     .collect(),
                 heights: c.heights.clone(),
+                categories: c.categories.clone(),
             })
             .collect(),
         training,
@@ -145,6 +146,7 @@ pub fn from_file(m: &ModelFile, path: &Path) -> Result<Recogniser> {
             classes: c.classes.clone(),
             svm,
             heights: c.heights.clone(),
+            categories: c.categories.clone(),
         });
     }
     let r = Recogniser {
@@ -213,6 +215,7 @@ mod tests {
                 classes: vec!["cola".into(), "beer".into(), NOT_AN_OBJECT.into()],
                 svm,
                 heights: vec![vec![0.122], vec![0.12], Vec::new()],
+                categories: vec!["can".into(), "can".into(), NOT_AN_OBJECT.into()],
             }],
         }
     }
@@ -307,6 +310,59 @@ mod tests {
             let e = said(h);
             assert!(e.contains(needle), "{needle}: {e}");
         }
+        // Categories: none at all is a model trained before them (labels as before);
+        // otherwise one a class, "not an object" the negative's alone, none empty, each one
+        // the categories classifier tells.
+        let mut m = to_file(&r, m.training.clone());
+        m.classifiers[0].categories.clear();
+        assert!(from_file(&m, &path).unwrap().classifiers[0]
+            .categories
+            .is_empty());
+        let cats = |c: &[&str]| c.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        for (bad, needle) in [
+            (
+                cats(&["can", "can"]),
+                "2 categories for the objects classifier's 3",
+            ),
+            (
+                cats(&["can", "can", "can"]),
+                "\"not_an_object\" has the category \"can\"",
+            ),
+            (
+                cats(&["can", NOT_AN_OBJECT, NOT_AN_OBJECT]),
+                "\"beer\" has the category",
+            ),
+            (
+                cats(&["can", "", NOT_AN_OBJECT]),
+                "\"beer\" has an empty category",
+            ),
+        ] {
+            let mut m = to_file(&r, m.training.clone());
+            m.classifiers[0].categories = bad.clone();
+            let e = from_file(&m, &path).unwrap_err().to_string();
+            assert!(
+                e.contains(needle) && e.contains("categories") && e.contains("model.json"),
+                "{bad:?}: {e}"
+            );
+        }
+        // A category the categories classifier does not tell, and categories on it.
+        let mut two = r.clone();
+        let mut c = two.classifiers[0].clone();
+        c.granularity = Granularity::Categories;
+        c.classes = cats(&["can", "box", NOT_AN_OBJECT]);
+        c.heights.clear();
+        c.categories.clear();
+        two.classifiers.push(c);
+        let m = to_file(&two, m.training.clone());
+        assert_eq!(from_file(&m, &path).unwrap(), two);
+        let mut bad = m.clone();
+        bad.classifiers[0].categories = cats(&["can", "bottle", NOT_AN_OBJECT]);
+        let e = from_file(&bad, &path).unwrap_err().to_string();
+        assert!(e.contains("\"bottle\"") && e.contains("can, box"), "{e}");
+        let mut bad = m.clone();
+        bad.classifiers[1].categories = cats(&["can", "box", NOT_AN_OBJECT]);
+        let e = from_file(&bad, &path).unwrap_err().to_string();
+        assert!(e.contains("only the objects classifier"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

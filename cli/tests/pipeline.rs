@@ -1248,7 +1248,8 @@ fn train_run_model_and_eval_labels() {
         // A report carries a candidate's probabilities only in the frame that described it
         // (not again in the blurry frames after it), so that they add up to its views.
         let mut views = 0;
-        let mut per_id: std::collections::BTreeMap<u64, (u64, Vec<f64>)> = Default::default();
+        let mut per_id: std::collections::BTreeMap<u64, (u64, Vec<f64>, Vec<f64>)> =
+            Default::default();
         for r in reports(&out) {
             for c in r["candidates"].as_array().unwrap() {
                 let p = c["recognition"]["frame_probabilities"].as_array().unwrap();
@@ -1266,14 +1267,17 @@ fn train_run_model_and_eval_labels() {
                         .collect();
                     assert_eq!(v.len(), n);
                     assert!((v.iter().sum::<f64>() - 1.0).abs() < 1e-6, "{v:?}");
+                    let e = per_id.entry(c["id"].as_u64().unwrap()).or_insert((
+                        0,
+                        vec![0.0; 17],
+                        vec![0.0; 6],
+                    ));
                     if n == 17 {
-                        let e = per_id
-                            .entry(c["id"].as_u64().unwrap())
-                            .or_insert((0, vec![0.0; 17]));
                         e.0 += 1;
-                        for (a, b) in e.1.iter_mut().zip(&v) {
-                            *a += b;
-                        }
+                    }
+                    let sums = if n == 17 { &mut e.1 } else { &mut e.2 };
+                    for (a, b) in sums.iter_mut().zip(&v) {
+                        *a += b;
                     }
                 }
             }
@@ -1281,30 +1285,46 @@ fn train_run_model_and_eval_labels() {
         assert!(views > 0, "no candidate was ever wholly in view");
         // Each object's views and label follow from those probabilities: rejected when the
         // mean of "not an object" (the last class) exceeds the default
-        // `recognition.reject_probability` (0.8), else the most probable object with each
-        // probability weighted by the height cue (the defaults, the model's heights and the
-        // candidate's height in the last report).
+        // `recognition.reject_probability` (0.8), else the most probable category and then
+        // the most probable object of that category (`recognition.label_within_category`),
+        // each probability weighted by the height cue (the defaults, the model's heights and
+        // the candidate's height in the last report).
         let model_json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
         let lead = &model_json["classifiers"][0];
+        let cats = &model_json["classifiers"][1];
         assert_eq!(lead["granularity"], "objects");
-        let class_names: Vec<String> = lead["classes"]
-            .as_array()
-            .unwrap()
+        assert_eq!(cats["granularity"], "categories");
+        let strings = |v: &serde_json::Value| -> Vec<String> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|c| c.as_str().unwrap().to_string())
+                .collect()
+        };
+        let heights = |v: &serde_json::Value| -> Vec<Vec<f64>> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|h| {
+                    h.as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.as_f64().unwrap())
+                        .collect()
+                })
+                .collect()
+        };
+        let class_names = strings(&lead["classes"]);
+        let category_of = strings(&lead["categories"]);
+        let category_names = strings(&cats["classes"]);
+        let class_heights = heights(&lead["heights"]);
+        let category_heights = heights(&cats["heights"]);
+        // The model knows each object's category, one the categories classifier tells.
+        assert_eq!(category_of.len(), 17);
+        assert_eq!(category_of[16], "not_an_object");
+        assert!(category_of[..16]
             .iter()
-            .map(|c| c.as_str().unwrap().to_string())
-            .collect();
-        let class_heights: Vec<Vec<f64>> = lead["heights"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|h| {
-                h.as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|x| x.as_f64().unwrap())
-                    .collect()
-            })
-            .collect();
+            .all(|c| category_names[..5].contains(c)));
         assert_eq!(class_heights.len(), 17);
         assert!(class_heights[..16]
             .iter()
@@ -1319,7 +1339,7 @@ fn train_run_model_and_eval_labels() {
         let mut kept = 0;
         for o in list {
             let n = o["views"].as_u64().unwrap();
-            let Some((seen, sum)) = per_id.get(&o["id"].as_u64().unwrap()) else {
+            let Some((seen, sum, category_sum)) = per_id.get(&o["id"].as_u64().unwrap()) else {
                 assert_eq!(n, 0, "{o}");
                 continue;
             };
@@ -1338,18 +1358,22 @@ fn train_run_model_and_eval_labels() {
                 kept += 1;
                 assert_ne!(o["category"], "not_an_object");
                 let h = height_of[&o["id"].as_u64().unwrap()];
-                let weighted: Vec<f64> = (0..16)
-                    .map(|k| {
-                        mean[k].ln()
-                            + aerograsp::stages::recognition::height_log_likelihood(
-                                h,
-                                &class_heights[k],
-                                0.025,
-                                0.28,
-                            )
-                    })
+                let cue = |of: &[f64]| {
+                    aerograsp::stages::recognition::height_log_likelihood(h, of, 0.025, 0.28)
+                };
+                let argmax = |w: &[(usize, f64)]| {
+                    w.iter().fold(w[0], |b, &x| if x.1 > b.1 { x } else { b }).0
+                };
+                let category: Vec<(usize, f64)> = (0..5)
+                    .map(|k| (k, category_sum[k].ln() + cue(&category_heights[k])))
                     .collect();
-                let best = (0..16).fold(0, |b, k| if weighted[k] > weighted[b] { k } else { b });
+                let chosen = &category_names[argmax(&category)];
+                assert_eq!(o["category"], chosen.as_str(), "{o}");
+                let weighted: Vec<(usize, f64)> = (0..16)
+                    .filter(|&k| category_of[k] == *chosen)
+                    .map(|k| (k, mean[k].ln() + cue(&class_heights[k])))
+                    .collect();
+                let best = argmax(&weighted);
                 assert_eq!(o["label"], class_names[best].as_str(), "{o}: {mean:?}");
                 assert!((c - mean[best]).abs() < 1e-9, "{o}: {mean:?}");
             }

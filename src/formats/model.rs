@@ -102,6 +102,10 @@ pub struct ClassifierRecord {
     /// Per class, the heights of its objects, metres (`stages::recognition::Classifier`'s
     /// `heights`; empty: unknown).
     pub heights: Vec<Vec<f64>>,
+    /// Per class, the category it belongs to (`stages::recognition::Classifier`'s
+    /// `categories`; an objects classifier's, absent in a model trained before it: empty).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub categories: Vec<String>,
 }
 
 /// How the model was trained (for the record; nothing reads it back into computation).
@@ -304,6 +308,7 @@ mod tests {
                     b: 1e-300,
                 }],
                 heights: vec![vec![0.122], Vec::new()],
+                categories: vec!["can".into(), "not_an_object".into()],
             }],
             training: TrainingRecord {
                 seed: u64::MAX,

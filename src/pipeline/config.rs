@@ -500,6 +500,15 @@ pub struct RecognitionConfig {
     pub height_spread: f64,
     /// The height the map measures of a flat object, metres (see `height_spread`).
     pub height_noise: f64,
+    /// A kept candidate's label is the most probable object of its category (decided first,
+    /// by the categories classifier), so that the two never disagree; with an objects
+    /// classifier alone, the category is its label's. Needs a model that knows each object's
+    /// category (trained since this key; an older model labels as before). The categories
+    /// classifier is right more often than the objects classifier is about the category: on
+    /// the simulated scenarios (seeds 0–7, Table 2's matching) it raised the objects' F in
+    /// three of the eight cells by 0.02–0.06, lowered it in one by 0.02 and left the
+    /// categories as they were (see the README). `false`: each classifier alone.
+    pub label_within_category: bool,
 }
 
 impl Default for RecognitionConfig {
@@ -509,6 +518,7 @@ impl Default for RecognitionConfig {
             reject_probability: 0.8,
             height_spread: 0.28,
             height_noise: 0.025,
+            label_within_category: true,
         }
     }
 }
@@ -656,6 +666,7 @@ max_per_frame = 8              # candidates described per frame at most, fewest 
 reject_probability = 0.8       # rejected when the mean probability of "not an object" exceeds this (0: when it is the most probable class)
 height_spread = 0.28           # the height cue's log-normal spread, 0.01..=10 (0: labels from the images alone)
 height_noise = 0.025           # the height the map measures of a flat object, metres
+label_within_category = true   # a kept candidate's label is the most probable object of its category
 
 [output]
 overlay_every = 10             # an overlay image every this many frames (0: none)

@@ -1924,7 +1924,14 @@ impl Pipeline {
         let classes: Vec<ClassesOf<'_>> = r
             .classifiers
             .iter()
-            .map(|c| (c.granularity, c.classes.as_slice(), c.heights.as_slice()))
+            .map(|c| {
+                (
+                    c.granularity,
+                    c.classes.as_slice(),
+                    c.heights.as_slice(),
+                    c.categories.as_slice(),
+                )
+            })
             .collect();
         let rc = &self.config.recognition;
         for cand in &mut self.candidates {
@@ -1961,7 +1968,11 @@ impl Pipeline {
                 noise: rc.height_noise,
                 spread: rc.height_spread,
             };
-            cand.recognition = Some(summarise(&classes, sums, frame, rc.reject_probability, cue));
+            let rule = LabelRule {
+                reject_above: rc.reject_probability,
+                within_category: rc.label_within_category,
+            };
+            cand.recognition = Some(summarise(&classes, sums, frame, rule, cue));
         }
         // Forget the sums of candidates that are gone (their ids are never reused).
         self.views.retain(|id, _| live.contains(id));
@@ -1969,8 +1980,9 @@ impl Pipeline {
     }
 }
 
-/// One classifier as [`summarise`] reads it: granularity, class names, class heights.
-type ClassesOf<'a> = (Granularity, &'a [String], &'a [Vec<f64>]);
+/// One classifier as [`summarise`] reads it: granularity, class names, class heights, class
+/// categories ([`Classifier::categories`](crate::stages::recognition::Classifier::categories)).
+type ClassesOf<'a> = (Granularity, &'a [String], &'a [Vec<f64>], &'a [String]);
 
 /// The height cue of [`summarise`]: the candidate's height (metres) and
 /// `recognition.height_noise` and `height_spread`.
@@ -1981,21 +1993,33 @@ struct HeightCue {
     spread: f64,
 }
 
+/// How [`summarise`] decides: `recognition.reject_probability` and
+/// `recognition.label_within_category`.
+#[derive(Clone, Copy, Debug)]
+struct LabelRule {
+    reject_above: f64,
+    within_category: bool,
+}
+
 /// A candidate's recognition from its view sums. It is rejected when the lead classifier's
 /// (the objects', or the only one) mean probability of "not an object" exceeds
-/// `reject_above`; then each classifier's label is its most probable class of all, otherwise
-/// the most probable of the others, each probability weighted by the class's
+/// `rule.reject_above`; then each classifier's label is its most probable class of all,
+/// otherwise the most probable of the others, each probability weighted by the class's
 /// [`height_log_likelihood`](crate::stages::recognition::height_log_likelihood) under `cue` when the
-/// model has heights. `reject_above == 0`: the rule before, rejected when "not an object" is
-/// the lead's most probable class, every label the most probable of all. The confidence is
-/// the lead label's mean probability (the images' alone).
+/// model has heights. A kept candidate's category is decided first; with
+/// `rule.within_category` and a model that knows each object's category, its label is then the
+/// most probable object of that category (the category and the label never disagree), and an
+/// objects classifier alone gives its label's category. `reject_above == 0`: the rule before,
+/// rejected when "not an object" is the lead's most probable class, every label the most
+/// probable of all. The confidence is the lead label's mean probability (the images' alone).
 fn summarise(
     classifiers: &[ClassesOf<'_>],
     sums: &ViewSums,
     frame_probabilities: Vec<Vec<f64>>,
-    reject_above: f64,
+    rule: LabelRule,
     cue: HeightCue,
 ) -> candidates::Recognition {
+    let reject_above = rule.reject_above;
     let mut out = candidates::Recognition {
         views: sums.views,
         label: None,
@@ -2011,10 +2035,10 @@ fn summarise(
     // The objects classifier decides confidence and rejection when there is one.
     let lead = classifiers
         .iter()
-        .position(|(g, _, _)| *g == Granularity::Objects)
+        .position(|(g, ..)| *g == Granularity::Objects)
         .unwrap_or(0);
     let negative = |classes: &[String]| classes.iter().position(|n| n == NOT_AN_OBJECT);
-    if let (Some((_, c, _)), Some(s)) = (classifiers.get(lead), sums.sums.get(lead)) {
+    if let (Some((_, c, ..)), Some(s)) = (classifiers.get(lead), sums.sums.get(lead)) {
         out.rejected = negative(c).is_some_and(|k| {
             if reject_above > 0.0 {
                 s.get(k).is_some_and(|&p| p / views > reject_above)
@@ -2023,11 +2047,20 @@ fn summarise(
             }
         });
     }
-    for (i, ((granularity, c, heights), s)) in classifiers.iter().zip(&sums.sums).enumerate() {
+    let kept = !out.rejected && reject_above > 0.0;
+    // The categories first, so that a kept candidate's label can follow its category.
+    let mut order: Vec<usize> = (0..classifiers.len()).collect();
+    order.sort_by_key(|&i| classifiers[i].0 != Granularity::Categories);
+    for i in order {
+        let (Some(&(granularity, c, heights, categories)), Some(s)) =
+            (classifiers.get(i), sums.sums.get(i))
+        else {
+            continue;
+        };
         // The most probable class, leaving "not an object" out of a candidate kept, each
         // weighted by how well the candidate's height fits it (in the log: a narrow spread
         // must rank the classes, not underflow them all to 0).
-        let skip = negative(c).filter(|_| !out.rejected && reject_above > 0.0);
+        let skip = negative(c).filter(|_| kept);
         let log_weight = |k: usize| {
             heights.get(k).map_or(0.0, |of| {
                 crate::stages::recognition::height_log_likelihood(
@@ -2035,21 +2068,37 @@ fn summarise(
                 )
             })
         };
-        let (best, _) = s
-            .iter()
-            .enumerate()
-            .filter(|&(k, _)| Some(k) != skip)
-            .map(|(k, &v)| (k, v.ln() + log_weight(k)))
-            .fold(
-                (0, f64::NEG_INFINITY),
-                |b, (k, v)| if v > b.1 { (k, v) } else { b },
-            );
+        let within = match (&out.category, categories.is_empty()) {
+            (Some(cat), false) if kept && rule.within_category => Some(cat.as_str()),
+            _ => None,
+        };
+        let best_of = |in_category: Option<&str>| {
+            s.iter()
+                .enumerate()
+                .filter(|&(k, _)| Some(k) != skip)
+                .filter(|&(k, _)| {
+                    in_category.is_none_or(|cat| categories.get(k).map(String::as_str) == Some(cat))
+                })
+                .map(|(k, &v)| (k, v.ln() + log_weight(k)))
+                .fold(None, |b: Option<(usize, f64)>, (k, v)| match b {
+                    Some((_, bv)) if v <= bv => b,
+                    _ => Some((k, v)),
+                })
+                .map(|(k, _)| k)
+        };
+        // A category without an object in this classifier: the best of all.
+        let best = best_of(within).or_else(|| best_of(None)).unwrap_or(0);
         let name = c.get(best).cloned().unwrap_or_default();
         if i == lead {
             out.confidence = s.get(best).copied().unwrap_or(0.0) / views;
         }
         match granularity {
-            Granularity::Objects => out.label = Some(name),
+            Granularity::Objects => {
+                if out.category.is_none() && rule.within_category {
+                    out.category = categories.get(best).cloned();
+                }
+                out.label = Some(name);
+            }
             Granularity::Categories => out.category = Some(name),
         }
     }
@@ -2077,8 +2126,8 @@ mod tests {
         let objects = names(&["cola", "beer", "box", NOT_AN_OBJECT]);
         let categories = names(&["can", "box", NOT_AN_OBJECT]);
         let both: [ClassesOf<'_>; 2] = [
-            (Granularity::Objects, objects.as_slice(), &[]),
-            (Granularity::Categories, categories.as_slice(), &[]),
+            (Granularity::Objects, objects.as_slice(), &[], &[]),
+            (Granularity::Categories, categories.as_slice(), &[], &[]),
         ];
         let sums = |views, o: [f64; 4], c: [f64; 3]| ViewSums {
             views,
@@ -2086,7 +2135,7 @@ mod tests {
         };
         // Two views: the two cans hold 0.6 between them, "not an object" 0.4 on average.
         let spread = sums(2, [0.5, 0.7, 0.0, 0.8], [1.0, 0.2, 0.8]);
-        let r = summarise(&both, &spread, vec![vec![0.1]], 0.5, NO_CUE);
+        let r = summarise(&both, &spread, vec![vec![0.1]], rule(0.5), NO_CUE);
         assert!(!r.rejected);
         assert_eq!(r.label.as_deref(), Some("beer"));
         assert_eq!(r.category.as_deref(), Some("can"));
@@ -2096,7 +2145,7 @@ mod tests {
             (2, vec![vec![0.1]])
         );
         // The rule before: "not an object" is the most probable single class.
-        let r = summarise(&both, &spread, Vec::new(), 0.0, NO_CUE);
+        let r = summarise(&both, &spread, Vec::new(), rule(0.0), NO_CUE);
         assert!(r.rejected);
         assert_eq!(r.label.as_deref(), Some(NOT_AN_OBJECT));
         assert_eq!(r.category.as_deref(), Some("can"));
@@ -2104,45 +2153,45 @@ mod tests {
         // Kept by either rule, the category still leaves "not an object" out only by the new
         // one (the rule before takes each classifier's most probable class of all).
         let split = sums(1, [0.6, 0.0, 0.0, 0.4], [0.3, 0.2, 0.5]);
-        let r = summarise(&both, &split, Vec::new(), 0.5, NO_CUE);
+        let r = summarise(&both, &split, Vec::new(), rule(0.5), NO_CUE);
         assert_eq!((r.rejected, r.category.as_deref()), (false, Some("can")));
-        let r = summarise(&both, &split, Vec::new(), 0.0, NO_CUE);
+        let r = summarise(&both, &split, Vec::new(), rule(0.0), NO_CUE);
         assert_eq!(
             (r.rejected, r.label.as_deref(), r.category.as_deref()),
             (false, Some("cola"), Some(NOT_AN_OBJECT))
         );
         // Above the threshold it rejects, at it (exactly one half) it keeps.
         let most = sums(1, [0.2, 0.1, 0.1, 0.6], [0.3, 0.1, 0.6]);
-        let r = summarise(&both, &most, Vec::new(), 0.5, NO_CUE);
+        let r = summarise(&both, &most, Vec::new(), rule(0.5), NO_CUE);
         assert!(r.rejected);
         assert_eq!(r.label.as_deref(), Some(NOT_AN_OBJECT));
         assert_eq!(r.category.as_deref(), Some(NOT_AN_OBJECT));
         assert!((r.confidence - 0.6).abs() < 1e-12);
-        assert!(!summarise(&both, &most, Vec::new(), 0.6, NO_CUE).rejected);
+        assert!(!summarise(&both, &most, Vec::new(), rule(0.6), NO_CUE).rejected);
         let half = sums(2, [0.5, 0.3, 0.2, 1.0], [0.8, 0.2, 1.0]);
-        let r = summarise(&both, &half, Vec::new(), 0.5, NO_CUE);
+        let r = summarise(&both, &half, Vec::new(), rule(0.5), NO_CUE);
         assert_eq!((r.rejected, r.label.as_deref()), (false, Some("cola")));
         // 1 never rejects, even a certain "not an object".
         let sure = sums(1, [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0]);
-        let r = summarise(&both, &sure, Vec::new(), 1.0, NO_CUE);
+        let r = summarise(&both, &sure, Vec::new(), rule(1.0), NO_CUE);
         assert_eq!(
             (r.rejected, r.label.as_deref(), r.category.as_deref()),
             (false, Some("cola"), Some("can"))
         );
-        assert!(summarise(&both, &sure, Vec::new(), 0.99, NO_CUE).rejected);
+        assert!(summarise(&both, &sure, Vec::new(), rule(0.99), NO_CUE).rejected);
         // Without the objects classifier the categories decide.
-        let only: [ClassesOf<'_>; 1] = [(Granularity::Categories, categories.as_slice(), &[])];
+        let only: [ClassesOf<'_>; 1] = [(Granularity::Categories, categories.as_slice(), &[], &[])];
         let c = ViewSums {
             views: 1,
             sums: vec![vec![0.3, 0.1, 0.6]],
         };
-        let r = summarise(&only, &c, Vec::new(), 0.5, NO_CUE);
+        let r = summarise(&only, &c, Vec::new(), rule(0.5), NO_CUE);
         assert_eq!((r.rejected, r.label.clone()), (true, None));
         let c = ViewSums {
             views: 1,
             sums: vec![vec![0.3, 0.25, 0.45]],
         };
-        let r = summarise(&only, &c, Vec::new(), 0.5, NO_CUE);
+        let r = summarise(&only, &c, Vec::new(), rule(0.5), NO_CUE);
         assert_eq!((r.rejected, r.category.as_deref()), (false, Some("can")));
         assert!((r.confidence - 0.3).abs() < 1e-12);
         // No view yet: no label.
@@ -2150,8 +2199,16 @@ mod tests {
             views: 0,
             sums: vec![vec![0.0; 4], vec![0.0; 3]],
         };
-        let r = summarise(&both, &none, Vec::new(), 0.5, NO_CUE);
+        let r = summarise(&both, &none, Vec::new(), rule(0.5), NO_CUE);
         assert_eq!((r.label, r.category, r.rejected), (None, None, false));
+    }
+
+    /// `recognition.reject_probability` at `reject_above`, every classifier alone.
+    fn rule(reject_above: f64) -> LabelRule {
+        LabelRule {
+            reject_above,
+            within_category: false,
+        }
     }
 
     /// No height cue.
@@ -2168,8 +2225,8 @@ mod tests {
         let oh = [vec![0.122], vec![0.016], Vec::new()];
         let ch = [vec![0.122, 0.105], vec![0.016, 0.02], Vec::new()];
         let both: [ClassesOf<'_>; 2] = [
-            (Granularity::Objects, objects.as_slice(), &oh),
-            (Granularity::Categories, categories.as_slice(), &ch),
+            (Granularity::Objects, objects.as_slice(), &oh, &[]),
+            (Granularity::Categories, categories.as_slice(), &ch, &[]),
         ];
         // The images lean to the circuit; a 12 cm tall candidate is the can.
         let sums = ViewSums {
@@ -2181,7 +2238,7 @@ mod tests {
             noise: 0.025,
             spread: 0.28,
         };
-        let r = summarise(&both, &sums, Vec::new(), 0.5, cue(0.12));
+        let r = summarise(&both, &sums, Vec::new(), rule(0.5), cue(0.12));
         assert_eq!(
             (r.rejected, r.label.as_deref(), r.category.as_deref()),
             (false, Some("cola"), Some("can"))
@@ -2191,7 +2248,7 @@ mod tests {
         // A flat one is the circuit; no cue, an unknown height (0) or a model without
         // heights: the images alone.
         for (c, h) in [(cue(0.03), &both), (NO_CUE, &both), (cue(0.0), &both)] {
-            let r = summarise(h, &sums, Vec::new(), 0.5, c);
+            let r = summarise(h, &sums, Vec::new(), rule(0.5), c);
             assert_eq!(
                 (r.label.as_deref(), r.category.as_deref()),
                 (Some("circuit"), Some("circuit")),
@@ -2199,10 +2256,10 @@ mod tests {
             );
         }
         let bare: [ClassesOf<'_>; 2] = [
-            (Granularity::Objects, objects.as_slice(), &[]),
-            (Granularity::Categories, categories.as_slice(), &[]),
+            (Granularity::Objects, objects.as_slice(), &[], &[]),
+            (Granularity::Categories, categories.as_slice(), &[], &[]),
         ];
-        let r = summarise(&bare, &sums, Vec::new(), 0.5, cue(0.12));
+        let r = summarise(&bare, &sums, Vec::new(), rule(0.5), cue(0.12));
         assert_eq!(r.label.as_deref(), Some("circuit"));
         // A spread so narrow that every likelihood would underflow still picks the nearest
         // height, not the first class (a review found every object labelled "cola").
@@ -2212,7 +2269,7 @@ mod tests {
                 noise: 0.025,
                 spread,
             };
-            let r = summarise(&both, &sums, Vec::new(), 0.5, narrow);
+            let r = summarise(&both, &sums, Vec::new(), rule(0.5), narrow);
             assert_eq!(
                 (r.label.as_deref(), r.category.as_deref()),
                 (Some("circuit"), Some("circuit")),
@@ -2222,7 +2279,7 @@ mod tests {
                 height: 0.12,
                 ..narrow
             };
-            let r = summarise(&both, &sums, Vec::new(), 0.5, tall);
+            let r = summarise(&both, &sums, Vec::new(), rule(0.5), tall);
             assert_eq!(r.label.as_deref(), Some("cola"), "{spread}");
         }
         // The rejection stays the images': a likely "not an object" is rejected at any height.
@@ -2230,10 +2287,128 @@ mod tests {
             views: 1,
             sums: vec![vec![0.1, 0.2, 0.7], vec![0.1, 0.2, 0.7]],
         };
-        let r = summarise(&both, &neg, Vec::new(), 0.5, cue(0.12));
+        let r = summarise(&both, &neg, Vec::new(), rule(0.5), cue(0.12));
         assert_eq!(
             (r.rejected, r.label.as_deref()),
             (true, Some(NOT_AN_OBJECT))
+        );
+    }
+
+    #[test]
+    fn a_kept_candidates_label_is_the_best_object_of_its_category() {
+        let objects = names(&["cola", "energy", "juice", NOT_AN_OBJECT]);
+        let of = names(&["can", "can", "juice_box", NOT_AN_OBJECT]);
+        let categories = names(&["can", "juice_box", NOT_AN_OBJECT]);
+        let both: [ClassesOf<'_>; 2] = [
+            (Granularity::Objects, objects.as_slice(), &[], of.as_slice()),
+            (Granularity::Categories, categories.as_slice(), &[], &[]),
+        ];
+        // The objects classifier leans to the juice box, the categories one is sure of a can:
+        // the label is the more probable can.
+        let sums = ViewSums {
+            views: 2,
+            sums: vec![vec![0.5, 0.4, 0.9, 0.2], vec![1.6, 0.3, 0.1]],
+        };
+        let within = LabelRule {
+            reject_above: 0.8,
+            within_category: true,
+        };
+        let r = summarise(&both, &sums, Vec::new(), within, NO_CUE);
+        assert_eq!(
+            (r.rejected, r.label.as_deref(), r.category.as_deref()),
+            (false, Some("cola"), Some("can"))
+        );
+        // The confidence is that label's mean probability.
+        assert!((r.confidence - 0.25).abs() < 1e-12, "{}", r.confidence);
+        // Each alone (the key off, or a model without the objects' categories): the juice box.
+        let alone = LabelRule {
+            within_category: false,
+            ..within
+        };
+        let r = summarise(&both, &sums, Vec::new(), alone, NO_CUE);
+        assert_eq!(
+            (r.label.as_deref(), r.category.as_deref()),
+            (Some("juice"), Some("can"))
+        );
+        let old: [ClassesOf<'_>; 2] = [
+            (Granularity::Objects, objects.as_slice(), &[], &[]),
+            (Granularity::Categories, categories.as_slice(), &[], &[]),
+        ];
+        let r = summarise(&old, &sums, Vec::new(), within, NO_CUE);
+        assert_eq!(r.label.as_deref(), Some("juice"));
+        // Within the category the height cue still weighs the objects.
+        let oh = [vec![0.122], vec![0.03], vec![0.105], Vec::new()];
+        let tall: [ClassesOf<'_>; 2] = [
+            (Granularity::Objects, objects.as_slice(), &oh, of.as_slice()),
+            (Granularity::Categories, categories.as_slice(), &[], &[]),
+        ];
+        let flat = HeightCue {
+            height: 0.035,
+            noise: 0.025,
+            spread: 0.28,
+        };
+        let r = summarise(&tall, &sums, Vec::new(), within, flat);
+        assert_eq!(
+            (r.label.as_deref(), r.category.as_deref()),
+            (Some("energy"), Some("can"))
+        );
+        // A rejected candidate: each classifier's most probable class of all, as before.
+        let neg = ViewSums {
+            views: 1,
+            sums: vec![vec![0.05, 0.0, 0.05, 0.9], vec![0.0, 0.6, 0.4]],
+        };
+        let r = summarise(&both, &neg, Vec::new(), within, NO_CUE);
+        assert_eq!(
+            (r.rejected, r.label.as_deref(), r.category.as_deref()),
+            (true, Some(NOT_AN_OBJECT), Some("juice_box"))
+        );
+        // The rule before (0) takes each classifier's most probable class of all.
+        let first = LabelRule {
+            reject_above: 0.0,
+            ..within
+        };
+        let r = summarise(&both, &sums, Vec::new(), first, NO_CUE);
+        assert_eq!(
+            (r.label.as_deref(), r.category.as_deref()),
+            (Some("juice"), Some("can"))
+        );
+        // A category the objects classifier has no object of: the best object of all.
+        let other = names(&["cola", "energy", "juice", NOT_AN_OBJECT]);
+        let none_of = names(&["box", "box", "box", NOT_AN_OBJECT]);
+        let odd: [ClassesOf<'_>; 2] = [
+            (
+                Granularity::Objects,
+                other.as_slice(),
+                &[],
+                none_of.as_slice(),
+            ),
+            (Granularity::Categories, categories.as_slice(), &[], &[]),
+        ];
+        let r = summarise(&odd, &sums, Vec::new(), within, NO_CUE);
+        assert_eq!(r.label.as_deref(), Some("juice"));
+        // An objects classifier alone gives its label's category (none when the key is off).
+        let solo: [ClassesOf<'_>; 1] =
+            [(Granularity::Objects, objects.as_slice(), &[], of.as_slice())];
+        let s1 = ViewSums {
+            views: 1,
+            sums: vec![vec![0.2, 0.1, 0.6, 0.1]],
+        };
+        let r = summarise(&solo, &s1, Vec::new(), within, NO_CUE);
+        assert_eq!(
+            (r.label.as_deref(), r.category.as_deref()),
+            (Some("juice"), Some("juice_box"))
+        );
+        let r = summarise(&solo, &s1, Vec::new(), alone, NO_CUE);
+        assert_eq!((r.label.as_deref(), r.category), (Some("juice"), None));
+        // Probabilities of 0 everywhere in the category still give one of its objects.
+        let zero = ViewSums {
+            views: 1,
+            sums: vec![vec![0.0, 0.0, 0.7, 0.3], vec![0.6, 0.1, 0.3]],
+        };
+        let r = summarise(&both, &zero, Vec::new(), within, NO_CUE);
+        assert_eq!(
+            (r.label.as_deref(), r.category.as_deref()),
+            (Some("cola"), Some("can"))
         );
     }
 

@@ -318,6 +318,12 @@ pub struct Classifier {
     /// objects it stands for: one for an object, those of its objects for a category, none
     /// for [`NOT_AN_OBJECT`]. Empty when unknown (no height cue).
     pub heights: Vec<Vec<f64>>,
+    /// An objects classifier's: per class, in the same order, the category of the object
+    /// (a class of the categories classifier, when the recogniser has one), and
+    /// [`NOT_AN_OBJECT`] for [`NOT_AN_OBJECT`]. A kept candidate's label is then the most
+    /// probable object of its category (see `recognition.label_within_category`). Empty for a
+    /// categories classifier and in a model trained before it (labels as before).
+    pub categories: Vec<String>,
 }
 
 /// Largest object height a model may hold, metres.
@@ -380,6 +386,43 @@ fn check_heights(c: &Classifier) -> Result<()> {
     Ok(())
 }
 
+/// A classifier's categories (see [`Classifier::categories`]): one per class, the negative's
+/// [`NOT_AN_OBJECT`] and no other, none empty, each a class of the categories classifier when
+/// there is one; only an objects classifier has them.
+fn check_categories(c: &Classifier, known: Option<&[String]>) -> Result<()> {
+    let bad = |what: String| Err(Error::param("categories", what));
+    if c.granularity != Granularity::Objects {
+        return bad(format!(
+            "the {} classifier lists categories; only the objects classifier does",
+            c.granularity.name()
+        ));
+    }
+    if c.categories.len() != c.classes.len() {
+        return bad(format!(
+            "{} categories for the objects classifier's {} classes (one per class, or none at all)",
+            c.categories.len(),
+            c.classes.len()
+        ));
+    }
+    for (name, cat) in c.classes.iter().zip(&c.categories) {
+        if (name == NOT_AN_OBJECT) != (cat == NOT_AN_OBJECT) {
+            return bad(format!(
+                "class {name:?} has the category {cat:?} ({NOT_AN_OBJECT:?} is the category of {NOT_AN_OBJECT:?} alone)"
+            ));
+        }
+        if cat.is_empty() {
+            return bad(format!("class {name:?} has an empty category"));
+        }
+        if let Some(k) = known.filter(|k| !k.contains(cat)) {
+            return bad(format!(
+                "class {name:?} has the category {cat:?}, which the categories classifier does not tell ({})",
+                k.join(", ")
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// A trained recogniser: how patches are described, the vocabulary and the classifiers.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Recogniser {
@@ -394,9 +437,20 @@ pub struct Recogniser {
 }
 
 impl Recogniser {
+    /// [`check_categories`] against this recogniser's categories classifier, if any.
+    fn check_categories(&self, c: &Classifier) -> Result<()> {
+        let known = self
+            .classifiers
+            .iter()
+            .find(|o| o.granularity == Granularity::Categories)
+            .map(|o| o.classes.as_slice());
+        check_categories(c, known)
+    }
+
     /// Checks that the parts fit: valid features, at least one classifier, every classifier's
     /// samples as long as the vocabulary, one distinct class name per SVM class, the last one
-    /// [`NOT_AN_OBJECT`], at most one classifier per granularity.
+    /// [`NOT_AN_OBJECT`], at most one classifier per granularity, heights and categories
+    /// that fit their classes.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming what does not fit.
@@ -435,6 +489,9 @@ impl Recogniser {
             }
             if !c.heights.is_empty() {
                 check_heights(c)?;
+            }
+            if !c.categories.is_empty() {
+                self.check_categories(c)?;
             }
             if c.classes.last().map(String::as_str) != Some(NOT_AN_OBJECT) {
                 return Err(Error::param(

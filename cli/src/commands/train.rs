@@ -432,12 +432,22 @@ pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
         };
         heights.push(Vec::new());
         classes.push(NOT_AN_OBJECT.into());
+        // An object's category, for a label consistent with the candidate's category.
+        let categories_of: Vec<String> = match g {
+            Granularity::Objects => truth
+                .iter()
+                .map(|o| o.category.clone())
+                .chain([NOT_AN_OBJECT.to_string()])
+                .collect(),
+            Granularity::Categories => Vec::new(),
+        };
         let svm = Svm::train(&x, &y, classes.len(), &svm_params)?;
         classifiers.push(Classifier {
             granularity: g,
             classes,
             svm,
             heights,
+            categories: categories_of,
         });
     }
     let recogniser = Recogniser {
