@@ -353,12 +353,32 @@ mod tests {
         c.heights.clear();
         c.categories.clear();
         two.classifiers.push(c);
+        two.classifiers[0].categories = cats(&["can", "box", NOT_AN_OBJECT]);
         let m = to_file(&two, m.training.clone());
         assert_eq!(from_file(&m, &path).unwrap(), two);
         let mut bad = m.clone();
         bad.classifiers[0].categories = cats(&["can", "bottle", NOT_AN_OBJECT]);
         let e = from_file(&bad, &path).unwrap_err().to_string();
         assert!(e.contains("\"bottle\"") && e.contains("can, box"), "{e}");
+        // Every category the categories classifier tells has an object.
+        let mut bad = m.clone();
+        bad.classifiers[1].classes = cats(&["can", "bottle", NOT_AN_OBJECT]);
+        let e = from_file(&bad, &path).unwrap_err().to_string();
+        assert!(
+            e.contains("\"box\"") && e.contains("does not tell (can, bottle"),
+            "{e}"
+        );
+        bad.classifiers[0].categories = cats(&["can", "can", NOT_AN_OBJECT]);
+        let e = from_file(&bad, &path).unwrap_err().to_string();
+        assert!(e.contains("\"bottle\" is the category of no object"), "{e}");
+        // A long name is cut short in the message.
+        let mut bad = m.clone();
+        bad.classifiers[0].categories[1] = "x".repeat(100_000);
+        let e = from_file(&bad, &path).unwrap_err().to_string();
+        assert!(
+            e.len() < 400 && e.contains(&format!("{}…", "x".repeat(40))),
+            "{e}"
+        );
         let mut bad = m.clone();
         bad.classifiers[1].categories = cats(&["can", "box", NOT_AN_OBJECT]);
         let e = from_file(&bad, &path).unwrap_err().to_string();

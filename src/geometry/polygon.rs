@@ -124,8 +124,63 @@ pub fn fill_convex(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) ->
         return Ok(mask);
     }
     let n = hull.len();
+    // Each edge as (start, end), in order.
+    let edges: Vec<([f64; 2], [f64; 2])> = (0..n).map(|i| (hull[i], hull[(i + 1) % n])).collect();
+    let inside = |x: usize, y: usize| {
+        let p = [x as f64, y as f64];
+        n >= 3
+            && edges
+                .iter()
+                .all(|&(a, b)| (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0.0)
+    };
+    let near = |x: usize, y: usize| {
+        let p = [x as f64, y as f64];
+        edges
+            .iter()
+            .any(|&(a, b)| segment_distance(p, a, b) <= grow)
+    };
+    let (x0, x1) = (x0 as usize, x1 as usize);
     for y in y0 as usize..=y1 as usize {
-        for x in x0 as usize..=x1 as usize {
+        let row = &mut mask[y * width..(y + 1) * width];
+        // Each edge's test, as computed, is monotone along a row (a difference whose varying
+        // term is a constant times `x − a.x`, each step rounded monotonically), so the pixels
+        // that pass them all form one run: find its ends from both sides, testing the pixels
+        // before them for the grown margin, and fill the run untested.
+        let mut first = None;
+        for (x, v) in row.iter_mut().enumerate().take(x1 + 1).skip(x0) {
+            if inside(x, y) {
+                first = Some(x);
+                break;
+            }
+            if near(x, y) {
+                *v = 255;
+            }
+        }
+        let Some(first) = first else {
+            continue;
+        };
+        let mut last = first;
+        for x in (first + 1..=x1).rev() {
+            if inside(x, y) {
+                last = x;
+                break;
+            }
+            if near(x, y) {
+                row[x] = 255;
+            }
+        }
+        row[first..=last].fill(255);
+    }
+    Ok(mask)
+}
+
+/// [`fill_convex`] pixel by pixel, the reference it is tested against.
+#[cfg(test)]
+fn fill_convex_reference(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) -> Vec<u8> {
+    let mut mask = vec![0u8; width * height];
+    let n = hull.len();
+    for y in 0..height {
+        for x in 0..width {
             let p = [x as f64, y as f64];
             let inside = n >= 3
                 && (0..n).all(|i| {
@@ -138,7 +193,7 @@ pub fn fill_convex(width: usize, height: usize, hull: &[[f64; 2]], grow: f64) ->
             }
         }
     }
-    Ok(mask)
+    mask
 }
 
 #[cfg(test)]
@@ -159,6 +214,43 @@ mod tests {
         assert_eq!(g.iter().filter(|&&v| v == 255).count(), 7 * 6 - 4);
         assert_eq!(g[10 + 1], 0);
         assert_eq!(g[10 + 2], 255);
+    }
+
+    #[test]
+    fn the_runs_fill_as_the_pixel_by_pixel_reference() {
+        let mut rng = crate::fallback::rng::SplitMix64(9);
+        let mut coord = |scale: f64, integer: bool| {
+            let v = (rng.unit() as f64 - 0.25) * scale;
+            if integer {
+                v.round()
+            } else {
+                v
+            }
+        };
+        for t in 0..3000 {
+            let (w, h) = (1 + t % 37, 1 + (t * 7) % 29);
+            let integer = t % 3 == 0;
+            let scale = [4.0, 40.0, 400.0][t % 3];
+            let points: Vec<[f64; 2]> = (0..1 + t % 9)
+                .map(|_| [coord(scale, integer), coord(scale, integer)])
+                .collect();
+            let hull = convex_hull(&points);
+            // Integer and fractional margins, none, and one that ties integer distances.
+            let grow = [0.0, 1.0, 2.5, 3.0, 0.3][t % 5];
+            let (a, b) = (
+                fill_convex(w, h, &hull, grow).unwrap(),
+                fill_convex_reference(w, h, &hull, grow),
+            );
+            assert_eq!(a, b, "{w}x{h}, {hull:?}, grow {grow}");
+        }
+        // A polygon counter-clockwise but not convex: the runs are its edges' half-planes'.
+        let dart = [[0.0, 0.0], [10.0, 5.0], [0.0, 10.0], [3.0, 5.0]];
+        for grow in [0.0, 1.5] {
+            assert_eq!(
+                fill_convex(12, 12, &dart, grow).unwrap(),
+                fill_convex_reference(12, 12, &dart, grow)
+            );
+        }
     }
 
     #[test]

@@ -503,7 +503,8 @@ pub struct RecognitionConfig {
     /// A kept candidate's label is the most probable object of its category (decided first,
     /// by the categories classifier), so that the two never disagree; with an objects
     /// classifier alone, the category is its label's. Needs a model that knows each object's
-    /// category (trained since this key; an older model labels as before). The categories
+    /// category (trained since this key; an older model labels as before), and a
+    /// `reject_probability` above 0 (0 keeps the first rule, each classifier alone). The categories
     /// classifier is right more often than the objects classifier is about the category: on
     /// the simulated scenarios (seeds 0–7, Table 2's matching) it raised the objects' F in
     /// three of the eight cells by 0.02–0.06, lowered it in one by 0.02 and left the

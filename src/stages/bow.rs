@@ -42,6 +42,26 @@ pub enum Norm {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Vocabulary {
     words: Vec<Descriptor>,
+    /// The words component by component in blocks of [`LANES`] (block `b`, component `k`: the
+    /// `k`-th values of words `LANES·b..LANES·(b + 1)`, +∞ past the last word), so that
+    /// [`Self::nearest`] sums the distances of [`LANES`] words at once, each in index order
+    /// as [`dist2`] sums it.
+    lanes: Vec<[f32; LANES]>,
+}
+
+/// Words whose distances [`Vocabulary::nearest`] sums side by side.
+const LANES: usize = 8;
+
+/// [`Vocabulary::lanes`] of `words`.
+fn lanes_of(words: &[Descriptor]) -> Vec<[f32; LANES]> {
+    let mut out = vec![[f32::INFINITY; LANES]; words.len().div_ceil(LANES) * DESCRIPTOR_LEN];
+    for (i, w) in words.iter().enumerate() {
+        let block = &mut out[i / LANES * DESCRIPTOR_LEN..][..DESCRIPTOR_LEN];
+        for (lane, &v) in block.iter_mut().zip(w) {
+            lane[i % LANES] = v;
+        }
+    }
+    out
 }
 
 /// Squared Euclidean distance, summed in index order.
@@ -77,7 +97,10 @@ impl Vocabulary {
                 format!("word {i} has a non-finite value"),
             ));
         }
-        Ok(Self { words })
+        Ok(Self {
+            lanes: lanes_of(&words),
+            words,
+        })
     }
 
     /// Learns `p.words` words from `descriptors`: k-means++ seeding (each next centre drawn
@@ -148,7 +171,10 @@ impl Vocabulary {
             }
             words.push(w);
         }
-        let mut voc = Self { words };
+        let mut voc = Self {
+            lanes: lanes_of(&words),
+            words,
+        };
         // Lloyd's iterations.
         let mut assign: Vec<usize> = descriptors.iter().map(|d| voc.nearest(d)).collect();
         for _ in 0..p.iterations {
@@ -180,6 +206,7 @@ impl Vocabulary {
                     assign[far] = w;
                 }
             }
+            voc.lanes = lanes_of(&voc.words);
             let next: Vec<usize> = descriptors.iter().map(|d| voc.nearest(d)).collect();
             if next == assign {
                 break;
@@ -208,11 +235,21 @@ impl Vocabulary {
     pub fn nearest(&self, d: &Descriptor) -> usize {
         let mut best = 0;
         let mut best_d = f32::INFINITY;
-        for (i, w) in self.words.iter().enumerate() {
-            let dd = dist2(d, w);
-            if dd < best_d {
-                best = i;
-                best_d = dd;
+        for (b, block) in self.lanes.chunks_exact(DESCRIPTOR_LEN).enumerate() {
+            // Each lane is one word's `dist2`: the same differences and squares, added in
+            // the same order (padding lanes reach +∞ or NaN, neither below any distance).
+            let mut acc = [0.0f32; LANES];
+            for (&a, w) in d.iter().zip(block) {
+                for (s, &v) in acc.iter_mut().zip(w) {
+                    let e = a - v;
+                    *s += e * e;
+                }
+            }
+            for (l, &dd) in acc.iter().enumerate() {
+                if dd < best_d {
+                    best = b * LANES + l;
+                    best_d = dd;
+                }
             }
         }
         best
@@ -258,6 +295,50 @@ mod tests {
             }
         }
         out
+    }
+
+    /// The nearest word as plainly as possible: each word's `dist2`, the first least one.
+    fn nearest_reference(v: &Vocabulary, d: &Descriptor) -> usize {
+        let mut best = 0;
+        let mut best_d = f32::INFINITY;
+        for (i, w) in v.words().iter().enumerate() {
+            let dd = dist2(d, w);
+            if dd < best_d {
+                best = i;
+                best_d = dd;
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn the_lanes_find_the_nearest_word_as_the_reference() {
+        let mut rng = SplitMix64(11);
+        // Vocabularies of 1 to 17 words (blocks full, partial and one), coarse values so that
+        // ties are common, and descriptors with NaN and infinities.
+        for words in 1..=17 {
+            let voc = Vocabulary::from_words(
+                (0..words)
+                    .map(|_| std::array::from_fn(|_| rng.below(3) as f32))
+                    .collect(),
+            )
+            .unwrap();
+            for t in 0..200 {
+                let mut d: Descriptor = std::array::from_fn(|_| rng.below(3) as f32);
+                match t % 50 {
+                    0 => d[5] = f32::NAN,
+                    1 => d[0] = f32::INFINITY,
+                    2 => d[127] = f32::NEG_INFINITY,
+                    3 => d = voc.words()[t % words],
+                    _ => {}
+                }
+                assert_eq!(
+                    voc.nearest(&d),
+                    nearest_reference(&voc, &d),
+                    "{words} words, {t}"
+                );
+            }
+        }
     }
 
     #[test]

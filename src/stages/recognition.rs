@@ -271,11 +271,12 @@ pub fn describe_patch(
     };
     let found = corners::detect(engine, &ci, Some(&cm), &params)?;
     let s = SiftImage::new(&ci);
+    let size = p.descriptor_size;
+    let window = sift::OrientationWindow::new(&s, size)?;
     let mut out = Vec::with_capacity(found.len());
     for c in &found {
         let (x, y) = (c.x as f32, c.y as f32);
-        let size = p.descriptor_size;
-        if let Some(angle) = sift::orientation(&s, x, y, size)? {
+        if let Some(angle) = sift::orientation_in(&s, &window, x, y)? {
             out.push(sift::describe(&s, &Keypoint { x, y, size, angle })?);
         }
     }
@@ -387,8 +388,9 @@ fn check_heights(c: &Classifier) -> Result<()> {
 }
 
 /// A classifier's categories (see [`Classifier::categories`]): one per class, the negative's
-/// [`NOT_AN_OBJECT`] and no other, none empty, each a class of the categories classifier when
-/// there is one; only an objects classifier has them.
+/// [`NOT_AN_OBJECT`] and no other, none empty; only an objects classifier has them. With a
+/// categories classifier, each is one of its classes and each of its classes (the negative
+/// aside) is the category of some object, so that a label chosen within its category exists.
 fn check_categories(c: &Classifier, known: Option<&[String]>) -> Result<()> {
     let bad = |what: String| Err(Error::param("categories", what));
     if c.granularity != Granularity::Objects {
@@ -405,9 +407,10 @@ fn check_categories(c: &Classifier, known: Option<&[String]>) -> Result<()> {
         ));
     }
     for (name, cat) in c.classes.iter().zip(&c.categories) {
+        let (name, shown) = (brief(name), brief(cat));
         if (name == NOT_AN_OBJECT) != (cat == NOT_AN_OBJECT) {
             return bad(format!(
-                "class {name:?} has the category {cat:?} ({NOT_AN_OBJECT:?} is the category of {NOT_AN_OBJECT:?} alone)"
+                "class {name:?} has the category {shown:?} ({NOT_AN_OBJECT:?} is the category of {NOT_AN_OBJECT:?} alone)"
             ));
         }
         if cat.is_empty() {
@@ -415,12 +418,31 @@ fn check_categories(c: &Classifier, known: Option<&[String]>) -> Result<()> {
         }
         if let Some(k) = known.filter(|k| !k.contains(cat)) {
             return bad(format!(
-                "class {name:?} has the category {cat:?}, which the categories classifier does not tell ({})",
-                k.join(", ")
+                "class {name:?} has the category {shown:?}, which the categories classifier does not tell ({})",
+                k.iter().map(|c| brief(c)).collect::<Vec<_>>().join(", ")
+            ));
+        }
+    }
+    if let Some(k) = known {
+        if let Some(lonely) = k
+            .iter()
+            .find(|k| *k != NOT_AN_OBJECT && !c.categories.contains(k))
+        {
+            return bad(format!(
+                "the category {:?} is the category of no object of the objects classifier",
+                brief(lonely)
             ));
         }
     }
     Ok(())
+}
+
+/// `name` for a message: itself, or its first 40 characters and "…" when longer.
+fn brief(name: &str) -> std::borrow::Cow<'_, str> {
+    match name.char_indices().nth(40) {
+        None => name.into(),
+        Some((i, _)) => format!("{}…", &name[..i]).into(),
+    }
 }
 
 /// A trained recogniser: how patches are described, the vocabulary and the classifiers.

@@ -147,11 +147,78 @@ impl SiftImage {
 /// [`Error::InvalidParameter`] when `size` is outside [`SIZE_RANGE`] or the position is not
 /// finite.
 pub fn orientation(img: &SiftImage, x: f32, y: f32, size: f32) -> Result<Option<f32>> {
-    check_keypoint(x, y, size)?;
-    let scale = 0.5 * size;
-    let radius = round_half_even(ORI_RADIUS * scale).min(diagonal(img));
-    let sigma = ORI_SIGMA * scale;
-    let exp_scale = -1.0 / (2.0 * sigma * sigma);
+    orientation_in(img, &OrientationWindow::new(img, size)?, x, y)
+}
+
+/// The Gaussian weights of [`orientation`]'s window for keypoints of one size in one image,
+/// computed once for all of them (a patch's keypoints share the size): the same `exp` of the
+/// same values as per keypoint.
+#[derive(Clone, Debug)]
+pub struct OrientationWindow {
+    radius: i64,
+    exp_scale: f32,
+    /// `exp((i² + j²) · exp_scale)` at row `i`, column `j` of the window, row by row; empty
+    /// for a window of more than [`MAX_TABLE`] samples (a huge keypoint in a huge image),
+    /// whose weights are computed per sample instead.
+    weights: Vec<f32>,
+}
+
+/// The most samples an [`OrientationWindow`] keeps a weight table for (4 MiB).
+const MAX_TABLE: usize = 1 << 20;
+
+impl OrientationWindow {
+    /// The window of keypoints of diameter `size` in `img`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when `size` is outside [`SIZE_RANGE`].
+    pub fn new(img: &SiftImage, size: f32) -> Result<Self> {
+        check_keypoint(0.0, 0.0, size)?;
+        let scale = 0.5 * size;
+        let radius = round_half_even(ORI_RADIUS * scale).min(diagonal(img));
+        let sigma = ORI_SIGMA * scale;
+        let exp_scale = -1.0 / (2.0 * sigma * sigma);
+        let side = (2 * radius + 1) as usize;
+        let weights = if side.saturating_mul(side) <= MAX_TABLE {
+            (-radius..=radius)
+                .flat_map(|i| (-radius..=radius).map(move |j| weight(i, j, exp_scale)))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Ok(Self {
+            radius,
+            exp_scale,
+            weights,
+        })
+    }
+
+    /// The weight at row `i`, column `j` (each within the radius).
+    fn at(&self, i: i64, j: i64) -> f32 {
+        let side = 2 * self.radius + 1;
+        self.weights
+            .get(((i + self.radius) * side + j + self.radius) as usize)
+            .copied()
+            .unwrap_or_else(|| weight(i, j, self.exp_scale))
+    }
+}
+
+/// The Gaussian weight of [`orientation`] at row `i`, column `j` of the window.
+fn weight(i: i64, j: i64, exp_scale: f32) -> f32 {
+    ((i * i + j * j) as f32 * exp_scale).exp()
+}
+
+/// [`orientation`] with the weights of `window` (made for the keypoint's size in `img`).
+///
+/// # Errors
+/// [`Error::InvalidParameter`] when the position is not finite.
+pub fn orientation_in(
+    img: &SiftImage,
+    window: &OrientationWindow,
+    x: f32,
+    y: f32,
+) -> Result<Option<f32>> {
+    check_keypoint(x, y, 1.0)?;
+    let radius = window.radius;
     let (px, py) = (round_half_even(x), round_half_even(y));
     // Two bins of wrap-around on each side for the smoothing.
     let mut raw = [0.0f32; ORI_BINS + 4];
@@ -163,7 +230,7 @@ pub fn orientation(img: &SiftImage, x: f32, y: f32, size: f32) -> Result<Option<
                 continue;
             }
             let (mag, direction) = img.polar(cx as usize, cy as usize);
-            let w = ((i * i + j * j) as f32 * exp_scale).exp();
+            let w = window.at(i, j);
             if mag > 0.0 {
                 any = true;
             }
@@ -224,6 +291,18 @@ pub fn orientation(img: &SiftImage, x: f32, y: f32, size: f32) -> Result<Option<
 /// [`Error::InvalidParameter`] when the keypoint's size is outside [`SIZE_RANGE`] or its
 /// position or angle is not finite.
 pub fn describe(img: &SiftImage, kp: &Keypoint) -> Result<[f32; DESCRIPTOR_LEN]> {
+    describe_columns(img, kp, window_columns)
+}
+
+/// [`describe`] visiting the columns `columns(i, cos, sin, d, radius)` of each row `i` of the
+/// window (the samples outside the cells are skipped by the test per sample wherever they
+/// are visited, so any superset of [`window_columns`]' columns gives the same bits; the tests
+/// visit them all).
+fn describe_columns(
+    img: &SiftImage,
+    kp: &Keypoint,
+    columns: impl Fn(i64, f64, f64, f64, i64) -> (i64, i64),
+) -> Result<[f32; DESCRIPTOR_LEN]> {
     check_keypoint(kp.x, kp.y, kp.size)?;
     if !kp.angle.is_finite() {
         return Err(Error::param(
@@ -247,8 +326,10 @@ pub fn describe(img: &SiftImage, kp: &Keypoint) -> Result<[f32; DESCRIPTOR_LEN]>
     // Cells and bins with a margin of one on each side, bins wrapping (folded at the end).
     let (side, nb) = (CELLS + 2, BINS + 2);
     let mut hist = [0.0f32; (CELLS + 2) * (CELLS + 2) * (BINS + 2)];
+    let (ct, st) = (f64::from(cos_t), f64::from(sin_t));
     for i in -radius..=radius {
-        for j in -radius..=radius {
+        let (j0, j1) = columns(i, ct, st, f64::from(d), radius);
+        for j in j0..=j1 {
             let (jf, if_) = (j as f32, i as f32);
             let c_rot = jf * cos_t - if_ * sin_t;
             let r_rot = jf * sin_t + if_ * cos_t;
@@ -262,7 +343,7 @@ pub fn describe(img: &SiftImage, kp: &Keypoint) -> Result<[f32; DESCRIPTOR_LEN]>
             let w = ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
             let mag = magnitude * w;
             let obin = (direction - ori) * bins_per_deg;
-            let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
+            let (r0, c0, o0) = (floor_small(rbin), floor_small(cbin), floor_small(obin));
             let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
             let mut o0 = o0 as i64;
             if o0 < 0 {
@@ -319,6 +400,28 @@ pub fn describe(img: &SiftImage, kp: &Keypoint) -> Result<[f32; DESCRIPTOR_LEN]>
     Ok(out)
 }
 
+/// The columns `j` of row `i` of [`describe`]'s window whose rotated position
+/// `(j·cos − i·sin, j·sin + i·cos)` (`cos`, `sin` already over the cell width) can fall inside
+/// the cells, `|·| < d / 2 + 1/2`: the two strips' bounds in `f64`, widened by two columns
+/// against the `f32` rounding of the test that `describe` still makes per sample (its
+/// values are below 4 in magnitude, so that test errs by under 1e-6, a thousandth of a column
+/// where a strip's slope is at least 1e-3; a flatter strip bounds nothing). Within
+/// `-radius..=radius`; empty (`j0 > j1`) when no column can.
+fn window_columns(i: i64, ct: f64, st: f64, d: f64, radius: i64) -> (i64, i64) {
+    let half = d / 2.0 + 0.5;
+    let (mut lo, mut hi) = (-radius as f64, radius as f64);
+    let i = i as f64;
+    // j·ct − i·st and j·sin + i·cos within ±half.
+    for (slope, offset) in [(ct, -i * st), (st, i * ct)] {
+        if slope.abs() >= 1e-3 {
+            let (a, b) = ((-half - offset) / slope, (half - offset) / slope);
+            lo = lo.max(a.min(b).floor() - 2.0);
+            hi = hi.min(a.max(b).ceil() + 2.0);
+        }
+    }
+    (lo as i64, hi as i64)
+}
+
 /// The sizes a keypoint may have, pixels: below, the Gaussian weights underflow; above, no
 /// image has room for the window.
 pub const SIZE_RANGE: std::ops::RangeInclusive<f32> = 0.1..=100_000.0;
@@ -346,6 +449,18 @@ fn check_keypoint(x: f32, y: f32, size: f32) -> Result<()> {
 /// The image's diagonal, pixels: no window needs a larger radius.
 fn diagonal(img: &SiftImage) -> i64 {
     ((img.width as f64).hypot(img.height as f64)) as i64
+}
+
+/// `v.floor()` for `|v| < 2^31` without the library call that `floor` is on processors before
+/// SSE4.1 (the baseline x86-64 target): the truncation, one less where it rounded up. Equal
+/// to `floor` but for the sign of a zero (`-0.0` gives `0.0`), which no sum here can tell.
+fn floor_small(v: f32) -> f32 {
+    let t = v as i32 as f32;
+    if t > v {
+        t - 1.0
+    } else {
+        t
+    }
 }
 
 /// OpenCV's `cvRound`: to the nearest integer, halves to even (the processor's default
@@ -402,8 +517,51 @@ fn reflect101(i: i64, n: usize) -> usize {
     k as usize
 }
 
-/// Separable convolution (rows, then columns) with reflect-101 borders.
+/// Separable convolution (rows, then columns) with reflect-101 borders: each output the sum
+/// `0 + k₀·v₀ + k₁·v₁ + …` in the order of the taps, as [`blur_reference`] adds it. The taps
+/// go across a whole row at a time (each pixel's sum in the same order, so the same bits),
+/// which the compiler vectorises; only the border columns reflect per pixel.
 fn blur(src: &[f32], w: usize, h: usize, kernel: &[f32]) -> Vec<f32> {
+    if src.is_empty() || w == 0 {
+        return Vec::new();
+    }
+    let half = kernel.len() / 2;
+    let mut tmp = vec![0.0f32; src.len()];
+    // Columns whose taps all fall inside the row: half..w - half.
+    let inner = if w > 2 * half { half..w - half } else { 0..0 };
+    for (row, out) in src.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        let m = inner.len();
+        if m > 0 {
+            let acc = &mut out[inner.clone()];
+            for (k, &kv) in kernel.iter().enumerate() {
+                for (a, &v) in acc.iter_mut().zip(&row[k..k + m]) {
+                    *a += kv * v;
+                }
+            }
+        }
+        for x in (0..w).filter(|x| !inner.contains(x)) {
+            let mut s = 0.0f32;
+            for (k, &kv) in kernel.iter().enumerate() {
+                s += kv * row[reflect101(x as i64 + k as i64 - half as i64, w)];
+            }
+            out[x] = s;
+        }
+    }
+    let mut out = vec![0.0f32; src.len()];
+    for (y, acc) in out.chunks_exact_mut(w).enumerate() {
+        for (k, &kv) in kernel.iter().enumerate() {
+            let r = reflect101(y as i64 + k as i64 - half as i64, h);
+            for (a, &v) in acc.iter_mut().zip(&tmp[r * w..(r + 1) * w]) {
+                *a += kv * v;
+            }
+        }
+    }
+    out
+}
+
+/// [`blur`] pixel by pixel, the reference it is tested against.
+#[cfg(test)]
+fn blur_reference(src: &[f32], w: usize, h: usize, kernel: &[f32]) -> Vec<f32> {
     let half = (kernel.len() / 2) as i64;
     let mut tmp = vec![0.0f32; src.len()];
     for y in 0..h {
@@ -434,6 +592,38 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_window_columns_describe_as_the_whole_window() {
+        let mut rng = crate::fallback::rng::SplitMix64(5);
+        let data: Vec<u8> = (0..96 * 80).map(|_| rng.below(256) as u8).collect();
+        let img = SiftImage::new(&GrayImage::new(96, 80, data).unwrap());
+        let all = |_: i64, _: f64, _: f64, _: f64, r: i64| (-r, r);
+        // Angles on and a hair off the axes and the diagonals, and random ones; sizes from
+        // tiny to wider than the image; positions inside, on the border and outside.
+        let mut angles = vec![
+            0.0f32, 1e-4, 45.0, 89.9999, 90.0, 90.0001, 180.0, 270.0, 359.9999,
+        ];
+        angles.extend((0..40).map(|_| rng.unit() * 360.0));
+        for (t, &angle) in angles.iter().enumerate() {
+            for size in [0.5f32, 3.0, 8.0, 8.5, 20.0, 200.0] {
+                let (x, y) = match t % 4 {
+                    0 => (48.0, 40.0),
+                    1 => (rng.unit() * 96.0, rng.unit() * 80.0),
+                    2 => (0.0, 79.0),
+                    _ => (-5.0, 100.0),
+                };
+                let kp = Keypoint { x, y, size, angle };
+                let (a, b) = (
+                    describe(&img, &kp).unwrap(),
+                    describe_columns(&img, &kp, all).unwrap(),
+                );
+                for k in 0..DESCRIPTOR_LEN {
+                    assert_eq!(a[k].to_bits(), b[k].to_bits(), "{kp:?}, value {k}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn the_cached_gradients_are_the_per_sample_ones() {
         let mut rng = crate::fallback::rng::SplitMix64(5);
         for (w, h) in [(1, 1), (1, 7), (7, 1), (2, 2), (3, 3), (40, 23)] {
@@ -456,6 +646,65 @@ mod tests {
                 inner,
                 (w as usize).saturating_sub(2) * (h as usize).saturating_sub(2)
             );
+        }
+    }
+
+    #[test]
+    fn the_row_sweep_blurs_bit_for_bit_as_the_reference() {
+        let mut rng = crate::fallback::rng::SplitMix64(7);
+        let kernel = gaussian_kernel(
+            (BASE_SIGMA * BASE_SIGMA - CAMERA_SIGMA * CAMERA_SIGMA)
+                .max(0.01)
+                .sqrt(),
+        );
+        // Shapes narrower and shorter than the kernel (13 taps), at it and far beyond it.
+        for (w, h) in [
+            (1, 1),
+            (1, 9),
+            (9, 1),
+            (5, 7),
+            (12, 12),
+            (13, 13),
+            (14, 3),
+            (97, 61),
+        ] {
+            let src: Vec<f32> = (0..w * h).map(|_| rng.below(256) as f32).collect();
+            for k in [&kernel[..], &[1.0][..], &[0.25, 0.5, 0.25][..]] {
+                let (a, b) = (blur(&src, w, h, k), blur_reference(&src, w, h, k));
+                assert_eq!(a.len(), b.len());
+                for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+                    assert_eq!(
+                        x.to_bits(),
+                        y.to_bits(),
+                        "{w}x{h}, {} taps, pixel {i}",
+                        k.len()
+                    );
+                }
+            }
+        }
+        assert!(blur(&[], 0, 0, &kernel).is_empty());
+    }
+
+    #[test]
+    fn floor_small_is_floor() {
+        let mut rng = crate::fallback::rng::SplitMix64(3);
+        let mut values = vec![
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            3.999_999_8,
+            -8.000_001,
+            1e-30,
+            -1e-30,
+        ];
+        values.extend((0..100_000).map(|_| (rng.unit() - 0.5) * 40.0));
+        values.extend((0..1000).map(|i| i as f32 * 0.25 - 100.0));
+        for v in values {
+            // Equal as numbers (a zero's sign aside).
+            assert_eq!(floor_small(v), v.floor(), "{v}");
         }
     }
 
