@@ -1392,7 +1392,7 @@ fn train_run_model_and_eval_labels() {
     }
 
     // The per-frame budget: at most `recognition.max_per_frame` candidates described a frame
-    // (the default, 8, and 1), those with the fewest views first; with no budget (0) more
+    // (the default, 2, and 1), those with the fewest views first; with no budget (0) more
     // than 4 (this recording has 5 or more candidates in view at once).
     let described = |out: &Path| -> Vec<Vec<(u64, u64)>> {
         reports(out)
@@ -1420,7 +1420,7 @@ fn train_run_model_and_eval_labels() {
     };
     let cpu = root().join("labelled-cpu");
     let most = |d: &[Vec<(u64, u64)>]| d.iter().map(Vec::len).max().unwrap_or(0);
-    assert!(most(&described(&cpu)) <= 8);
+    assert_eq!(most(&described(&cpu)), 2);
     // `run --model` on the CPU with the budget `cap`.
     let budget = |cap: u32| {
         let name = format!("labelled-budget-{cap}");

@@ -471,11 +471,14 @@ pub const MIN_HEIGHT_SPREAD: f64 = 0.01;
 pub struct RecognitionConfig {
     /// Candidates described in one frame at most (0: every candidate wholly in view). Each
     /// frame takes those with the fewest views so far (ties: the lower id), so that all of them
-    /// gather views in turn and a new one is described at once. 8: a bound on the worst frame
-    /// (describing a patch, its corners, SIFT, histogram and both SVMs, costs a few
-    /// milliseconds) that changed no label on the simulated recordings (four scenarios, seeds
-    /// 0–3: at most 10 candidates were in view at once); 4 cut the recognition time by about
-    /// 40 % and moved the testbed's category F from 0.377 to 0.315 (see the README).
+    /// gather views in turn and a new one is described at once. Describing a patch (its
+    /// corners, SIFT, histogram and both SVMs) costs a few milliseconds, and the views of a
+    /// still object at 20 frames/s repeat each other: 2 took the loop with recognition on
+    /// street1 from 17–20 to 38 frames/s (recognition 38–45 → 9 ms a frame) and changed one
+    /// label or two in 8 of the 32 simulated runs (seeds 0–7), Table 2's cells by −0.037 to
+    /// +0.025, none across the paper's value; 8 (the default before) changed no label against
+    /// no budget on seeds 0–3, 1 lowered the testbed's categories on seeds 4–7 below the
+    /// paper's (see the README).
     pub max_per_frame: usize,
     /// A candidate is rejected as "not an object" when the mean probability of that class
     /// over its views (the objects classifier's, or the categories' without one) exceeds
@@ -515,7 +518,7 @@ pub struct RecognitionConfig {
 impl Default for RecognitionConfig {
     fn default() -> Self {
         Self {
-            max_per_frame: 8,
+            max_per_frame: 2,
             reject_probability: 0.8,
             height_spread: 0.28,
             height_noise: 0.025,
@@ -663,7 +666,7 @@ footprint_from = 0.5           # a prism's footprint from the points above this 
 top_quantile = 0.9             # a prism's top: this quantile of its points' heights (1: the highest)
 
 [recognition]
-max_per_frame = 8              # candidates described per frame at most, fewest views first (0: all)
+max_per_frame = 2              # candidates described per frame at most, fewest views first (0: all)
 reject_probability = 0.8       # rejected when the mean probability of "not an object" exceeds this (0: when it is the most probable class)
 height_spread = 0.28           # the height cue's log-normal spread, 0.01..=10 (0: labels from the images alone)
 height_noise = 0.025           # the height the map measures of a flat object, metres
