@@ -218,9 +218,69 @@ pub fn read_model(path: &Path) -> Result<ModelFile> {
             ));
         }
     }
-    let model: ModelFile = serde_json::from_str(text).map_err(json_error)?;
+    let model: ModelFile = serde_json::from_str(text).map_err(|e| {
+        // A value of the wrong type in a one-line file is "at column 1866104": name its field.
+        let field = e
+            .is_data()
+            .then(|| serde_json::from_str::<serde_json::Value>(text).ok())
+            .flatten()
+            .and_then(|v| misfit_field(&v));
+        match field {
+            Some(f) => Error::parse(path, e.line(), format!("field {f}: {e}")),
+            None => json_error(e),
+        }
+    })?;
     check_finite(path, &model)?;
     Ok(model)
+}
+
+/// The first field of a model file's JSON `v` whose value does not read as its type
+/// (`classifiers[1].categories`, say), where the file as a whole did not.
+fn misfit_field(v: &serde_json::Value) -> Option<String> {
+    /// A field's name and whether a value reads as its type.
+    type Check = (&'static str, fn(&serde_json::Value) -> bool);
+    fn fits<T: serde::de::DeserializeOwned>(v: &serde_json::Value) -> bool {
+        T::deserialize(v).is_ok()
+    }
+    let top = v.as_object()?;
+    let checks: [Check; 3] = [
+        ("features", fits::<FeatureSettings>),
+        ("words", fits::<Vec<Vec<f32>>>),
+        ("training", fits::<TrainingRecord>),
+    ];
+    for (name, ok) in checks {
+        if top.get(name).is_some_and(|x| !ok(x)) {
+            return Some(name.into());
+        }
+    }
+    let classifiers = top.get("classifiers")?;
+    let Some(list) = classifiers.as_array() else {
+        return Some("classifiers".into());
+    };
+    for (i, c) in list.iter().enumerate() {
+        if fits::<ClassifierRecord>(c) {
+            continue;
+        }
+        let Some(fields) = c.as_object() else {
+            return Some(format!("classifiers[{i}]"));
+        };
+        let checks: [Check; 7] = [
+            ("granularity", fits::<String>),
+            ("classes", fits::<Vec<String>>),
+            ("gamma", fits::<f64>),
+            ("support", fits::<Vec<Vec<f32>>>),
+            ("machines", fits::<Vec<MachineRecord>>),
+            ("heights", fits::<Vec<Vec<f64>>>),
+            ("categories", fits::<Vec<String>>),
+        ];
+        for (name, ok) in checks {
+            if fields.get(name).is_some_and(|x| !ok(x)) {
+                return Some(format!("classifiers[{i}].{name}"));
+            }
+        }
+        return Some(format!("classifiers[{i}]"));
+    }
+    None
 }
 
 fn check_finite(path: &Path, m: &ModelFile) -> Result<()> {
@@ -381,7 +441,31 @@ mod tests {
         let extra = text.replace("\"words\"", "\"extra\":1,\"words\"");
         assert!(err(&extra).contains("unknown field"));
         let garbage = text.replace("\"rho\":0.1", "\"rho\":\"x\"");
-        assert!(err(&garbage).contains("invalid type"));
+        let e = err(&garbage);
+        assert!(
+            e.contains("invalid type") && e.contains("field classifiers[0].machines"),
+            "{e}"
+        );
+        // A value of the wrong type names its field (the file is one line).
+        for (from, to, field) in [
+            (
+                "\"categories\":[\"can\",\"not_an_object\"]",
+                "\"categories\":5",
+                "classifiers[0].categories",
+            ),
+            (
+                "\"heights\":[[0.122],[]]",
+                "\"heights\":\"tall\"",
+                "classifiers[0].heights",
+            ),
+            ("\"seed\":", "\"seed\":-", "training"),
+            ("\"grow_px\":", "\"grow_px\":\"3\",\"y\":", "features"),
+        ] {
+            let bad = text.replacen(from, to, 1);
+            assert_ne!(bad, text, "{from}");
+            let e = err(&bad);
+            assert!(e.contains(&format!("field {field}:")), "{field}: {e}");
+        }
         let huge = text.replace("\"rho\":0.1", "\"rho\":1e999");
         err(&huge);
         let mut m = sample();
