@@ -1934,6 +1934,10 @@ impl Pipeline {
             })
             .collect();
         let rc = &self.config.recognition;
+        let rule = LabelRule {
+            reject_above: rc.reject_probability,
+            within_category: rc.label_within_category,
+        };
         for cand in &mut self.candidates {
             let mut frame = Vec::new();
             if chosen.contains(&cand.id) {
@@ -1967,10 +1971,6 @@ impl Pipeline {
                 height: cand.height,
                 noise: rc.height_noise,
                 spread: rc.height_spread,
-            };
-            let rule = LabelRule {
-                reject_above: rc.reject_probability,
-                within_category: rc.label_within_category,
             };
             cand.recognition = Some(summarise(&classes, sums, frame, rule, cue));
         }
@@ -2081,8 +2081,10 @@ fn summarise(
                 })
                 .map(|(k, &v)| (k, v.ln() + log_weight(k)))
                 .fold(None, |b: Option<(usize, f64)>, (k, v)| match b {
-                    Some((_, bv)) if v <= bv => b,
-                    _ => Some((k, v)),
+                    // The first highest, as before: only a greater value replaces it.
+                    Some((_, bv)) if v > bv => Some((k, v)),
+                    Some(_) => b,
+                    None => Some((k, v)),
                 })
                 .map(|(k, _)| k)
         };

@@ -407,18 +407,19 @@ fn check_categories(c: &Classifier, known: Option<&[String]>) -> Result<()> {
         ));
     }
     for (name, cat) in c.classes.iter().zip(&c.categories) {
-        let (name, shown) = (brief(name), brief(cat));
+        // As the messages show them.
+        let (class, category) = (brief(name), brief(cat));
         if (name == NOT_AN_OBJECT) != (cat == NOT_AN_OBJECT) {
             return bad(format!(
-                "class {name:?} has the category {shown:?} ({NOT_AN_OBJECT:?} is the category of {NOT_AN_OBJECT:?} alone)"
+                "class {class:?} has the category {category:?} ({NOT_AN_OBJECT:?} is the category of {NOT_AN_OBJECT:?} alone)"
             ));
         }
         if cat.is_empty() {
-            return bad(format!("class {name:?} has an empty category"));
+            return bad(format!("class {class:?} has an empty category"));
         }
         if let Some(k) = known.filter(|k| !k.contains(cat)) {
             return bad(format!(
-                "class {name:?} has the category {shown:?}, which the categories classifier does not tell ({})",
+                "class {class:?} has the category {category:?}, which the categories classifier does not tell ({})",
                 k.iter().map(|c| brief(c)).collect::<Vec<_>>().join(", ")
             ));
         }
@@ -459,16 +460,6 @@ pub struct Recogniser {
 }
 
 impl Recogniser {
-    /// [`check_categories`] against this recogniser's categories classifier, if any.
-    fn check_categories(&self, c: &Classifier) -> Result<()> {
-        let known = self
-            .classifiers
-            .iter()
-            .find(|o| o.granularity == Granularity::Categories)
-            .map(|o| o.classes.as_slice());
-        check_categories(c, known)
-    }
-
     /// Checks that the parts fit: valid features, at least one classifier, every classifier's
     /// samples as long as the vocabulary, one distinct class name per SVM class, the last one
     /// [`NOT_AN_OBJECT`], at most one classifier per granularity, heights and categories
@@ -484,6 +475,12 @@ impl Recogniser {
                 "a recogniser needs at least one classifier",
             ));
         }
+        // The categories an objects classifier's categories must be among, if told.
+        let known_categories = self
+            .classifiers
+            .iter()
+            .find(|o| o.granularity == Granularity::Categories)
+            .map(|o| o.classes.as_slice());
         for (i, c) in self.classifiers.iter().enumerate() {
             let dim = self.features.dim(self.vocabulary.len());
             if c.svm.dim() != dim {
@@ -513,7 +510,7 @@ impl Recogniser {
                 check_heights(c)?;
             }
             if !c.categories.is_empty() {
-                self.check_categories(c)?;
+                check_categories(c, known_categories)?;
             }
             if c.classes.last().map(String::as_str) != Some(NOT_AN_OBJECT) {
                 return Err(Error::param(

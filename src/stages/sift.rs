@@ -172,7 +172,7 @@ impl OrientationWindow {
     /// # Errors
     /// [`Error::InvalidParameter`] when `size` is outside [`SIZE_RANGE`].
     pub fn new(img: &SiftImage, size: f32) -> Result<Self> {
-        check_keypoint(0.0, 0.0, size)?;
+        check_size(size)?;
         let scale = 0.5 * size;
         let radius = round_half_even(ORI_RADIUS * scale).min(diagonal(img));
         let sigma = ORI_SIGMA * scale;
@@ -217,7 +217,7 @@ pub fn orientation_in(
     x: f32,
     y: f32,
 ) -> Result<Option<f32>> {
-    check_keypoint(x, y, 1.0)?;
+    check_position(x, y)?;
     let radius = window.radius;
     let (px, py) = (round_half_even(x), round_half_even(y));
     // Two bins of wrap-around on each side for the smoothing.
@@ -427,6 +427,11 @@ fn window_columns(i: i64, ct: f64, st: f64, d: f64, radius: i64) -> (i64, i64) {
 pub const SIZE_RANGE: std::ops::RangeInclusive<f32> = 0.1..=100_000.0;
 
 fn check_keypoint(x: f32, y: f32, size: f32) -> Result<()> {
+    check_size(size)?;
+    check_position(x, y)
+}
+
+fn check_size(size: f32) -> Result<()> {
     if !SIZE_RANGE.contains(&size) {
         return Err(Error::param(
             "size",
@@ -437,6 +442,10 @@ fn check_keypoint(x: f32, y: f32, size: f32) -> Result<()> {
             ),
         ));
     }
+    Ok(())
+}
+
+fn check_position(x: f32, y: f32) -> Result<()> {
     if !(x.is_finite() && y.is_finite()) {
         return Err(Error::param(
             "position",
